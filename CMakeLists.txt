@@ -1,0 +1,63 @@
+cmake_minimum_required(VERSION 3.22)
+project(mozard VERSION 0.1.0 LANGUAGES C CXX)
+
+# ---- build policy -------------------------------------------------------------------------------
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(MOZARD_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(MOZARD_NATIVE "Compile with -march=native (host and plugins must agree; off by default)" OFF)
+option(MOZARD_BUILD_TESTS "Build the tests" ON)
+option(MOZARD_BUILD_BENCHMARKS "Build the benchmarks" ON)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+if(MOZARD_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(MOZARD_NATIVE)
+  add_compile_options(-march=native)
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+include(MozardWarnings)
+
+# ---- dependencies (Debian 12 packages; scripts/setup.sh installs them) ---------------------------
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(fmt REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(SQLite3 REQUIRED)
+find_package(Threads REQUIRED)
+
+set(MOZARD_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH "The shared folder with data/ (real KITTI data)")
+
+if(MOZARD_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(MozardTesting)
+endif()
+if(MOZARD_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+endif()
+
+# ---- modules, in dependency order ------------------------------------------------------------------
+# proto-free-api (Eigen only) <- core (config, session format) <- mapdb <- server / plugins <- tools
+foreach(dir proto-free-api core mapdb sim eval server plugins tools tests bench)
+  if(EXISTS ${PROJECT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()

@@ -1,0 +1,18 @@
+# mozard_add_test(NAME name SOURCES a.cpp b.cpp LIBS lib1 lib2 [LABELS l1] [TIMEOUT s])
+# Builds one GoogleTest executable and registers its tests with CTest.
+include(GoogleTest)
+
+function(mozard_add_test)
+  cmake_parse_arguments(T "" "NAME;TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${T_NAME} ${T_SOURCES})
+  target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${T_NAME} PRIVATE
+    MOZARD_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    MOZARD_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+  mozard_target_warnings(${T_NAME})
+  if(NOT T_TIMEOUT)
+    set(T_TIMEOUT 300)
+  endif()
+  gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60
+    PROPERTIES TIMEOUT ${T_TIMEOUT} LABELS "${T_LABELS}")
+endfunction()

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Installs MOZARD's build and run dependencies from Debian 12 (bookworm) packages.
+# Run as root (or with sudo available). Does nothing when everything is already installed.
+set -euo pipefail
+
+PACKAGES=(
+  build-essential cmake make pkg-config ccache git
+  libeigen3-dev libpcl-dev libceres-dev libopencv-dev liboctomap-dev libsqlite3-dev sqlite3
+  libyaml-cpp-dev nlohmann-json3-dev libcpp-httplib-dev libcli11-dev libspdlog-dev libfmt-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  curl
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#PACKAGES[@]} packages are installed"
+  exit 0
+fi
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then
+  if command -v sudo >/dev/null 2>&1; then
+    SUDO="sudo"
+  else
+    echo "setup: missing packages (${missing[*]}) and not root; run: sudo $0" >&2
+    exit 1
+  fi
+fi
+
+echo "setup: installing ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update
+$SUDO apt-get install -y --no-install-recommends "${missing[@]}"
