@@ -1,0 +1,14 @@
+# core: configuration reading and the session directory format. Below mapdb, server and plugins.
+add_library(mozard_core
+  src/config.cpp)
+add_library(mozard::core ALIAS mozard_core)
+target_include_directories(mozard_core PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+target_link_libraries(mozard_core PUBLIC mozard::api PRIVATE yaml-cpp)
+mozard_target_warnings(mozard_core)
+
+if(MOZARD_BUILD_TESTS)
+  mozard_add_test(NAME core_tests
+    SOURCES tests/config_test.cpp
+    LIBS mozard::core)
+endif()
