@@ -4,7 +4,7 @@ add_library(mozard_core
 add_library(mozard::core ALIAS mozard_core)
 target_include_directories(mozard_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
-target_link_libraries(mozard_core PUBLIC mozard::api PRIVATE yaml-cpp)
+target_link_libraries(mozard_core PUBLIC mozard::api CLI11::CLI11 PRIVATE yaml-cpp)
 mozard_target_warnings(mozard_core)
 
 if(MOZARD_BUILD_TESTS)

@@ -2,7 +2,8 @@
 add_library(mozard_api
   src/pose.cpp
   src/rig.cpp
-  src/geodesy.cpp)
+  src/geodesy.cpp
+  src/plugin.cpp)
 add_library(mozard::api ALIAS mozard_api)
 target_include_directories(mozard_api PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
@@ -13,5 +14,6 @@ mozard_target_warnings(mozard_api)
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME api_tests
     SOURCES tests/pose_test.cpp tests/stamp_ids_test.cpp tests/geodesy_rig_test.cpp
+            tests/plugin_header_test.cpp
     LIBS mozard::api)
 endif()

@@ -1,0 +1,8 @@
+# Every subfolder with a CMakeLists.txt is a part of this folder (one per modality / area).
+file(GLOB children LIST_DIRECTORIES true RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/*)
+list(SORT children)
+foreach(child ${children})
+  if(IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${child} AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${child}/CMakeLists.txt)
+    add_subdirectory(${child})
+  endif()
+endforeach()
