@@ -33,6 +33,7 @@ endif()
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 include(MozardWarnings)
 include(MozardCommands)
+include(MozardPlugins)
 
 # ---- dependencies (Debian 12 packages; scripts/setup.sh installs them) ---------------------------
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)

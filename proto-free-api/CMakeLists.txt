@@ -3,12 +3,13 @@ add_library(mozard_api
   src/pose.cpp
   src/rig.cpp
   src/geodesy.cpp
-  src/plugin.cpp)
+  src/plugin.cpp
+  src/plugin_registry.cpp)
 add_library(mozard::api ALIAS mozard_api)
 target_include_directories(mozard_api PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
-target_link_libraries(mozard_api PUBLIC Eigen3::Eigen)
+target_link_libraries(mozard_api PUBLIC Eigen3::Eigen PRIVATE ${CMAKE_DL_LIBS})
 mozard_target_warnings(mozard_api)
 
 if(MOZARD_BUILD_TESTS)
