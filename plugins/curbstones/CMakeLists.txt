@@ -1,0 +1,31 @@
+# plugins/curbstones: the curbstone modality (paper §III).
+#   part A (map + detector): bspline, parameterization, detector, `mozard detect-curbs`
+#   part B (tracking):       NDT, reference retrieval, tracker, sanity check, CurbstonePlugin
+# PCL is used in .cpp files only; public headers depend on Eigen and mozard::api.
+find_package(PCL 1.13 REQUIRED COMPONENTS common filters segmentation kdtree search io registration)
+
+# ---- core library: everything of the modality except the plugin class ------------------------
+add_library(mozard_curbstones_core STATIC
+  # part A: map and detector
+  src/bspline.cpp
+  # part B: tracking sources go here (src/ndt.cpp, src/tracker.cpp, ...)
+)
+target_include_directories(mozard_curbstones_core PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+target_include_directories(mozard_curbstones_core SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(mozard_curbstones_core PRIVATE ${PCL_DEFINITIONS})
+target_link_libraries(mozard_curbstones_core PUBLIC mozard::api mozard::core PRIVATE ${PCL_LIBRARIES})
+set_target_properties(mozard_curbstones_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+mozard_target_warnings(mozard_curbstones_core)
+
+# ---- part B: the plugin class -------------------------------------------------------------------
+# mozard_add_plugin(NAME curbstones SOURCES src/curbstone_plugin.cpp LIBS mozard_curbstones_core)
+
+# ---- tests --------------------------------------------------------------------------------------
+if(MOZARD_BUILD_TESTS)
+  # part A
+  mozard_add_test(NAME curbstones_map_tests
+    SOURCES tests/bspline_test.cpp
+    LIBS mozard_curbstones_core)
+  # part B: tracking tests go here (e.g. mozard_add_test(NAME curbstones_tracking_tests ...))
+endif()
