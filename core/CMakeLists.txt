@@ -1,6 +1,8 @@
 # core: configuration reading and the session directory format. Below mapdb, server and plugins.
 add_library(mozard_core
-  src/config.cpp)
+  src/config.cpp
+  src/session.cpp
+  src/session_files.cpp)
 add_library(mozard::core ALIAS mozard_core)
 target_include_directories(mozard_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
@@ -9,6 +11,6 @@ mozard_target_warnings(mozard_core)
 
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME core_tests
-    SOURCES tests/config_test.cpp
+    SOURCES tests/config_test.cpp tests/session_test.cpp tests/session_broken_files_test.cpp
     LIBS mozard::core)
 endif()
