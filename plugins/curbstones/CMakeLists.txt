@@ -8,7 +8,8 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common filters segmentation kdtree sea
 add_library(mozard_curbstones_core STATIC
   # part A: map and detector
   src/bspline.cpp
-  # part B: tracking sources go here (src/ndt.cpp, src/tracker.cpp, ...)
+  # part B: tracking
+  src/ndt.cpp
 )
 target_include_directories(mozard_curbstones_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
@@ -27,5 +28,8 @@ if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME curbstones_map_tests
     SOURCES tests/bspline_test.cpp
     LIBS mozard_curbstones_core)
-  # part B: tracking tests go here (e.g. mozard_add_test(NAME curbstones_tracking_tests ...))
+  # part B: tracking
+  mozard_add_test(NAME curbstones_ndt_tests
+    SOURCES tests/ndt_test.cpp
+    LIBS mozard_curbstones_core)
 endif()

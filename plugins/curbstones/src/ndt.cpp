@@ -1,0 +1,323 @@
+#include "mozard/curbstones/ndt.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <unordered_set>
+
+#include <Eigen/Eigenvalues>
+
+#include "mozard/core/config.h"
+
+namespace mozard::curbstones {
+
+namespace {
+
+/// A source point prepared for the planar model q = A (R(yaw) p_xy + t_xy) + b.
+struct PreparedPoint {
+  Eigen::Vector2d xy;
+  Eigen::Vector2d offset;  ///< b: the z part of the point and the prior's translation, in M's xy
+};
+
+struct Prepared {
+  Eigen::Matrix2d A;  ///< top-left 2x2 of the prior's rotation
+  std::vector<PreparedPoint> points;
+};
+
+Prepared Prepare(const std::vector<Eigen::Vector3f>& points_S, const Pose& T_MS) {
+  Prepared p;
+  const Eigen::Matrix3d R = T_MS.rotationMatrix();
+  p.A = R.topLeftCorner<2, 2>();
+  const Eigen::Vector2d rz = R.topRightCorner<2, 1>();
+  const Eigen::Vector2d t = T_MS.translation().head<2>();
+  p.points.reserve(points_S.size());
+  for (const Eigen::Vector3f& s : points_S) {
+    p.points.push_back({Eigen::Vector2d(s.x(), s.y()), rz * static_cast<double>(s.z()) + t});
+  }
+  return p;
+}
+
+struct Evaluation {
+  double cost = 0.0;  ///< sum of d1 * exp(-d2/2 m) (negative; lower is better)
+  Eigen::Vector3d gradient = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d hessian = Eigen::Matrix3d::Zero();
+  Eigen::Matrix3d information = Eigen::Matrix3d::Zero();
+  int points_with_cells = 0;
+};
+
+/// The NDT cost at `c`; with derivatives when `derivatives` is set.
+template <bool kDerivatives>
+Evaluation Evaluate(const NdtMap& map, const Prepared& prep, const PlanarCorrection& c, double d1,
+                    double d2, std::vector<double>* point_scores = nullptr,
+                    std::unordered_set<int>* cells = nullptr) {
+  Evaluation ev;
+  const double cy = std::cos(c.yaw), sy = std::sin(c.yaw);
+  Eigen::Matrix2d Rz;
+  Rz << cy, -sy, sy, cy;
+  const Eigen::Matrix2d AR = prep.A * Rz;
+  const Eigen::Vector2d At = prep.A * Eigen::Vector2d(c.x, c.y);
+  const Eigen::Vector2d A_col0 = prep.A.col(0), A_col1 = prep.A.col(1);
+  if (point_scores) point_scores->assign(prep.points.size(), 0.0);
+  for (std::size_t i = 0; i < prep.points.size(); ++i) {
+    const PreparedPoint& pp = prep.points[i];
+    const Eigen::Vector2d q = AR * pp.xy + At + pp.offset;
+    Eigen::Vector2d j_yaw, h_yaw;
+    if constexpr (kDerivatives) {
+      const Eigen::Vector2d r = Rz * pp.xy;
+      j_yaw = prep.A * Eigen::Vector2d(-r.y(), r.x());  // d q / d yaw
+      h_yaw = -(AR * pp.xy);                            // d^2 q / d yaw^2
+    }
+    bool any = false;
+    double point_score = 0.0;
+    map.ForEachNeighbour(q, [&](int index, const NdtMap::Cell& cell) {
+      const Eigen::Vector2d e = q - cell.mean;
+      const Eigen::Vector2d Ce = cell.information * e;
+      const double m = e.dot(Ce);
+      const double E = std::exp(-0.5 * d2 * m);
+      ev.cost += d1 * E;
+      point_score -= d1 * E;
+      any = true;
+      if (cells) cells->insert(index);
+      if constexpr (kDerivatives) {
+        const Eigen::Vector3d a(Ce.dot(A_col0), Ce.dot(A_col1), Ce.dot(j_yaw));
+        Eigen::Matrix<double, 2, 3> J;
+        J << A_col0, A_col1, j_yaw;
+        const Eigen::Matrix<double, 2, 3> CJ = cell.information * J;
+        Eigen::Matrix3d JtCJ = J.transpose() * CJ;
+        const double w = -d1 * d2 * E;  // > 0
+        ev.gradient += w * a;
+        Eigen::Matrix3d h = JtCJ - d2 * a * a.transpose();
+        h(2, 2) += Ce.dot(h_yaw);
+        ev.hessian += w * h;
+        ev.information += E * JtCJ;
+      }
+    });
+    if (any) ++ev.points_with_cells;
+    if (point_scores) (*point_scores)[i] = point_score;
+  }
+  return ev;
+}
+
+/// Makes a symmetric matrix positive definite by taking absolute eigenvalues with a floor
+/// (saddle-free Newton), so the step is always a descent direction.
+Eigen::Matrix3d MakePositiveDefinite(const Eigen::Matrix3d& H) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H);
+  Eigen::Vector3d lambda = es.eigenvalues().cwiseAbs();
+  const double floor = std::max(1e-9, 1e-6 * lambda.maxCoeff());
+  lambda = lambda.cwiseMax(floor);
+  return es.eigenvectors() * lambda.asDiagonal() * es.eigenvectors().transpose();
+}
+
+}  // namespace
+
+bool NdtOptions::IsValid(std::string* error) const {
+  auto fail = [&](const char* message) { return (*error = message, false); };
+  if (!(resolution_m > 0.0)) return fail("resolution: must be > 0 m");
+  if (min_points_per_cell < 3) return fail("min_points_per_cell: must be >= 3 (2D covariance)");
+  if (!(eigen_ratio > 0.0 && eigen_ratio <= 1.0)) return fail("eigen_ratio: must be in (0, 1]");
+  if (!(min_sigma_m > 0.0)) return fail("min_sigma: must be > 0 m");
+  if (!(outlier_ratio > 0.0 && outlier_ratio < 1.0)) return fail("outlier_ratio: must be in (0, 1)");
+  if (max_iterations < 1) return fail("max_iterations: must be >= 1");
+  if (!(transformation_epsilon > 0.0)) return fail("transformation_epsilon: must be > 0");
+  if (!(max_step_m > 0.0)) return fail("max_step: must be > 0 m");
+  if (!(max_step_yaw_rad > 0.0)) return fail("max_step_yaw: must be > 0 rad");
+  if (max_grid_cells < 1) return fail("max_grid_cells: must be >= 1");
+  return true;
+}
+
+void ReadOptions(config::Section& section, NdtOptions* options) {
+  section.Get("resolution", &options->resolution_m);
+  section.Get("min_points_per_cell", &options->min_points_per_cell);
+  section.Get("eigen_ratio", &options->eigen_ratio);
+  section.Get("min_sigma", &options->min_sigma_m);
+  section.Get("outlier_ratio", &options->outlier_ratio);
+  section.Get("max_iterations", &options->max_iterations);
+  section.Get("transformation_epsilon", &options->transformation_epsilon);
+  section.Get("max_step", &options->max_step_m);
+  section.Get("max_step_yaw", &options->max_step_yaw_rad);
+  section.Get("max_grid_cells", &options->max_grid_cells);
+  section.Validate([&](std::string* e) { return options->IsValid(e); });
+}
+
+Pose PlanarCorrection::ToPose() const { return Pose::FromXYZYaw(x, y, 0.0, yaw); }
+
+bool NdtMap::Build(const std::vector<Eigen::Vector3f>& points_M, const NdtOptions& options,
+                   std::string* error) {
+  *this = NdtMap();
+  resolution_ = options.resolution_m;
+  inv_resolution_ = 1.0 / resolution_;
+  if (points_M.empty()) return (*error = "NDT map: no map points", false);
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
+  Eigen::Vector2d hi = -lo;
+  for (const Eigen::Vector3f& p : points_M) {
+    if (!std::isfinite(p.x()) || !std::isfinite(p.y())) continue;
+    lo = lo.cwiseMin(Eigen::Vector2d(p.x(), p.y()));
+    hi = hi.cwiseMax(Eigen::Vector2d(p.x(), p.y()));
+  }
+  if (!(lo.x() <= hi.x())) return (*error = "NDT map: no finite map points", false);
+  origin_ = lo;
+  const double ex = std::floor((hi.x() - lo.x()) * inv_resolution_) + 1.0;
+  const double ey = std::floor((hi.y() - lo.y()) * inv_resolution_) + 1.0;
+  if (ex * ey > options.max_grid_cells) {
+    *error = "NDT map: extent " + std::to_string(hi.x() - lo.x()) + " x " +
+             std::to_string(hi.y() - lo.y()) + " m needs more than max_grid_cells cells";
+    return false;
+  }
+  nx_ = static_cast<int>(ex);
+  ny_ = static_cast<int>(ey);
+
+  // Accumulate sums per occupied cell.
+  struct Accumulator {
+    Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+    Eigen::Matrix2d sum_sq = Eigen::Matrix2d::Zero();
+    int count = 0;
+  };
+  std::vector<std::int32_t> slot(static_cast<std::size_t>(nx_) * ny_, -1);
+  std::vector<Accumulator> acc;
+  for (const Eigen::Vector3f& p : points_M) {
+    if (!std::isfinite(p.x()) || !std::isfinite(p.y())) continue;
+    const Eigen::Vector2d q(p.x(), p.y());
+    const int ix = std::min(nx_ - 1, static_cast<int>((q.x() - origin_.x()) * inv_resolution_));
+    const int iy = std::min(ny_ - 1, static_cast<int>((q.y() - origin_.y()) * inv_resolution_));
+    std::int32_t& s = slot[static_cast<std::size_t>(iy) * nx_ + ix];
+    if (s < 0) {
+      s = static_cast<std::int32_t>(acc.size());
+      acc.emplace_back();
+    }
+    Accumulator& a = acc[s];
+    const Eigen::Vector2d d = q - origin_;  // relative coordinates keep the sums well conditioned
+    a.sum += d;
+    a.sum_sq += d * d.transpose();
+    ++a.count;
+    ++num_points_;
+  }
+
+  // Distributions with Magnusson's covariance regularization.
+  grid_.assign(slot.size(), -1);
+  const double min_var = options.min_sigma_m * options.min_sigma_m;
+  for (std::size_t g = 0; g < slot.size(); ++g) {
+    if (slot[g] < 0) continue;
+    const Accumulator& a = acc[slot[g]];
+    if (a.count < options.min_points_per_cell) continue;
+    const Eigen::Vector2d mean = a.sum / a.count;
+    Eigen::Matrix2d cov = (a.sum_sq - a.count * mean * mean.transpose()) / (a.count - 1);
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(cov);
+    Eigen::Vector2d lambda = es.eigenvalues();
+    lambda = lambda.cwiseMax(std::max(min_var, options.eigen_ratio * lambda.maxCoeff()));
+    Cell cell;
+    cell.mean = mean + origin_;
+    cell.information =
+        es.eigenvectors() * lambda.cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
+    cell.count = a.count;
+    grid_[g] = static_cast<std::int32_t>(cells_.size());
+    cells_.push_back(cell);
+  }
+  if (cells_.empty()) {
+    *error = "NDT map: no cell holds min_points_per_cell (" +
+             std::to_string(options.min_points_per_cell) + ") of the " +
+             std::to_string(num_points_) + " map points";
+    return false;
+  }
+  return true;
+}
+
+std::string NdtSummary::BriefReport() const {
+  char buffer[256];
+  std::snprintf(buffer, sizeof(buffer),
+                "NDT %s after %d iterations: x %.3f m, y %.3f m, yaw %.3f deg, score %.3f "
+                "(initial %.3f), %d/%d points matched, %d cells",
+                converged ? "converged" : "stopped", iterations, correction.x, correction.y,
+                correction.yaw * 180.0 / M_PI, score, initial_score, points_with_cells, points,
+                cells_matched);
+  return buffer;
+}
+
+Ndt::Ndt(const NdtOptions& options) : options_(options) {
+  // Magnusson (2009) eq. 6.8, as in PCL, with the uniform outlier density of a 2D cell.
+  const double c1 = 10.0 * (1.0 - options_.outlier_ratio);
+  const double c2 = options_.outlier_ratio / (options_.resolution_m * options_.resolution_m);
+  const double d3 = -std::log(c2);
+  d1_ = -std::log(c1 + c2) - d3;
+  d2_ = -2.0 * std::log((-std::log(c1 * std::exp(-0.5) + c2) - d3) / d1_);
+}
+
+NdtSummary Ndt::Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
+                      const Pose& T_MS, const PlanarCorrection& initial) const {
+  NdtSummary summary;
+  summary.points = static_cast<int>(points_S.size());
+  summary.correction = initial;
+  if (points_S.empty() || map.empty()) return summary;
+  const Prepared prep = Prepare(points_S, T_MS);
+  const double n = static_cast<double>(points_S.size());
+
+  PlanarCorrection c = initial;
+  Evaluation ev = Evaluate<true>(map, prep, c, d1_, d2_);
+  summary.initial_score = -ev.cost / n;
+  for (int it = 0; it < options_.max_iterations; ++it) {
+    summary.iterations = it + 1;
+    if (ev.points_with_cells == 0) break;
+    // Newton step on the (made positive definite) Hessian, clamped.
+    Eigen::Vector3d step = -MakePositiveDefinite(ev.hessian).ldlt().solve(ev.gradient);
+    const double t_norm = step.head<2>().norm();
+    double scale = 1.0;
+    if (t_norm > options_.max_step_m) scale = options_.max_step_m / t_norm;
+    if (std::abs(step.z()) * scale > options_.max_step_yaw_rad) {
+      scale = options_.max_step_yaw_rad / std::abs(step.z());
+    }
+    step *= scale;
+    // Backtracking line search on the cost (sufficient decrease along the descent direction).
+    const double slope = ev.gradient.dot(step);  // < 0
+    double alpha = 1.0;
+    PlanarCorrection next;
+    double next_cost = 0.0;
+    for (int ls = 0; ls < 8; ++ls) {
+      next = {c.x + alpha * step.x(), c.y + alpha * step.y(), c.yaw + alpha * step.z()};
+      next_cost = Evaluate<false>(map, prep, next, d1_, d2_).cost;
+      if (next_cost <= ev.cost + 1e-4 * alpha * slope) break;
+      alpha *= 0.5;
+    }
+    if (next_cost > ev.cost) {  // no decrease at all: at the optimum within precision
+      summary.converged = true;
+      break;
+    }
+    c = next;
+    ev = Evaluate<true>(map, prep, c, d1_, d2_);
+    const double moved = (alpha * step).norm();
+    if (moved < options_.transformation_epsilon) {
+      summary.converged = true;
+      break;
+    }
+  }
+  std::unordered_set<int> cells;
+  ev = Evaluate<true>(map, prep, c, d1_, d2_, nullptr, &cells);
+  summary.correction = c;
+  summary.correction.yaw = WrapAngle(c.yaw);
+  summary.score = -ev.cost / n;
+  summary.points_with_cells = ev.points_with_cells;
+  summary.cells_matched = static_cast<int>(cells.size());
+  summary.hessian = ev.hessian;
+  summary.information = ev.information;
+  return summary;
+}
+
+double Ndt::Cost(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
+                 const Pose& T_MS, const PlanarCorrection& correction, Eigen::Vector3d* gradient,
+                 Eigen::Matrix3d* hessian) const {
+  const Prepared prep = Prepare(points_S, T_MS);
+  const Evaluation ev = Evaluate<true>(map, prep, correction, d1_, d2_);
+  if (gradient) *gradient = ev.gradient;
+  if (hessian) *hessian = ev.hessian;
+  return ev.cost;
+}
+
+std::vector<double> Ndt::PointScores(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
+                                     const Pose& T_MS, const PlanarCorrection& correction) const {
+  std::vector<double> scores;
+  if (map.empty()) return std::vector<double>(points_S.size(), 0.0);
+  const Prepared prep = Prepare(points_S, T_MS);
+  Evaluate<false>(map, prep, correction, d1_, d2_, &scores);
+  return scores;
+}
+
+}  // namespace mozard::curbstones
