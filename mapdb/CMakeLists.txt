@@ -1,0 +1,36 @@
+# mapdb: the SQLite map store (library mozard::mapdb), the session importer (mozard::mapdb_import,
+# needs the session reader of core) and the admin tool mozard-map.
+add_library(mozard_mapdb
+  src/sqlite.cpp
+  src/codec.cpp
+  src/schema.cpp
+  src/map_store.cpp
+  src/session_writer.cpp
+  src/tile_cache.cpp)
+add_library(mozard::mapdb ALIAS mozard_mapdb)
+target_include_directories(mozard_mapdb PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+target_link_libraries(mozard_mapdb PUBLIC mozard::api Threads::Threads
+  PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json)
+mozard_target_warnings(mozard_mapdb)
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/mozard_map.cpp)
+# Adding a session directory to a map (in-process API used by mozard-map, the demo and replay).
+add_library(mozard_mapdb_import src/add_session.cpp)
+add_library(mozard::mapdb_import ALIAS mozard_mapdb_import)
+target_link_libraries(mozard_mapdb_import PUBLIC mozard::mapdb mozard::core)
+mozard_target_warnings(mozard_mapdb_import)
+
+add_executable(mozard-map tools/mozard_map.cpp tools/export.cpp)
+target_link_libraries(mozard-map PRIVATE mozard::mapdb_import CLI11::CLI11
+  nlohmann_json::nlohmann_json)
+mozard_link_builtin_plugins(mozard-map)
+mozard_target_warnings(mozard-map)
+endif()
+
+if(MOZARD_BUILD_TESTS)
+  mozard_add_test(NAME mapdb_tests
+    SOURCES tests/map_store_test.cpp tests/tile_cache_test.cpp
+    LIBS mozard::mapdb SQLite::SQLite3)
+  target_include_directories(mapdb_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+endif()

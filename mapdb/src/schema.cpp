@@ -1,0 +1,82 @@
+// The schema and its migrations (docs/mapdb.md, "Schema"). Migration i takes version i-1 to i.
+#include <string>
+
+#include "store_impl.h"
+
+namespace mozard::mapdb::internal {
+namespace {
+
+// Version 1: metadata, sessions, tiles, vertices, layers, elements and the element R*Tree.
+const char* const kVersion1 = R"sql(
+CREATE TABLE schema_version(version INTEGER NOT NULL);
+INSERT INTO schema_version(version) VALUES (0);
+CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE sessions(
+  id INTEGER PRIMARY KEY,
+  name TEXT NOT NULL UNIQUE,
+  date TEXT NOT NULL,
+  conditions TEXT NOT NULL,            -- JSON array of strings
+  added TEXT NOT NULL,
+  vertex_count INTEGER NOT NULL DEFAULT 0,
+  element_count INTEGER NOT NULL DEFAULT 0);
+CREATE TABLE tiles(
+  id INTEGER PRIMARY KEY,
+  ix INTEGER NOT NULL,
+  iy INTEGER NOT NULL,
+  UNIQUE(ix, iy));
+CREATE TABLE vertices(
+  id INTEGER PRIMARY KEY,
+  session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+  stamp_ns INTEGER NOT NULL,
+  x REAL NOT NULL, y REAL NOT NULL, z REAL NOT NULL,
+  qx REAL NOT NULL, qy REAL NOT NULL, qz REAL NOT NULL, qw REAL NOT NULL,
+  tile_id INTEGER NOT NULL REFERENCES tiles(id));
+CREATE INDEX vertices_by_session ON vertices(session_id, stamp_ns);
+CREATE INDEX vertices_by_tile ON vertices(tile_id);
+CREATE TABLE layers(
+  id INTEGER PRIMARY KEY,
+  name TEXT NOT NULL UNIQUE,
+  kind INTEGER NOT NULL);              -- 1 spline, 2 raw points, 3 landmark, 4 generic blob
+INSERT INTO layers(name, kind) VALUES ('curb_splines', 1), ('curb_points', 2), ('landmarks', 3);
+CREATE TABLE elements(
+  id INTEGER PRIMARY KEY,
+  layer_id INTEGER NOT NULL REFERENCES layers(id),
+  session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+  vertex_id INTEGER REFERENCES vertices(id) ON DELETE CASCADE,
+  tile_id INTEGER NOT NULL REFERENCES tiles(id),
+  observations INTEGER NOT NULL DEFAULT 0,
+  data BLOB NOT NULL);
+CREATE INDEX elements_by_session ON elements(session_id, layer_id);
+CREATE INDEX elements_by_vertex ON elements(vertex_id);
+CREATE INDEX elements_by_tile ON elements(tile_id);
+CREATE VIRTUAL TABLE element_box USING rtree(
+  id, min_x, max_x, min_y, max_y, min_z, max_z, +layer_id INTEGER, +session_id INTEGER);
+)sql";
+
+// Version 2: the reference retrieval index: vertex heading and a 2-D R*Tree of vertices.
+const char* const kVersion2 = R"sql(
+ALTER TABLE vertices ADD COLUMN yaw REAL NOT NULL DEFAULT 0;
+UPDATE vertices SET yaw = atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz));
+CREATE VIRTUAL TABLE vertex_box USING rtree(id, min_x, max_x, min_y, max_y, +session_id INTEGER);
+INSERT INTO vertex_box(id, min_x, max_x, min_y, max_y, session_id)
+  SELECT id, x, x, y, y, session_id FROM vertices;
+)sql";
+
+const char* const kMigrations[] = {kVersion1, kVersion2};
+static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kSchemaVersion,
+              "one migration per schema version");
+
+}  // namespace
+
+bool Migrate(sqlite3* db, int from, int to, std::string* error) {
+  for (int v = from + 1; v <= to; ++v) {
+    if (!Exec(db, kMigrations[v - 1], error) ||
+        !Exec(db, "UPDATE schema_version SET version = " + std::to_string(v), error)) {
+      if (error) *error = "migration to schema version " + std::to_string(v) + ": " + *error;
+      return false;
+    }
+  }
+  return true;
+}
+
+}  // namespace mozard::mapdb::internal

@@ -1,0 +1,561 @@
+// MapStore: creation and opening errors, round trips of every element type, every query,
+// transactions, removal, statistics, the integrity check and migrations.
+#include <sqlite3.h>
+
+#include <fstream>
+
+#include "mozard/mapdb/map_store.h"
+#include "store_impl.h"
+#include "test_util.h"
+
+namespace mozard::mapdb {
+namespace {
+
+using test::Ids;
+using test::Landmark;
+using test::Road;
+using test::Spline;
+using test::TempDir;
+
+MapStore NewMap(const std::string& path, double tile = 50.0) {
+  MapStore store;
+  MapCreateOptions o;
+  o.tile_size_m = tile;
+  o.name = "test";
+  o.geo_reference = GeoReference{49.0, 8.4, 110.0};
+  std::string error;
+  EXPECT_TRUE(store.Create(path, o, &error)) << error;
+  return store;
+}
+
+SessionId AddRoad(MapStore& store, const std::string& name, double y, int n,
+                  std::vector<VertexId>* ids_out = nullptr) {
+  SessionWriter w(&store);
+  SessionId id;
+  std::vector<VertexId> ids;
+  std::string error;
+  EXPECT_TRUE(w.AddSession(test::Rec(name, "2019-08-21", {"sunny"}), Road(0, y, 0, n, 1.0), &id,
+                           &ids, &error)) << error;
+  for (int i = 0; i + 4 < n; i += 5) {
+    CurbSpline s = Spline(i, y + 3);
+    s.source_vertex = ids[static_cast<std::size_t>(i)];
+    w.AddCurbSpline(s);
+    w.AddLandmark(Landmark(i, y + 5));
+  }
+  EXPECT_TRUE(w.Commit(&error)) << error;
+  if (ids_out) *ids_out = ids;
+  return id;
+}
+
+void RawExec(const std::string& path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  char* msg = nullptr;
+  EXPECT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &msg), SQLITE_OK) << (msg ? msg : "");
+  sqlite3_free(msg);
+  sqlite3_close(db);
+}
+
+TEST(MapStore, CreateAndReopenKeepsMetadata) {
+  TempDir dir;
+  const std::string path = dir.File("m.mzmap");
+  { MapStore s = NewMap(path, 75.0); }
+  MapStore s;
+  std::string error;
+  ASSERT_TRUE(s.Open(path, OpenMode::kReadOnly, &error)) << error;
+  EXPECT_EQ(s.info().schema_version, kSchemaVersion);
+  EXPECT_EQ(s.info().tile_size_m, 75.0);
+  EXPECT_EQ(s.info().name, "test");
+  ASSERT_TRUE(s.info().geo_reference.has_value());
+  EXPECT_EQ(s.info().geo_reference->latitude_deg, 49.0);
+  EXPECT_EQ(s.TileOf(-0.1, 74.9).ix, -1);
+  EXPECT_EQ(s.TileOf(-0.1, 74.9).iy, 0);
+  std::vector<std::string> layers;
+  ASSERT_TRUE(s.Layers(&layers, &error));
+  EXPECT_EQ(layers, (std::vector<std::string>{"curb_points", "curb_splines", "landmarks"}));
+}
+
+TEST(MapStore, CreateRefusesExistingFileBadOptionsAndMissingDirectory) {
+  TempDir dir;
+  const std::string path = dir.File("m.mzmap");
+  { MapStore s = NewMap(path); }
+  MapStore s;
+  std::string error;
+  EXPECT_FALSE(s.Create(path, {}, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kExists);
+  EXPECT_FALSE(s.Create(dir.File("no/such/dir.mzmap"), {}, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  MapCreateOptions bad;
+  bad.tile_size_m = 0;
+  EXPECT_FALSE(s.Create(dir.File("x.mzmap"), bad, &error));
+  EXPECT_NE(error.find("tile_size_m"), std::string::npos);
+}
+
+TEST(MapStore, OpenReportsMissingNotAMapAndNewerSchema) {
+  TempDir dir;
+  MapStore s;
+  std::string error;
+  EXPECT_FALSE(s.Open(dir.File("missing.mzmap"), OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  EXPECT_NE(error.find("missing.mzmap"), std::string::npos);
+
+  const std::string junk = dir.File("junk.mzmap");
+  std::ofstream(junk) << "this is not a database, just some text that is long enough........"
+                         "................................................................";
+  EXPECT_FALSE(s.Open(junk, OpenMode::kReadWrite, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kNotAMap) << error;
+
+  const std::string other = dir.File("other.sqlite");
+  RawExec(other, "CREATE TABLE t(x)");
+  EXPECT_FALSE(s.Open(other, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kNotAMap) << error;
+
+  const std::string newer = dir.File("newer.mzmap");
+  { MapStore m = NewMap(newer); }
+  RawExec(newer, "UPDATE schema_version SET version = 99");
+  EXPECT_FALSE(s.Open(newer, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kNewerSchema);
+  EXPECT_NE(error.find("99"), std::string::npos);
+}
+
+TEST(MapStore, EveryElementTypeRoundTrips) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  SessionWriter w(&s);
+  SessionId sid;
+  std::vector<VertexId> vids;
+  std::string error;
+  const auto road = Road(1000.5, -2000.25, 0.3, 10);
+  ASSERT_TRUE(w.AddSession(test::Rec("a", "2020-01-02", {"rain", "night"}), road, &sid, &vids,
+                           &error)) << error;
+  ASSERT_EQ(vids.size(), 10u);
+  CurbSpline spline = Spline(1001.0, -1997.0);
+  spline.source_vertex = vids[2];
+  w.AddCurbSpline(spline);
+  const ElementId spline_id = w.last_element_id();
+  CurbPoints points;
+  points.source_vertex = vids[3];
+  points.points = {{1002.f, -1998.f, 0.1f}, {1002.5f, -1998.2f, 0.12f}};
+  w.AddCurbPoints(points);
+  VisualLandmark lm = Landmark(1003.0, -1999.0, 42);
+  lm.descriptors.resize(64, 9);  // two descriptors
+  w.AddLandmark(lm);
+  GenericElement g;
+  g.layer = "poles";
+  g.box_min = {1004, -2001, 0};
+  g.box_max = {1004.2, -2000.8, 5};
+  g.data = {1, 2, 3, 4, 5};
+  w.AddGeneric(g);
+  EXPECT_TRUE(w.ok()) << w.error();
+  ASSERT_TRUE(w.Commit(&error)) << error;
+
+  std::vector<SessionRecord> sessions;
+  ASSERT_TRUE(s.Sessions(&sessions, &error));
+  ASSERT_EQ(sessions.size(), 1u);
+  EXPECT_EQ(sessions[0].name, "a");
+  EXPECT_EQ(sessions[0].date, "2020-01-02");
+  EXPECT_EQ(sessions[0].conditions, (std::vector<std::string>{"rain", "night"}));
+  EXPECT_EQ(sessions[0].vertex_count, 10);
+  EXPECT_EQ(sessions[0].element_count, 4);
+
+  std::vector<MapVertex> vertices;
+  ASSERT_TRUE(s.SessionVertices(sid, &vertices, &error));
+  ASSERT_EQ(vertices.size(), road.size());
+  for (std::size_t i = 0; i < road.size(); ++i) {
+    EXPECT_EQ(vertices[i].stamp, road[i].stamp);
+    EXPECT_EQ(vertices[i].session, sid);
+    EXPECT_TRUE(vertices[i].T_MB.isApprox(road[i].T_MB, 1e-12));
+  }
+
+  QueryResult r;
+  ASSERT_TRUE(s.SessionElements(sid, {}, &r, &error)) << error;
+  ASSERT_EQ(r.curb_splines.size(), 1u);
+  const CurbSpline& rs = r.curb_splines[0];
+  EXPECT_EQ(rs.id, spline_id);
+  EXPECT_EQ(rs.session, sid);
+  EXPECT_EQ(rs.source_vertex, vids[2]);
+  EXPECT_EQ(rs.degree, 3);
+  ASSERT_EQ(rs.control_points.size(), spline.control_points.size());
+  for (std::size_t i = 0; i < rs.control_points.size(); ++i) {
+    EXPECT_LT((rs.control_points[i] - spline.control_points[i]).norm(), 1e-5);
+  }
+  ASSERT_EQ(rs.knots.size(), spline.knots.size());
+  for (std::size_t i = 0; i < rs.knots.size(); ++i) EXPECT_NEAR(rs.knots[i], spline.knots[i], 1e-7);
+
+  ASSERT_EQ(r.curb_points.size(), 1u);
+  EXPECT_EQ(r.curb_points[0].points, points.points);
+  EXPECT_EQ(r.curb_points[0].source_vertex, vids[3]);
+
+  ASSERT_EQ(r.landmarks.size(), 1u);
+  EXPECT_EQ(r.landmarks[0].position, lm.position);
+  EXPECT_EQ(r.landmarks[0].descriptors, lm.descriptors);
+  EXPECT_EQ(r.landmarks[0].descriptor_bytes, 32);
+  EXPECT_EQ(r.landmarks[0].observation_count, 3);
+  EXPECT_FALSE(r.landmarks[0].source_vertex.valid());
+
+  ASSERT_EQ(r.generic.size(), 1u);
+  EXPECT_EQ(r.generic[0].layer, "poles");
+  EXPECT_EQ(r.generic[0].data, g.data);
+  EXPECT_EQ(r.generic[0].box_min, g.box_min);
+  EXPECT_EQ(r.generic[0].box_max, g.box_max);
+
+  std::vector<std::string> layers;
+  ASSERT_TRUE(s.Layers(&layers, &error));
+  EXPECT_NE(std::find(layers.begin(), layers.end(), "poles"), layers.end());
+}
+
+TEST(MapStore, DiscQueryFiltersByGeometryLayerAndSession) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  const SessionId a = AddRoad(s, "a", 0.0, 100);
+  const SessionId b = AddRoad(s, "b", 1000.0, 100);
+  std::string error;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = {50.0, 4.0, 10.0};
+  ASSERT_TRUE(s.Query(q, &r, &error)) << error;
+  // Landmarks at (i, 5) for i in {0,5,..}: within 10 m of (50, 4): 41..59 -> 45, 50, 55.
+  EXPECT_EQ(r.landmarks.size(), 3u);
+  for (const auto& l : r.landmarks) EXPECT_EQ(l.session, a);
+  // Splines [i, i+4] x [3, 3.4]: boxes meeting the disc: i in 40..55.
+  EXPECT_EQ(r.curb_splines.size(), 4u);
+  q.layers = {layers::kLandmarks};
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_EQ(r.landmarks.size(), 3u);
+  EXPECT_TRUE(r.curb_splines.empty());
+  q.layers = {"no_such_layer"};
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_EQ(r.size(), 0u);
+  q.layers = {};
+  q.sessions = {b};
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_EQ(r.size(), 0u);
+  q.disc = {50.0, 1004.0, 10.0};
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_EQ(r.landmarks.size(), 3u);
+  // The disc meets the square around a box but not the box: (0,5) landmark, disc at (-7,12) r 9.
+  q.sessions = {};
+  q.disc = {-7.0, 12.0, 9.0};
+  q.layers = {layers::kLandmarks};
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_TRUE(r.landmarks.empty());
+  q.disc.radius = 9.9;  // distance from (-7,12) to (0,5) is 9.899
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_EQ(r.landmarks.size(), 1u);
+  q.disc.radius = -1;
+  EXPECT_FALSE(s.Query(q, &r, &error));
+}
+
+TEST(MapStore, BoxesAreConservativeFarFromTheOrigin) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  SessionWriter w(&s);
+  std::string error;
+  ASSERT_TRUE(w.AddSession(test::Rec("far"), Road(123456.789, -98765.4321, 0, 2), nullptr,
+                           nullptr, &error));
+  w.AddLandmark(Landmark(123456.7891234, -98765.4321987));
+  ASSERT_TRUE(w.Commit(&error)) << error;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = {123456.7891234, -98765.4321987 + 1e-6, 1e-6};  // touches the point exactly
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_EQ(r.landmarks.size(), 1u);
+  std::vector<MapVertex> v;
+  ASSERT_TRUE(s.VerticesInDisc({123456.789, -98765.4321, 1e-9}, {}, &v, &error));
+  EXPECT_EQ(v.size(), 1u);
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error));
+  EXPECT_TRUE(report.ok);
+}
+
+TEST(MapStore, NearVerticesAppliesRadiusYawAndOrder) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  std::string error;
+  {
+    SessionWriter w(&s);
+    ASSERT_TRUE(w.AddSession(test::Rec("east"), Road(0, 0, 0.0, 21), nullptr, nullptr,
+                             &error));
+    ASSERT_TRUE(w.Commit(&error));
+  }
+  SessionId west;
+  {
+    SessionWriter w(&s);
+    ASSERT_TRUE(w.AddSession(test::Rec("west"), Road(20, 0.5, M_PI, 21), &west, nullptr,
+                             &error));
+    ASSERT_TRUE(w.Commit(&error));
+  }
+  VertexQuery q;
+  q.x = 10.2;
+  q.y = 0.0;
+  q.radius = 2.0;
+  std::vector<MapVertex> v;
+  ASSERT_TRUE(s.NearVertices(q, &v, &error));
+  EXPECT_EQ(v.size(), 8u);  // east 9,10,11,12; west at x 9,10,11,12 (y 0.5)
+  for (std::size_t i = 1; i < v.size(); ++i) {
+    const auto& a = v[i - 1].T_MB.translation();
+    const auto& b = v[i].T_MB.translation();
+    EXPECT_LE(std::hypot(a.x() - q.x, a.y()), std::hypot(b.x() - q.x, b.y()) + 1e-12);
+  }
+  q.yaw = 0.0;
+  q.max_yaw_difference = 0.5;
+  ASSERT_TRUE(s.NearVertices(q, &v, &error));
+  EXPECT_EQ(v.size(), 4u);
+  for (const auto& x : v) EXPECT_NEAR(x.T_MB.yaw(), 0.0, 1e-9);
+  q.yaw = 3.0;
+  q.max_results = 2;
+  ASSERT_TRUE(s.NearVertices(q, &v, &error));
+  ASSERT_EQ(v.size(), 2u);
+  EXPECT_EQ(v[0].session, west);
+  EXPECT_NEAR(v[0].T_MB.translation().x(), 10.0, 1e-9);
+}
+
+TEST(MapStore, TileQueryReturnsEverythingMeetingTheTile) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"), 50.0);
+  AddRoad(s, "a", 0.0, 100);
+  std::string error;
+  QueryResult r;
+  ASSERT_TRUE(s.QueryTile({0, 0}, {}, &r, &error));
+  // Splines start at 0,5,...,95; those meeting [0,50]: starts 0..50 (50 touches the edge) -> 11.
+  EXPECT_EQ(r.curb_splines.size(), 11u);
+  EXPECT_EQ(r.landmarks.size(), 11u);
+  ASSERT_TRUE(s.QueryTile({1, 0}, {layers::kCurbSplines}, &r, &error));
+  EXPECT_EQ(r.curb_splines.size(), 10u);  // starts 50..95 (46 ends at 50: none, 45 ends at 49)
+  EXPECT_TRUE(r.landmarks.empty());
+  std::vector<TileKey> tiles;
+  ASSERT_TRUE(s.Tiles(&tiles, &error));
+  EXPECT_EQ(tiles.size(), 2u);
+}
+
+TEST(MapStore, AWriterWithoutCommitLeavesNothing) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  std::string error;
+  {
+    SessionWriter w(&s);
+    ASSERT_TRUE(w.AddSession(test::Rec("gone"), Road(0, 0, 0, 5), nullptr, nullptr, &error));
+    w.AddLandmark(Landmark(1, 1));
+    GenericElement g;
+    g.layer = "temporary_layer";
+    g.box_max = {1, 1, 1};
+    w.AddGeneric(g);
+  }
+  std::vector<SessionRecord> sessions;
+  ASSERT_TRUE(s.Sessions(&sessions, &error));
+  EXPECT_TRUE(sessions.empty());
+  std::vector<std::string> layers;
+  ASSERT_TRUE(s.Layers(&layers, &error));
+  EXPECT_EQ(layers.size(), 3u);  // the layer registered in the transaction is gone too
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error));
+  EXPECT_TRUE(report.ok);
+}
+
+TEST(MapStore, AFailedAddMakesCommitFailAndRollsBack) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  std::vector<VertexId> other_ids;
+  AddRoad(s, "other", 0, 10, &other_ids);
+  std::string error;
+  SessionWriter w(&s);
+  ASSERT_TRUE(w.AddSession(test::Rec("bad"), Road(0, 10, 0, 5), nullptr, nullptr, &error));
+  w.AddLandmark(Landmark(1, 1));
+  CurbSpline wrong = Spline(0, 0);
+  wrong.source_vertex = other_ids[0];  // a vertex of another session
+  w.AddCurbSpline(wrong);
+  EXPECT_FALSE(w.ok());
+  EXPECT_NE(w.error().find("not a vertex of this session"), std::string::npos);
+  w.AddLandmark(Landmark(2, 2));  // ignored after the failure
+  EXPECT_FALSE(w.Commit(&error));
+  SessionRecord r;
+  EXPECT_FALSE(s.FindSession("bad", &r, &error));
+  EXPECT_TRUE(s.FindSession("other", &r, &error));
+
+  // Invalid elements are refused with a message.
+  {
+    SessionWriter w2(&s);
+    ASSERT_TRUE(w2.AddSession(test::Rec("bad2"), Road(0, 10, 0, 5), nullptr, nullptr, &error));
+    CurbSpline few;
+    few.control_points = {{0, 0, 0}};
+    w2.AddCurbSpline(few);
+    EXPECT_FALSE(w2.ok());
+  }
+  SessionWriter w3(&s);
+  std::string e3;
+  EXPECT_FALSE(w3.AddSession(test::Rec("other"), Road(0, 0, 0, 2), nullptr, nullptr, &e3));
+  EXPECT_NE(e3.find("already"), std::string::npos);
+}
+
+TEST(MapStore, UpdateLandmarkAddsObservationsAndDescriptors) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  AddRoad(s, "a", 0, 10);
+  std::string error;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = {0, 5, 0.5};
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  ASSERT_EQ(r.landmarks.size(), 1u);
+  const LandmarkId id = r.landmarks[0].id;
+  SessionWriter w(&s);
+  ASSERT_TRUE(w.AddSession(test::Rec("b"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+  w.UpdateLandmark(id, 2, std::vector<std::uint8_t>(32, 1));
+  EXPECT_TRUE(w.ok()) << w.error();
+  w.UpdateLandmark(LandmarkId(987654), 1, {});
+  EXPECT_FALSE(w.ok());
+  w.Rollback();
+  SessionWriter w2(&s);
+  ASSERT_TRUE(w2.AddSession(test::Rec("b"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+  w2.UpdateLandmark(id, 2, std::vector<std::uint8_t>(32, 1));
+  ASSERT_TRUE(w2.Commit(&error)) << error;
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  ASSERT_EQ(r.landmarks.size(), 1u);
+  EXPECT_EQ(r.landmarks[0].observation_count, 5);
+  EXPECT_EQ(r.landmarks[0].descriptors.size(), 64u);
+}
+
+TEST(MapStore, RemoveSessionRemovesEverythingOfItOnly) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  const SessionId a = AddRoad(s, "a", 0, 100);
+  const SessionId b = AddRoad(s, "b", 2, 100);
+  std::string error;
+  ASSERT_TRUE(s.RemoveSession(a, &error)) << error;
+  EXPECT_FALSE(s.RemoveSession(a, &error));
+  EXPECT_NE(error.find("no session"), std::string::npos);
+  QueryResult r;
+  ElementQuery q;
+  q.disc = {50, 0, 100};
+  ASSERT_TRUE(s.Query(q, &r, &error));
+  EXPECT_EQ(r.landmarks.size(), 20u);
+  for (const auto& l : r.landmarks) EXPECT_EQ(l.session, b);
+  std::vector<MapVertex> v;
+  ASSERT_TRUE(s.VerticesInDisc(q.disc, {}, &v, &error));
+  EXPECT_EQ(v.size(), 100u);
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error));
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+}
+
+TEST(MapStore, StatsCountLayersBytesAndKilometres) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  AddRoad(s, "a", 0, 1001);   // 1 km
+  AddRoad(s, "b", 0.5, 1001); // the same road again
+  MapStats stats;
+  std::string error;
+  ASSERT_TRUE(s.Stats(&stats, &error)) << error;
+  ASSERT_EQ(stats.sessions.size(), 2u);
+  EXPECT_NEAR(stats.sessions[0].trajectory_km, 1.0, 1e-9);
+  EXPECT_NEAR(stats.trajectory_km, 2.0, 1e-9);
+  EXPECT_NEAR(stats.road_km, 1.0, 0.02);
+  EXPECT_EQ(stats.vertices, 2002);
+  for (const auto& l : stats.layers) {
+    if (l.layer == layers::kCurbSplines || l.layer == layers::kLandmarks) {
+      EXPECT_EQ(l.elements, 400);
+      EXPECT_GT(l.bytes, 400 * internal::kElementRowOverhead);
+    } else {
+      EXPECT_EQ(l.elements, 0);
+    }
+  }
+  EXPECT_GT(stats.file_bytes, 0);
+  EXPECT_GT(stats.tiles, 0);
+}
+
+TEST(MapStore, CheckFindsBrokenIndexesAndIncompleteSessions) {
+  TempDir dir;
+  const std::string path = dir.File("m.mzmap");
+  { MapStore s = NewMap(path); AddRoad(s, "a", 0, 50); }
+  std::string error;
+  {
+    MapStore s;
+    ASSERT_TRUE(s.Open(path, OpenMode::kReadOnly, &error));
+    CheckReport report;
+    ASSERT_TRUE(s.Check(&report, &error));
+    EXPECT_TRUE(report.ok);
+  }
+  RawExec(path, "DELETE FROM element_box WHERE id = (SELECT min(id) FROM element_box);"
+                "UPDATE element_box SET min_x = min_x + 1, max_x = max_x + 1"
+                " WHERE id = (SELECT max(id) FROM element_box);"
+                "PRAGMA foreign_keys = OFF; DELETE FROM vertices WHERE id = 7;");
+  MapStore s;
+  ASSERT_TRUE(s.Open(path, OpenMode::kReadOnly, &error));
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error));
+  EXPECT_FALSE(report.ok);
+  std::string all;
+  for (const auto& p : report.problems) all += p + "\n";
+  EXPECT_NE(all.find("no R*Tree box"), std::string::npos) << all;
+  EXPECT_NE(all.find("does not contain"), std::string::npos) << all;
+  EXPECT_NE(all.find("incomplete"), std::string::npos) << all;
+  EXPECT_NE(all.find("R*Tree boxes have no"), std::string::npos) << all;  // vertex 7's box
+}
+
+TEST(MapStore, OldSchemaIsMigratedOnReadWriteOpen) {
+  TempDir dir;
+  const std::string path = dir.File("v1.mzmap");
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    std::string error;
+    ASSERT_TRUE(internal::Migrate(db, 0, 1, &error)) << error;
+    ASSERT_TRUE(internal::Exec(db,
+        "INSERT INTO meta VALUES ('format','mozard-map'),('tile_size_m','100'),"
+        "('origin_x','0'),('origin_y','0'),('name','old'),('created','2020');"
+        "INSERT INTO sessions(id,name,date,conditions,added,vertex_count) VALUES (1,'s','','[]','',1);"
+        "INSERT INTO tiles(id,ix,iy) VALUES (1,0,0);"
+        "INSERT INTO vertices(session_id,stamp_ns,x,y,z,qx,qy,qz,qw,tile_id)"
+        " VALUES (1,5,3,4,0,0,0,0.7071067811865476,0.7071067811865476,1);", &error)) << error;
+    sqlite3_close(db);
+  }
+  MapStore s;
+  std::string error;
+  EXPECT_FALSE(s.Open(path, OpenMode::kReadOnly, &error));
+  EXPECT_NE(error.find("migration"), std::string::npos) << error;
+  ASSERT_TRUE(s.Open(path, OpenMode::kReadWrite, &error)) << error;
+  EXPECT_EQ(s.info().schema_version, 2);
+  VertexQuery q;
+  q.x = 3, q.y = 4, q.radius = 0.5, q.yaw = M_PI / 2, q.max_yaw_difference = 0.01;
+  std::vector<MapVertex> v;
+  ASSERT_TRUE(s.NearVertices(q, &v, &error)) << error;
+  EXPECT_EQ(v.size(), 1u);
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error));
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+}
+
+TEST(MapStore, ReadersSeeTheLastCommitWhileAWriterWritesAndLockedWritersReportIt) {
+  TempDir dir;
+  const std::string path = dir.File("m.mzmap");
+  MapStore writer = NewMap(path);
+  AddRoad(writer, "first", 0, 20);
+  MapStore reader;
+  std::string error;
+  ASSERT_TRUE(reader.Open(path, OpenMode::kReadOnly, &error)) << error;
+  SessionWriter w(&writer);
+  ASSERT_TRUE(w.AddSession(test::Rec("second"), Road(0, 5, 0, 20), nullptr, nullptr,
+                           &error));
+  std::vector<SessionRecord> sessions;
+  ASSERT_TRUE(reader.Sessions(&sessions, &error)) << error;
+  EXPECT_EQ(sessions.size(), 1u);
+  // A second writer times out with kLocked.
+  MapStore other;
+  ConnectionOptions quick;
+  quick.busy_timeout_ms = 50;
+  ASSERT_TRUE(other.Open(path, OpenMode::kReadWrite, &error, quick)) << error;
+  SessionWriter blocked(&other);
+  EXPECT_FALSE(blocked.AddSession(test::Rec("third"), Road(0, 9, 0, 3), nullptr, nullptr,
+                                  &error));
+  EXPECT_EQ(other.status(), OpenStatus::kLocked) << error;
+  EXPECT_FALSE(other.RemoveSession(SessionId(1), &error));
+  EXPECT_EQ(other.status(), OpenStatus::kLocked);
+  const std::int64_t before = reader.DataVersion();
+  ASSERT_TRUE(w.Commit(&error)) << error;
+  EXPECT_NE(reader.DataVersion(), before);
+  ASSERT_TRUE(reader.Sessions(&sessions, &error));
+  EXPECT_EQ(sessions.size(), 2u);
+}
+
+}  // namespace
+}  // namespace mozard::mapdb

@@ -1,0 +1,163 @@
+// TileCache: same answers as the store, hits and misses, the byte budget, prefetching ahead, and
+// reloading after another connection commits.
+#include "mozard/mapdb/tile_cache.h"
+
+#include "test_util.h"
+
+namespace mozard::mapdb {
+namespace {
+
+using test::Ids;
+using test::Landmark;
+using test::Road;
+using test::Spline;
+using test::TempDir;
+
+std::string MakeMap(const TempDir& dir, int sessions = 2) {
+  const std::string path = dir.File("m.mzmap");
+  MapStore s;
+  MapCreateOptions o;
+  o.tile_size_m = 20.0;
+  std::string error;
+  EXPECT_TRUE(s.Create(path, o, &error)) << error;
+  for (int k = 0; k < sessions; ++k) {
+    SessionWriter w(&s);
+    std::vector<VertexId> ids;
+    EXPECT_TRUE(w.AddSession(test::Rec("s" + std::to_string(k)),
+                             Road(0, 2.0 * k, 0, 300), nullptr, &ids, &error));
+    for (int i = 0; i < 300; i += 3) {
+      w.AddCurbSpline(Spline(i, 2.0 * k + 3, 7.0));  // spans tile borders
+      w.AddLandmark(Landmark(i + 0.5, 2.0 * k - 4));
+      GenericElement g;
+      g.layer = "poles";
+      g.box_min = {i + 0.1, 2.0 * k + 6, 0};
+      g.box_max = {i + 0.3, 2.0 * k + 6.2, 4};
+      g.data = {static_cast<std::uint8_t>(i % 256)};
+      w.AddGeneric(g);
+    }
+    EXPECT_TRUE(w.Commit(&error)) << error;
+  }
+  return path;
+}
+
+TEST(TileCache, AnswersLikeTheStore) {
+  TempDir dir;
+  const std::string path = MakeMap(dir);
+  MapStore store;
+  std::string error;
+  ASSERT_TRUE(store.Open(path, OpenMode::kReadOnly, &error));
+  TileCache cache;
+  ASSERT_TRUE(cache.Open(path, {}, &error)) << error;
+  for (double x : {0.0, 19.99, 20.0, 45.5, 150.0, 310.0}) {
+    for (double r : {0.5, 5.0, 30.0, 100.0}) {
+      ElementQuery q;
+      q.disc = {x, 1.0, r};
+      QueryResult a, b;
+      ASSERT_TRUE(store.Query(q, &a, &error));
+      ASSERT_TRUE(cache.Query(q, &b, &error)) << error;
+      EXPECT_EQ(Ids(a.curb_splines), Ids(b.curb_splines)) << x << " " << r;
+      EXPECT_EQ(Ids(a.landmarks), Ids(b.landmarks)) << x << " " << r;
+      EXPECT_EQ(Ids(a.generic), Ids(b.generic)) << x << " " << r;
+      std::vector<MapVertex> va;
+      ASSERT_TRUE(store.VerticesInDisc(q.disc, {}, &va, &error));
+      EXPECT_EQ(Ids(va), Ids(cache.Vertices(q.disc)));
+      EXPECT_EQ(Ids(a.landmarks), Ids(cache.Landmarks(q.disc)));
+      EXPECT_EQ(Ids(a.generic), Ids(cache.Generic("poles", q.disc)));
+    }
+  }
+  ElementQuery q;
+  q.disc = {100, 0, 30};
+  q.sessions = {SessionId(2)};
+  q.layers = {layers::kLandmarks};
+  QueryResult a, b;
+  ASSERT_TRUE(store.Query(q, &a, &error));
+  ASSERT_TRUE(cache.Query(q, &b, &error));
+  EXPECT_FALSE(a.landmarks.empty());
+  EXPECT_EQ(Ids(a.landmarks), Ids(b.landmarks));
+  EXPECT_TRUE(b.curb_splines.empty());
+}
+
+TEST(TileCache, CountsHitsAndMissesAndKeepsTheBudget) {
+  TempDir dir;
+  const std::string path = MakeMap(dir);
+  TileCacheOptions o;
+  o.background_thread = false;
+  TileCache cache;
+  std::string error;
+  ASSERT_TRUE(cache.Open(path, o, &error));
+  cache.Landmarks({50, 0, 5});  // tiles (2,-1), (2,0)
+  TileCacheStats s = cache.stats();
+  EXPECT_EQ(s.misses, 2);
+  EXPECT_EQ(s.hits, 0);
+  cache.Landmarks({50, 0, 5});
+  s = cache.stats();
+  EXPECT_EQ(s.misses, 2);
+  EXPECT_EQ(s.hits, 2);
+  EXPECT_GT(s.bytes, 0);
+  const std::int64_t per_tile = s.bytes / 2;
+
+  TileCache small;
+  o.byte_budget = per_tile * 3;
+  ASSERT_TRUE(small.Open(path, o, &error));
+  for (double x = 10; x < 300; x += 20) small.Landmarks({x, 1, 1});
+  s = small.stats();
+  EXPECT_LE(s.bytes, o.byte_budget);
+  EXPECT_GT(s.evicted, 0);
+  EXPECT_LE(s.tiles, 4);
+  // Results stay right after evictions.
+  EXPECT_EQ(small.Landmarks({10, 0, 50}).size(), cache.Landmarks({10, 0, 50}).size());
+}
+
+TEST(TileCache, PrefetchesAlongTheDirectionOfTravel) {
+  TempDir dir;
+  const std::string path = MakeMap(dir);
+  TileCacheOptions o;
+  o.prefetch_radius_m = 10.0;
+  o.lookahead_s = 4.0;
+  o.min_lookahead_m = 0.0;
+  TileCache cache;
+  std::string error;
+  ASSERT_TRUE(cache.Open(path, o, &error));
+  cache.UpdateVehicle(50, 0, 0.0, 25.0);  // 100 m ahead along +x
+  cache.WaitForPrefetch();
+  TileCacheStats s = cache.stats();
+  EXPECT_GT(s.prefetched, 5);
+  EXPECT_EQ(s.misses, 0);
+  cache.Landmarks({140, 0, 5});  // 90 m ahead: already there
+  s = cache.stats();
+  EXPECT_EQ(s.misses, 0);
+  EXPECT_GT(s.hits, 0);
+  cache.Landmarks({20, 0, 1});  // behind: not prefetched beyond the radius
+  EXPECT_GT(cache.stats().misses, 0);
+}
+
+TEST(TileCache, ReloadsWhenAnotherConnectionCommits) {
+  TempDir dir;
+  const std::string path = MakeMap(dir, 1);
+  TileCache cache;
+  std::string error;
+  ASSERT_TRUE(cache.Open(path, {}, &error));
+  const std::size_t before = cache.Landmarks({50, 0, 30}).size();
+  EXPECT_FALSE(cache.ReloadIfChanged());
+  {
+    MapStore w;
+    ASSERT_TRUE(w.Open(path, OpenMode::kReadWrite, &error)) << error;
+    SessionWriter sw(&w);
+    ASSERT_TRUE(sw.AddSession(test::Rec("new"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+    sw.AddLandmark(Landmark(50, 1));
+    ASSERT_TRUE(sw.Commit(&error)) << error;
+  }
+  EXPECT_TRUE(cache.ReloadIfChanged());
+  EXPECT_EQ(cache.Landmarks({50, 0, 30}).size(), before + 1);
+  EXPECT_EQ(cache.stats().reloads, 1);
+  GeoReference g;
+  EXPECT_FALSE(cache.GetGeoReference(&g));
+  TileCacheOptions bad;
+  bad.byte_budget = 0;
+  TileCache c2;
+  EXPECT_FALSE(c2.Open(path, bad, &error));
+  EXPECT_NE(error.find("byte_budget"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
