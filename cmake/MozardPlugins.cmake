@@ -40,7 +40,9 @@ function(mozard_add_plugin)
 endfunction()
 
 function(mozard_link_builtin_plugins target)
-  cmake_language(DEFER DIRECTORY ${PROJECT_SOURCE_DIR} CALL _mozard_link_builtin_plugins_now ${target})
+  # DEFER evaluates its arguments when the call runs, so bake the target name in now.
+  cmake_language(EVAL CODE
+    "cmake_language(DEFER DIRECTORY [[${PROJECT_SOURCE_DIR}]] CALL _mozard_link_builtin_plugins_now [[${target}]])")
 endfunction()
 
 function(_mozard_link_builtin_plugins_now target)
