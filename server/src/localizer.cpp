@@ -1,0 +1,529 @@
+#include "mozard/server/localizer.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <set>
+
+#include <spdlog/spdlog.h>
+#include <Eigen/Eigenvalues>
+
+#include "mozard/core/config.h"
+#include "mozard/geodesy.h"
+
+namespace mozard::server {
+
+using plugin::MeasurementType;
+
+const char* ToString(EstimatorState state) {
+  switch (state) {
+    case EstimatorState::kInitializing: return "initializing";
+    case EstimatorState::kTracking: return "tracking";
+    case EstimatorState::kDeadReckoning: return "dead_reckoning";
+    case EstimatorState::kLost: return "lost";
+  }
+  return "unknown";
+}
+
+bool EstimatorOptions::IsValid(std::string* error) const {
+  auto fail = [error](const std::string& message) {
+    if (error) *error = message;
+    return false;
+  };
+  if (!(init_vertex_radius_m > 0)) return fail("init_vertex_radius_m: must be > 0");
+  if (!(init_max_gnss_sigma_m > 0)) return fail("init_max_gnss_sigma_m: must be > 0");
+  if (!(init_yaw_sigma_rad > 0 && init_yaw_sigma_rad < 3.2)) {
+    return fail("init_yaw_sigma_rad: must be in (0, pi]");
+  }
+  if (!(init_roll_pitch_sigma_rad > 0)) return fail("init_roll_pitch_sigma_rad: must be > 0");
+  if (!(init_height_sigma_m > 0)) return fail("init_height_sigma_m: must be > 0");
+  if (!(dead_reckoning_after_s > 0)) return fail("dead_reckoning_after_s: must be > 0");
+  if (!(lost_sigma_m > 0)) return fail("lost_sigma_m: must be > 0");
+  if (!(reinit_heading_gate_rad > 0)) return fail("reinit_heading_gate_rad: must be > 0");
+  return true;
+}
+
+void ReadOptions(config::Section& section, EstimatorOptions* o) {
+  section.Get("init_vertex_radius_m", &o->init_vertex_radius_m);
+  section.Get("init_max_gnss_sigma_m", &o->init_max_gnss_sigma_m);
+  section.Get("init_yaw_sigma_rad", &o->init_yaw_sigma_rad);
+  section.Get("init_roll_pitch_sigma_rad", &o->init_roll_pitch_sigma_rad);
+  section.Get("init_height_sigma_m", &o->init_height_sigma_m);
+  section.Get("dead_reckoning_after_s", &o->dead_reckoning_after_s);
+  section.Get("lost_sigma_m", &o->lost_sigma_m);
+  section.Get("reinit_heading_gate_rad", &o->reinit_heading_gate_rad);
+  section.Validate([o](std::string* e) { return o->IsValid(e); });
+}
+
+// ---- config ---------------------------------------------------------------------------------------
+
+namespace {
+
+bool ParseRoot(config::Section root, const std::string& source,
+               const std::vector<std::string>& plugin_names, LocalizerConfig* out,
+               std::string* error) {
+  LocalizerConfig c;
+  c.source = source;
+  config::Section localizer = root.Child("localizer");
+  localizer.Get("plugin_dir", &c.plugin_dir);
+  {
+    config::Section s = localizer.Child("collator");
+    ReadOptions(s, &c.collator);
+  }
+  {
+    config::Section s = localizer.Child("odometry");
+    ReadOptions(s, &c.odometry);
+  }
+  {
+    config::Section s = localizer.Child("graph");
+    ReadOptions(s, &c.graph);
+  }
+  {
+    config::Section s = localizer.Child("estimator");
+    ReadOptions(s, &c.estimator);
+  }
+  root.Skip("plugins");  // the plugins check their own blocks in Localizer::Create
+  if (!root.Finish(error)) return false;
+
+  config::Section plugins = root.Child("plugins");
+  if (!plugins.ok()) return root.Finish(error);
+  std::vector<std::string> names = plugin_names.empty() ? plugins.Keys() : plugin_names;
+  for (size_t i = 0; i < names.size(); ++i) {
+    for (size_t j = 0; j < i; ++j) {
+      if (names[i] == names[j]) {
+        if (error) *error = source + ": plugin '" + names[i] + "' is listed twice";
+        return false;
+      }
+    }
+    PluginEntry e;
+    e.name = names[i];
+    if (plugins.Has(e.name)) {
+      e.options = std::make_shared<config::Section>(plugins.Child(e.name));
+      e.where = plugins.Where(e.name);
+      if (!plugins.ok()) return root.Finish(error);
+    } else {
+      e.options = std::make_shared<config::Section>();
+      std::string ignored;
+      config::Section::LoadString("{}", "<defaults of plugin '" + e.name + "'>", e.options.get(),
+                                  &ignored);
+      e.where = "--plugins " + e.name;
+    }
+    c.plugins.push_back(std::move(e));
+  }
+  *out = std::move(c);
+  return true;
+}
+
+double Ms(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since).count();
+}
+
+/// 1-sigma of the worst horizontal direction, from a body-frame covariance.
+double HorizontalSigma(const PoseWithCovariance& p) {
+  const Eigen::Matrix3d R = p.pose.rotationMatrix();
+  const Eigen::Matrix3d cov_M = R * p.covariance.topLeftCorner<3, 3>() * R.transpose();
+  const Eigen::Matrix2d xy = cov_M.topLeftCorner<2, 2>();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(xy);
+  return std::sqrt(std::max(0.0, solver.eigenvalues().maxCoeff()));
+}
+
+}  // namespace
+
+bool ParseLocalizerConfig(const std::string& yaml, const std::string& source_name,
+                          const std::vector<std::string>& plugin_names, LocalizerConfig* config,
+                          std::string* error) {
+  config::Section root;
+  if (!config::Section::LoadString(yaml, source_name, &root, error)) return false;
+  return ParseRoot(root, source_name, plugin_names, config, error);
+}
+
+bool LoadLocalizerConfig(const std::string& path, const std::vector<std::string>& plugin_names,
+                         LocalizerConfig* config, std::string* error) {
+  config::Section root;
+  if (!config::Section::LoadFile(path, &root, error)) return false;
+  return ParseRoot(root, path, plugin_names, config, error);
+}
+
+// ---- reports ------------------------------------------------------------------------------------
+
+std::string FrameReport::BriefReport() const {
+  char buf[256];
+  if (has_pose) {
+    const double sx = std::sqrt(std::max(0.0, T_MB.covariance(0, 0)));
+    const double sy = std::sqrt(std::max(0.0, T_MB.covariance(1, 1)));
+    const double syaw = std::sqrt(std::max(0.0, T_MB.covariance(5, 5)));
+    std::snprintf(buf, sizeof(buf),
+                  "%.3f %s %s%s x=%.2f y=%.2f yaw=%.3f sigma(lon=%.2f lat=%.2f yaw=%.3f)",
+                  stamp.ToSeconds(), plugin::ToString(type), ToString(state),
+                  localized ? " localized" : "", T_MB.pose.translation().x(),
+                  T_MB.pose.translation().y(), T_MB.pose.yaw(), sx, sy, syaw);
+  } else {
+    std::snprintf(buf, sizeof(buf), "%.3f %s %s (no pose)", stamp.ToSeconds(),
+                  plugin::ToString(type), ToString(state));
+  }
+  std::string text = buf;
+  for (const auto& p : plugins) {
+    text += " | " + p.plugin + ": " + (p.accepted ? "accepted" : "rejected");
+    if (!p.reason.empty()) text += " (" + p.reason + ")";
+  }
+  if (!event.empty()) text += " | " + event;
+  return text;
+}
+
+std::string LocalizerSummary::BriefReport() const {
+  char buf[200];
+  std::snprintf(buf, sizeof(buf), "%lld frames, %lld localized (%.1f%%), %lld re-initializations",
+                static_cast<long long>(frames), static_cast<long long>(localized_frames),
+                frames > 0 ? 100.0 * static_cast<double>(localized_frames) / frames : 0.0,
+                static_cast<long long>(reinitializations));
+  return buf;
+}
+
+std::string LocalizerSummary::FullReport() const {
+  std::string text = BriefReport() + "\n";
+  text += "odometry samples: " + std::to_string(odometry_samples) + "\n";
+  text += "constraints dropped: " + std::to_string(dropped_constraints) + "\n";
+  for (const auto& [state, n] : frames_by_state) {
+    text += "frames " + state + ": " + std::to_string(n) + "\n";
+  }
+  std::set<std::string> names;
+  for (const auto& kv : accepted_by_plugin) names.insert(kv.first);
+  for (const auto& kv : rejected_by_plugin) names.insert(kv.first);
+  for (const auto& name : names) {
+    const auto a = accepted_by_plugin.count(name) ? accepted_by_plugin.at(name) : 0;
+    const auto r = rejected_by_plugin.count(name) ? rejected_by_plugin.at(name) : 0;
+    text += "plugin " + name + ": " + std::to_string(a) + " accepted, " + std::to_string(r) +
+            " rejected\n";
+  }
+  text += collator.BriefReport();
+  return text;
+}
+
+// ---- the localizer -----------------------------------------------------------------------------
+
+struct Localizer::Impl {
+  struct Slot {
+    plugin::PluginHandle plugin{nullptr, nullptr};
+    std::string name;
+    std::vector<MeasurementType> consumes;
+    bool map_constraint = false;
+  };
+
+  Impl(const LocalizerConfig& c, const plugin::MapAccess& m)
+      : config(c), map(m), collator(c.collator), odometry(c.odometry), graph(c.graph) {}
+
+  LocalizerConfig config;
+  const plugin::MapAccess& map;
+  std::vector<Slot> slots;
+  Collator collator;
+  OdometryIntegrator odometry;
+  PoseGraph graph;
+  EstimatorState state = EstimatorState::kInitializing;
+  Stamp last_accepted;
+  std::string last_init_failure;
+  LocalizerSummary summary;
+
+  void Transition(EstimatorState to, Stamp stamp, const std::string& reason, FrameReport* r) {
+    if (to == state) return;
+    const std::string text =
+        std::string(ToString(state)) + " -> " + ToString(to) + ": " + reason;
+    spdlog::info("localizer {:.3f}: {}", stamp.ToSeconds(), text);
+    r->event = text;
+    state = to;
+  }
+
+  /// Position from the fix, orientation and height from the nearest map vertex. On a
+  /// re-initialization the vertex should agree with the dead-reckoned heading.
+  bool Initialize(const GnssFix& fix, std::string* reason) {
+    const EstimatorOptions& o = config.estimator;
+    if (fix.horizontal_sigma_m > o.init_max_gnss_sigma_m) {
+      *reason = "GNSS fix too imprecise (sigma " + std::to_string(fix.horizontal_sigma_m) + " m > " +
+                std::to_string(o.init_max_gnss_sigma_m) + " m)";
+      return false;
+    }
+    GeoReference origin;
+    if (!map.GetGeoReference(&origin)) {
+      *reason = "the map has no geo-reference: GNSS fixes cannot be placed in it";
+      return false;
+    }
+    const Eigen::Vector3d enu =
+        GeodeticToEnu(origin, fix.latitude_deg, fix.longitude_deg, fix.altitude_m);
+    const std::vector<MapVertex> vertices =
+        map.Vertices(Disc{enu.x(), enu.y(), o.init_vertex_radius_m});
+    if (vertices.empty()) {
+      *reason = "no map vertex within " + std::to_string(o.init_vertex_radius_m) + " m of the fix";
+      return false;
+    }
+    const bool have_heading = graph.initialized();
+    const double heading = have_heading ? graph.Newest().pose.yaw() : 0.0;
+    const MapVertex* best = nullptr;
+    double best_d = 0;
+    for (int pass = 0; pass < 2 && !best; ++pass) {
+      for (const MapVertex& v : vertices) {
+        if (pass == 0 && have_heading &&
+            std::abs(WrapAngle(v.T_MB.yaw() - heading)) > o.reinit_heading_gate_rad) {
+          continue;
+        }
+        if (pass == 0 && !have_heading) continue;
+        const double d = (v.T_MB.translation().head<2>() - enu.head<2>()).norm();
+        if (!best || d < best_d) best = &v, best_d = d;
+      }
+    }
+    PoseWithCovariance prior;
+    prior.pose = Pose(best->T_MB.rotation(),
+                      Eigen::Vector3d(enu.x(), enu.y(), best->T_MB.translation().z()));
+    Vector6d sigma;
+    const double s_h = std::max(fix.horizontal_sigma_m, 0.01);
+    sigma << s_h, s_h, o.init_height_sigma_m, o.init_roll_pitch_sigma_rad,
+        o.init_roll_pitch_sigma_rad, o.init_yaw_sigma_rad;
+    prior.covariance = sigma.cwiseAbs2().asDiagonal();
+    graph.Initialize(fix.stamp, prior);
+    odometry.DropBefore(fix.stamp);
+    return true;
+  }
+
+  std::optional<FrameReport> Process(const SensorData& data) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const plugin::Measurement view = data.View();
+    if (data.type == MeasurementType::kWheelOdometry) {
+      odometry.Add(data.odometry);
+      ++summary.odometry_samples;
+    }
+    std::vector<Slot*> consumers;
+    for (Slot& s : slots) {
+      if (std::find(s.consumes.begin(), s.consumes.end(), data.type) != s.consumes.end()) {
+        consumers.push_back(&s);
+      }
+    }
+    const bool wants_gnss = data.type == MeasurementType::kGnss &&
+                            (state == EstimatorState::kInitializing || state == EstimatorState::kLost);
+    if (data.type == MeasurementType::kWheelOdometry || (consumers.empty() && !wants_gnss)) {
+      // Odometry-consuming plugins see it, but there is no pose at its stamp for constraints.
+      for (Slot* s : consumers) s->plugin->Process(view, plugin::Prior{}, map);
+      return std::nullopt;
+    }
+
+    FrameReport r;
+    r.stamp = data.stamp;
+    r.type = data.type;
+
+    // 1. (Re-)initialize from a GNSS fix.
+    if (wants_gnss) {
+      std::string reason;
+      const bool reinit = state == EstimatorState::kLost;
+      if (Initialize(data.gnss, &reason)) {
+        last_accepted = data.stamp;
+        last_init_failure.clear();
+        if (reinit) ++summary.reinitializations;
+        Transition(EstimatorState::kTracking, data.stamp,
+                   std::string(reinit ? "re-initialized" : "initialized") +
+                       " from a GNSS fix and the orientation of the nearest map vertex",
+                   &r);
+      } else if (reason != last_init_failure) {
+        spdlog::warn("localizer {:.3f}: cannot initialize: {}", data.stamp.ToSeconds(), reason);
+        last_init_failure = reason;
+        r.event = "cannot initialize: " + reason;
+      }
+    }
+
+    // 2. A pose at this frame's stamp, predicted by odometry.
+    plugin::Prior prior;
+    prior.stamp = data.stamp;
+    if (graph.initialized() && data.stamp > graph.newest_stamp()) {
+      const RelativeMotion motion = odometry.Integrate(graph.newest_stamp(), data.stamp);
+      graph.AddNode(data.stamp, motion.T_ij, motion.covariance);
+      odometry.DropBefore(data.stamp);
+    }
+    const bool has_node = graph.initialized() && graph.HasNode(data.stamp);
+    if (has_node) {
+      prior.T_MB = graph.Newest();
+      prior.valid = true;
+    }
+
+    // 3. The plugins' constraints.
+    for (Slot* s : consumers) {
+      const auto tp = std::chrono::steady_clock::now();
+      plugin::FrameResult result = s->plugin->Process(view, prior, map);
+      PluginFrameReport p;
+      p.plugin = s->name;
+      p.map_constraint = s->map_constraint;
+      p.accepted = result.accepted;
+      p.reason = result.reason;
+      p.stats = result.stats;
+      p.milliseconds = result.milliseconds > 0 ? result.milliseconds : Ms(tp);
+      const plugin::Constraints& c = result.constraints;
+      p.constraints = static_cast<int>(c.poses.size() + c.positions.size() + c.costs.size());
+      if (result.accepted && has_node) {
+        for (const auto& x : c.poses) p.constraints_added += graph.AddPoseConstraint(x);
+        for (const auto& x : c.positions) p.constraints_added += graph.AddPositionConstraint(x);
+        for (const auto& x : c.costs) p.constraints_added += graph.AddCostConstraint(x);
+      }
+      summary.dropped_constraints += result.accepted ? p.constraints - p.constraints_added : 0;
+      ++(result.accepted ? summary.accepted_by_plugin : summary.rejected_by_plugin)[s->name];
+      if (result.accepted && s->map_constraint && p.constraints_added > 0) r.localized = true;
+      r.plugins.push_back(std::move(p));
+    }
+
+    // 4. Solve and read the pose out.
+    if (graph.initialized()) {
+      r.graph = graph.Optimize();
+      r.T_MB = graph.Newest();
+      r.has_pose = true;
+      r.constraints = graph.ConstraintsAt(data.stamp);
+    }
+
+    // 5. The estimator's state.
+    if (r.has_pose && state != EstimatorState::kInitializing) {
+      const double sigma = HorizontalSigma(r.T_MB);
+      if (r.localized) last_accepted = data.stamp;
+      if (sigma > config.estimator.lost_sigma_m) {
+        char why[128];
+        std::snprintf(why, sizeof(why), "horizontal sigma %.2f m > %.2f m", sigma,
+                      config.estimator.lost_sigma_m);
+        Transition(EstimatorState::kLost, data.stamp, why, &r);
+      } else if (r.localized) {
+        std::string who;
+        for (const auto& p : r.plugins) {
+          if (p.accepted && p.map_constraint) who += (who.empty() ? "" : ", ") + p.plugin;
+        }
+        Transition(EstimatorState::kTracking, data.stamp, "map constraint accepted (" + who + ")", &r);
+      } else if ((data.stamp - last_accepted).ToSeconds() > config.estimator.dead_reckoning_after_s &&
+                 state == EstimatorState::kTracking) {
+        char why[128];
+        std::snprintf(why, sizeof(why), "no map constraint accepted for %.2f s",
+                      (data.stamp - last_accepted).ToSeconds());
+        Transition(EstimatorState::kDeadReckoning, data.stamp, why, &r);
+      }
+    }
+    r.state = state;
+    r.total_ms = Ms(t0);
+    ++summary.frames;
+    summary.localized_frames += r.localized;
+    ++summary.frames_by_state[ToString(state)];
+    return r;
+  }
+
+  std::vector<FrameReport> ProcessAll(std::vector<SensorData> released) {
+    std::vector<FrameReport> out;
+    for (const SensorData& d : released) {
+      if (auto r = Process(d)) out.push_back(std::move(*r));
+    }
+    return out;
+  }
+};
+
+Localizer::Localizer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Localizer::~Localizer() = default;
+
+std::unique_ptr<Localizer> Localizer::Create(const LocalizerConfig& config,
+                                             const plugin::MapAccess& map, std::string* error) {
+  std::string why;
+  if (!config.collator.IsValid(&why) || !config.odometry.IsValid(&why) ||
+      !config.graph.IsValid(&why) || !config.estimator.IsValid(&why)) {
+    if (error) *error = config.source + ": " + why;
+    return nullptr;
+  }
+  auto impl = std::make_unique<Impl>(config, map);
+  for (const PluginEntry& e : config.plugins) {
+    Impl::Slot slot;
+    slot.name = e.name;
+    std::string create_error;
+    slot.plugin = plugin::CreatePlugin(e.name, config.plugin_dir, &create_error);
+    if (!slot.plugin) {
+      if (error) *error = e.where + ": " + create_error;
+      return nullptr;
+    }
+    config::Section options;
+    if (e.options) {
+      options = *e.options;
+    } else {
+      std::string ignored;
+      config::Section::LoadString("{}", "<defaults of plugin '" + e.name + "'>", &options, &ignored);
+    }
+    std::string configure_error;
+    const bool configured = slot.plugin->Configure(options, &configure_error);
+    std::string unknown;
+    if (!configured || !options.Finish(&unknown)) {
+      if (error) {
+        *error = e.where + ": plugin '" + e.name + "' refused its options: " +
+                 (configure_error.empty() ? unknown : configure_error);
+        if (!configure_error.empty() && !unknown.empty() && unknown != configure_error) {
+          *error += "\n" + unknown;
+        }
+      }
+      return nullptr;
+    }
+    slot.consumes = slot.plugin->consumes();
+    slot.map_constraint = !slot.plugin->map_layers().empty();
+    spdlog::info("localizer: plugin '{}' ready ({} map layers)", e.name,
+                 slot.plugin->map_layers().size());
+    impl->slots.push_back(std::move(slot));
+  }
+  return std::unique_ptr<Localizer>(new Localizer(std::move(impl)));
+}
+
+bool Localizer::SetRig(const SensorRig& rig, std::string* error) {
+  for (auto& s : impl_->slots) {
+    std::string e;
+    if (!s.plugin->SetRig(rig, &e)) {
+      if (error) *error = "plugin '" + s.name + "' refused the sensor rig: " + e;
+      return false;
+    }
+  }
+  return true;
+}
+
+std::vector<FrameReport> Localizer::Add(SensorData data) {
+  impl_->collator.Push(std::move(data));
+  return impl_->ProcessAll(impl_->collator.Pop());
+}
+
+std::vector<FrameReport> Localizer::Flush() { return impl_->ProcessAll(impl_->collator.Flush()); }
+
+std::optional<FrameReport> Localizer::Process(const SensorData& data) { return impl_->Process(data); }
+
+bool Localizer::Reconfigure(const LocalizerConfig& config, std::string* error) {
+  for (auto& s : impl_->slots) {
+    for (const PluginEntry& e : config.plugins) {
+      if (e.name != s.name || !e.options) continue;
+      config::Section options = *e.options;
+      std::string why, unknown;
+      if (!s.plugin->Configure(options, &why) || !options.Finish(&unknown)) {
+        if (error) *error = e.where + ": plugin '" + e.name + "': " + (why.empty() ? unknown : why);
+        return false;
+      }
+    }
+  }
+  return true;
+}
+
+void Localizer::Reset() {
+  impl_->graph.Reset();
+  impl_->odometry.Reset();
+  impl_->collator.Reset();
+  impl_->state = EstimatorState::kInitializing;
+  impl_->last_init_failure.clear();
+}
+
+EstimatorState Localizer::state() const { return impl_->state; }
+
+bool Localizer::CurrentPose(PoseWithCovariance* T_MB) const {
+  if (!impl_->graph.initialized()) return false;
+  *T_MB = impl_->graph.Newest();
+  return true;
+}
+
+LocalizerSummary Localizer::summary() const {
+  LocalizerSummary s = impl_->summary;
+  s.collator = impl_->collator.stats();
+  return s;
+}
+
+std::vector<std::string> Localizer::plugin_names() const {
+  std::vector<std::string> names;
+  for (const auto& s : impl_->slots) names.push_back(s.name);
+  return names;
+}
+
+}  // namespace mozard::server

@@ -1,0 +1,119 @@
+// Numerical Jacobian checks (ceres::GradientChecker) and residual semantics of every graph factor.
+#include "mozard/server/factors.h"
+
+#include <ceres/ceres.h>
+#include <ceres/gradient_checker.h>
+#include <gtest/gtest.h>
+
+namespace mozard::server {
+namespace {
+
+Matrix6d RandomInformation(int seed, int rank = 6) {
+  std::srand(seed);
+  Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Random();
+  for (int i = rank; i < 6; ++i) A.row(i).setZero();
+  return A.transpose() * A + (rank == 6 ? 0.1 : 0.0) * Matrix6d::Identity();
+}
+
+void ExpectJacobiansCorrect(const ceres::CostFunction& cost, std::vector<double*> blocks,
+                            std::vector<const ceres::Manifold*> manifolds) {
+  ceres::NumericDiffOptions numeric;
+  numeric.relative_step_size = 1e-7;
+  ceres::GradientChecker checker(&cost, &manifolds, numeric);
+  ceres::GradientChecker::ProbeResults results;
+  EXPECT_TRUE(checker.Probe(blocks.data(), 1e-6, &results)) << results.error_log;
+}
+
+struct Block {
+  double p[3];
+  double q[4];
+  explicit Block(const Pose& T) {
+    p[0] = T.translation().x(), p[1] = T.translation().y(), p[2] = T.translation().z();
+    q[0] = T.rotation().x(), q[1] = T.rotation().y(), q[2] = T.rotation().z(), q[3] = T.rotation().w();
+  }
+};
+
+TEST(Factors, PoseFactorJacobiansMatchNumerical) {
+  ceres::EigenQuaternionManifold qm;
+  const Pose measured = Pose::FromXYZRPY(3, -2, 0.5, 0.1, -0.05, 2.0);
+  for (int rank : {6, 3, 1}) {
+    const auto cost = PoseFactor::Create(measured, RandomInformation(rank, rank));
+    Block x(Pose::FromXYZRPY(3.4, -1.7, 0.3, 0.15, 0.02, 2.3));
+    ExpectJacobiansCorrect(*cost, {x.p, x.q}, {nullptr, &qm});
+  }
+}
+
+TEST(Factors, RelativePoseFactorJacobiansMatchNumerical) {
+  ceres::EigenQuaternionManifold qm;
+  const Pose Ti = Pose::FromXYZRPY(1, 2, 0, 0.02, 0.01, 0.7);
+  const Pose Tj = Pose::FromXYZRPY(2.5, 3.1, 0.1, 0.03, -0.02, 0.9);
+  const Pose measured = Pose::FromXYZRPY(1.7, 0.1, 0.0, 0.0, 0.0, 0.25);
+  Matrix6d cov = RandomInformation(7).inverse();
+  const auto cost = RelativePoseFactor::Create(measured, cov);
+  Block i(Ti), j(Tj);
+  ExpectJacobiansCorrect(*cost, {i.p, i.q, j.p, j.q}, {nullptr, &qm, nullptr, &qm});
+}
+
+TEST(Factors, PositionFactorJacobiansMatchNumerical) {
+  Eigen::Matrix3d info;
+  info << 4, 1, 0, 1, 3, 0.5, 0, 0.5, 0.2;
+  const auto cost = PositionFactor::Create(Eigen::Vector3d(1, 2, 3), info);
+  double p[3] = {1.5, 1.0, 2.0};
+  ExpectJacobiansCorrect(*cost, {p}, {nullptr});
+}
+
+TEST(Factors, PoseFactorResidualIsWhitenedBodyFrameError) {
+  // A pose displaced by delta in the body frame of the measurement: residual = S * delta.
+  const Pose measured = Pose::FromXYZYaw(10, 5, 0, 1.0);
+  Vector6d delta;
+  delta << 0.3, -0.2, 0.1, 0.01, -0.02, 0.05;
+  const Pose estimate = measured.Boxplus(delta);
+  Matrix6d info = Matrix6d::Identity();
+  info(1, 1) = 100.0;  // lateral sigma 0.1 m
+  const auto cost = PoseFactor::Create(measured, info);
+  Block x(estimate);
+  double* blocks[2] = {x.p, x.q};
+  Vector6d residual;
+  ASSERT_TRUE(cost->Evaluate(blocks, residual.data(), nullptr));
+  const double chi2 = residual.squaredNorm();
+  EXPECT_NEAR(chi2, delta.transpose() * info * delta, 1e-9);
+}
+
+TEST(Factors, RankDeficientInformationConstrainsOnlyItsDirections) {
+  // Information only on lateral y: moving along x costs nothing.
+  Matrix6d info = Matrix6d::Zero();
+  info(1, 1) = 25.0;
+  const Pose measured = Pose::FromXYZYaw(0, 0, 0, 0.0);
+  const auto cost = PoseFactor::Create(measured, info);
+  Block along(Pose::FromXYZYaw(5.0, 0, 0, 0.0));
+  Block across(Pose::FromXYZYaw(0.0, 0.2, 0, 0.0));
+  Vector6d r1, r2;
+  double* b1[2] = {along.p, along.q};
+  double* b2[2] = {across.p, across.q};
+  cost->Evaluate(b1, r1.data(), nullptr);
+  cost->Evaluate(b2, r2.data(), nullptr);
+  EXPECT_NEAR(r1.squaredNorm(), 0.0, 1e-12);
+  EXPECT_NEAR(r2.squaredNorm(), 25.0 * 0.04, 1e-9);
+}
+
+TEST(Factors, SqrtInformationRoundTrips) {
+  const Matrix6d info = RandomInformation(3);
+  const Matrix6d S = SqrtInformation(info);
+  EXPECT_TRUE((S.transpose() * S).isApprox(info, 1e-9));
+  Matrix6d indefinite = Matrix6d::Zero();
+  indefinite(0, 0) = 1.0;
+  indefinite(1, 1) = -1e-12;  // rounding noise
+  const Matrix6d S2 = SqrtInformation(indefinite);
+  EXPECT_TRUE(S2.allFinite());
+  EXPECT_NEAR((S2.transpose() * S2)(0, 0), 1.0, 1e-9);
+}
+
+TEST(Factors, TangentCovarianceConversionRoundTrips) {
+  const Eigen::Quaterniond q = Pose::FromXYZRPY(0, 0, 0, 0.2, -0.1, 1.2).rotation();
+  const Matrix6d body = RandomInformation(11).inverse();
+  const Matrix6d back = CeresTangentToBodyCovariance(q, BodyToCeresTangentCovariance(q, body));
+  EXPECT_TRUE(back.isApprox(body, 1e-9));
+}
+
+}  // namespace
+}  // namespace mozard::server
