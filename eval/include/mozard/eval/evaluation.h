@@ -1,0 +1,91 @@
+#pragma once
+/// \file The evaluation harness: the paper's metrics for an estimated trajectory against a
+/// reference (docs/evaluation.md).
+///
+///   recall        fraction of the reference's travelled (planar) distance covered by frames that
+///                 localized successfully
+///   planar error  |(p_est - p_ref)_xy|                            median, p90, RMSE (= planar ATE)
+///   lateral error |y of R_ref^T (p_est - p_ref)|  (reference body frame)       median, p90
+///   orientation   angle of R_ref^T R_est [deg]                                 median, p90
+///   ATE           RMSE of |p_est - p_ref| (3D) with NO alignment: the map frame is shared
+///   RPE           over `rpe_distance_m` of reference travel: translation [m] and rotation [deg]
+///
+/// In-process use (the demo):  eval::EvalResult r; eval::Evaluate(est, ref, &frames, {}, &r, &err);
+/// r.ToJson() / r.BriefReport() / r.FullReport().
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "mozard/core/session.h"
+#include "mozard/stamp.h"
+
+namespace mozard::eval {
+
+/// One line of FRAMES.jsonl: did the localizer succeed at this frame?
+/// {"stamp": <int ns>, "localized": <bool>, ...}; other fields are ignored here.
+struct FrameStatus {
+  Stamp stamp;
+  bool localized = false;
+};
+
+struct EvalOptions {
+  /// An estimate is associated with the nearest reference pose within this time [s].
+  double max_time_difference_s = 0.01;
+  /// A frame's success status holds until the next frame, but at most this long [s]; reference
+  /// travel not covered by a successful frame counts as not localized.
+  double max_frame_hold_s = 0.5;
+  /// Reference steps longer than this [s] are gaps (no travel counted, e.g. between the routes).
+  double max_reference_gap_s = 1.0;
+  /// Distance of reference travel over which the RPE is computed [m].
+  double rpe_distance_m = 10.0;
+
+  bool IsValid(std::string* error) const;
+};
+
+/// Robust statistics of one error.
+struct ErrorStats {
+  std::int64_t count = 0;
+  double mean = 0, rmse = 0, median = 0, p90 = 0, max = 0;
+};
+
+/// Percentile p in [0, 100] of `values` with linear interpolation between order statistics
+/// (rank = p/100 * (n-1), as numpy's default). 0 for an empty vector.
+double Percentile(std::vector<double> values, double p);
+ErrorStats ComputeStats(const std::vector<double>& values);
+
+struct EvalResult {
+  EvalOptions options;                 ///< what the result was computed with
+  std::int64_t reference_poses = 0;
+  std::int64_t estimate_poses = 0;
+  std::int64_t frames = 0;             ///< status lines (or estimate poses without frames)
+  std::int64_t localized_frames = 0;
+  std::int64_t associated = 0;         ///< estimates with a reference within the tolerance
+  std::int64_t evaluated = 0;          ///< associated and localized: the poses errors are over
+  double reference_distance_m = 0;
+  double localized_distance_m = 0;
+  double recall = 0;                   ///< localized_distance_m / reference_distance_m, in [0, 1]
+  ErrorStats planar_m, lateral_m, orientation_deg;
+  double ate_rmse_m = 0;               ///< 3D, no alignment
+  double ate_planar_rmse_m = 0;        ///< = planar_m.rmse
+  ErrorStats rpe_translation_m, rpe_rotation_deg;
+
+  std::string BriefReport() const;
+  std::string FullReport() const;
+  /// The JSON written by `mozard eval --json` (docs/evaluation.md).
+  std::string ToJson() const;
+};
+
+/// Evaluates `estimate` against `reference` (both sorted by stamp, as ReadTum guarantees).
+/// `frames` may be null: every estimated pose then counts as a localized frame. Returns false
+/// with a message when an input is empty or unsorted or options are invalid.
+bool Evaluate(const std::vector<session::StampedPose>& estimate,
+              const std::vector<session::StampedPose>& reference,
+              const std::vector<FrameStatus>* frames, const EvalOptions& options,
+              EvalResult* result, std::string* error);
+
+/// Reads FRAMES.jsonl: one JSON object per line with "stamp" (integer ns) and "localized"
+/// (bool); blank lines are skipped; errors name the file and line. Sorted by stamp on return.
+bool ReadFramesJsonl(const std::string& path, std::vector<FrameStatus>* frames, std::string* error);
+
+}  // namespace mozard::eval

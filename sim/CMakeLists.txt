@@ -1,0 +1,20 @@
+# sim: the proving ground — synthetic city, sessions with all sensors, world ground truth.
+add_library(mozard_sim
+  src/world.cpp
+  src/drive.cpp
+  src/simulator.cpp
+  src/sensors.cpp
+  src/world_json.cpp)
+add_library(mozard::sim ALIAS mozard_sim)
+target_include_directories(mozard_sim PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+target_link_libraries(mozard_sim PUBLIC mozard::api mozard::core PRIVATE fmt::fmt nlohmann_json::nlohmann_json)
+mozard_target_warnings(mozard_sim)
+
+mozard_add_command(NAME sim SOURCES cli/sim_command.cpp LIBS mozard::sim)
+
+if(MOZARD_BUILD_TESTS)
+  mozard_add_test(NAME sim_tests
+    SOURCES tests/world_test.cpp tests/session_test.cpp
+    LIBS mozard::sim nlohmann_json::nlohmann_json)
+endif()

@@ -1,0 +1,46 @@
+// `mozard sim`: generate the synthetic city and its sessions.
+#include <iostream>
+#include <memory>
+
+#include "mozard/core/command.h"
+#include "mozard/sim/simulator.h"
+
+namespace {
+
+struct SimArgs {
+  std::string out;
+  std::uint64_t seed = 1;
+  double km = 3.0;
+  int sessions = 5;
+};
+
+int RunSim(const SimArgs& args) {
+  mozard::sim::CityOptions options;
+  options.seed = args.seed;
+  options.km = args.km;
+  options.sessions = args.sessions;
+  std::string error;
+  if (!options.IsValid(&error)) {
+    std::cerr << "mozard sim: " << error << "\n";
+    return mozard::cli::kExitUsage;
+  }
+  const mozard::sim::City city = mozard::sim::GenerateCity(options);
+  mozard::sim::SimSummary summary;
+  if (!mozard::sim::WriteCity(city, args.out, &summary, &error)) {
+    std::cerr << "mozard sim: " << error << "\n";
+    return mozard::cli::kExitFailed;
+  }
+  std::cout << summary.FullReport();
+  return mozard::cli::kExitOk;
+}
+
+}  // namespace
+
+MOZARD_COMMAND(sim, "Generate the synthetic city (world.json) and its sessions s1..sN", [](CLI::App& app) {
+  auto args = std::make_shared<SimArgs>();
+  app.add_option("--out", args->out, "Output directory (sessions must not exist yet)")->required();
+  app.add_option("--seed", args->seed, "Random seed (the city and every session are deterministic)");
+  app.add_option("--km", args->km, "Length of the driven road [km], 0.3..20 (default 3)");
+  app.add_option("--sessions", args->sessions, "Number of sessions, months apart (default 5)");
+  return [args]() { return RunSim(*args); };
+});

@@ -1,0 +1,146 @@
+// world.json: the ground truth of the city (format in docs/simulation.md).
+#include <cmath>
+#include <fstream>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "mozard/sim/simulator.h"
+
+namespace mozard::sim {
+namespace {
+
+using nlohmann::json;
+
+double R4(double v) { return std::round(v * 1e4) / 1e4; }
+json P2(const Eigen::Vector2d& p) { return json::array({R4(p.x()), R4(p.y())}); }
+json P3(const Eigen::Vector3d& p) { return json::array({R4(p.x()), R4(p.y()), R4(p.z())}); }
+
+std::string Hex(const std::uint8_t* d, std::size_t n) {
+  static const char* digits = "0123456789abcdef";
+  std::string s;
+  s.reserve(2 * n);
+  for (std::size_t i = 0; i < n; ++i) {
+    s += digits[d[i] >> 4];
+    s += digits[d[i] & 15];
+  }
+  return s;
+}
+
+}  // namespace
+
+bool WriteWorldJson(const City& city, const std::string& path, std::string* error) {
+  const World& w = city.world;
+  json j;
+  j["format"] = "mozard-sim-world";
+  j["version"] = 1;
+  j["seed"] = w.seed;
+  j["km"] = city.options.km;
+  j["frame"] = "M: local ENU [m] at geo_reference";
+  j["geo_reference"] = {{"latitude_deg", w.geo_reference.latitude_deg},
+                        {"longitude_deg", w.geo_reference.longitude_deg},
+                        {"altitude_m", w.geo_reference.altitude_m}};
+  j["terrain"] = {{"formula", "z = a*sin(x/lx + px) + b*sin(y/ly + py)"}, {"a", w.terrain.a},
+                  {"lx", w.terrain.lx}, {"px", w.terrain.px}, {"b", w.terrain.b},
+                  {"ly", w.terrain.ly}, {"py", w.terrain.py}};
+  json trunk = json::array();
+  for (std::size_t i = 0; i < w.trunk.points.size(); i += 4) trunk.push_back(P2(w.trunk.points[i]));
+  j["trunk"] = {{"length_m", R4(w.trunk.length())}, {"points_every_2m", trunk}};
+  json zones = json::array();
+  for (const Zone& z : w.zones)
+    zones.push_back({{"s_begin", R4(z.s_begin)}, {"s_end", R4(z.s_end)}, {"type", ToString(z.type)},
+                     {"building_side", z.building_side}});
+  j["zones"] = zones;
+  const Roundabout& rb = w.roundabout;
+  j["roundabout"] = {{"s", R4(rb.s)}, {"center", P2(rb.center)}, {"axis", P2(rb.axis)},
+                     {"island_radius", rb.island_radius}, {"outer_radius", rb.outer_radius},
+                     {"lane_radius", rb.lane_radius}};
+  json inters = json::array();
+  for (const Intersection& in : w.intersections)
+    inters.push_back({{"s", R4(in.s)}, {"side", in.side}, {"road", in.road}});
+  j["intersections"] = inters;
+  json roads = json::array();
+  for (const Road& r : w.roads) {
+    json pts = json::array();
+    const std::size_t step = r.kind == "trunk" ? 4 : 1;
+    for (std::size_t i = 0; i < r.centerline.size(); i += step) pts.push_back(P2(r.centerline[i]));
+    roads.push_back({{"id", r.id}, {"kind", r.kind}, {"half_width", r.half_width}, {"centerline", pts}});
+  }
+  j["roads"] = roads;
+  json curbs = json::array();
+  for (const Curb& c : w.curbs) {
+    json pts = json::array();
+    for (const auto& p : c.points) pts.push_back(P3(p));
+    curbs.push_back({{"id", c.id}, {"road", c.road}, {"height", R4(c.height)},
+                     {"first_session", c.first_session}, {"last_session", c.last_session},
+                     {"closed", c.closed}, {"trunk_side", c.trunk_side},
+                     {"s_begin", R4(c.s_begin)}, {"s_end", R4(c.s_end)}, {"points", pts}});
+  }
+  j["curbs"] = curbs;
+  json buildings = json::array();
+  for (const Building& b : w.buildings) {
+    json fp = json::array();
+    for (const auto& p : b.footprint) fp.push_back(P2(p));
+    buildings.push_back({{"id", b.id}, {"footprint", fp}, {"ground_z", R4(b.ground_z)}, {"height", R4(b.height)}});
+  }
+  j["buildings"] = buildings;
+  json landmarks = json::array();
+  for (const Landmark& l : w.landmarks)
+    landmarks.push_back({{"id", l.id.value}, {"position", P3(l.position)}, {"normal", P3(l.normal)},
+                         {"descriptor", Hex(l.descriptor.data(), l.descriptor.size())},
+                         {"kind", ToString(l.kind)}, {"preferred_weather", kWeathers[l.preferred_weather]},
+                         {"preferred_season", kSeasons[l.preferred_season]}, {"building", l.building}});
+  j["landmarks"] = landmarks;
+  json trees = json::array();
+  for (const Tree& t : w.trees)
+    trees.push_back({{"position", P2(t.position)}, {"ground_z", R4(t.ground_z)}, {"trunk_radius", R4(t.trunk_radius)},
+                     {"canopy_radius", R4(t.canopy_radius)}, {"canopy_bottom", R4(t.canopy_bottom)},
+                     {"canopy_top", R4(t.canopy_top)}});
+  j["trees"] = trees;
+  json poles = json::array();
+  for (const Pole& p : w.poles)
+    poles.push_back({{"id", p.id}, {"kind", p.kind}, {"base", P3(p.base)}, {"height", p.height}, {"radius", p.radius}});
+  j["poles"] = poles;
+  json markings = json::array();
+  for (const RoadMarking& m : w.markings) {
+    json pts = json::array();
+    for (const auto& p : m.polyline) pts.push_back(P3(p));
+    markings.push_back({{"id", m.id}, {"kind", m.kind}, {"width", m.width}, {"polyline", pts}});
+  }
+  j["markings"] = markings;
+  json changes = json::array();
+  for (const ConstructionChange& c : w.changes)
+    changes.push_back({{"session", c.session}, {"kind", c.kind}, {"removed_curb", c.removed_curb},
+                       {"added_curb", c.added_curb}, {"location", P2(c.location)}});
+  j["construction_changes"] = changes;
+  json sessions = json::array();
+  for (const SessionPlan& s : city.sessions) {
+    json segs = json::array();
+    for (const SegmentPlan& g : s.segments)
+      segs.push_back({{"s_from", R4(g.s_from)}, {"s_to", R4(g.s_to)}, {"start_ns", g.start.ns}});
+    json cars = json::array();
+    for (const ParkedCar& c : s.parked_cars)
+      cars.push_back({{"center", P2(c.center)}, {"yaw", R4(c.yaw)}, {"length", R4(c.length)},
+                      {"width", R4(c.width)}, {"height", R4(c.height)}, {"ground_z", R4(c.ground_z)},
+                      {"curb_like_edge", c.curb_like_edge}});
+    sessions.push_back({{"number", s.number}, {"name", s.name}, {"date", s.date},
+                        {"weather", kWeathers[s.weather]}, {"season", kSeasons[s.season]},
+                        {"segments", segs}, {"cruise_speed", R4(s.cruise_speed)},
+                        {"odometry_scale_error", s.odometry_scale_error},
+                        {"odometry_yaw_bias", s.odometry_yaw_bias}, {"parked_cars", cars}});
+  }
+  j["sessions"] = sessions;
+  std::ofstream out(path);
+  if (!out) {
+    if (error) *error = fmt::format("{}: cannot open for writing", path);
+    return false;
+  }
+  out << j.dump(1) << "\n";
+  if (!out) {
+    if (error) *error = fmt::format("{}: write failed", path);
+    return false;
+  }
+  return true;
+}
+
+}  // namespace mozard::sim

@@ -1,0 +1,142 @@
+// The city generator: determinism and the cases the issue asks for.
+#include <gtest/gtest.h>
+
+#include <set>
+
+#include "mozard/sim/simulator.h"
+
+namespace mozard::sim {
+namespace {
+
+CityOptions Small(double km = 3.0, int sessions = 5) {
+  CityOptions o;
+  o.seed = 7;
+  o.km = km;
+  o.sessions = sessions;
+  return o;
+}
+
+TEST(World, IsDeterministicForASeed) {
+  const City a = GenerateCity(Small(1.5, 2));
+  const City b = GenerateCity(Small(1.5, 2));
+  ASSERT_EQ(a.world.curbs.size(), b.world.curbs.size());
+  ASSERT_EQ(a.world.landmarks.size(), b.world.landmarks.size());
+  for (std::size_t i = 0; i < a.world.landmarks.size(); ++i) {
+    EXPECT_EQ(a.world.landmarks[i].position, b.world.landmarks[i].position);
+    EXPECT_EQ(a.world.landmarks[i].descriptor, b.world.landmarks[i].descriptor);
+  }
+  CityOptions other = Small(1.5, 2);
+  other.seed = 8;
+  const City c = GenerateCity(other);
+  EXPECT_NE(a.world.landmarks.front().position, c.world.landmarks.front().position);
+}
+
+TEST(World, HasTheRequestedLengthAndEveryCase) {
+  const City city = GenerateCity(Small(3.0, 5));
+  const World& w = city.world;
+  EXPECT_NEAR(w.trunk.length(), 3000.0, 60.0);
+  std::set<ZoneType> types;
+  for (const Zone& z : w.zones) types.insert(z.type);
+  EXPECT_TRUE(types.count(ZoneType::kCity));
+  EXPECT_TRUE(types.count(ZoneType::kPark) || types.count(ZoneType::kField));
+  EXPECT_FALSE(w.intersections.empty());
+  EXPECT_FALSE(w.changes.empty());
+  EXPECT_FALSE(w.poles.empty());
+  EXPECT_FALSE(w.markings.empty());
+  EXPECT_FALSE(w.trees.empty());
+  EXPECT_GT(w.landmarks.size(), 1000u);
+  int islands = 0;
+  for (const Curb& c : w.curbs) {
+    EXPECT_GE(c.height, 0.10);
+    EXPECT_LE(c.height, 0.15);
+    EXPECT_GE(c.points.size(), 2u);
+    islands += c.closed;
+  }
+  EXPECT_EQ(islands, 1);
+}
+
+TEST(World, WorksUpToTenKilometres) {
+  const City city = GenerateCity(Small(10.0, 2));
+  EXPECT_NEAR(city.world.trunk.length(), 10000.0, 200.0);
+}
+
+TEST(World, BuildingsKeepClearOfTheRoads) {
+  const City city = GenerateCity(Small(2.0, 1));
+  for (const Building& b : city.world.buildings)
+    for (const Eigen::Vector2d& corner : b.footprint)
+      for (const Road& r : city.world.roads)
+        for (const Eigen::Vector2d& p : r.centerline)
+          ASSERT_GT((corner - p).norm(), r.half_width + 2.0) << "building " << b.id << " road " << r.id;
+}
+
+TEST(World, ConstructionChangesEndACurbAndMayStartAnother) {
+  const City city = GenerateCity(Small(3.0, 5));
+  for (const ConstructionChange& c : city.world.changes) {
+    ASSERT_GE(c.removed_curb, 0);
+    const Curb& old = city.world.curbs[c.removed_curb];
+    EXPECT_TRUE(old.ExistsIn(c.session - 1));
+    EXPECT_FALSE(old.ExistsIn(c.session));
+    if (c.kind == "moved") {
+      ASSERT_GE(c.added_curb, 0);
+      EXPECT_FALSE(city.world.curbs[c.added_curb].ExistsIn(c.session - 1));
+      EXPECT_TRUE(city.world.curbs[c.added_curb].ExistsIn(c.session));
+    }
+  }
+}
+
+TEST(Sessions, TwoOpposedOverlappingRoutesMonthsApart) {
+  const City city = GenerateCity(Small(3.0, 5));
+  ASSERT_EQ(city.sessions.size(), 5u);
+  std::set<std::string> conditions;
+  for (const SessionPlan& s : city.sessions) {
+    ASSERT_EQ(s.segments.size(), 2u);
+    EXPECT_GT(s.segments[0].s_to, s.segments[0].s_from);
+    EXPECT_LT(s.segments[1].s_to, s.segments[1].s_from);
+    EXPECT_LT(s.segments[1].s_to, s.segments[0].s_to);  // overlap
+    EXPECT_GT(s.segments[1].start, s.segments[0].start);
+    conditions.insert(std::string(kWeathers[s.weather]) + kSeasons[s.season]);
+  }
+  EXPECT_GE(conditions.size(), 4u);
+  EXPECT_NE(city.sessions[0].date.substr(5, 2), city.sessions[1].date.substr(5, 2));
+}
+
+TEST(Sessions, ExactTrajectoryFollowsTheRightLane) {
+  const City city = GenerateCity(Small(1.5, 1));
+  const auto truth = ExactTrajectory(city, 1);
+  ASSERT_GT(truth.size(), 1000u);
+  for (std::size_t i = 1; i < truth.size(); ++i) {
+    const double dt = (truth[i].stamp - truth[i - 1].stamp).ToSeconds();
+    if (dt > 1.0) continue;  // the gap between the two routes
+    EXPECT_NEAR(dt, 0.01, 1e-9);
+    EXPECT_LT((truth[i].pose.translation() - truth[i - 1].pose.translation()).norm(), 0.2);
+  }
+  // Away from the roundabout the vehicle is 1.75 m (+- wander) right of the trunk centreline.
+  const World& w = city.world;
+  int checked = 0;
+  for (std::size_t i = 0; i < truth.size(); i += 500) {
+    const Eigen::Vector2d p = truth[i].pose.translation().head<2>();
+    if ((p - w.roundabout.center).norm() < 60) continue;
+    double best = 1e9;
+    for (const Eigen::Vector2d& q : w.trunk.points) best = std::min(best, (p - q).norm());
+    EXPECT_NEAR(best, 1.75, 0.5);
+    ++checked;
+  }
+  EXPECT_GT(checked, 5);
+  EXPECT_TRUE(ExactTrajectory(city, 2).empty());
+}
+
+TEST(Options, RejectOutOfRangeValuesNamingTheKey) {
+  CityOptions o;
+  std::string error;
+  EXPECT_TRUE(o.IsValid(&error));
+  o.km = 0.1;
+  EXPECT_FALSE(o.IsValid(&error));
+  EXPECT_EQ(error.rfind("km:", 0), 0u);
+  o = CityOptions();
+  o.noise.curb_detection_probability = 0;
+  EXPECT_FALSE(o.IsValid(&error));
+  EXPECT_EQ(error.rfind("curb_detection_probability:", 0), 0u);
+}
+
+}  // namespace
+}  // namespace mozard::sim
