@@ -1,0 +1,63 @@
+#pragma once
+/// \file Keypoints with binary descriptors: OpenCV ORB (default) or BRISK on grey images, and the
+/// Hamming distance the matchers use.
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "mozard/measurements.h"
+
+namespace mozard::config {
+class Section;
+}
+
+namespace mozard::visual {
+
+struct FeatureOptions {
+  std::string detector = "orb";  ///< "orb" or "brisk"
+  int max_features = 1000;       ///< per image (ORB: nfeatures; BRISK: strongest kept)
+  int pyramid_levels = 8;        ///< ORB levels (BRISK: octaves = levels / 2)
+  double scale_factor = 1.2;     ///< ORB pyramid scale
+  int fast_threshold = 20;       ///< ORB FAST threshold / BRISK AGAST threshold
+  int edge_threshold = 19;       ///< ORB border without features [px]
+
+  bool IsValid(std::string* error) const;
+};
+void ReadOptions(config::Section& section, FeatureOptions* options);
+
+/// Detects keypoints and computes binary descriptors.
+class FeatureExtractor {
+ public:
+  explicit FeatureExtractor(const FeatureOptions& options);
+  ~FeatureExtractor();
+  FeatureExtractor(const FeatureExtractor&) = delete;
+  FeatureExtractor& operator=(const FeatureExtractor&) = delete;
+
+  /// Fills keypoints, descriptor_bytes and descriptors of `frame` from `image`.
+  bool Extract(const GrayImage& image, CameraFrame* frame, std::string* error) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Reads a PNG (or any format OpenCV decodes) as an 8-bit grey image.
+bool ReadGrayImage(const std::string& path, GrayImage* image, std::string* error);
+bool WriteGrayImage(const std::string& path, const GrayImage& image, std::string* error);
+
+/// Hamming distance of two binary descriptors of `bytes` bytes.
+inline int HammingDistance(const std::uint8_t* a, const std::uint8_t* b, int bytes) {
+  int d = 0;
+  int i = 0;
+  for (; i + 8 <= bytes; i += 8) {
+    std::uint64_t x, y;
+    __builtin_memcpy(&x, a + i, 8);
+    __builtin_memcpy(&y, b + i, 8);
+    d += __builtin_popcountll(x ^ y);
+  }
+  for (; i < bytes; ++i) d += __builtin_popcount(static_cast<unsigned>(a[i] ^ b[i]));
+  return d;
+}
+
+}  // namespace mozard::visual

@@ -1,0 +1,67 @@
+#pragma once
+/// \file Import of a KITTI raw drive (unsynced or synced extract: image_00/image_01 grey stereo,
+/// oxts/data, calib/*.txt) into a MOZARD session directory:
+///
+///   ground_truth.tum   T_MB of the OXTS unit (B = IMU: x forward, y left, z up) at each OXTS
+///                      packet, in the ENU frame of the first packet (the geo-reference)
+///   gnss.csv           the OXTS fixes (sigma from the packet's position accuracy)
+///   odometry.csv       the OXTS body velocities and rates (vf vl vu, wf wl wu)
+///   images/<cam>/<stamp>.png   the raw (distorted) images of image_00 and image_01
+///   session.yaml       the rig: both cameras as pinhole-radtan with K, D and
+///                      T_BC = (T_cam0_velo * T_velo_imu)^-1 (* T_cam0_camX for camera X)
+///
+/// Time: each image frame k gets the stamp of image_00/timestamps.txt line k for all cameras
+/// (the stereo pair is grouped; the cameras of the unsynced drive differ by ~1 ms). OXTS packets
+/// carry no time: packet n is at t(frame 0) + 0.01 s * n (the data set's README).
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "mozard/geodesy.h"
+#include "mozard/pose.h"
+#include "mozard/rig.h"
+#include "mozard/stamp.h"
+
+namespace mozard::visual {
+
+struct KittiImportOptions {
+  std::string drive_dir;  ///< the drive folder (with image_00, oxts, calib)
+  std::string out_dir;    ///< the session directory to create (empty or absent)
+  std::string name;       ///< session name; empty: the drive folder's name (+ frame selection)
+  int every = 1;          ///< keep image frames k with k % every == offset
+  int offset = 0;
+
+  bool IsValid(std::string* error) const;
+};
+
+struct KittiImportSummary {
+  int frames = 0;         ///< image frames kept
+  int images = 0;         ///< image files written
+  int missing_images = 0; ///< frames of a camera without a file (as in the source)
+  int oxts_packets = 0;
+  double length_m = 0;    ///< path length of the OXTS trajectory
+  std::string BriefReport() const;
+};
+
+/// One OXTS packet (the fields MOZARD uses).
+struct OxtsPacket {
+  int index = 0;  ///< packet number (100 Hz)
+  double lat = 0, lon = 0, alt = 0, roll = 0, pitch = 0, yaw = 0;
+  double vf = 0, vl = 0, vu = 0, wf = 0, wl = 0, wu = 0;
+  double pos_accuracy = 0;
+};
+
+/// Parses an oxts/data/NNNNNNNNNN.txt file (30 numbers).
+bool ReadOxtsPacket(const std::string& path, OxtsPacket* packet, std::string* error);
+/// T_MB of the OXTS unit in the ENU frame of `origin` (R = Rz(yaw) Ry(pitch) Rx(roll)).
+Pose OxtsPose(const GeoReference& origin, const OxtsPacket& packet);
+/// Reads image_0X/timestamps.txt ("YYYY-MM-DD hh:mm:ss.nnnnnnnnn" per line) as UTC nanoseconds.
+bool ReadKittiTimestamps(const std::string& path, std::vector<Stamp>* stamps, std::string* error);
+/// The rig of cameras image_00 and image_01 from calib/ (B = the IMU frame).
+bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* error);
+
+/// Imports a drive; false with a message naming the file when an input is missing or broken.
+bool ImportKittiRaw(const KittiImportOptions& options, KittiImportSummary* summary, std::string* error);
+
+}  // namespace mozard::visual

@@ -1,0 +1,160 @@
+#include "mozard/visual/map_tracker.h"
+
+#include <ceres/ceres.h>
+#include <gtest/gtest.h>
+
+#include "reprojection_error.h"
+#include "synthetic_rig.h"
+
+namespace mozard::visual {
+namespace {
+
+std::vector<Camera> Cameras(const SensorRig& rig) {
+  std::vector<Camera> cameras;
+  for (const auto& m : rig.cameras) cameras.emplace_back(m);
+  return cameras;
+}
+
+PoseWithCovariance Prior(const Pose& truth, double sigma_m, double sigma_rad) {
+  Vector6d delta;
+  delta << 0.6 * sigma_m, -0.8 * sigma_m, 0.2 * sigma_m, 0.3 * sigma_rad, -0.2 * sigma_rad, 0.9 * sigma_rad;
+  PoseWithCovariance prior;
+  prior.pose = truth.Boxplus(delta);
+  prior.covariance.setZero();
+  prior.covariance.diagonal() << Eigen::Vector3d::Constant(sigma_m * sigma_m),
+      Eigen::Vector3d::Constant(sigma_rad * sigma_rad);
+  return prior;
+}
+
+struct Scene {
+  SensorRig rig = testing::SurroundRig();
+  std::vector<VisualLandmark> landmarks = testing::StreetLandmarks(4000, 7);
+  Pose truth = Pose::FromXYZRPY(3.0, 0.5, 0.1, 0.01, -0.02, 0.15);
+  std::vector<CameraFrame> frames;
+  std::vector<const CameraFrame*> frame_ptrs;
+  std::vector<int> camera_of_frame;
+  explicit Scene(int keypoints_per_camera = 1000, double noise = 0.7) {
+    for (size_t c = 0; c < rig.cameras.size(); ++c)
+      frames.push_back(testing::RenderFrame(rig.cameras[c], truth, landmarks, keypoints_per_camera,
+                                            noise, 100 + c));
+    for (size_t c = 0; c < frames.size(); ++c) {
+      frame_ptrs.push_back(&frames[c]);
+      camera_of_frame.push_back(static_cast<int>(c));
+    }
+  }
+};
+
+TEST(MapTracker, LocalizesASurroundRigFromAnOffsetPrior) {
+  Scene scene;
+  const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
+  const auto prior = Prior(scene.truth, 0.5, 2.0 * M_PI / 180.0);
+  const TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, scene.landmarks);
+  ASSERT_TRUE(s.success) << s.BriefReport();
+  EXPECT_GT(s.candidates, 500);
+  EXPECT_GE(s.matched, s.inliers);
+  EXPECT_GT(s.inliers, 300) << s.BriefReport();
+  EXPECT_LT((s.T_MB.translation() - scene.truth.translation()).norm(), 0.05) << s.BriefReport();
+  EXPECT_LT(LogSO3(s.T_MB.rotation().conjugate() * scene.truth.rotation()).norm(), 0.2 * M_PI / 180);
+  EXPECT_LT(s.final_rms_px, 2.0);
+  EXPECT_EQ(s.inlier_matches.size(), static_cast<size_t>(s.inliers));
+  // Matches cover more than one camera (a multi-camera solution).
+  std::set<int> cams;
+  for (const auto& m : s.inlier_matches) cams.insert(m.camera);
+  EXPECT_EQ(cams.size(), 4u);
+}
+
+TEST(MapTracker, RansacRejectsWrongLandmarkPositions) {
+  Scene scene;
+  // Move 30 % of the map landmarks by metres: their matches must become outliers, the pose stay.
+  auto corrupted = scene.landmarks;
+  for (size_t i = 0; i < corrupted.size(); i += 3) corrupted[i].position += Eigen::Vector3d(0.0, 0.0, 1.5);
+  const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
+  const auto prior = Prior(scene.truth, 0.3, 1.0 * M_PI / 180.0);
+  const TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, corrupted);
+  ASSERT_TRUE(s.success) << s.BriefReport();
+  EXPECT_LT((s.T_MB.translation() - scene.truth.translation()).norm(), 0.05);
+  EXPECT_LT(s.inliers, 0.8 * s.matched);
+}
+
+TEST(MapTracker, ReportsWhyItFails) {
+  Scene scene;
+  const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
+  const auto prior = Prior(scene.truth, 0.3, 0.01);
+  TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, {});
+  EXPECT_FALSE(s.success);
+  EXPECT_EQ(s.reason, "no map landmarks near the prior");
+  // Landmarks whose descriptors match nothing: candidates but no matches.
+  auto foreign = testing::StreetLandmarks(4000, 99);
+  s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, foreign);
+  EXPECT_FALSE(s.success);
+  EXPECT_GT(s.candidates, 0);
+  EXPECT_LT(s.matched, 10);
+  EXPECT_EQ(s.reason, "too few descriptor matches");
+  EXPECT_NE(s.BriefReport().find("failed"), std::string::npos);
+  // Only 3 landmarks in the map (seen by up to 3 cameras each): fewer than the paper's 10.
+  std::vector<VisualLandmark> few;
+  for (const auto& lm : scene.landmarks) {
+    const Eigen::Vector3d p_C = scene.rig.cameras[0].T_BC.inverse() * (scene.truth.inverse() * lm.position);
+    if (p_C.z() > 3 && few.size() < 3) few.push_back(lm);
+  }
+  s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, few);
+  EXPECT_FALSE(s.success);
+  EXPECT_LE(s.matched, 9);
+  EXPECT_EQ(s.reason, "too few descriptor matches");
+}
+
+TEST(ReprojectionError, JacobiansMatchNumericalDifferences) {
+  const SensorRig rig = testing::SurroundRig();
+  const Camera camera(rig.cameras[1]);
+  const Pose T_MB = Pose::FromXYZRPY(1, 2, 0.3, 0.02, 0.01, 0.5);
+  const Eigen::Vector3d p_C(0.5, -0.3, 6.0);
+  const Eigen::Vector3d p_M = T_MB * (camera.T_BC() * p_C);
+  Eigen::Vector2d uv;
+  ASSERT_TRUE(camera.Project(p_C, &uv));
+  std::unique_ptr<ceres::CostFunction> cost(internal::ReprojectionError::Create(
+      camera.intrinsics(), camera.T_BC(), p_M, uv + Eigen::Vector2d(1.5, -0.5), 1.0));
+  double p[3] = {T_MB.translation().x(), T_MB.translation().y(), T_MB.translation().z()};
+  double q[4] = {T_MB.rotation().x(), T_MB.rotation().y(), T_MB.rotation().z(), T_MB.rotation().w()};
+  std::vector<const ceres::Manifold*> manifolds = {nullptr, nullptr};
+  ceres::NumericDiffOptions numeric;
+  ceres::GradientChecker checker(cost.get(), &manifolds, numeric);
+  ceres::GradientChecker::ProbeResults results;
+  std::vector<double*> params = {p, q};
+  EXPECT_TRUE(checker.Probe(params.data(), 1e-6, &results)) << results.error_log;
+  double residual[2];
+  ASSERT_TRUE(cost->Evaluate(params.data(), residual, nullptr));
+  EXPECT_NEAR(residual[0], -1.5, 1e-9);
+  EXPECT_NEAR(residual[1], 0.5, 1e-9);
+}
+
+TEST(ReprojectionError, CeresOnTheConstraintsAgreesWithTheTracker) {
+  Scene scene(600, 0.5);
+  const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
+  const auto prior = Prior(scene.truth, 0.3, 1.0 * M_PI / 180.0);
+  const TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, scene.landmarks);
+  ASSERT_TRUE(s.success);
+  double p[3] = {prior.pose.translation().x(), prior.pose.translation().y(), prior.pose.translation().z()};
+  Eigen::Quaterniond q0 = prior.pose.rotation();
+  double q[4] = {q0.x(), q0.y(), q0.z(), q0.w()};
+  ceres::Problem problem;
+  for (const auto& m : s.inlier_matches) {
+    const Camera& cam = tracker.cameras()[m.camera];
+    const Keypoint& kp = scene.frames[m.camera].keypoints[m.keypoint];
+    problem.AddResidualBlock(internal::ReprojectionError::Create(cam.intrinsics(), cam.T_BC(),
+                                                                 scene.landmarks[m.landmark].position,
+                                                                 {kp.x, kp.y}, 1.0),
+                             new ceres::HuberLoss(2.0), p, q);
+  }
+  problem.SetManifold(q, new ceres::EigenQuaternionManifold);
+  ceres::Solver::Options options;
+  options.linear_solver_type = ceres::DENSE_QR;
+  ceres::Solver::Summary summary;
+  ceres::Solve(options, &problem, &summary);
+  ASSERT_TRUE(summary.IsSolutionUsable());
+  EXPECT_LT((Eigen::Vector3d(p[0], p[1], p[2]) - s.T_MB.translation()).norm(), 2e-3);
+  const Eigen::Quaterniond qs(q[3], q[0], q[1], q[2]);
+  EXPECT_LT(LogSO3(qs.conjugate() * s.T_MB.rotation()).norm(), 1e-4);
+}
+
+}  // namespace
+}  // namespace mozard::visual
