@@ -100,7 +100,8 @@ bool ParseRoot(config::Section root, const std::string& source,
     e.name = names[i];
     if (plugins.Has(e.name)) {
       e.options = std::make_shared<config::Section>(plugins.Child(e.name));
-      e.where = plugins.Where(e.name);
+      // The block's own position (Where(key) on the parent would walk the YAML tree).
+      e.where = e.options->Where();
       if (!plugins.ok()) return root.Finish(error);
     } else {
       e.options = std::make_shared<config::Section>();

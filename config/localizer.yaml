@@ -1,0 +1,38 @@
+# The localization host (server/include/mozard/server/localizer.h): used by `mozard replay` and by
+# the daemon. Every key is optional; the values below are the defaults. Unknown keys are errors.
+localizer:
+  plugin_dir: ""               # where libmozard_<name>.so plugins are searched ("": built-in only)
+  collator:
+    max_delay_s: 0.2           # [s] sensor-time delay a measurement may arrive late by
+    max_queued: 100000         # measurements held at most
+  odometry:                    # noise model of the wheel odometry (server/.../odometry.h)
+    translation_sigma_per_sqrt_m: 0.03   # [m/sqrt(m)]
+    translation_sigma_per_sqrt_s: 0.002  # [m/sqrt(s)] at standstill
+    rotation_sigma_per_sqrt_rad: 0.03    # [rad/sqrt(rad)]
+    rotation_sigma_per_sqrt_m: 0.002     # [rad/sqrt(m)]
+    rotation_sigma_per_sqrt_s: 0.0005    # [rad/sqrt(s)]
+    max_step_s: 0.05           # [s] integration step
+    max_extrapolation_s: 0.5   # [s] last twist held past its stamp
+    max_samples: 10000
+  graph:
+    window_size: 20            # poses in the sliding window
+    max_iterations: 10         # Levenberg-Marquardt iterations per frame
+    pose_loss_scale: 3.0       # Huber threshold [sigma] on pose constraints (0: none)
+    position_loss_scale: 3.0   # Huber threshold [sigma] on position constraints (0: none)
+    compute_covariance: true
+  estimator:
+    init_vertex_radius_m: 30.0       # map vertices searched around the GNSS fix
+    init_max_gnss_sigma_m: 20.0      # fixes less precise are not used to initialize
+    init_yaw_sigma_rad: 0.15         # orientation taken from the nearest map vertex
+    init_roll_pitch_sigma_rad: 0.03
+    init_height_sigma_m: 0.5
+    dead_reckoning_after_s: 1.0      # no accepted map constraint this long -> dead_reckoning
+    lost_sigma_m: 3.0                # horizontal 1-sigma beyond this -> lost (re-init from GNSS)
+    reinit_heading_gate_rad: 1.6
+
+# The modality plugins, in processing order, each with its options block (the plugin's own
+# defaults apply to keys not given). `mozard replay --plugins a,b` selects among them; a plugin
+# named there but not listed here runs with its defaults.
+plugins:
+  curbstones: {}
+  visual_keypoints: {}

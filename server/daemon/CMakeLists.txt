@@ -1,0 +1,1 @@
+# mozardd: the localization daemon (see docs/api.md).
