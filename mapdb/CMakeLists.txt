@@ -14,7 +14,6 @@ target_link_libraries(mozard_mapdb PUBLIC mozard::api Threads::Threads
   PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json)
 mozard_target_warnings(mozard_mapdb)
 
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/mozard_map.cpp)
 # Adding a session directory to a map (in-process API used by mozard-map, the demo and replay).
 add_library(mozard_mapdb_import src/add_session.cpp)
 add_library(mozard::mapdb_import ALIAS mozard_mapdb_import)
@@ -26,7 +25,6 @@ target_link_libraries(mozard-map PRIVATE mozard::mapdb_import CLI11::CLI11
   nlohmann_json::nlohmann_json)
 mozard_link_builtin_plugins(mozard-map)
 mozard_target_warnings(mozard-map)
-endif()
 
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME mapdb_tests

@@ -516,6 +516,9 @@ bool MapStore::Open(const std::string& path, OpenMode mode, std::string* error,
   std::string why;
   if (!ConfigureConnection(db, connection, impl_->read_only, &why)) {
     impl_->SetStatusFromCode(sqlite3_extended_errcode(db));
+    if (impl_->status == OpenStatus::kNotAMap) {
+      return SetError(error, path + ": not a MOZARD map (not an SQLite database)");
+    }
     return SetError(error, path + ": " + why);
   }
   // Is it a MOZARD map, and of which version?

@@ -1,0 +1,575 @@
+// mozard-map: the admin tool of MOZARD map files (docs/mapdb.md).
+//
+// Exit codes: 0 ok, 1 failed (or `check` found problems), 2 bad arguments, 3 a missing or bad input
+// file (session directory, trajectory, map path), 4 not a MOZARD map, 5 a map of a newer schema,
+// 6 the map is locked by another writer, 7 the map to create exists already.
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "export.h"
+#include "mozard/core/config.h"
+#include "mozard/core/session.h"
+#include "mozard/mapdb/add_session.h"
+#include "mozard/mapdb/map_store.h"
+#include "mozard/plugin_registry.h"
+
+namespace mozard::mapdb {
+namespace {
+
+constexpr int kOk = 0, kFailed = 1, kUsage = 2, kBadInput = 3, kNotAMap = 4, kNewerSchema = 5,
+              kLocked = 6, kExists = 7;
+
+int Fail(int code, const std::string& message) {
+  std::fprintf(stderr, "mozard-map: %s\n", message.c_str());
+  return code;
+}
+
+int ExitCodeOf(OpenStatus s) {
+  switch (s) {
+    case OpenStatus::kOk: return kOk;
+    case OpenStatus::kMissingFile: return kBadInput;
+    case OpenStatus::kNotAMap: return kNotAMap;
+    case OpenStatus::kNewerSchema: return kNewerSchema;
+    case OpenStatus::kLocked: return kLocked;
+    case OpenStatus::kExists: return kExists;
+    case OpenStatus::kFailed: return kFailed;
+  }
+  return kFailed;
+}
+
+/// A failure of an operation on an open store: locked / not a map get their own codes.
+int StoreFail(const MapStore& store, const std::string& message) {
+  const int code = ExitCodeOf(store.status());
+  return Fail(code == kOk ? kFailed : code, message);
+}
+
+struct Common {
+  std::string map;
+  int busy_timeout_ms = 5000;
+  bool json = false;
+};
+
+int OpenMap(const Common& c, OpenMode mode, MapStore* store) {
+  ConnectionOptions conn;
+  conn.busy_timeout_ms = c.busy_timeout_ms;
+  std::string error;
+  if (!store->Open(c.map, mode, &error, conn)) return Fail(ExitCodeOf(store->status()), error);
+  return kOk;
+}
+
+std::string Join(const std::vector<std::string>& v, const char* sep = ",") {
+  std::string s;
+  for (const auto& x : v) s += (s.empty() ? "" : sep) + x;
+  return s;
+}
+
+std::vector<std::string> Split(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    if (!item.empty()) out.push_back(item);
+  }
+  return out;
+}
+
+/// Session names -> ids; false (exit code in *code) when one is unknown.
+bool ResolveSessions(const MapStore& store, const std::vector<std::string>& names,
+                     std::vector<SessionId>* ids, int* code) {
+  std::string error;
+  for (const auto& n : names) {
+    SessionRecord r;
+    if (!store.FindSession(n, &r, &error)) {
+      *code = error.empty() ? Fail(kBadInput, "no session '" + n + "' in " + store.path())
+                            : StoreFail(store, error);
+      return false;
+    }
+    ids->push_back(r.id);
+  }
+  return true;
+}
+
+// ---- commands ---------------------------------------------------------------------------------
+
+struct CreateArgs {
+  double tile_size = 100.0, origin_x = 0, origin_y = 0;
+  std::vector<double> geo;
+  std::string name;
+};
+
+int RunCreate(const Common& c, const CreateArgs& a) {
+  MapCreateOptions o;
+  o.tile_size_m = a.tile_size;
+  o.origin_x = a.origin_x;
+  o.origin_y = a.origin_y;
+  o.name = a.name;
+  if (!a.geo.empty()) {
+    if (a.geo.size() != 3) return Fail(kUsage, "--geo needs LAT LON ALT");
+    o.geo_reference = GeoReference{a.geo[0], a.geo[1], a.geo[2]};
+  }
+  std::string error;
+  if (!o.IsValid(&error)) return Fail(kUsage, error);
+  MapStore store;
+  ConnectionOptions conn;
+  conn.busy_timeout_ms = c.busy_timeout_ms;
+  if (!store.Create(c.map, o, &error, conn)) return Fail(ExitCodeOf(store.status()), error);
+  std::printf("created %s (tile size %g m, schema version %d)\n", c.map.c_str(), o.tile_size_m,
+              kSchemaVersion);
+  return kOk;
+}
+
+int RunSessions(const Common& c) {
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
+  std::vector<SessionRecord> sessions;
+  std::string error;
+  if (!store.Sessions(&sessions, &error)) return StoreFail(store, error);
+  if (c.json) {
+    nlohmann::json j = nlohmann::json::array();
+    for (const auto& s : sessions) {
+      j.push_back({{"id", s.id.value}, {"name", s.name}, {"date", s.date},
+                   {"conditions", s.conditions}, {"added", s.added},
+                   {"vertices", s.vertex_count}, {"elements", s.element_count}});
+    }
+    std::cout << j.dump(2) << "\n";
+    return kOk;
+  }
+  std::printf("%4s  %-24s %-10s %-20s %9s %9s  %s\n", "id", "name", "date", "added", "vertices",
+              "elements", "conditions");
+  for (const auto& s : sessions) {
+    std::printf("%4lld  %-24s %-10s %-20s %9lld %9lld  %s\n", static_cast<long long>(s.id.value),
+                s.name.c_str(), s.date.c_str(), s.added.c_str(),
+                static_cast<long long>(s.vertex_count), static_cast<long long>(s.element_count),
+                Join(s.conditions).c_str());
+  }
+  return kOk;
+}
+
+struct AddArgs {
+  std::string session_dir, poses, name, plugins, plugin_dir, config;
+  double voxel = 0.10, max_gap = 0.2, spacing = 0.0;
+};
+
+int RunAddSession(const Common& c, const AddArgs& a) {
+  session::SessionReader reader;
+  std::string error;
+  if (!reader.Open(a.session_dir, &error)) return Fail(kBadInput, error);
+  std::vector<session::StampedPose> poses;
+  if (!a.poses.empty()) {
+    if (!session::ReadTum(a.poses, &poses, &error)) return Fail(kBadInput, error);
+  } else if (reader.has_ground_truth()) {
+    poses = reader.ground_truth();
+  } else {
+    return Fail(kBadInput, a.session_dir +
+                               ": no ground_truth.tum; give the localized poses with --poses FILE.tum");
+  }
+  if (poses.empty()) return Fail(kBadInput, "the trajectory has no poses");
+  AddSessionOptions o;
+  o.name = a.name;
+  o.voxel_size_m = a.voxel;
+  o.max_pose_gap_s = a.max_gap;
+  o.min_vertex_spacing_m = a.spacing;
+  if (!o.IsValid(&error)) return Fail(kUsage, error);
+
+  // Plugins: created, configured from --config (their block by name) and given the session's rig.
+  std::vector<plugin::PluginHandle> handles;
+  std::vector<plugin::ModalityPlugin*> builders;
+  const std::vector<std::string> names = Split(a.plugins);
+  config::Section root;
+  if (!a.config.empty()) {
+    if (!config::Section::LoadFile(a.config, &root, &error)) return Fail(kBadInput, error);
+  } else if (!config::Section::LoadString("{}", "<no config>", &root, &error)) {
+    return Fail(kFailed, error);
+  }
+  for (const auto& n : names) {
+    plugin::PluginHandle h = plugin::CreatePlugin(n, a.plugin_dir, &error);
+    if (!h) return Fail(kUsage, "--plugins: " + error);
+    config::Section block = root.Child(n);
+    if (!h->Configure(block, &error)) return Fail(kBadInput, "plugin '" + n + "': " + error);
+    if (!h->SetRig(reader.info().rig, &error)) return Fail(kBadInput, "plugin '" + n + "': " + error);
+    builders.push_back(h.get());
+    handles.push_back(std::move(h));
+  }
+  if (!a.config.empty()) {
+    for (const auto& k : root.Keys()) {
+      if (std::find(names.begin(), names.end(), k) == names.end()) root.Skip(k);
+    }
+    if (!root.Finish(&error)) return Fail(kBadInput, error);
+  }
+
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadWrite, &store)) return code;
+  AddSessionSummary summary;
+  if (!AddSessionToMap(store, reader, poses, builders, o, &summary, &error)) {
+    if (store.status() != OpenStatus::kOk) return StoreFail(store, error);
+    return Fail(error.find("already in the map") != std::string::npos ? kBadInput : kFailed, error);
+  }
+  if (c.json) {
+    std::cout << nlohmann::json{{"session", summary.session.value}, {"vertices", summary.vertices},
+                                {"elements", summary.elements},
+                                {"curb_observations_used", summary.curb_observations_used},
+                                {"curb_observations_skipped", summary.curb_observations_skipped},
+                                {"curb_points", summary.curb_points_stored},
+                                {"builders", summary.builders}, {"seconds", summary.seconds}}
+                     .dump(2)
+              << "\n";
+  } else {
+    std::printf("added %s\n", summary.BriefReport().c_str());
+  }
+  return kOk;
+}
+
+int RunRemoveSession(const Common& c, const std::string& name) {
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadWrite, &store)) return code;
+  std::vector<SessionId> ids;
+  int code = kOk;
+  if (!ResolveSessions(store, {name}, &ids, &code)) return code;
+  std::string error;
+  if (!store.RemoveSession(ids[0], &error)) return StoreFail(store, error);
+  std::printf("removed session '%s'\n", name.c_str());
+  return kOk;
+}
+
+nlohmann::json LayersJson(const std::vector<LayerStats>& layers, double km) {
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& l : layers) {
+    j[l.layer] = {{"elements", l.elements}, {"bytes", l.bytes},
+                  {"bytes_per_km", km > 0 ? static_cast<double>(l.bytes) / km : 0.0}};
+  }
+  return j;
+}
+
+int RunStats(const Common& c) {
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
+  MapStats st;
+  std::string error;
+  if (!store.Stats(&st, &error)) return StoreFail(store, error);
+  if (c.json) {
+    nlohmann::json sessions = nlohmann::json::array();
+    for (const auto& s : st.sessions) {
+      sessions.push_back({{"id", s.session.id.value}, {"name", s.session.name},
+                          {"vertices", s.vertices}, {"trajectory_km", s.trajectory_km},
+                          {"bytes", s.bytes}, {"layers", LayersJson(s.layers, s.trajectory_km)}});
+    }
+    nlohmann::json j = {{"map", c.map},
+                        {"name", st.info.name},
+                        {"schema_version", st.info.schema_version},
+                        {"tile_size_m", st.info.tile_size_m},
+                        {"tiles", st.tiles},
+                        {"vertices", st.vertices},
+                        {"trajectory_km", st.trajectory_km},
+                        {"road_km", st.road_km},
+                        {"file_bytes", st.file_bytes},
+                        {"layers", LayersJson(st.layers, st.road_km)},
+                        {"sessions", sessions}};
+    std::cout << j.dump(2) << "\n";
+    return kOk;
+  }
+  std::printf("map %s  '%s'  schema %d  tile %g m  %lld tiles  %.1f MiB\n", c.map.c_str(),
+              st.info.name.c_str(), st.info.schema_version, st.info.tile_size_m,
+              static_cast<long long>(st.tiles), static_cast<double>(st.file_bytes) / (1 << 20));
+  std::printf("%lld sessions, %lld vertices, %.3f km driven, %.3f km of road\n\n",
+              static_cast<long long>(st.sessions.size()), static_cast<long long>(st.vertices),
+              st.trajectory_km, st.road_km);
+  std::printf("%-24s %-16s %10s %12s %12s\n", "session", "layer", "elements", "bytes", "bytes/km");
+  auto row = [](const std::string& who, const LayerStats& l, double km) {
+    std::printf("%-24s %-16s %10lld %12lld %12.0f\n", who.c_str(), l.layer.c_str(),
+                static_cast<long long>(l.elements), static_cast<long long>(l.bytes),
+                km > 0 ? static_cast<double>(l.bytes) / km : 0.0);
+  };
+  for (const auto& s : st.sessions) {
+    std::printf("%-24s %-16s %10lld %12s %12s  (%.3f km)\n", s.session.name.c_str(), "vertices",
+                static_cast<long long>(s.vertices), "", "", s.trajectory_km);
+    for (const auto& l : s.layers) row(s.session.name, l, s.trajectory_km);
+  }
+  for (const auto& l : st.layers) row("(all, per km of road)", l, st.road_km);
+  return kOk;
+}
+
+struct QueryArgs {
+  double x = 0, y = 0, radius = 0;
+  std::vector<std::string> layers, sessions;
+  bool vertices = false;
+};
+
+int RunQuery(const Common& c, const QueryArgs& a) {
+  if (!(a.radius >= 0)) return Fail(kUsage, "--radius: must be >= 0");
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
+  ElementQuery q;
+  q.disc = {a.x, a.y, a.radius};
+  q.layers = a.layers;
+  std::vector<std::string> known;
+  std::string error;
+  store.Layers(&known, &error);
+  for (const auto& l : a.layers) {
+    if (std::find(known.begin(), known.end(), l) == known.end()) {
+      return Fail(kUsage, "--layer: no layer '" + l + "' (known: " + Join(known, ", ") + ")");
+    }
+  }
+  int code = kOk;
+  if (!ResolveSessions(store, a.sessions, &q.sessions, &code)) return code;
+  QueryResult r;
+  if (!store.Query(q, &r, &error)) return StoreFail(store, error);
+  std::vector<MapVertex> vertices;
+  if (a.vertices && !store.VerticesInDisc(q.disc, q.sessions, &vertices, &error)) {
+    return StoreFail(store, error);
+  }
+  if (c.json) {
+    nlohmann::json j = {{"disc", {{"x", a.x}, {"y", a.y}, {"radius", a.radius}}}};
+    nlohmann::json& e = j["elements"] = nlohmann::json::array();
+    auto v3 = [](const Eigen::Vector3d& p) { return nlohmann::json::array({p.x(), p.y(), p.z()}); };
+    for (const auto& s : r.curb_splines) {
+      nlohmann::json cps = nlohmann::json::array();
+      for (const auto& p : s.control_points) cps.push_back(v3(p));
+      e.push_back({{"layer", layers::kCurbSplines}, {"id", s.id.value}, {"session", s.session.value},
+                   {"source_vertex", s.source_vertex.value}, {"degree", s.degree},
+                   {"knots", s.knots}, {"control_points", cps}});
+    }
+    for (const auto& p : r.curb_points) {
+      nlohmann::json pts = nlohmann::json::array();
+      for (const auto& x : p.points) pts.push_back({x.x(), x.y(), x.z()});
+      e.push_back({{"layer", layers::kCurbPoints}, {"id", p.id.value}, {"session", p.session.value},
+                   {"source_vertex", p.source_vertex.value}, {"points", pts}});
+    }
+    for (const auto& l : r.landmarks) {
+      e.push_back({{"layer", layers::kLandmarks}, {"id", l.id.value}, {"session", l.session.value},
+                   {"source_vertex", l.source_vertex.value}, {"position", v3(l.position)},
+                   {"observations", l.observation_count},
+                   {"descriptors", l.descriptors.size() / static_cast<std::size_t>(
+                                                              std::max(1, l.descriptor_bytes))}});
+    }
+    for (const auto& g : r.generic) {
+      e.push_back({{"layer", g.layer}, {"id", g.id.value}, {"session", g.session.value},
+                   {"source_vertex", g.source_vertex.value}, {"box_min", v3(g.box_min)},
+                   {"box_max", v3(g.box_max)}, {"bytes", g.data.size()}});
+    }
+    if (a.vertices) {
+      nlohmann::json& vj = j["vertices"] = nlohmann::json::array();
+      for (const auto& v : vertices) {
+        vj.push_back({{"id", v.id.value}, {"session", v.session.value}, {"stamp_ns", v.stamp.ns},
+                      {"position", v3(v.T_MB.translation())}, {"yaw", v.T_MB.yaw()}});
+      }
+    }
+    std::cout << j.dump(2) << "\n";
+    return kOk;
+  }
+  std::printf("disc (%.3f, %.3f) r %.3f m: %zu curb splines, %zu curb point sets, %zu landmarks, "
+              "%zu generic elements",
+              a.x, a.y, a.radius, r.curb_splines.size(), r.curb_points.size(), r.landmarks.size(),
+              r.generic.size());
+  if (a.vertices) std::printf(", %zu vertices", vertices.size());
+  std::printf("\n");
+  for (const auto& s : r.curb_splines) {
+    const auto& p = s.control_points.front();
+    std::printf("  %-14s %8lld  session %lld  %zu control points from (%.2f, %.2f)\n",
+                layers::kCurbSplines, static_cast<long long>(s.id.value),
+                static_cast<long long>(s.session.value), s.control_points.size(), p.x(), p.y());
+  }
+  for (const auto& c2 : r.curb_points) {
+    std::printf("  %-14s %8lld  session %lld  %zu points\n", layers::kCurbPoints,
+                static_cast<long long>(c2.id.value), static_cast<long long>(c2.session.value),
+                c2.points.size());
+  }
+  for (const auto& l : r.landmarks) {
+    std::printf("  %-14s %8lld  session %lld  at (%.2f, %.2f, %.2f), %d observations\n",
+                layers::kLandmarks, static_cast<long long>(l.id.value),
+                static_cast<long long>(l.session.value), l.position.x(), l.position.y(),
+                l.position.z(), l.observation_count);
+  }
+  for (const auto& g : r.generic) {
+    std::printf("  %-14s %8lld  session %lld  %zu bytes\n", g.layer.c_str(),
+                static_cast<long long>(g.id.value), static_cast<long long>(g.session.value),
+                g.data.size());
+  }
+  return kOk;
+}
+
+struct ExportArgs {
+  std::string format, out;
+  std::vector<std::string> sessions, layers;
+  double step = 0.5;
+  bool no_vertices = false;
+};
+
+int RunExport(const Common& c, const ExportArgs& a) {
+  if (!(a.step > 0)) return Fail(kUsage, "--spline-step: must be > 0");
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
+  ExportOptions o;
+  o.sessions = a.sessions;
+  o.layers = a.layers;
+  o.spline_step_m = a.step;
+  o.with_vertices = !a.no_vertices;
+  std::vector<std::string> known;
+  std::string error;
+  store.Layers(&known, &error);
+  for (const auto& l : a.layers) {
+    if (std::find(known.begin(), known.end(), l) == known.end()) {
+      return Fail(kUsage, "--layer: no layer '" + l + "' (known: " + Join(known, ", ") + ")");
+    }
+  }
+  std::vector<SessionId> ids;
+  int code = kOk;
+  if (!ResolveSessions(store, a.sessions, &ids, &code)) return code;
+  ExportSummary summary;
+  const bool ok = a.format == "geojson" ? ExportGeoJson(store, o, a.out, &summary, &error)
+                                        : ExportPly(store, o, a.out, &summary, &error);
+  if (!ok) return Fail(store.status() == OpenStatus::kOk ? kFailed : ExitCodeOf(store.status()), error);
+  std::printf("%s: %s\n", a.out.c_str(), summary.BriefReport().c_str());
+  return kOk;
+}
+
+int RunCheck(const Common& c) {
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
+  CheckReport report;
+  std::string error;
+  if (!store.Check(&report, &error)) return StoreFail(store, error);
+  if (c.json) {
+    std::cout << nlohmann::json{{"ok", report.ok}, {"problems", report.problems},
+                                {"notes", report.notes}}.dump(2) << "\n";
+  } else {
+    for (const auto& n : report.notes) std::printf("  %s\n", n.c_str());
+    for (const auto& p : report.problems) std::printf("PROBLEM: %s\n", p.c_str());
+    std::printf("%s: %s\n", c.map.c_str(), report.ok ? "ok" : "PROBLEMS FOUND");
+  }
+  return report.ok ? kOk : kFailed;
+}
+
+int RunVacuum(const Common& c) {
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadWrite, &store)) return code;
+  MapStats before;
+  std::string error;
+  store.Stats(&before, &error);
+  if (!store.Vacuum(&error)) return StoreFail(store, error);
+  MapStats after;
+  store.Stats(&after, &error);
+  std::printf("vacuumed %s: %.2f MiB -> %.2f MiB\n", c.map.c_str(),
+              static_cast<double>(before.file_bytes) / (1 << 20),
+              static_cast<double>(after.file_bytes) / (1 << 20));
+  return kOk;
+}
+
+int Main(int argc, char** argv) {
+  CLI::App app{"mozard-map: create, inspect, query, export and maintain MOZARD map files"};
+  app.require_subcommand(1);
+  Common common;
+  app.add_option("--busy-timeout", common.busy_timeout_ms,
+                 "How long to wait for another writer's lock [ms]")
+      ->check(CLI::NonNegativeNumber);
+  auto add_map = [&](CLI::App* cmd) {
+    cmd->add_option("map", common.map, "The map file")->required();
+  };
+  auto add_json = [&](CLI::App* cmd) {
+    cmd->add_flag("--json", common.json, "Print JSON instead of a table");
+  };
+
+  CreateArgs create;
+  auto* c_create = app.add_subcommand("create", "Create an empty map");
+  add_map(c_create);
+  c_create->add_option("--tile-size", create.tile_size, "Tile edge [m]")->check(CLI::PositiveNumber);
+  c_create->add_option("--origin-x", create.origin_x, "Tile grid origin x in M [m]");
+  c_create->add_option("--origin-y", create.origin_y, "Tile grid origin y in M [m]");
+  c_create->add_option("--geo", create.geo, "WGS84 origin of M: LAT LON ALT")->expected(3);
+  c_create->add_option("--name", create.name, "A name for the map");
+
+  auto* c_sessions = app.add_subcommand("sessions", "List the sessions");
+  add_map(c_sessions);
+  add_json(c_sessions);
+
+  AddArgs add;
+  auto* c_add = app.add_subcommand("add-session", "Add a localized session directory");
+  add_map(c_add);
+  c_add->add_option("session", add.session_dir, "The session directory")->required();
+  c_add->add_option("--poses", add.poses, "T_MB trajectory (TUM); default: ground_truth.tum");
+  c_add->add_option("--name", add.name, "Name in the map (default: the session's name)");
+  c_add->add_option("--plugins", add.plugins,
+                    "Comma-separated modality plugins that build the layers (default: raw curbs)");
+  c_add->add_option("--plugin-dir", add.plugin_dir, "Where to look for shared plugins");
+  c_add->add_option("--config", add.config, "YAML with a block per plugin name");
+  c_add->add_option("--voxel", add.voxel, "Raw curb points: voxel size [m]")->check(CLI::PositiveNumber);
+  c_add->add_option("--max-pose-gap", add.max_gap, "Raw curb points: max time to a pose [s]")
+      ->check(CLI::NonNegativeNumber);
+  c_add->add_option("--vertex-spacing", add.spacing, "Keep a pose every this many metres")
+      ->check(CLI::NonNegativeNumber);
+  add_json(c_add);
+
+  std::string remove_name;
+  auto* c_remove = app.add_subcommand("remove-session", "Remove a session and all its elements");
+  add_map(c_remove);
+  c_remove->add_option("session", remove_name, "The session's name")->required();
+
+  auto* c_stats = app.add_subcommand("stats", "Counts, bytes and kilometres per session and layer");
+  add_map(c_stats);
+  add_json(c_stats);
+
+  QueryArgs query;
+  auto* c_query = app.add_subcommand("query", "Elements whose bounding box meets a disc");
+  add_map(c_query);
+  c_query->add_option("--x", query.x, "Disc centre x in M [m]")->required();
+  c_query->add_option("--y", query.y, "Disc centre y in M [m]")->required();
+  c_query->add_option("--radius", query.radius, "Disc radius [m]")->required()
+      ->check(CLI::NonNegativeNumber);
+  c_query->add_option("--layer", query.layers, "Only this layer (repeatable)");
+  c_query->add_option("--session", query.sessions, "Only this session name (repeatable)");
+  c_query->add_flag("--vertices", query.vertices, "Also list the vertices in the disc");
+  add_json(c_query);
+
+  ExportArgs exp;
+  auto* c_export = app.add_subcommand("export", "GeoJSON of curbs and landmarks, or a PLY cloud");
+  add_map(c_export);
+  c_export->add_option("--format", exp.format, "geojson or ply")->required()
+      ->check(CLI::IsMember({"geojson", "ply"}));
+  c_export->add_option("--out", exp.out, "Output file")->required();
+  c_export->add_option("--session", exp.sessions, "Only this session name (repeatable)");
+  c_export->add_option("--layer", exp.layers, "Only this layer (repeatable)");
+  c_export->add_option("--spline-step", exp.step, "Curb spline sampling [m]");
+  c_export->add_flag("--no-vertices", exp.no_vertices, "Leave the trajectories out");
+
+  auto* c_check = app.add_subcommand("check", "Integrity, R*Tree, orphans, completeness, schema");
+  add_map(c_check);
+  add_json(c_check);
+
+  auto* c_vacuum = app.add_subcommand("vacuum", "Compact the file (and migrate an old schema)");
+  add_map(c_vacuum);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);
+    return kUsage;
+  }
+  if (c_create->parsed()) return RunCreate(common, create);
+  if (c_sessions->parsed()) return RunSessions(common);
+  if (c_add->parsed()) return RunAddSession(common, add);
+  if (c_remove->parsed()) return RunRemoveSession(common, remove_name);
+  if (c_stats->parsed()) return RunStats(common);
+  if (c_query->parsed()) return RunQuery(common, query);
+  if (c_export->parsed()) return RunExport(common, exp);
+  if (c_check->parsed()) return RunCheck(common);
+  if (c_vacuum->parsed()) return RunVacuum(common);
+  return Fail(kUsage, "no command (see --help)");
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
+
+int main(int argc, char** argv) { return mozard::mapdb::Main(argc, argv); }

@@ -1,0 +1,266 @@
+// The real mozard-map binary: every command, with good and bad input, and its exit codes
+// (docs/mapdb.md): 0 ok, 1 failed, 2 bad arguments, 3 bad input file, 4 not a map,
+// 5 newer schema, 6 locked, 7 exists.
+#include <sqlite3.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "session_fixture.h"
+#include "test_util.h"
+
+namespace mozard::mapdb {
+namespace {
+
+using test::TempDir;
+
+struct Result {
+  int code = -1;
+  std::string out, err;
+};
+
+class Cli : public ::testing::Test {
+ protected:
+  Result Run(const std::string& args) {
+    const std::string out = dir_.File("stdout.txt"), err = dir_.File("stderr.txt");
+    const std::string cmd = std::string(MOZARD_MAP_BIN) + " " + args + " >" + out + " 2>" + err;
+    const int status = std::system(cmd.c_str());
+    Result r;
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    std::ifstream o(out), e(err);
+    std::stringstream so, se;
+    so << o.rdbuf();
+    se << e.rdbuf();
+    r.out = so.str();
+    r.err = se.str();
+    return r;
+  }
+  std::string F(const std::string& name) { return dir_.File(name); }
+  std::string Map() {
+    const std::string m = F("m.mzmap");
+    if (!std::filesystem::exists(m)) {
+      EXPECT_EQ(Run("create " + m + " --tile-size 20 --name cli").code, 0);
+    }
+    return m;
+  }
+  std::string Session(const std::string& name, int n = 30, bool gt = true) {
+    const std::string d = F(name);
+    if (!std::filesystem::exists(d)) test::WriteSession(d, name, n, gt);
+    return d;
+  }
+  static void Sql(const std::string& path, const std::string& sql) {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+    sqlite3_close(db);
+  }
+  TempDir dir_;
+};
+
+TEST_F(Cli, CreateAndItsBadInput) {
+  EXPECT_EQ(Run("create " + F("a.mzmap") + " --tile-size 50 --geo 49 8.4 100").code, 0);
+  Result r = Run("create " + F("a.mzmap"));
+  EXPECT_EQ(r.code, 7);
+  EXPECT_NE(r.err.find("exists"), std::string::npos);
+  EXPECT_EQ(Run("create " + F("b.mzmap") + " --tile-size -1").code, 2);
+  EXPECT_EQ(Run("create " + F("b.mzmap") + " --tile-size abc").code, 2);
+  EXPECT_EQ(Run("create " + F("b.mzmap") + " --geo 99 8 0").code, 2);
+  EXPECT_EQ(Run("create " + F("no/dir/b.mzmap")).code, 3);
+  EXPECT_EQ(Run("create").code, 2);
+  EXPECT_EQ(Run("").code, 2);
+  EXPECT_EQ(Run("frobnicate x").code, 2);
+  EXPECT_EQ(Run("--help").code, 0);
+}
+
+TEST_F(Cli, AddSessionsListStatsQueryAndRemove) {
+  const std::string m = Map();
+  Result r = Run("add-session " + m + " " + Session("s1") + " --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["vertices"], 30);
+  EXPECT_EQ(j["elements"], 15);
+  // Poses from a file, a second name.
+  const std::string tum = F("est.tum");
+  std::string error;
+  ASSERT_TRUE(session::WriteTum(tum, test::StraightDrive(30, 1.0, 0.5), &error)) << error;
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s2", 30, false) + " --poses " + tum).code, 0);
+
+  r = Run("sessions " + m + " --json");
+  ASSERT_EQ(r.code, 0);
+  j = nlohmann::json::parse(r.out);
+  ASSERT_EQ(j.size(), 2u);
+  EXPECT_EQ(j[0]["name"], "s1");
+  EXPECT_EQ(j[1]["name"], "s2");
+  EXPECT_EQ(j[1]["conditions"], nlohmann::json({"sunny", "dry"}));
+  r = Run("sessions " + m);
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.out.find("s2"), std::string::npos);
+
+  r = Run("stats " + m + " --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["vertices"], 60);
+  EXPECT_NEAR(j["trajectory_km"].get<double>(), 0.058, 1e-9);
+  EXPECT_EQ(j["layers"]["curb_points"]["elements"], 30);
+  EXPECT_GT(j["layers"]["curb_points"]["bytes_per_km"].get<double>(), 0);
+  EXPECT_EQ(j["sessions"].size(), 2u);
+  r = Run("stats " + m);
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.out.find("curb_points"), std::string::npos);
+
+  r = Run("query " + m + " --x 10 --y 3.5 --radius 1 --json --vertices");
+  ASSERT_EQ(r.code, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_FALSE(j["elements"].empty());
+  for (const auto& e : j["elements"]) EXPECT_EQ(e["layer"], "curb_points");
+  r = Run("query " + m + " --x 10 --y 0 --radius 0.2 --vertices --json --session s2");
+  j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j["vertices"].empty());  // s2 is 0.5 m to the side
+  r = Run("query " + m + " --x 10 --y 0 --radius 0.6 --vertices --json --session s2");
+  j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["vertices"].size(), 1u);
+  r = Run("query " + m + " --x 10 --y 0 --radius 5 --layer landmarks");
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.out.find("0 landmarks"), std::string::npos);
+
+  EXPECT_EQ(Run("remove-session " + m + " s1").code, 0);
+  r = Run("sessions " + m + " --json");
+  EXPECT_EQ(nlohmann::json::parse(r.out).size(), 1u);
+  EXPECT_EQ(Run("check " + m).code, 0);
+}
+
+TEST_F(Cli, AddSessionBadInput) {
+  const std::string m = Map();
+  const std::string s = Session("s1");
+  EXPECT_EQ(Run("add-session " + m + " " + F("nope")).code, 3);
+  EXPECT_EQ(Run("add-session " + m + " " + s + " --poses " + F("missing.tum")).code, 3);
+  std::ofstream(F("bad.tum")) << "1.0 2 3\n";
+  Result r = Run("add-session " + m + " " + s + " --poses " + F("bad.tum"));
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("bad.tum"), std::string::npos);
+  EXPECT_EQ(Run("add-session " + m + " " + Session("nogt", 10, false)).code, 3);
+  EXPECT_EQ(Run("add-session " + F("missing.mzmap") + " " + s).code, 3);
+  EXPECT_EQ(Run("add-session " + m + " " + s + " --plugins no_such_plugin").code, 2);
+  EXPECT_EQ(Run("add-session " + m + " " + s + " --voxel 0").code, 2);
+  EXPECT_EQ(Run("add-session " + m).code, 2);
+  ASSERT_EQ(Run("add-session " + m + " " + s).code, 0);
+  r = Run("add-session " + m + " " + s);
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("already"), std::string::npos);
+}
+
+TEST_F(Cli, NotAMapNewerSchemaAndMissingFilesForEveryCommand) {
+  const std::string m = Map();
+  std::ofstream(F("junk.mzmap")) << std::string(5000, 'x');
+  const std::string newer = F("newer.mzmap");
+  ASSERT_EQ(Run("create " + newer).code, 0);
+  Sql(newer, "UPDATE schema_version SET version = 42");
+  const std::string s = Session("s1");
+  const std::vector<std::string> commands = {
+      "sessions {}", "stats {}", "stats {} --json", "check {}", "vacuum {}", "remove-session {} s1",
+      "query {} --x 0 --y 0 --radius 5", "export {} --format ply --out " + F("o.ply"),
+      "add-session {} " + s};
+  for (const auto& c : commands) {
+    auto with = [&](const std::string& path) {
+      std::string x = c;
+      x.replace(x.find("{}"), 2, path);
+      return x;
+    };
+    EXPECT_EQ(Run(with(F("missing.mzmap"))).code, 3) << c;
+    Result r = Run(with(F("junk.mzmap")));
+    EXPECT_EQ(r.code, 4) << c << ": " << r.err;
+    EXPECT_NE(r.err.find("not a MOZARD map"), std::string::npos) << r.err;
+    r = Run(with(newer));
+    EXPECT_EQ(r.code, 5) << c << ": " << r.err;
+    EXPECT_NE(r.err.find("newer"), std::string::npos) << r.err;
+  }
+}
+
+TEST_F(Cli, LockedMapGivesExitCodeSix) {
+  const std::string m = Map();
+  const std::string s = Session("s1");
+  ASSERT_EQ(Run("add-session " + m + " " + s).code, 0);
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(m.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr), SQLITE_OK);
+  Result r = Run("--busy-timeout 100 add-session " + m + " " + s + " --name other");
+  EXPECT_EQ(r.code, 6) << r.err;
+  EXPECT_EQ(Run("--busy-timeout 100 remove-session " + m + " s1").code, 6);
+  EXPECT_EQ(Run("--busy-timeout 100 vacuum " + m).code, 6);
+  // Readers keep working while the writer holds its lock.
+  EXPECT_EQ(Run("--busy-timeout 100 sessions " + m).code, 0);
+  EXPECT_EQ(Run("--busy-timeout 100 query " + m + " --x 0 --y 0 --radius 5").code, 0);
+  sqlite3_exec(db, "ROLLBACK", nullptr, nullptr, nullptr);
+  sqlite3_close(db);
+  EXPECT_EQ(Run("--busy-timeout 100 vacuum " + m).code, 0);
+}
+
+TEST_F(Cli, QueryAndRemoveBadInput) {
+  const std::string m = Map();
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  EXPECT_EQ(Run("query " + m + " --x 0 --y 0").code, 2);
+  EXPECT_EQ(Run("query " + m + " --x 0 --y 0 --radius -3").code, 2);
+  EXPECT_EQ(Run("query " + m + " --x zero --y 0 --radius 3").code, 2);
+  Result r = Run("query " + m + " --x 0 --y 0 --radius 3 --layer no_layer");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("no_layer"), std::string::npos);
+  EXPECT_EQ(Run("query " + m + " --x 0 --y 0 --radius 3 --session nobody").code, 3);
+  EXPECT_EQ(Run("remove-session " + m + " nobody").code, 3);
+  EXPECT_EQ(Run("remove-session " + m).code, 2);
+  EXPECT_EQ(Run("sessions").code, 2);
+  EXPECT_EQ(Run("stats").code, 2);
+  EXPECT_EQ(Run("check").code, 2);
+  EXPECT_EQ(Run("vacuum").code, 2);
+}
+
+TEST_F(Cli, ExportGeoJsonAndPly) {
+  const std::string m = F("geo.mzmap");
+  ASSERT_EQ(Run("create " + m + " --geo 49.0 8.4 110").code, 0);
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  Result r = Run("export " + m + " --format geojson --out " + F("m.geojson"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream in(F("m.geojson"));
+  const auto j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["type"], "FeatureCollection");
+  ASSERT_EQ(j["features"].size(), 16u);  // the trajectory and 15 curb point sets
+  EXPECT_EQ(j["features"][0]["geometry"]["type"], "LineString");
+  const auto& lonlat = j["features"][0]["geometry"]["coordinates"][0];
+  EXPECT_NEAR(lonlat[0].get<double>(), 8.4, 1e-3);
+  EXPECT_NEAR(lonlat[1].get<double>(), 49.0, 1e-3);
+  EXPECT_EQ(j["features"][1]["properties"]["layer"], "curb_points");
+  r = Run("export " + m + " --format ply --out " + F("m.ply") + " --session s1");
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::ifstream ply(F("m.ply"));
+  std::string first, line;
+  std::getline(ply, first);
+  EXPECT_EQ(first, "ply");
+  int count = 0;
+  while (std::getline(ply, line)) ++count;
+  EXPECT_EQ(count, 10 + 30 + 15 * 80);  // header lines after "ply", vertices, curb points
+  EXPECT_EQ(Run("export " + m + " --format svg --out " + F("x")).code, 2);
+  EXPECT_EQ(Run("export " + m + " --format ply").code, 2);
+  EXPECT_EQ(Run("export " + m + " --format ply --out " + F("x.ply") + " --session nobody").code, 3);
+  EXPECT_EQ(Run("export " + m + " --format ply --out " + F("x.ply") + " --layer nope").code, 2);
+  EXPECT_EQ(Run("export " + m + " --format ply --out " + F("no/dir/x.ply")).code, 1);
+}
+
+TEST_F(Cli, CheckReportsProblemsWithExitCodeOne) {
+  const std::string m = Map();
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  Result r = Run("check " + m + " --json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_TRUE(nlohmann::json::parse(r.out)["ok"].get<bool>());
+  Sql(m, "DELETE FROM element_box WHERE id = (SELECT min(id) FROM element_box)");
+  r = Run("check " + m + " --json");
+  EXPECT_EQ(r.code, 1);
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_FALSE(j["ok"].get<bool>());
+  EXPECT_FALSE(j["problems"].empty());
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
