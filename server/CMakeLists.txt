@@ -1,19 +1,29 @@
 # server: the localization host (collator, pose graph, estimator, Localizer, replay).
 find_package(Ceres REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 
 add_library(mozard_server
   src/factors.cpp
   src/odometry.cpp
   src/pose_graph.cpp
   src/collator.cpp
-  src/localizer.cpp)
+  src/localizer.cpp
+  src/replay.cpp)
 add_library(mozard::server ALIAS mozard_server)
 target_include_directories(mozard_server PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 target_link_libraries(mozard_server
   PUBLIC mozard::api mozard::core Ceres::ceres
-  PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json)
+  PRIVATE spdlog::spdlog nlohmann_json::nlohmann_json opencv_imgcodecs opencv_core)
+target_include_directories(mozard_server PRIVATE ${OpenCV_INCLUDE_DIRS})
 mozard_target_warnings(mozard_server)
+
+# `mozard replay`, with every built-in plugin linked into the `mozard` tool.
+if(TARGET mozard::mapdb)
+  mozard_add_command(NAME replay SOURCES cli/replay_command.cpp
+    LIBS mozard::server mozard::mapdb spdlog::spdlog)
+  mozard_link_builtin_plugins(mozard)
+endif()
 
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME server_tests

@@ -1,1 +1,31 @@
-# mozardd: the localization daemon (see docs/api.md).
+# mozardd: the localization daemon and its HTTP API (docs/api.md), and the `mozard feed` client.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+# The wire format (JSON/binary bodies <-> measurements), shared by the daemon and the feed client.
+add_library(mozard_daemon_wire STATIC src/wire.cpp)
+target_include_directories(mozard_daemon_wire PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(mozard_daemon_wire PUBLIC mozard::server nlohmann_json::nlohmann_json)
+set_target_properties(mozard_daemon_wire PROPERTIES POSITION_INDEPENDENT_CODE ON)
+mozard_target_warnings(mozard_daemon_wire)
+
+# The daemon's core (service, metrics, HTTP routes) as a library, so tests can link it.
+add_library(mozard_daemon STATIC src/service.cpp src/metrics.cpp src/http_api.cpp)
+target_link_libraries(mozard_daemon
+  PUBLIC mozard_daemon_wire mozard::server mozard::mapdb mozard::core
+  PRIVATE PkgConfig::HTTPLIB spdlog::spdlog Threads::Threads)
+mozard_target_warnings(mozard_daemon)
+
+add_executable(mozardd src/mozardd_main.cpp)
+target_link_libraries(mozardd PRIVATE mozard_daemon CLI11::CLI11 spdlog::spdlog Threads::Threads)
+mozard_link_builtin_plugins(mozardd)
+mozard_target_warnings(mozardd)
+
+mozard_add_command(NAME feed SOURCES src/feed_command.cpp
+  LIBS mozard_daemon_wire PkgConfig::HTTPLIB)
+
+if(MOZARD_BUILD_TESTS)
+  mozard_add_test(NAME daemon_unit_tests
+    SOURCES tests/wire_test.cpp tests/metrics_test.cpp
+    LIBS mozard_daemon)
+endif()

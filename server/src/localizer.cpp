@@ -527,4 +527,12 @@ std::vector<std::string> Localizer::plugin_names() const {
   return names;
 }
 
+bool Localizer::Consumes(MeasurementType type) const {
+  if (type == MeasurementType::kGnss || type == MeasurementType::kWheelOdometry) return true;
+  for (const auto& s : impl_->slots) {
+    if (std::find(s.consumes.begin(), s.consumes.end(), type) != s.consumes.end()) return true;
+  }
+  return false;
+}
+
 }  // namespace mozard::server

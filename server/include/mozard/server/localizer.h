@@ -172,6 +172,8 @@ class Localizer {
   LocalizerSummary summary() const;
   /// Names of the plugins in processing order.
   std::vector<std::string> plugin_names() const;
+  /// True when some plugin consumes `type` (GNSS is always used by the estimator).
+  bool Consumes(plugin::MeasurementType type) const;
 
  private:
   struct Impl;

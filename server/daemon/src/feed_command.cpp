@@ -1,0 +1,250 @@
+/// `mozard feed`: streams a recorded session into a running mozardd over its HTTP API, in stamp
+/// order (odometry first at equal stamps, like the collator), in real time or as fast as the
+/// daemon takes it; then flushes the daemon and reads its trajectory back.
+
+#include <httplib.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "mozard/core/command.h"
+#include "mozard/core/session.h"
+#include "wire.h"
+
+namespace mozard::daemon {
+namespace {
+
+struct FeedArgs {
+  std::string session;
+  std::string url = "http://127.0.0.1:8750";
+  std::string speed = "1.0";
+  std::string token;
+  std::string out;
+  std::vector<std::string> streams = {"odometry", "gnss", "curbs", "lidar", "keypoints"};
+};
+
+/// One measurement to send, by reference into the session.
+struct Event {
+  Stamp stamp;
+  int order = 0;  ///< odometry 0, then gnss, curbs, lidar, keypoints
+  std::size_t index = 0;
+  std::string camera;
+};
+
+class Feeder {
+ public:
+  Feeder(const FeedArgs& args, const session::SessionReader& reader)
+      : args_(args), reader_(reader), client_(args.url) {
+    client_.set_keep_alive(true);
+    client_.set_read_timeout(60, 0);
+    client_.set_write_timeout(60, 0);
+    client_.set_connection_timeout(5, 0);
+    if (!args.token.empty()) client_.set_bearer_token_auth(args.token.c_str());
+  }
+
+  /// Sends one request, retrying while the daemon answers 503 (queue full). False on a
+  /// transport error; `status` is the final HTTP status.
+  bool Post(const std::string& path, const std::string& body, const char* type, int* status,
+            std::string* response) {
+    for (int attempt = 0;; ++attempt) {
+      auto res = client_.Post(path.c_str(), body, type);
+      if (!res) {
+        *response = "no response from " + args_.url + " (" + httplib::to_string(res.error()) + ")";
+        return false;
+      }
+      *status = res->status;
+      *response = res->body;
+      if (res->status != 503 || attempt >= 50) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  }
+
+  int Send(const Event& e, std::string* what) {
+    std::string path, body, message;
+    const char* type = "application/json";
+    std::string error;
+    switch (e.order) {
+      case 0:
+        path = "/v1/ingest/odometry";
+        body = EncodeOdometry(reader_.odometry()[e.index]).dump();
+        break;
+      case 1:
+        path = "/v1/ingest/gnss";
+        body = EncodeGnss(reader_.gnss()[e.index]).dump();
+        break;
+      case 2: {
+        CurbObservation obs;
+        if (!reader_.ReadCurbs(e.stamp, &obs, &error)) return *what = error, -1;
+        path = "/v1/ingest/curbs?stamp_ns=" + ToString(e.stamp);
+        body = EncodeCurbsBinary(obs);
+        type = kOctetStream;
+        break;
+      }
+      case 3: {
+        LidarScan scan;
+        if (!reader_.ReadLidar(e.stamp, &scan, &error)) return *what = error, -1;
+        path = "/v1/ingest/lidar?stamp_ns=" + ToString(e.stamp);
+        body = EncodeLidarBinary(scan);
+        type = kOctetStream;
+        break;
+      }
+      default: {
+        CameraFrame frame;
+        if (!reader_.ReadKeypoints(e.camera, e.stamp, &frame, &error)) return *what = error, -1;
+        path = "/v1/ingest/camera?stamp_ns=" + ToString(e.stamp) + "&camera=" +
+               httplib::detail::encode_query_param(e.camera);
+        body = EncodeKeypoints(frame);
+        type = kKeypointsType;
+        break;
+      }
+    }
+    int status = 0;
+    if (!Post(path, body, type, &status, &message)) return *what = message, -1;
+    if (status != 202) *what = path + ": HTTP " + std::to_string(status) + ": " + message;
+    return status;
+  }
+
+  httplib::Client& client() { return client_; }
+
+ private:
+  const FeedArgs& args_;
+  const session::SessionReader& reader_;
+  httplib::Client client_;
+};
+
+int RunFeed(const FeedArgs& args) {
+  double speed = 0.0;  // 0: as fast as possible
+  if (args.speed != "max") {
+    char* end = nullptr;
+    speed = std::strtod(args.speed.c_str(), &end);
+    if (end != args.speed.c_str() + args.speed.size() || !(speed > 0.0) || speed > 1e6) {
+      std::fprintf(stderr, "mozard feed: --speed: a positive factor or 'max', got '%s'\n",
+                   args.speed.c_str());
+      return cli::kExitUsage;
+    }
+  }
+  const std::set<std::string> streams(args.streams.begin(), args.streams.end());
+  for (const auto& s : streams) {
+    if (!std::set<std::string>{"odometry", "gnss", "curbs", "lidar", "keypoints"}.count(s)) {
+      std::fprintf(stderr, "mozard feed: --streams: unknown stream '%s'\n", s.c_str());
+      return cli::kExitUsage;
+    }
+  }
+  session::SessionReader reader;
+  std::string error;
+  if (!reader.Open(args.session, &error)) {
+    std::fprintf(stderr, "mozard feed: %s\n", error.c_str());
+    return cli::kExitBadInput;
+  }
+
+  std::vector<Event> events;
+  if (streams.count("odometry")) {
+    for (size_t i = 0; i < reader.odometry().size(); ++i) events.push_back({reader.odometry()[i].stamp, 0, i, ""});
+  }
+  if (streams.count("gnss")) {
+    for (size_t i = 0; i < reader.gnss().size(); ++i) events.push_back({reader.gnss()[i].stamp, 1, i, ""});
+  }
+  if (streams.count("curbs")) {
+    for (Stamp s : reader.curb_stamps()) events.push_back({s, 2, 0, ""});
+  }
+  if (streams.count("lidar")) {
+    for (Stamp s : reader.lidar_stamps()) events.push_back({s, 3, 0, ""});
+  }
+  if (streams.count("keypoints")) {
+    for (const auto& [camera, stamps] : reader.keypoint_stamps()) {
+      for (Stamp s : stamps) events.push_back({s, 4, 0, camera});
+    }
+  }
+  std::stable_sort(events.begin(), events.end(), [](const Event& a, const Event& b) {
+    return std::tie(a.stamp.ns, a.order, a.camera) < std::tie(b.stamp.ns, b.order, b.camera);
+  });
+
+  Feeder feeder(args, reader);
+  if (auto res = feeder.client().Get("/readyz"); !res || res->status != 200) {
+    std::fprintf(stderr, "mozard feed: the daemon at %s is not ready%s\n", args.url.c_str(),
+                 res ? (": " + res->body).c_str() : " (no response)");
+    return cli::kExitFailed;
+  }
+
+  const auto wall0 = std::chrono::steady_clock::now();
+  std::map<int, std::int64_t> rejected;  // by HTTP status
+  std::int64_t sent = 0;
+  for (const Event& e : events) {
+    if (speed > 0.0) {
+      const double dt = (e.stamp - events.front().stamp).ToSeconds() / speed;
+      std::this_thread::sleep_until(wall0 + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                                std::chrono::duration<double>(dt)));
+    }
+    std::string what;
+    const int status = feeder.Send(e, &what);
+    if (status < 0) {
+      std::fprintf(stderr, "mozard feed: %s\n", what.c_str());
+      return what.find("no response") != std::string::npos ? cli::kExitFailed : cli::kExitBadInput;
+    }
+    ++sent;
+    if (status != 202) {
+      if (rejected[status]++ < 5) std::fprintf(stderr, "mozard feed: %s\n", what.c_str());
+      if (status == 401 || status == 403) return cli::kExitFailed;
+    }
+  }
+  int status = 0;
+  std::string body;
+  if (!feeder.Post("/v1/flush", "", "application/json", &status, &body) || status != 200) {
+    std::fprintf(stderr, "mozard feed: flush failed: %s\n", body.c_str());
+    return cli::kExitFailed;
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  std::int64_t rejected_total = 0;
+  for (const auto& [code, n] : rejected) rejected_total += n;
+  const double span = events.empty() ? 0.0 : (events.back().stamp - events.front().stamp).ToSeconds();
+  std::printf("fed %lld measurements (%lld rejected) of %.1f s of driving in %.2f s (%.1fx)\n",
+              static_cast<long long>(sent), static_cast<long long>(rejected_total), span, wall,
+              wall > 0 ? span / wall : 0.0);
+
+  if (!args.out.empty()) {
+    auto res = feeder.client().Get("/v1/trajectory?format=tum");
+    if (!res || res->status != 200) {
+      std::fprintf(stderr, "mozard feed: reading the trajectory failed\n");
+      return cli::kExitFailed;
+    }
+    std::ofstream out(args.out);
+    out << res->body;
+    if (!out) {
+      std::fprintf(stderr, "mozard feed: cannot write %s\n", args.out.c_str());
+      return cli::kExitFailed;
+    }
+    std::printf("trajectory written to %s\n", args.out.c_str());
+  }
+  return rejected_total == 0 ? cli::kExitOk : cli::kExitFailed;
+}
+
+}  // namespace
+}  // namespace mozard::daemon
+
+MOZARD_COMMAND(feed, "Stream a recorded session into a running mozardd", [](CLI::App& app) {
+  auto args = std::make_shared<mozard::daemon::FeedArgs>();
+  app.add_option("--session", args->session, "Session directory")->required();
+  app.add_option("--url", args->url, "Daemon URL (default http://127.0.0.1:8750)");
+  app.add_option("--speed", args->speed, "Replay speed factor, or 'max' (default 1.0)");
+  app.add_option("--token", args->token, "Bearer token (default: env MOZARD_TOKEN)");
+  app.add_option("--out", args->out, "Write the daemon's trajectory (TUM) here after the feed");
+  app.add_option("--streams", args->streams,
+                 "Streams to send (default: odometry gnss curbs lidar keypoints)")
+      ->delimiter(',');
+  return [args]() {
+    if (args->token.empty()) {
+      if (const char* env = std::getenv("MOZARD_TOKEN")) args->token = env;
+    }
+    return mozard::daemon::RunFeed(*args);
+  };
+});
