@@ -33,18 +33,31 @@ double RotationAngleDeg(const Eigen::Quaterniond& q) { return LogSO3(q).norm() *
 /// The reference's cumulative planar travel, with gaps not counted.
 class Travel {
  public:
-  Travel(const std::vector<StampedPose>& ref, double max_gap_s) : ref_(ref) {
+  /// Travel is measured between anchor poses at least `min_step` apart (and spread linearly over
+  /// the poses in between), so that the reference's own noise at 100 Hz, or while standing, does
+  /// not count as travel.
+  Travel(const std::vector<StampedPose>& ref, double max_gap_s, double min_step) : ref_(ref) {
     cumulative_.assign(ref.size(), 0.0);
     segment_.assign(ref.size(), 0);
+    std::size_t anchor = 0;
     for (std::size_t i = 1; i < ref.size(); ++i) {
       const bool gap = (ref[i].stamp - ref[i - 1].stamp).ToSeconds() > max_gap_s;
-      const double step = gap ? 0.0
-                              : (ref[i].pose.translation() - ref[i - 1].pose.translation())
-                                    .head<2>()
-                                    .norm();
-      cumulative_[i] = cumulative_[i - 1] + step;
       segment_[i] = segment_[i - 1] + (gap ? 1 : 0);
       gap_after_.push_back(gap);
+      if (gap) {
+        for (std::size_t k = anchor + 1; k < i; ++k) cumulative_[k] = cumulative_[anchor];
+        cumulative_[i] = cumulative_[i - 1];
+        anchor = i;
+        continue;
+      }
+      const double d = (ref[i].pose.translation() - ref[anchor].pose.translation()).head<2>().norm();
+      const bool last = i + 1 == ref.size() ||
+                        (ref[i + 1].stamp - ref[i].stamp).ToSeconds() > max_gap_s;
+      if (d >= min_step || last) {
+        for (std::size_t k = anchor + 1; k <= i; ++k)
+          cumulative_[k] = cumulative_[anchor] + d * static_cast<double>(k - anchor) / static_cast<double>(i - anchor);
+        anchor = i;
+      }
     }
     gap_after_.push_back(false);
   }
@@ -99,6 +112,7 @@ bool EvalOptions::IsValid(std::string* error) const {
     return Fail(error, "max_frame_hold_s: must be in (0, 60]");
   if (!(max_reference_gap_s > 0)) return Fail(error, "max_reference_gap_s: must be > 0");
   if (!(rpe_distance_m > 0)) return Fail(error, "rpe_distance_m: must be > 0");
+  if (!(min_travel_step_m >= 0)) return Fail(error, "min_travel_step_m: must be >= 0");
   return true;
 }
 
@@ -150,7 +164,7 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
   r.frames = static_cast<std::int64_t>(status.size());
 
   // Recall over travelled distance.
-  const Travel travel(reference, options.max_reference_gap_s);
+  const Travel travel(reference, options.max_reference_gap_s, options.min_travel_step_m);
   r.reference_distance_m = travel.total();
   const Duration hold = Duration::FromSeconds(options.max_frame_hold_s);
   for (std::size_t k = 0; k < status.size(); ++k) {
@@ -270,7 +284,8 @@ std::string EvalResult::ToJson() const {
   j["options"] = {{"max_time_difference_s", options.max_time_difference_s},
                   {"max_frame_hold_s", options.max_frame_hold_s},
                   {"max_reference_gap_s", options.max_reference_gap_s},
-                  {"rpe_distance_m", options.rpe_distance_m}};
+                  {"rpe_distance_m", options.rpe_distance_m},
+                  {"min_travel_step_m", options.min_travel_step_m}};
   return j.dump(2);
 }
 

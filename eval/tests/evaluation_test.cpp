@@ -121,6 +121,25 @@ TEST(Evaluate, ReferenceGapsAreNotTravel) {
   EXPECT_NEAR(r.planar_m.max, 0.0, 1e-12);
 }
 
+TEST(Evaluate, ReferenceNoiseAndStandingAreNotTravel) {
+  // 5 s standing with 2 cm jitter at 100 Hz, then 10 m at 1 m/s with the same jitter.
+  std::vector<StampedPose> ref;
+  for (int i = 0; i <= 1500; ++i) {
+    const double t = i * 0.01;
+    const double x = t < 5 ? 0.0 : t - 5;
+    const double jx = 0.02 * std::sin(i * 1.7), jy = 0.02 * std::cos(i * 2.3);
+    ref.push_back({S(t), Pose::FromXYZYaw(x + jx, jy, 0, 0)});
+  }
+  EvalResult r;
+  std::string error;
+  ASSERT_TRUE(Evaluate(ref, ref, nullptr, EvalOptions(), &r, &error)) << error;
+  EXPECT_NEAR(r.reference_distance_m, 10.0, 0.1);
+  EvalOptions raw;
+  raw.min_travel_step_m = 0;  // every 100 Hz step counts: the jitter inflates the distance
+  ASSERT_TRUE(Evaluate(ref, ref, nullptr, raw, &r, &error)) << error;
+  EXPECT_GT(r.reference_distance_m, 20.0);
+}
+
 TEST(Evaluate, RpeSeesScaleButNotAConstantOffset) {
   std::vector<StampedPose> ref, offset, scaled;
   for (int i = 0; i <= 20; ++i) {

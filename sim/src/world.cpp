@@ -210,14 +210,18 @@ class WorldBuilder {
     ZoneType previous = ZoneType::kCity;
     world_.zones.push_back({0, std::min(length, 200.0), ZoneType::kCity, 0});
     s = world_.zones.back().s_end;
+    // Zone types come from a shuffled bag, so every ~1.8 km of trunk has each kind: five city
+    // zones, one city-one-side, one park, one field, one bare stretch.
+    std::vector<ZoneType> bag;
     while (s < length) {
-      const double u = rng_.Uniform();
-      ZoneType type = u < 0.50   ? ZoneType::kCity
-                      : u < 0.62 ? ZoneType::kCityOneSide
-                      : u < 0.78 ? ZoneType::kPark
-                      : u < 0.93 ? ZoneType::kField
-                                 : ZoneType::kBare;
-      if (type == ZoneType::kBare && previous == ZoneType::kBare) type = ZoneType::kField;
+      if (bag.empty()) {
+        bag = {ZoneType::kCity, ZoneType::kCity, ZoneType::kCity, ZoneType::kCity, ZoneType::kCity,
+               ZoneType::kCityOneSide, ZoneType::kPark, ZoneType::kField, ZoneType::kBare};
+        for (int i = static_cast<int>(bag.size()) - 1; i > 0; --i) std::swap(bag[i], bag[rng_.Index(i + 1)]);
+        if (bag.back() == ZoneType::kBare && previous == ZoneType::kBare) std::swap(bag.back(), bag.front());
+      }
+      const ZoneType type = bag.back();
+      bag.pop_back();
       const double len = type == ZoneType::kBare ? 35.0 : rng_.Uniform(120, 320);
       Zone z{s, std::min(length, s + len), type, rng_.Chance(0.5) ? 1 : -1};
       world_.zones.push_back(z);

@@ -38,7 +38,15 @@ TEST(World, HasTheRequestedLengthAndEveryCase) {
   std::set<ZoneType> types;
   for (const Zone& z : w.zones) types.insert(z.type);
   EXPECT_TRUE(types.count(ZoneType::kCity));
-  EXPECT_TRUE(types.count(ZoneType::kPark) || types.count(ZoneType::kField));
+  EXPECT_TRUE(types.count(ZoneType::kPark));
+  EXPECT_TRUE(types.count(ZoneType::kField));
+  EXPECT_TRUE(types.count(ZoneType::kBare));
+  double without_buildings = 0;
+  for (const Zone& z : w.zones)
+    if (z.type == ZoneType::kPark || z.type == ZoneType::kField || z.type == ZoneType::kBare)
+      without_buildings += z.s_end - z.s_begin;
+  EXPECT_GT(without_buildings / w.trunk.length(), 0.08);
+  EXPECT_LT(without_buildings / w.trunk.length(), 0.5);
   EXPECT_FALSE(w.intersections.empty());
   EXPECT_FALSE(w.changes.empty());
   EXPECT_FALSE(w.poles.empty());

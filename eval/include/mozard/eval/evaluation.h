@@ -39,6 +39,9 @@ struct EvalOptions {
   double max_reference_gap_s = 1.0;
   /// Distance of reference travel over which the RPE is computed [m].
   double rpe_distance_m = 10.0;
+  /// Travel is summed between reference poses at least this far apart [m], so that the noise of
+  /// a 100 Hz RTK reference (and jitter while standing) does not count as distance.
+  double min_travel_step_m = 0.5;
 
   bool IsValid(std::string* error) const;
 };
