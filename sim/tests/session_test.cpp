@@ -131,6 +131,101 @@ TEST_F(SmallCity, KeypointsAreProjectionsOfLandmarksWithSimilarDescriptors) {
   EXPECT_GT(summary_->sessions[0].landmark_observations, 1000);
 }
 
+/// Equidistant fisheye projection written independently of the simulator (OpenCV's model).
+Eigen::Vector2d ProjectFisheye(const CameraModel& c, const Eigen::Vector3d& p) {
+  const double r = std::hypot(p.x(), p.y());
+  const double th = std::atan2(r, p.z());
+  const auto& k = c.distortion;
+  const double thd = th * (1 + k[0] * std::pow(th, 2) + k[1] * std::pow(th, 4) + k[2] * std::pow(th, 6) +
+                           k[3] * std::pow(th, 8));
+  return {c.fx * thd / r * p.x() + c.cx, c.fy * thd / r * p.y() + c.cy};
+}
+
+int Hamming(const std::uint8_t* a, const std::uint8_t* b) {
+  int d = 0;
+  for (int i = 0; i < 32; ++i) d += __builtin_popcount(static_cast<unsigned>(a[i] ^ b[i]));
+  return d;
+}
+
+TEST_F(SmallCity, KeypointsMatchLandmarksThroughTheRigInSessionYaml) {
+  ASSERT_TRUE(ok_);
+  session::SessionReader reader;
+  std::string error;
+  ASSERT_TRUE(reader.Open(*dir_ + "/s1", &error)) << error;
+  const auto exact = ExactTrajectory(*city_, 1);
+  std::map<std::int64_t, Pose> truth;
+  for (const auto& p : exact) truth[p.stamp.ns] = p.pose;
+  std::vector<double> pixel_errors;
+  int matched = 0, total = 0;
+  for (const CameraModel& cam : reader.info().rig.cameras) {
+    const auto& stamps = reader.keypoint_stamps().at(cam.name);
+    for (std::size_t f = 0; f < stamps.size(); f += 97) {
+      CameraFrame frame;
+      ASSERT_TRUE(reader.ReadKeypoints(cam.name, stamps[f], &frame, &error)) << error;
+      const Pose T_CM = (truth.at(frame.stamp.ns) * cam.T_BC).inverse();
+      for (std::size_t k = 0; k < frame.keypoints.size(); ++k) {
+        ++total;
+        // The landmark with the nearest descriptor (in front of the camera, within 45 m).
+        int best = 256;
+        const Landmark* best_lm = nullptr;
+        for (const Landmark& lm : city_->world.landmarks) {
+          const Eigen::Vector3d p = T_CM * lm.position;
+          if (p.z() < -30 || p.norm() > 45) continue;
+          const int d = Hamming(lm.descriptor.data(), &frame.descriptors[k * 32]);
+          if (d < best) {
+            best = d;
+            best_lm = &lm;
+          }
+        }
+        if (best > 60 || !best_lm) continue;  // a false detection (random descriptor)
+        ++matched;
+        const Eigen::Vector2d uv = ProjectFisheye(cam, T_CM * best_lm->position);
+        pixel_errors.push_back((uv - Eigen::Vector2d(frame.keypoints[k].x, frame.keypoints[k].y)).norm());
+      }
+    }
+  }
+  ASSERT_GT(matched, 200);
+  EXPECT_GT(total, matched);  // there are false detections
+  std::sort(pixel_errors.begin(), pixel_errors.end());
+  // 0.7 px per axis: the radial error's median is 0.7 * sqrt(2 ln 2) = 0.82 px.
+  EXPECT_NEAR(pixel_errors[pixel_errors.size() / 2], 0.82, 0.15);
+  EXPECT_LT(pixel_errors[pixel_errors.size() * 99 / 100], 3.5);
+}
+
+/// Planar dead reckoning over the first `distance` metres; returns the position error.
+double DeadReckoningError(const std::vector<WheelOdometry>& odo, const std::vector<session::StampedPose>& exact,
+                          double scale, double yaw_bias, double distance) {
+  double x = exact[0].pose.translation().x(), y = exact[0].pose.translation().y();
+  double yaw = exact[0].pose.yaw(), travelled = 0;
+  std::size_t i = 1;
+  for (; i < odo.size() && travelled < distance; ++i) {
+    const double dt = (odo[i].stamp - odo[i - 1].stamp).ToSeconds();
+    const double v = odo[i - 1].linear_velocity_B.x() / scale;
+    yaw += (odo[i - 1].angular_velocity_B.z() - yaw_bias) * dt;
+    x += v * std::cos(yaw) * dt;
+    y += v * std::sin(yaw) * dt;
+    travelled += std::abs(v) * dt;
+  }
+  return std::hypot(x - exact[i - 1].pose.translation().x(), y - exact[i - 1].pose.translation().y());
+}
+
+TEST_F(SmallCity, OdometryIsTheTruthPlusTheDocumentedErrors) {
+  ASSERT_TRUE(ok_);
+  session::SessionReader reader;
+  std::string error;
+  ASSERT_TRUE(reader.Open(*dir_ + "/s1", &error)) << error;
+  const auto exact = ExactTrajectory(*city_, 1);
+  ASSERT_EQ(reader.odometry().size(), exact.size());
+  const SessionPlan& plan = city_->sessions[0];
+  // Removing the session's scale error and initial yaw-rate bias leaves white noise and the slow
+  // bias walk: centimetres over 100 m. With them, the drift is what the noise levels predict.
+  const double corrected = DeadReckoningError(reader.odometry(), exact, 1 + plan.odometry_scale_error,
+                                              plan.odometry_yaw_bias, 100);
+  const double raw = DeadReckoningError(reader.odometry(), exact, 1, 0, 100);
+  EXPECT_LT(corrected, 0.5);
+  EXPECT_GT(raw, corrected);
+}
+
 TEST_F(SmallCity, WorldJsonHasTheGroundTruth) {
   ASSERT_TRUE(ok_);
   std::ifstream in(*dir_ + "/world.json");
