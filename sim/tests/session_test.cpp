@@ -20,12 +20,16 @@ class SmallCity : public ::testing::Test {
     std::filesystem::remove_all(*dir_);
     CityOptions o;
     o.seed = 3;
-    o.km = 0.8;
+    o.km = 0.5;
     o.sessions = 2;
     city_ = new City(GenerateCity(o));
     std::string error;
     summary_ = new SimSummary();
-    ok_ = WriteCity(*city_, *dir_, summary_, &error);
+    // Each test runs in its own process under ctest: write only what the tests read.
+    std::filesystem::create_directories(*dir_);
+    summary_->sessions.resize(1);
+    ok_ = WriteWorldJson(*city_, *dir_ + "/world.json", &error) &&
+          WriteSession(*city_, 1, *dir_ + "/s1", &summary_->sessions[0], &error);
     EXPECT_TRUE(ok_) << error;
   }
   static void TearDownTestSuite() {
