@@ -8,6 +8,8 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common filters segmentation kdtree sea
 add_library(mozard_curbstones_core STATIC
   # part A: map and detector
   src/bspline.cpp
+  src/parameterization.cpp
+  src/detector.cpp
   # part B: tracking
   src/ndt.cpp
 )
@@ -15,7 +17,7 @@ target_include_directories(mozard_curbstones_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 target_include_directories(mozard_curbstones_core SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(mozard_curbstones_core PRIVATE ${PCL_DEFINITIONS})
-target_link_libraries(mozard_curbstones_core PUBLIC mozard::api mozard::core PRIVATE ${PCL_LIBRARIES})
+target_link_libraries(mozard_curbstones_core PUBLIC mozard::api mozard::core PRIVATE ${PCL_LIBRARIES} fmt::fmt)
 set_target_properties(mozard_curbstones_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 mozard_target_warnings(mozard_curbstones_core)
 
@@ -26,7 +28,7 @@ mozard_target_warnings(mozard_curbstones_core)
 if(MOZARD_BUILD_TESTS)
   # part A
   mozard_add_test(NAME curbstones_map_tests
-    SOURCES tests/bspline_test.cpp
+    SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp
     LIBS mozard_curbstones_core)
   # part B: tracking
   mozard_add_test(NAME curbstones_ndt_tests

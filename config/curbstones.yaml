@@ -1,0 +1,60 @@
+# Curbstone modality (plugins/curbstones, docs/curbstones.md). Defaults are the paper's values
+# where it gives one (Schaupp et al., MOZARD, §III).
+
+# Map building: attach curb observations to vertices, parameterize them as cubic B-splines.
+map:
+  max_time_offset_s: 0.5          # observations farther in time from every vertex are dropped
+  voxel_leaf_m: 0.30              # paper: voxel grid, 30 cm, voxel means
+  cluster_tolerance_m: 2.0        # paper: Euclidean clustering, 2 m
+  min_cluster_voxels: 3           # smaller clusters are noise
+  max_subcluster_extent_m: 20.0   # paper: sub-clusters of at most 20 m
+  min_length_width_ratio: 2.0     # SVD test (singular value ratio); below: raw points
+  resplit_min_extent_m: 8.0       # a failing sub-cluster longer than this is split once more
+  wide_segment_width_m: 1.0       # minor-axis width of a "wide" segment (curve, corner, roundabout)
+  min_fit_voxels: 8               # fewer: raw points
+  control_points_per_m: 0.25      # paper: 0.25 control points per metre ...
+  min_control_points: 4           # ... at least 4 ...
+  wide_control_points: 20         # ... and 20 for wide segments
+  ransac_iterations: 10           # random subsets tried per sub-cluster
+  ransac_subset_fraction: 0.3333333333  # paper: one third of the points per iteration
+  pdm_iterations: 3               # point-distance minimization (the starting step)
+  sdm_iterations: 10              # squared-distance minimization (Wang et al. 2006)
+  smoothing_weight: 0.001         # bending energy per fitted point
+  inlier_distance_m: 0.30         # "near" in the goodness score GS
+  score_sample_spacing_m: 0.30    # spline samples of GS
+  min_goodness: 0.5               # GS below this: raw points
+  refit_below_goodness: 0.98      # GS below this: refit with wide_control_points (0: never) ...
+  refit_min_gain: 0.03            # ... and keep the wide fit when its GS is this much higher
+  seed: 1
+
+# Map-tracking per LiDAR frame (CurbTracker, docs/curbstones.md "Tracking").
+tracking:
+  outlier_ratio: 0.10             # paper: "fixed ratio" of worst-fitting input points removed, then refine
+  information_scale: 0.1          # one measurement per matched NDT cell, 10x the cell variance
+  degeneracy_ratio: 0.002         # eigen-directions weaker than this (relative) get no information
+  degeneracy_length: 10.0         # lever arm [m] that makes yaw comparable to metres
+  cache_size: 8                   # reference map clouds (NDT grids) kept, LRU
+  ndt:
+    implementation: ours          # ours | pcl (pcl::NormalDistributionsTransform, the paper's)
+    resolution: 1.0               # cell size [m]
+    min_points_per_cell: 3
+    eigen_ratio: 0.01             # Magnusson's covariance clamp
+    line_ratio: 0.1               # cells flatter than this give no information along themselves
+    min_sigma: 0.01               # [m]
+    outlier_ratio: 0.55           # NDT mixture outlier weight (PCL default)
+    max_iterations: 35
+    transformation_epsilon: 0.001
+    max_step: 1.0                 # [m] per Newton step
+    max_step_yaw: 0.15            # [rad] per Newton step
+    max_grid_cells: 4000000
+  retrieval:
+    r_lookup: 15.0                # paper: r_lookup around the prior [m]
+    max_yaw_difference_deg: 45.0  # paper: maximum yaw between prior and reference vertex
+    map_radius: 45.0              # map cloud disc around the reference vertex [m]
+    sample_spacing: 0.30          # spline samples, uniform in arc length [m]
+  sanity:
+    min_input_points: 150         # paper: minimum points of the input cloud ...
+    min_map_points: 150           # ... and of the map cloud
+    min_score: 1.2                # paper: P_min, Magnusson's mean likelihood score
+    max_correction: 2.0           # [m] larger corrections are rejected (ours)
+    max_correction_yaw_deg: 10.0  # (ours)
