@@ -276,6 +276,14 @@ bool WriteCity(const City& city, const std::string& directory, SimSummary* summa
   out.poles = static_cast<std::int64_t>(w.poles.size());
   out.markings = static_cast<std::int64_t>(w.markings.size());
   out.construction_changes = static_cast<std::int64_t>(w.changes.size());
+  for (const SessionPlan& plan : city.sessions) {
+    const std::filesystem::path p = std::filesystem::path(directory) / plan.name;
+    if (std::filesystem::exists(p, ec) && !std::filesystem::is_empty(p, ec)) {
+      if (error)
+        *error = fmt::format("{}: exists and is not empty; remove it or choose another --out", p.string());
+      return false;
+    }
+  }
   if (!WriteWorldJson(city, (std::filesystem::path(directory) / "world.json").string(), error))
     return false;
   for (const SessionPlan& plan : city.sessions) {

@@ -27,7 +27,72 @@ std::string Hex(const std::uint8_t* d, std::size_t n) {
   return s;
 }
 
+// Every NoiseOptions field by name, for writing and reading back.
+#define MOZARD_NOISE_FIELDS(X)                                                                    \
+  X(pixel_sigma) X(landmark_detection_probability) X(rain_detection_factor)                       \
+  X(landmark_max_range_m) X(max_incidence_deg) X(observation_bit_flips) X(false_detections_city)  \
+  X(false_detections_park) X(false_detections_open) X(lidar_range_m)                              \
+  X(lidar_azimuth_resolution_deg) X(curb_detection_probability) X(curb_sigma_m)                   \
+  X(curb_false_positives) X(curb_like_car_probability) X(odometry_speed_sigma)                    \
+  X(odometry_scale_sigma) X(odometry_gyro_sigma) X(odometry_yaw_bias_sigma)                       \
+  X(odometry_yaw_bias_walk) X(gnss_rate_hz) X(gnss_bias_sigma) X(gnss_bias_tau_s)                 \
+  X(gnss_white_sigma) X(gnss_vertical_sigma) X(gnss_outlier_probability)                          \
+  X(gnss_reported_sigma_h) X(gnss_reported_sigma_v) X(rtk_position_sigma) X(rtk_height_sigma)     \
+  X(rtk_yaw_sigma_deg) X(rtk_roll_pitch_sigma_deg)
+
+json NoiseJson(const NoiseOptions& n) {
+  json j;
+#define X(f) j[#f] = n.f;
+  MOZARD_NOISE_FIELDS(X)
+#undef X
+  return j;
+}
+
 }  // namespace
+
+bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::string* error) {
+  std::ifstream in(world_json);
+  if (!in) {
+    if (error) *error = fmt::format("{}: cannot open", world_json);
+    return false;
+  }
+  const json j = json::parse(in, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded() || !j.is_object() || j.value("format", "") != "mozard-sim-world") {
+    if (error) *error = fmt::format("{}: not a mozard-sim-world JSON file", world_json);
+    return false;
+  }
+  auto number = [&](const json& obj, const char* key, double* out) {
+    auto it = obj.find(key);
+    if (it == obj.end() || !it->is_number()) {
+      if (error) *error = fmt::format("{}: \"{}\" missing or not a number", world_json, key);
+      return false;
+    }
+    *out = it->get<double>();
+    return true;
+  };
+  CityOptions o;
+  double seed = 0, sessions = 0;
+  if (!number(j, "seed", &seed) || !number(j, "km", &o.km) || !number(j, "session_count", &sessions))
+    return false;
+  o.seed = j["seed"].get<std::uint64_t>();
+  o.sessions = static_cast<int>(sessions);
+  auto noise = j.find("noise");
+  if (noise == j.end() || !noise->is_object()) {
+    if (error) *error = fmt::format("{}: \"noise\" missing", world_json);
+    return false;
+  }
+#define X(f) \
+  if (!number(*noise, #f, &o.noise.f)) return false;
+  MOZARD_NOISE_FIELDS(X)
+#undef X
+  std::string why;
+  if (!o.IsValid(&why)) {
+    if (error) *error = fmt::format("{}: {}", world_json, why);
+    return false;
+  }
+  *options = o;
+  return true;
+}
 
 bool WriteWorldJson(const City& city, const std::string& path, std::string* error) {
   const World& w = city.world;
@@ -36,6 +101,8 @@ bool WriteWorldJson(const City& city, const std::string& path, std::string* erro
   j["version"] = 1;
   j["seed"] = w.seed;
   j["km"] = city.options.km;
+  j["session_count"] = city.options.sessions;
+  j["noise"] = NoiseJson(city.options.noise);
   j["frame"] = "M: local ENU [m] at geo_reference";
   j["geo_reference"] = {{"latitude_deg", w.geo_reference.latitude_deg},
                         {"longitude_deg", w.geo_reference.longitude_deg},

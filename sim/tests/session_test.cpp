@@ -242,6 +242,23 @@ TEST_F(SmallCity, WorldJsonHasTheGroundTruth) {
   EXPECT_EQ(j["sessions"].size(), 2u);
 }
 
+TEST_F(SmallCity, WorldJsonReproducesTheCityInProcess) {
+  ASSERT_TRUE(ok_);
+  CityOptions o;
+  std::string error;
+  ASSERT_TRUE(ReadCityOptions(*dir_ + "/world.json", &o, &error)) << error;
+  EXPECT_EQ(o.seed, city_->options.seed);
+  EXPECT_EQ(o.sessions, city_->options.sessions);
+  EXPECT_EQ(o.noise.pixel_sigma, city_->options.noise.pixel_sigma);
+  const City again = GenerateCity(o);
+  ASSERT_EQ(again.world.landmarks.size(), city_->world.landmarks.size());
+  const auto a = ExactTrajectory(again, 1), b = ExactTrajectory(*city_, 1);
+  ASSERT_EQ(a.size(), b.size());
+  EXPECT_TRUE(a.back().pose.isApprox(b.back().pose));
+  EXPECT_FALSE(ReadCityOptions(*dir_ + "/s1/session.yaml", &o, &error));
+  EXPECT_NE(error.find("session.yaml"), std::string::npos);
+}
+
 TEST_F(SmallCity, RefusesToOverwriteASession) {
   ASSERT_TRUE(ok_);
   std::string error;
@@ -249,6 +266,9 @@ TEST_F(SmallCity, RefusesToOverwriteASession) {
   EXPECT_FALSE(WriteSession(*city_, 1, *dir_ + "/s1", &s, &error));
   EXPECT_FALSE(error.empty());
   EXPECT_FALSE(WriteSession(*city_, 9, *dir_ + "/s9", &s, &error));
+  SimSummary summary;
+  EXPECT_FALSE(WriteCity(*city_, *dir_, &summary, &error));
+  EXPECT_NE(error.find("choose another --out"), std::string::npos);
 }
 
 }  // namespace
