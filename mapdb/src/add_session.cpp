@@ -17,7 +17,8 @@ bool SetError(std::string* error, const std::string& message) {
 
 struct VoxelKeyHash {
   std::size_t operator()(const Eigen::Vector3i& k) const {
-    return static_cast<std::size_t>(k.x()) * 73856093u ^ static_cast<std::size_t>(k.y()) * 19349663u ^
+    return static_cast<std::size_t>(k.x()) * 73856093u ^
+           static_cast<std::size_t>(k.y()) * 19349663u ^
            static_cast<std::size_t>(k.z()) * 83492791u;
   }
 };
@@ -82,7 +83,8 @@ std::vector<Eigen::Vector3f> VoxelizePoints(const std::vector<Eigen::Vector3f>& 
   std::vector<const Cell*> order;
   order.reserve(cells.size());
   for (const auto& kv : cells) order.push_back(&kv.second);
-  std::sort(order.begin(), order.end(), [](const Cell* a, const Cell* b) { return a->first < b->first; });
+  std::sort(order.begin(), order.end(),
+            [](const Cell* a, const Cell* b) { return a->first < b->first; });
   std::vector<Eigen::Vector3f> out;
   out.reserve(order.size());
   for (const Cell* c : order) out.push_back((c->sum / c->n).cast<float>());
@@ -101,7 +103,8 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
   std::string why;
   if (!options.IsValid(&why)) return SetError(error, why);
   if (poses_in.empty()) {
-    return SetError(error, session.directory() + ": no poses (give a trajectory or ground_truth.tum)");
+    return SetError(error,
+                    session.directory() + ": no poses (give a trajectory or ground_truth.tum)");
   }
   // Vertices: sorted by stamp, unique stamps, optionally thinned.
   std::vector<session::StampedPose> poses = poses_in;
@@ -143,7 +146,8 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
 
   if (builders.empty()) {
     // The paper's fallback layer: raw curb points, one element per observation.
-    const std::int64_t max_gap = static_cast<std::int64_t>(std::llround(options.max_pose_gap_s * 1e9));
+    const std::int64_t max_gap =
+        static_cast<std::int64_t>(std::llround(options.max_pose_gap_s * 1e9));
     for (Stamp stamp : session.curb_stamps()) {
       const MapVertex& v = vertices[NearestInTime(vertices, stamp)];
       if (std::llabs((stamp - v.stamp).ns) > max_gap) {
@@ -178,11 +182,12 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
     for (plugin::ModalityPlugin* builder : builders) {
       if (!builder) return SetError(error, "a map builder is null");
       if (!builder->BuildMapLayers(input, &writer, &why)) {
-        return SetError(error, "plugin '" + builder->name() + "' failed to build its layers: " + why);
+        return SetError(error,
+                        "plugin '" + builder->name() + "' failed to build its layers: " + why);
       }
       if (!writer.ok()) {
-        return SetError(error, "plugin '" + builder->name() + "' wrote a bad element: " +
-                                   writer.error());
+        return SetError(error,
+                        "plugin '" + builder->name() + "' wrote a bad element: " + writer.error());
       }
       s.builders.push_back(builder->name());
     }

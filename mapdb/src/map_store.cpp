@@ -7,9 +7,8 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
-#include <unordered_set>
-
 #include <nlohmann/json.hpp>
+#include <unordered_set>
 
 #include "store_impl.h"
 
@@ -69,7 +68,8 @@ MapVertex ReadVertex(const Statement& st, int c) {
   v.session = SessionId(st.Int(c + 1));
   v.stamp = Stamp(st.Int(c + 2));
   const Eigen::Vector3d t(st.Double(c + 3), st.Double(c + 4), st.Double(c + 5));
-  const Eigen::Quaterniond q(st.Double(c + 9), st.Double(c + 6), st.Double(c + 7), st.Double(c + 8));
+  const Eigen::Quaterniond q(st.Double(c + 9), st.Double(c + 6), st.Double(c + 7),
+                             st.Double(c + 8));
   v.T_MB = Pose(q, t);
   return v;
 }
@@ -81,13 +81,20 @@ constexpr const char* kVertexColumns =
 
 const char* ToString(OpenStatus status) {
   switch (status) {
-    case OpenStatus::kOk: return "ok";
-    case OpenStatus::kMissingFile: return "missing file";
-    case OpenStatus::kNotAMap: return "not a map";
-    case OpenStatus::kNewerSchema: return "newer schema";
-    case OpenStatus::kLocked: return "locked";
-    case OpenStatus::kExists: return "exists";
-    case OpenStatus::kFailed: return "failed";
+    case OpenStatus::kOk:
+      return "ok";
+    case OpenStatus::kMissingFile:
+      return "missing file";
+    case OpenStatus::kNotAMap:
+      return "not a map";
+    case OpenStatus::kNewerSchema:
+      return "newer schema";
+    case OpenStatus::kLocked:
+      return "locked";
+    case OpenStatus::kExists:
+      return "exists";
+    case OpenStatus::kFailed:
+      return "failed";
   }
   return "?";
 }
@@ -101,7 +108,8 @@ bool MapCreateOptions::IsValid(std::string* error) const {
   }
   if (geo_reference && (std::abs(geo_reference->latitude_deg) > 90.0 ||
                         std::abs(geo_reference->longitude_deg) > 180.0)) {
-    return SetError(error, "geo_reference: latitude must be in [-90, 90], longitude in [-180, 180]");
+    return SetError(error,
+                    "geo_reference: latitude must be in [-90, 90], longitude in [-180, 180]");
   }
   return true;
 }
@@ -142,7 +150,8 @@ void BoundingBox(const VisualLandmark& landmark, double box[6]) {
   for (int i = 0; i < 3; ++i) box[i] = box[i + 3] = landmark.position[i];
 }
 
-// ---- Impl -----------------------------------------------------------------------------------------
+// ---- Impl
+// -----------------------------------------------------------------------------------------
 
 MapStore::Impl::~Impl() {
   statements.clear();
@@ -242,6 +251,11 @@ TileKey MapStore::Impl::TileOf(double x, double y) const {
 }
 
 bool MapStore::Impl::TileId(TileKey key, std::int64_t* id, std::string* error) {
+  auto known = tile_ids.find(key);
+  if (known != tile_ids.end()) {
+    *id = known->second;
+    return true;
+  }
   Statement* st = Prepared("SELECT id FROM tiles WHERE ix = ?1 AND iy = ?2", error);
   if (!st) return false;
   st->Bind(1, key.ix);
@@ -250,6 +264,7 @@ bool MapStore::Impl::TileId(TileKey key, std::int64_t* id, std::string* error) {
   if (rc == SQLITE_ROW) {
     *id = st->Int(0);
     st->Reset();
+    tile_ids[key] = *id;
     return true;
   }
   st->Reset();
@@ -260,6 +275,7 @@ bool MapStore::Impl::TileId(TileKey key, std::int64_t* id, std::string* error) {
   ins->Bind(2, key.iy);
   if (!ins->Run(db, "adding a tile", error)) return false;
   *id = sqlite3_last_insert_rowid(db);
+  tile_ids[key] = *id;
   return true;
 }
 
@@ -386,7 +402,8 @@ bool MapStore::Impl::VerticesInBox(const Box& q, const std::set<std::int64_t>& s
   return true;
 }
 
-// ---- MapStore -------------------------------------------------------------------------------------
+// ---- MapStore
+// -------------------------------------------------------------------------------------
 
 MapStore::MapStore() = default;
 MapStore::~MapStore() = default;
@@ -412,9 +429,10 @@ bool ConfigureConnection(sqlite3* db, const ConnectionOptions& c, bool read_only
                          std::string* error) {
   sqlite3_busy_timeout(db, c.busy_timeout_ms);
   sqlite3_extended_result_codes(db, 1);
-  std::string sql = "PRAGMA foreign_keys = ON; PRAGMA cache_size = -" +
-                    std::to_string(c.cache_size_kib) + ";";
-  if (!read_only) sql += c.synchronous_full ? "PRAGMA synchronous = FULL;" : "PRAGMA synchronous = NORMAL;";
+  std::string sql =
+      "PRAGMA foreign_keys = ON; PRAGMA cache_size = -" + std::to_string(c.cache_size_kib) + ";";
+  if (!read_only)
+    sql += c.synchronous_full ? "PRAGMA synchronous = FULL;" : "PRAGMA synchronous = NORMAL;";
   return internal::Exec(db, sql, error);
 }
 
@@ -506,8 +524,8 @@ bool MapStore::Open(const std::string& path, OpenMode mode, std::string* error,
     impl_->status = OpenStatus::kNotAMap;
     return SetError(error, path + ": is a directory, not a map file");
   }
-  const int flags = (impl_->read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE) |
-                    SQLITE_OPEN_EXRESCODE;
+  const int flags =
+      (impl_->read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE) | SQLITE_OPEN_EXRESCODE;
   if (sqlite3_open_v2(path.c_str(), &impl_->db, flags, nullptr) != SQLITE_OK) {
     impl_->status = OpenStatus::kFailed;
     return SetError(error, internal::SqliteError(impl_->db, path + ": opening"));
@@ -532,7 +550,8 @@ bool MapStore::Open(const std::string& path, OpenMode mode, std::string* error,
       if (impl_->status == OpenStatus::kNotAMap) {
         return SetError(error, path + ": not a MOZARD map (" +
                                    (code == SQLITE_NOTADB ? std::string("not an SQLite database")
-                                                          : "no schema_version table") + ")");
+                                                          : "no schema_version table") +
+                                   ")");
       }
       return SetError(error, path + ": " + why);
     }
@@ -599,7 +618,8 @@ bool MapStore::Sessions(std::vector<SessionRecord>* sessions, std::string* error
   sessions->clear();
   Statement* st = impl_->Prepared(
       "SELECT id, name, date, conditions, added, vertex_count, element_count FROM sessions"
-      " ORDER BY id", error);
+      " ORDER BY id",
+      error);
   if (!st) return false;
   int rc;
   while ((rc = st->Step()) == SQLITE_ROW) {
@@ -673,14 +693,15 @@ bool MapStore::VerticesInDisc(const Disc& disc, const std::vector<SessionId>& se
   if (!is_open()) return SetError(error, "map not open");
   vertices->clear();
   std::vector<MapVertex> candidates;
-  if (!impl_->VerticesInBox({disc.x - disc.radius, disc.y - disc.radius, disc.x + disc.radius,
-                             disc.y + disc.radius},
-                            SessionSet(sessions), &candidates, error)) {
+  if (!impl_->VerticesInBox(
+          {disc.x - disc.radius, disc.y - disc.radius, disc.x + disc.radius, disc.y + disc.radius},
+          SessionSet(sessions), &candidates, error)) {
     return false;
   }
   for (auto& v : candidates) {
     const Eigen::Vector3d& t = v.T_MB.translation();
-    if (std::hypot(t.x() - disc.x, t.y() - disc.y) <= disc.radius) vertices->push_back(std::move(v));
+    if (std::hypot(t.x() - disc.x, t.y() - disc.y) <= disc.radius)
+      vertices->push_back(std::move(v));
   }
   return true;
 }
@@ -710,15 +731,17 @@ bool MapStore::SessionVertices(SessionId session, std::vector<MapVertex>* vertic
                                std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
   vertices->clear();
-  Statement* st = impl_->Prepared(std::string("SELECT ") + kVertexColumns +
-                                      " FROM vertices v WHERE v.session_id = ?1 ORDER BY v.stamp_ns",
-                                  error);
+  Statement* st =
+      impl_->Prepared(std::string("SELECT ") + kVertexColumns +
+                          " FROM vertices v WHERE v.session_id = ?1 ORDER BY v.stamp_ns",
+                      error);
   if (!st) return false;
   st->Bind(1, session.value);
   int rc;
   while ((rc = st->Step()) == SQLITE_ROW) vertices->push_back(ReadVertex(*st, 0));
   st->Reset();
-  if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(impl_->db, "reading vertices"));
+  if (rc != SQLITE_DONE)
+    return SetError(error, internal::SqliteError(impl_->db, "reading vertices"));
   return true;
 }
 
@@ -740,7 +763,8 @@ bool MapStore::Tiles(std::vector<TileKey>* tiles, std::string* error) const {
   tiles->clear();
   Statement* st = impl_->Prepared(
       "SELECT ix, iy FROM tiles t WHERE EXISTS (SELECT 1 FROM vertices WHERE tile_id = t.id)"
-      " OR EXISTS (SELECT 1 FROM elements WHERE tile_id = t.id) ORDER BY ix, iy", error);
+      " OR EXISTS (SELECT 1 FROM elements WHERE tile_id = t.id) ORDER BY ix, iy",
+      error);
   if (!st) return false;
   int rc;
   while ((rc = st->Step()) == SQLITE_ROW) tiles->push_back({st->Int(0), st->Int(1)});
@@ -766,7 +790,8 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
   // Per session and layer: counts and payload bytes.
   Statement st(db,
                "SELECT session_id, layer_id, count(*), sum(length(data)) FROM elements"
-               " GROUP BY session_id, layer_id", error);
+               " GROUP BY session_id, layer_id",
+               error);
   if (!st.ok()) return false;
   std::map<std::string, LayerStats> totals;
   for (const auto& kv : impl_->layers_by_name) totals[kv.first].layer = kv.first;
@@ -886,15 +911,19 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
   };
   std::int64_t missing = 0, extra = 0, elements = 0, vertices = 0, vmissing = 0, vextra = 0;
   if (!count("SELECT count(*) FROM elements e WHERE NOT EXISTS"
-             " (SELECT 1 FROM element_box b WHERE b.id = e.id)", &missing) ||
+             " (SELECT 1 FROM element_box b WHERE b.id = e.id)",
+             &missing) ||
       !count("SELECT count(*) FROM element_box b WHERE NOT EXISTS"
-             " (SELECT 1 FROM elements e WHERE e.id = b.id)", &extra) ||
+             " (SELECT 1 FROM elements e WHERE e.id = b.id)",
+             &extra) ||
       !count("SELECT count(*) FROM elements", &elements) ||
       !count("SELECT count(*) FROM vertices", &vertices) ||
       !count("SELECT count(*) FROM vertices v WHERE NOT EXISTS"
-             " (SELECT 1 FROM vertex_box b WHERE b.id = v.id)", &vmissing) ||
+             " (SELECT 1 FROM vertex_box b WHERE b.id = v.id)",
+             &vmissing) ||
       !count("SELECT count(*) FROM vertex_box b WHERE NOT EXISTS"
-             " (SELECT 1 FROM vertices v WHERE v.id = b.id)", &vextra)) {
+             " (SELECT 1 FROM vertices v WHERE v.id = b.id)",
+             &vextra)) {
     return false;
   }
   if (missing) problem(std::to_string(missing) + " elements have no R*Tree box");
@@ -906,7 +935,8 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
     Statement st(db,
                  "SELECT e.id, e.layer_id, e.session_id, e.data, b.min_x, b.max_x, b.min_y,"
                  " b.max_y, b.min_z, b.max_z, b.layer_id, b.session_id FROM elements e"
-                 " JOIN element_box b ON b.id = e.id", error);
+                 " JOIN element_box b ON b.id = e.id",
+                 error);
     if (!st.ok()) return false;
     std::int64_t bad = 0, corrupt = 0;
     while (st.Step() == SQLITE_ROW) {
@@ -954,8 +984,9 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
       const bool columns = st.Int(10) == st.Int(1) && st.Int(11) == st.Int(2);
       if (!contains || !columns) {
         if (bad++ < 5) {
-          problem("element " + std::to_string(st.Int(0)) +
-                  (contains ? ": R*Tree layer/session differ" : ": R*Tree box does not contain it"));
+          problem(
+              "element " + std::to_string(st.Int(0)) +
+              (contains ? ": R*Tree layer/session differ" : ": R*Tree box does not contain it"));
         }
       }
     }
@@ -964,7 +995,8 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
     Statement vs(db,
                  "SELECT v.id FROM vertices v JOIN vertex_box b ON b.id = v.id WHERE"
                  " b.min_x > v.x OR b.max_x < v.x OR b.min_y > v.y OR b.max_y < v.y"
-                 " OR b.session_id != v.session_id LIMIT 5", error);
+                 " OR b.session_id != v.session_id LIMIT 5",
+                 error);
     if (!vs.ok()) return false;
     while (vs.Step() == SQLITE_ROW) {
       problem("vertex " + std::to_string(vs.Int(0)) + ": R*Tree box does not contain it");
@@ -992,7 +1024,8 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
     report->notes.push_back("sessions: " + std::to_string(n) + " checked for completeness");
     std::int64_t cross = 0;
     if (!count("SELECT count(*) FROM elements e JOIN vertices v ON v.id = e.vertex_id"
-               " WHERE v.session_id != e.session_id", &cross)) {
+               " WHERE v.session_id != e.session_id",
+               &cross)) {
       return false;
     }
     if (cross) problem(std::to_string(cross) + " elements tied to a vertex of another session");
@@ -1053,6 +1086,7 @@ bool MapStore::RemoveSession(SessionId session, std::string* error) {
       return SetError(error, why);
     }
   }
+  impl_->tile_ids.clear();  // orphan tiles were deleted
   if (!tx.Commit(&why, &code)) {
     impl_->SetStatusFromCode(code);
     return SetError(error, why);
@@ -1074,7 +1108,8 @@ bool MapStore::Vacuum(std::string* error) {
   return true;
 }
 
-// ---- StoreMapAccess -------------------------------------------------------------------------------
+// ---- StoreMapAccess
+// -------------------------------------------------------------------------------
 
 StoreMapAccess::StoreMapAccess(const MapStore* store, SessionId exclude)
     : store_(store), exclude_(exclude) {}
@@ -1110,9 +1145,9 @@ std::vector<MapVertex> StoreMapAccess::Vertices(const Disc& disc) const {
     v.clear();
   }
   if (exclude_.valid()) {
-    v.erase(std::remove_if(v.begin(), v.end(), [this](const MapVertex& x) {
-              return x.session == exclude_;
-            }), v.end());
+    v.erase(std::remove_if(v.begin(), v.end(),
+                           [this](const MapVertex& x) { return x.session == exclude_; }),
+            v.end());
   }
   return v;
 }

@@ -1,9 +1,8 @@
 // SessionWriter: one session in one transaction.
 #include <cmath>
 #include <ctime>
-#include <unordered_set>
-
 #include <nlohmann/json.hpp>
+#include <unordered_set>
 
 #include "mozard/mapdb/map_store.h"
 #include "store_impl.h"
@@ -47,8 +46,9 @@ SessionWriter::SessionWriter(MapStore* store) : store_(store) {}
 SessionWriter::~SessionWriter() { Rollback(); }
 
 void SessionWriter::Rollback() {
-  if (state_ && state_->tx.active()) {
-    state_->tx.Rollback();
+  if (state_ && store_->impl()) {
+    state_->tx.Rollback();             // no-op when a failed COMMIT rolled back already
+    store_->impl()->tile_ids.clear();  // tiles of the rolled back transaction are gone
     std::string ignored;
     store_->impl()->LoadLayers(&ignored);  // a layer registered in the transaction is gone
   }
@@ -71,6 +71,7 @@ bool SessionWriter::AddSession(const SessionRecord& record, const std::vector<Ma
   sqlite3* db = impl->db;
   state_ = std::make_unique<State>(db);
   state_->started = true;
+  impl->tile_ids.clear();  // another connection may have changed the tiles since
   int code = 0;
   std::string why;
   if (!state_->tx.Begin(true, &why, &code)) {
@@ -105,9 +106,11 @@ bool SessionWriter::AddSession(const SessionRecord& record, const std::vector<Ma
   session_ = SessionId(sqlite3_last_insert_rowid(db));
   Statement* vins = impl->Prepared(
       "INSERT INTO vertices(session_id, stamp_ns, x, y, z, qx, qy, qz, qw, tile_id, yaw)"
-      " VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11)", &why);
+      " VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11)",
+      &why);
   Statement* bins = impl->Prepared(
-      "INSERT INTO vertex_box(id, min_x, max_x, min_y, max_y, session_id) VALUES (?1,?2,?3,?4,?5,?6)",
+      "INSERT INTO vertex_box(id, min_x, max_x, min_y, max_y, session_id) VALUES "
+      "(?1,?2,?3,?4,?5,?6)",
       &why);
   if (!vins || !bins) return SetError(error, why);
   if (vertex_ids) vertex_ids->clear();
@@ -186,17 +189,22 @@ bool SessionWriter::AddElement(const std::string& layer, int kind, VertexId vert
   }
   Statement* ins = impl->Prepared(
       "INSERT INTO elements(layer_id, session_id, vertex_id, tile_id, observations, data)"
-      " VALUES (?1,?2,?3,?4,?5,?6)", &why);
+      " VALUES (?1,?2,?3,?4,?5,?6)",
+      &why);
   Statement* bins = impl->Prepared(
       "INSERT INTO element_box(id, min_x, max_x, min_y, max_y, min_z, max_z, layer_id, session_id)"
-      " VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9)", &why);
+      " VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9)",
+      &why);
   if (!ins || !bins) {
     Fail(why);
     return false;
   }
   ins->Bind(1, layer_id);
   ins->Bind(2, session_.value);
-  if (vertex.valid()) ins->Bind(3, vertex.value); else ins->BindNull(3);
+  if (vertex.valid())
+    ins->Bind(3, vertex.value);
+  else
+    ins->BindNull(3);
   ins->Bind(4, tile);
   ins->Bind(5, observation_count);
   ins->Bind(6, data);
@@ -224,11 +232,13 @@ bool SessionWriter::AddElement(const std::string& layer, int kind, VertexId vert
 }
 
 void SessionWriter::AddCurbSpline(const CurbSpline& spline) {
-  if (spline.degree < 1 || spline.degree > 255 || spline.control_points.size() <
-      static_cast<std::size_t>(spline.degree) + 1 ||
-      spline.knots.size() != spline.control_points.size() + static_cast<std::size_t>(spline.degree) + 1) {
-    Fail("curb spline: needs degree in [1, 255], at least degree + 1 control points and "
-         "control points + degree + 1 knots");
+  if (spline.degree < 1 || spline.degree > 255 ||
+      spline.control_points.size() < static_cast<std::size_t>(spline.degree) + 1 ||
+      spline.knots.size() !=
+          spline.control_points.size() + static_cast<std::size_t>(spline.degree) + 1) {
+    Fail(
+        "curb spline: needs degree in [1, 255], at least degree + 1 control points and "
+        "control points + degree + 1 knots");
     return;
   }
   double box[6];
@@ -268,7 +278,7 @@ void SessionWriter::AddGeneric(const GenericElement& element) {
     return;
   }
   static const char* const kBuiltin[] = {layers::kCurbSplines, layers::kCurbPoints,
-                                          layers::kLandmarks};
+                                         layers::kLandmarks};
   for (const char* builtin : kBuiltin) {
     if (element.layer == builtin) {
       Fail("generic element: layer '" + element.layer + "' is a built-in layer");
@@ -322,12 +332,13 @@ void SessionWriter::UpdateLandmark(LandmarkId id, int added_observations,
   const std::size_t db = static_cast<std::size_t>(l.descriptor_bytes);
   if (extra_descriptors.size() % db != 0 ||
       (l.descriptors.size() + extra_descriptors.size()) / db > 65535) {
-    Fail("UpdateLandmark: extra descriptors must be a multiple of " + std::to_string(db) + " bytes");
+    Fail("UpdateLandmark: extra descriptors must be a multiple of " + std::to_string(db) +
+         " bytes");
     return;
   }
   l.descriptors.insert(l.descriptors.end(), extra_descriptors.begin(), extra_descriptors.end());
-  Statement* put = impl->Prepared("UPDATE elements SET data = ?1, observations = ?2 WHERE id = ?3",
-                                  &why);
+  Statement* put =
+      impl->Prepared("UPDATE elements SET data = ?1, observations = ?2 WHERE id = ?3", &why);
   if (!put) {
     Fail(why);
     return;

@@ -43,7 +43,8 @@ bool Statement::Run(sqlite3* db, const std::string& what, std::string* error) {
 }
 
 bool Transaction::Begin(bool immediate, std::string* error, int* code) {
-  const int rc = sqlite3_exec(db_, immediate ? "BEGIN IMMEDIATE" : "BEGIN", nullptr, nullptr, nullptr);
+  const int rc =
+      sqlite3_exec(db_, immediate ? "BEGIN IMMEDIATE" : "BEGIN", nullptr, nullptr, nullptr);
   if (code) *code = rc;
   if (rc != SQLITE_OK) {
     if (error) *error = SqliteError(db_, "starting a transaction");

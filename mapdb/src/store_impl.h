@@ -70,6 +70,9 @@ struct MapStore::Impl {
   std::map<std::string, Layer> layers_by_name;
   std::unordered_map<std::int64_t, Layer> layers_by_id;
 
+  /// Tile ids known inside the current write transaction (cleared when one starts or ends).
+  std::map<TileKey, std::int64_t> tile_ids;
+
   /// Prepared statements, one per SQL text, kept for the connection's life.
   std::unordered_map<std::string, std::unique_ptr<internal::Statement>> statements;
 

@@ -34,18 +34,21 @@ std::int64_t EstimateBytes(const internal::BoxedResult& e, const std::vector<Map
   const auto box = static_cast<std::int64_t>(sizeof(Box));
   for (const auto& s : e.result.curb_splines) {
     b += static_cast<std::int64_t>(sizeof(CurbSpline) + s.knots.capacity() * sizeof(double) +
-                                   s.control_points.capacity() * sizeof(Eigen::Vector3d)) + box;
+                                   s.control_points.capacity() * sizeof(Eigen::Vector3d)) +
+         box;
   }
   for (const auto& p : e.result.curb_points) {
-    b += static_cast<std::int64_t>(sizeof(CurbPoints) + p.points.capacity() * sizeof(Eigen::Vector3f)) +
+    b += static_cast<std::int64_t>(sizeof(CurbPoints) +
+                                   p.points.capacity() * sizeof(Eigen::Vector3f)) +
          box;
   }
   for (const auto& l : e.result.landmarks) {
     b += static_cast<std::int64_t>(sizeof(VisualLandmark) + l.descriptors.capacity()) + box;
   }
   for (const auto& g : e.result.generic) {
-    b += static_cast<std::int64_t>(sizeof(GenericElement) + g.data.capacity() + g.layer.capacity()) +
-         box + 8;
+    b +=
+        static_cast<std::int64_t>(sizeof(GenericElement) + g.data.capacity() + g.layer.capacity()) +
+        box + 8;
   }
   b += static_cast<std::int64_t>(v.capacity() * sizeof(MapVertex));
   return b + 256;
@@ -332,7 +335,8 @@ bool TileCache::ReloadIfChanged() {
 void TileCache::UpdateVehicle(double x, double y, double yaw, double speed_mps) {
   if (!foreground_.is_open()) return;
   ReloadIfChanged();
-  const double ahead = std::max(options_.min_lookahead_m, std::abs(speed_mps) * options_.lookahead_s);
+  const double ahead =
+      std::max(options_.min_lookahead_m, std::abs(speed_mps) * options_.lookahead_s);
   const double dir = speed_mps < 0 ? yaw + M_PI : yaw;
   // Discs along the way ahead, closest first.
   std::vector<TileKey> wanted;

@@ -1,10 +1,11 @@
 // MapStore: creation and opening errors, round trips of every element type, every query,
 // transactions, removal, statistics, the integrity check and migrations.
+#include "mozard/mapdb/map_store.h"
+
 #include <sqlite3.h>
 
 #include <fstream>
 
-#include "mozard/mapdb/map_store.h"
 #include "store_impl.h"
 #include "test_util.h"
 
@@ -35,7 +36,8 @@ SessionId AddRoad(MapStore& store, const std::string& name, double y, int n,
   std::vector<VertexId> ids;
   std::string error;
   EXPECT_TRUE(w.AddSession(test::Rec(name, "2019-08-21", {"sunny"}), Road(0, y, 0, n, 1.0), &id,
-                           &ids, &error)) << error;
+                           &ids, &error))
+      << error;
   for (int i = 0; i + 4 < n; i += 5) {
     CurbSpline s = Spline(i, y + 3);
     s.source_vertex = ids[static_cast<std::size_t>(i)];
@@ -126,8 +128,9 @@ TEST(MapStore, EveryElementTypeRoundTrips) {
   std::vector<VertexId> vids;
   std::string error;
   const auto road = Road(1000.5, -2000.25, 0.3, 10);
-  ASSERT_TRUE(w.AddSession(test::Rec("a", "2020-01-02", {"rain", "night"}), road, &sid, &vids,
-                           &error)) << error;
+  ASSERT_TRUE(
+      w.AddSession(test::Rec("a", "2020-01-02", {"rain", "night"}), road, &sid, &vids, &error))
+      << error;
   ASSERT_EQ(vids.size(), 10u);
   CurbSpline spline = Spline(1001.0, -1997.0);
   spline.source_vertex = vids[2];
@@ -251,8 +254,8 @@ TEST(MapStore, BoxesAreConservativeFarFromTheOrigin) {
   MapStore s = NewMap(dir.File("m.mzmap"));
   SessionWriter w(&s);
   std::string error;
-  ASSERT_TRUE(w.AddSession(test::Rec("far"), Road(123456.789, -98765.4321, 0, 2), nullptr,
-                           nullptr, &error));
+  ASSERT_TRUE(w.AddSession(test::Rec("far"), Road(123456.789, -98765.4321, 0, 2), nullptr, nullptr,
+                           &error));
   w.AddLandmark(Landmark(123456.7891234, -98765.4321987));
   ASSERT_TRUE(w.Commit(&error)) << error;
   QueryResult r;
@@ -274,15 +277,13 @@ TEST(MapStore, NearVerticesAppliesRadiusYawAndOrder) {
   std::string error;
   {
     SessionWriter w(&s);
-    ASSERT_TRUE(w.AddSession(test::Rec("east"), Road(0, 0, 0.0, 21), nullptr, nullptr,
-                             &error));
+    ASSERT_TRUE(w.AddSession(test::Rec("east"), Road(0, 0, 0.0, 21), nullptr, nullptr, &error));
     ASSERT_TRUE(w.Commit(&error));
   }
   SessionId west;
   {
     SessionWriter w(&s);
-    ASSERT_TRUE(w.AddSession(test::Rec("west"), Road(20, 0.5, M_PI, 21), &west, nullptr,
-                             &error));
+    ASSERT_TRUE(w.AddSession(test::Rec("west"), Road(20, 0.5, M_PI, 21), &west, nullptr, &error));
     ASSERT_TRUE(w.Commit(&error));
   }
   VertexQuery q;
@@ -441,8 +442,8 @@ TEST(MapStore, RemoveSessionRemovesEverythingOfItOnly) {
 TEST(MapStore, StatsCountLayersBytesAndKilometres) {
   TempDir dir;
   MapStore s = NewMap(dir.File("m.mzmap"));
-  AddRoad(s, "a", 0, 1001);   // 1 km
-  AddRoad(s, "b", 0.5, 1001); // the same road again
+  AddRoad(s, "a", 0, 1001);    // 1 km
+  AddRoad(s, "b", 0.5, 1001);  // the same road again
   MapStats stats;
   std::string error;
   ASSERT_TRUE(s.Stats(&stats, &error)) << error;
@@ -466,7 +467,10 @@ TEST(MapStore, StatsCountLayersBytesAndKilometres) {
 TEST(MapStore, CheckFindsBrokenIndexesAndIncompleteSessions) {
   TempDir dir;
   const std::string path = dir.File("m.mzmap");
-  { MapStore s = NewMap(path); AddRoad(s, "a", 0, 50); }
+  {
+    MapStore s = NewMap(path);
+    AddRoad(s, "a", 0, 50);
+  }
   std::string error;
   {
     MapStore s;
@@ -475,10 +479,11 @@ TEST(MapStore, CheckFindsBrokenIndexesAndIncompleteSessions) {
     ASSERT_TRUE(s.Check(&report, &error));
     EXPECT_TRUE(report.ok);
   }
-  RawExec(path, "DELETE FROM element_box WHERE id = (SELECT min(id) FROM element_box);"
-                "UPDATE element_box SET min_x = min_x + 1, max_x = max_x + 1"
-                " WHERE id = (SELECT max(id) FROM element_box);"
-                "PRAGMA foreign_keys = OFF; DELETE FROM vertices WHERE id = 7;");
+  RawExec(path,
+          "DELETE FROM element_box WHERE id = (SELECT min(id) FROM element_box);"
+          "UPDATE element_box SET min_x = min_x + 1, max_x = max_x + 1"
+          " WHERE id = (SELECT max(id) FROM element_box);"
+          "PRAGMA foreign_keys = OFF; DELETE FROM vertices WHERE id = 7;");
   MapStore s;
   ASSERT_TRUE(s.Open(path, OpenMode::kReadOnly, &error));
   CheckReport report;
@@ -500,13 +505,17 @@ TEST(MapStore, OldSchemaIsMigratedOnReadWriteOpen) {
     ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
     std::string error;
     ASSERT_TRUE(internal::Migrate(db, 0, 1, &error)) << error;
-    ASSERT_TRUE(internal::Exec(db,
-        "INSERT INTO meta VALUES ('format','mozard-map'),('tile_size_m','100'),"
-        "('origin_x','0'),('origin_y','0'),('name','old'),('created','2020');"
-        "INSERT INTO sessions(id,name,date,conditions,added,vertex_count) VALUES (1,'s','','[]','',1);"
-        "INSERT INTO tiles(id,ix,iy) VALUES (1,0,0);"
-        "INSERT INTO vertices(session_id,stamp_ns,x,y,z,qx,qy,qz,qw,tile_id)"
-        " VALUES (1,5,3,4,0,0,0,0.7071067811865476,0.7071067811865476,1);", &error)) << error;
+    ASSERT_TRUE(
+        internal::Exec(db,
+                       "INSERT INTO meta VALUES ('format','mozard-map'),('tile_size_m','100'),"
+                       "('origin_x','0'),('origin_y','0'),('name','old'),('created','2020');"
+                       "INSERT INTO sessions(id,name,date,conditions,added,vertex_count) VALUES "
+                       "(1,'s','','[]','',1);"
+                       "INSERT INTO tiles(id,ix,iy) VALUES (1,0,0);"
+                       "INSERT INTO vertices(session_id,stamp_ns,x,y,z,qx,qy,qz,qw,tile_id)"
+                       " VALUES (1,5,3,4,0,0,0,0.7071067811865476,0.7071067811865476,1);",
+                       &error))
+        << error;
     sqlite3_close(db);
   }
   MapStore s;
@@ -534,8 +543,7 @@ TEST(MapStore, ReadersSeeTheLastCommitWhileAWriterWritesAndLockedWritersReportIt
   std::string error;
   ASSERT_TRUE(reader.Open(path, OpenMode::kReadOnly, &error)) << error;
   SessionWriter w(&writer);
-  ASSERT_TRUE(w.AddSession(test::Rec("second"), Road(0, 5, 0, 20), nullptr, nullptr,
-                           &error));
+  ASSERT_TRUE(w.AddSession(test::Rec("second"), Road(0, 5, 0, 20), nullptr, nullptr, &error));
   std::vector<SessionRecord> sessions;
   ASSERT_TRUE(reader.Sessions(&sessions, &error)) << error;
   EXPECT_EQ(sessions.size(), 1u);
@@ -545,8 +553,7 @@ TEST(MapStore, ReadersSeeTheLastCommitWhileAWriterWritesAndLockedWritersReportIt
   quick.busy_timeout_ms = 50;
   ASSERT_TRUE(other.Open(path, OpenMode::kReadWrite, &error, quick)) << error;
   SessionWriter blocked(&other);
-  EXPECT_FALSE(blocked.AddSession(test::Rec("third"), Road(0, 9, 0, 3), nullptr, nullptr,
-                                  &error));
+  EXPECT_FALSE(blocked.AddSession(test::Rec("third"), Road(0, 9, 0, 3), nullptr, nullptr, &error));
   EXPECT_EQ(other.status(), OpenStatus::kLocked) << error;
   EXPECT_FALSE(other.RemoveSession(SessionId(1), &error));
   EXPECT_EQ(other.status(), OpenStatus::kLocked);

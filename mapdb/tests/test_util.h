@@ -36,8 +36,8 @@ inline std::vector<MapVertex> Road(double x0, double y0, double yaw, int n, doub
   std::vector<MapVertex> v(static_cast<std::size_t>(n));
   for (int i = 0; i < n; ++i) {
     v[static_cast<std::size_t>(i)].stamp = Stamp(1000000000ll + i * 100000000ll);
-    v[static_cast<std::size_t>(i)].T_MB = Pose::FromXYZYaw(x0 + i * step * std::cos(yaw),
-                                                           y0 + i * step * std::sin(yaw), 0.0, yaw);
+    v[static_cast<std::size_t>(i)].T_MB =
+        Pose::FromXYZYaw(x0 + i * step * std::cos(yaw), y0 + i * step * std::sin(yaw), 0.0, yaw);
   }
   return v;
 }

@@ -23,8 +23,8 @@ std::string MakeMap(const TempDir& dir, int sessions = 2) {
   for (int k = 0; k < sessions; ++k) {
     SessionWriter w(&s);
     std::vector<VertexId> ids;
-    EXPECT_TRUE(w.AddSession(test::Rec("s" + std::to_string(k)),
-                             Road(0, 2.0 * k, 0, 300), nullptr, &ids, &error));
+    EXPECT_TRUE(w.AddSession(test::Rec("s" + std::to_string(k)), Road(0, 2.0 * k, 0, 300), nullptr,
+                             &ids, &error));
     for (int i = 0; i < 300; i += 3) {
       w.AddCurbSpline(Spline(i, 2.0 * k + 3, 7.0));  // spans tile borders
       w.AddLandmark(Landmark(i + 0.5, 2.0 * k - 4));

@@ -3,7 +3,6 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
-
 #include <nlohmann/json.hpp>
 
 namespace mozard::mapdb {
@@ -25,7 +24,8 @@ bool SelectSessions(const MapStore& store, const std::vector<std::string>& names
   }
   out->clear();
   for (const auto& n : names) {
-    auto it = std::find_if(all.begin(), all.end(), [&](const SessionRecord& s) { return s.name == n; });
+    auto it =
+        std::find_if(all.begin(), all.end(), [&](const SessionRecord& s) { return s.name == n; });
     if (it == all.end()) return SetError(error, "no session '" + n + "' in " + store.path());
     out->push_back(*it);
   }
@@ -38,13 +38,15 @@ Eigen::Vector3d DeBoor(const CurbSpline& s, double u) {
   int k = p;  // knot span: knots[k] <= u < knots[k+1]
   while (k < n - 1 && u >= s.knots[static_cast<std::size_t>(k + 1)]) ++k;
   std::vector<Eigen::Vector3d> d(static_cast<std::size_t>(p + 1));
-  for (int j = 0; j <= p; ++j) d[static_cast<std::size_t>(j)] = s.control_points[static_cast<std::size_t>(j + k - p)];
+  for (int j = 0; j <= p; ++j)
+    d[static_cast<std::size_t>(j)] = s.control_points[static_cast<std::size_t>(j + k - p)];
   for (int r = 1; r <= p; ++r) {
     for (int j = p; j >= r; --j) {
       const double lo = s.knots[static_cast<std::size_t>(j + k - p)];
       const double hi = s.knots[static_cast<std::size_t>(j + 1 + k - r)];
       const double a = hi > lo ? (u - lo) / (hi - lo) : 0.0;
-      d[static_cast<std::size_t>(j)] = (1 - a) * d[static_cast<std::size_t>(j - 1)] + a * d[static_cast<std::size_t>(j)];
+      d[static_cast<std::size_t>(j)] =
+          (1 - a) * d[static_cast<std::size_t>(j - 1)] + a * d[static_cast<std::size_t>(j)];
     }
   }
   return d[static_cast<std::size_t>(p)];
@@ -64,7 +66,8 @@ std::vector<Eigen::Vector3d> SampleSpline(const CurbSpline& s, double step) {
     return out;
   }
   double polygon = 0;
-  for (std::size_t i = 1; i < n; ++i) polygon += (s.control_points[i] - s.control_points[i - 1]).norm();
+  for (std::size_t i = 1; i < n; ++i)
+    polygon += (s.control_points[i] - s.control_points[i - 1]).norm();
   const int samples = std::max(2, static_cast<int>(std::ceil(polygon / step)) + 1);
   const double u0 = s.knots[static_cast<std::size_t>(s.degree)], u1 = s.knots[n];
   for (int i = 0; i < samples; ++i) {
@@ -97,10 +100,11 @@ bool ExportGeoJson(const MapStore& store, const ExportOptions& options, const st
       if (v.size() >= 2) {
         nlohmann::json line = nlohmann::json::array();
         for (const auto& x : v) line.push_back(coord(x.T_MB.translation()));
-        features.push_back({{"type", "Feature"},
-                            {"geometry", {{"type", "LineString"}, {"coordinates", line}}},
-                            {"properties", {{"layer", "trajectory"}, {"session", s.name},
-                                            {"vertices", v.size()}}}});
+        features.push_back(
+            {{"type", "Feature"},
+             {"geometry", {{"type", "LineString"}, {"coordinates", line}}},
+             {"properties",
+              {{"layer", "trajectory"}, {"session", s.name}, {"vertices", v.size()}}}});
       }
     }
     for (const auto& c : r.curb_splines) {
@@ -120,7 +124,8 @@ bool ExportGeoJson(const MapStore& store, const ExportOptions& options, const st
     for (const auto& l : r.landmarks) {
       auto p = props(layers::kLandmarks, l.id.value);
       p["observations"] = l.observation_count;
-      p["descriptors"] = l.descriptors.size() / static_cast<std::size_t>(std::max(1, l.descriptor_bytes));
+      p["descriptors"] =
+          l.descriptors.size() / static_cast<std::size_t>(std::max(1, l.descriptor_bytes));
       features.push_back({{"type", "Feature"},
                           {"geometry", {{"type", "Point"}, {"coordinates", coord(l.position)}}},
                           {"properties", p}});
@@ -131,8 +136,8 @@ bool ExportGeoJson(const MapStore& store, const ExportOptions& options, const st
       nlohmann::json ring = nlohmann::json::array(
           {coord({a.x(), a.y(), a.z()}), coord({b.x(), a.y(), a.z()}), coord({b.x(), b.y(), a.z()}),
            coord({a.x(), b.y(), a.z()}), coord({a.x(), a.y(), a.z()})});
-      auto p = nlohmann::json{{"layer", g.layer}, {"id", g.id.value}, {"session", s.name},
-                              {"bytes", g.data.size()}};
+      auto p = nlohmann::json{
+          {"layer", g.layer}, {"id", g.id.value}, {"session", s.name}, {"bytes", g.data.size()}};
       features.push_back({{"type", "Feature"},
                           {"geometry", {{"type", "Polygon"}, {"coordinates", {ring}}}},
                           {"properties", p}});
@@ -166,7 +171,8 @@ bool ExportPly(const MapStore& store, const ExportOptions& options, const std::s
       for (const auto& x : v) points.push_back({x.T_MB.translation(), 255, 255, 255});
     }
     for (const auto& c : r.curb_splines) {
-      for (const auto& p : SampleSpline(c, options.spline_step_m)) points.push_back({p, 255, 64, 0});
+      for (const auto& p : SampleSpline(c, options.spline_step_m))
+        points.push_back({p, 255, 64, 0});
     }
     for (const auto& c : r.curb_points) {
       for (const auto& p : c.points) points.push_back({p.cast<double>(), 255, 200, 0});

@@ -3,16 +3,15 @@
 // Exit codes: 0 ok, 1 failed (or `check` found problems), 2 bad arguments, 3 a missing or bad input
 // file (session directory, trajectory, map path), 4 not a MOZARD map, 5 a map of a newer schema,
 // 6 the map is locked by another writer, 7 the map to create exists already.
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
 #include <vector>
-
-#include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
 
 #include "export.h"
 #include "mozard/core/config.h"
@@ -34,13 +33,20 @@ int Fail(int code, const std::string& message) {
 
 int ExitCodeOf(OpenStatus s) {
   switch (s) {
-    case OpenStatus::kOk: return kOk;
-    case OpenStatus::kMissingFile: return kBadInput;
-    case OpenStatus::kNotAMap: return kNotAMap;
-    case OpenStatus::kNewerSchema: return kNewerSchema;
-    case OpenStatus::kLocked: return kLocked;
-    case OpenStatus::kExists: return kExists;
-    case OpenStatus::kFailed: return kFailed;
+    case OpenStatus::kOk:
+      return kOk;
+    case OpenStatus::kMissingFile:
+      return kBadInput;
+    case OpenStatus::kNotAMap:
+      return kNotAMap;
+    case OpenStatus::kNewerSchema:
+      return kNewerSchema;
+    case OpenStatus::kLocked:
+      return kLocked;
+    case OpenStatus::kExists:
+      return kExists;
+    case OpenStatus::kFailed:
+      return kFailed;
   }
   return kFailed;
 }
@@ -135,9 +141,13 @@ int RunSessions(const Common& c) {
   if (c.json) {
     nlohmann::json j = nlohmann::json::array();
     for (const auto& s : sessions) {
-      j.push_back({{"id", s.id.value}, {"name", s.name}, {"date", s.date},
-                   {"conditions", s.conditions}, {"added", s.added},
-                   {"vertices", s.vertex_count}, {"elements", s.element_count}});
+      j.push_back({{"id", s.id.value},
+                   {"name", s.name},
+                   {"date", s.date},
+                   {"conditions", s.conditions},
+                   {"added", s.added},
+                   {"vertices", s.vertex_count},
+                   {"elements", s.element_count}});
     }
     std::cout << j.dump(2) << "\n";
     return kOk;
@@ -168,8 +178,9 @@ int RunAddSession(const Common& c, const AddArgs& a) {
   } else if (reader.has_ground_truth()) {
     poses = reader.ground_truth();
   } else {
-    return Fail(kBadInput, a.session_dir +
-                               ": no ground_truth.tum; give the localized poses with --poses FILE.tum");
+    return Fail(
+        kBadInput,
+        a.session_dir + ": no ground_truth.tum; give the localized poses with --poses FILE.tum");
   }
   if (poses.empty()) return Fail(kBadInput, "the trajectory has no poses");
   AddSessionOptions o;
@@ -194,7 +205,8 @@ int RunAddSession(const Common& c, const AddArgs& a) {
     if (!h) return Fail(kUsage, "--plugins: " + error);
     config::Section block = root.Child(n);
     if (!h->Configure(block, &error)) return Fail(kBadInput, "plugin '" + n + "': " + error);
-    if (!h->SetRig(reader.info().rig, &error)) return Fail(kBadInput, "plugin '" + n + "': " + error);
+    if (!h->SetRig(reader.info().rig, &error))
+      return Fail(kBadInput, "plugin '" + n + "': " + error);
     builders.push_back(h.get());
     handles.push_back(std::move(h));
   }
@@ -213,12 +225,14 @@ int RunAddSession(const Common& c, const AddArgs& a) {
     return Fail(error.find("already in the map") != std::string::npos ? kBadInput : kFailed, error);
   }
   if (c.json) {
-    std::cout << nlohmann::json{{"session", summary.session.value}, {"vertices", summary.vertices},
+    std::cout << nlohmann::json{{"session", summary.session.value},
+                                {"vertices", summary.vertices},
                                 {"elements", summary.elements},
                                 {"curb_observations_used", summary.curb_observations_used},
                                 {"curb_observations_skipped", summary.curb_observations_skipped},
                                 {"curb_points", summary.curb_points_stored},
-                                {"builders", summary.builders}, {"seconds", summary.seconds}}
+                                {"builders", summary.builders},
+                                {"seconds", summary.seconds}}
                      .dump(2)
               << "\n";
   } else {
@@ -242,7 +256,8 @@ int RunRemoveSession(const Common& c, const std::string& name) {
 nlohmann::json LayersJson(const std::vector<LayerStats>& layers, double km) {
   nlohmann::json j = nlohmann::json::object();
   for (const auto& l : layers) {
-    j[l.layer] = {{"elements", l.elements}, {"bytes", l.bytes},
+    j[l.layer] = {{"elements", l.elements},
+                  {"bytes", l.bytes},
                   {"bytes_per_km", km > 0 ? static_cast<double>(l.bytes) / km : 0.0}};
   }
   return j;
@@ -257,9 +272,12 @@ int RunStats(const Common& c) {
   if (c.json) {
     nlohmann::json sessions = nlohmann::json::array();
     for (const auto& s : st.sessions) {
-      sessions.push_back({{"id", s.session.id.value}, {"name", s.session.name},
-                          {"vertices", s.vertices}, {"trajectory_km", s.trajectory_km},
-                          {"bytes", s.bytes}, {"layers", LayersJson(s.layers, s.trajectory_km)}});
+      sessions.push_back({{"id", s.session.id.value},
+                          {"name", s.session.name},
+                          {"vertices", s.vertices},
+                          {"trajectory_km", s.trajectory_km},
+                          {"bytes", s.bytes},
+                          {"layers", LayersJson(s.layers, s.trajectory_km)}});
     }
     nlohmann::json j = {{"map", c.map},
                         {"name", st.info.name},
@@ -332,42 +350,60 @@ int RunQuery(const Common& c, const QueryArgs& a) {
     for (const auto& s : r.curb_splines) {
       nlohmann::json cps = nlohmann::json::array();
       for (const auto& p : s.control_points) cps.push_back(v3(p));
-      e.push_back({{"layer", layers::kCurbSplines}, {"id", s.id.value}, {"session", s.session.value},
-                   {"source_vertex", s.source_vertex.value}, {"degree", s.degree},
-                   {"knots", s.knots}, {"control_points", cps}});
+      e.push_back({{"layer", layers::kCurbSplines},
+                   {"id", s.id.value},
+                   {"session", s.session.value},
+                   {"source_vertex", s.source_vertex.value},
+                   {"degree", s.degree},
+                   {"knots", s.knots},
+                   {"control_points", cps}});
     }
     for (const auto& p : r.curb_points) {
       nlohmann::json pts = nlohmann::json::array();
       for (const auto& x : p.points) pts.push_back({x.x(), x.y(), x.z()});
-      e.push_back({{"layer", layers::kCurbPoints}, {"id", p.id.value}, {"session", p.session.value},
-                   {"source_vertex", p.source_vertex.value}, {"points", pts}});
+      e.push_back({{"layer", layers::kCurbPoints},
+                   {"id", p.id.value},
+                   {"session", p.session.value},
+                   {"source_vertex", p.source_vertex.value},
+                   {"points", pts}});
     }
     for (const auto& l : r.landmarks) {
-      e.push_back({{"layer", layers::kLandmarks}, {"id", l.id.value}, {"session", l.session.value},
-                   {"source_vertex", l.source_vertex.value}, {"position", v3(l.position)},
+      e.push_back({{"layer", layers::kLandmarks},
+                   {"id", l.id.value},
+                   {"session", l.session.value},
+                   {"source_vertex", l.source_vertex.value},
+                   {"position", v3(l.position)},
                    {"observations", l.observation_count},
-                   {"descriptors", l.descriptors.size() / static_cast<std::size_t>(
-                                                              std::max(1, l.descriptor_bytes))}});
+                   {"descriptors", l.descriptors.size() /
+                                       static_cast<std::size_t>(std::max(1, l.descriptor_bytes))}});
     }
     for (const auto& g : r.generic) {
-      e.push_back({{"layer", g.layer}, {"id", g.id.value}, {"session", g.session.value},
-                   {"source_vertex", g.source_vertex.value}, {"box_min", v3(g.box_min)},
-                   {"box_max", v3(g.box_max)}, {"bytes", g.data.size()}});
+      e.push_back({{"layer", g.layer},
+                   {"id", g.id.value},
+                   {"session", g.session.value},
+                   {"source_vertex", g.source_vertex.value},
+                   {"box_min", v3(g.box_min)},
+                   {"box_max", v3(g.box_max)},
+                   {"bytes", g.data.size()}});
     }
     if (a.vertices) {
       nlohmann::json& vj = j["vertices"] = nlohmann::json::array();
       for (const auto& v : vertices) {
-        vj.push_back({{"id", v.id.value}, {"session", v.session.value}, {"stamp_ns", v.stamp.ns},
-                      {"position", v3(v.T_MB.translation())}, {"yaw", v.T_MB.yaw()}});
+        vj.push_back({{"id", v.id.value},
+                      {"session", v.session.value},
+                      {"stamp_ns", v.stamp.ns},
+                      {"position", v3(v.T_MB.translation())},
+                      {"yaw", v.T_MB.yaw()}});
       }
     }
     std::cout << j.dump(2) << "\n";
     return kOk;
   }
-  std::printf("disc (%.3f, %.3f) r %.3f m: %zu curb splines, %zu curb point sets, %zu landmarks, "
-              "%zu generic elements",
-              a.x, a.y, a.radius, r.curb_splines.size(), r.curb_points.size(), r.landmarks.size(),
-              r.generic.size());
+  std::printf(
+      "disc (%.3f, %.3f) r %.3f m: %zu curb splines, %zu curb point sets, %zu landmarks, "
+      "%zu generic elements",
+      a.x, a.y, a.radius, r.curb_splines.size(), r.curb_points.size(), r.landmarks.size(),
+      r.generic.size());
   if (a.vertices) std::printf(", %zu vertices", vertices.size());
   std::printf("\n");
   for (const auto& s : r.curb_splines) {
@@ -425,7 +461,8 @@ int RunExport(const Common& c, const ExportArgs& a) {
   ExportSummary summary;
   const bool ok = a.format == "geojson" ? ExportGeoJson(store, o, a.out, &summary, &error)
                                         : ExportPly(store, o, a.out, &summary, &error);
-  if (!ok) return Fail(store.status() == OpenStatus::kOk ? kFailed : ExitCodeOf(store.status()), error);
+  if (!ok)
+    return Fail(store.status() == OpenStatus::kOk ? kFailed : ExitCodeOf(store.status()), error);
   std::printf("%s: %s\n", a.out.c_str(), summary.BriefReport().c_str());
   return kOk;
 }
@@ -437,8 +474,11 @@ int RunCheck(const Common& c) {
   std::string error;
   if (!store.Check(&report, &error)) return StoreFail(store, error);
   if (c.json) {
-    std::cout << nlohmann::json{{"ok", report.ok}, {"problems", report.problems},
-                                {"notes", report.notes}}.dump(2) << "\n";
+    std::cout << nlohmann::json{{"ok", report.ok},
+                                {"problems", report.problems},
+                                {"notes", report.notes}}
+                     .dump(2)
+              << "\n";
   } else {
     for (const auto& n : report.notes) std::printf("  %s\n", n.c_str());
     for (const auto& p : report.problems) std::printf("PROBLEM: %s\n", p.c_str());
@@ -479,7 +519,8 @@ int Main(int argc, char** argv) {
   CreateArgs create;
   auto* c_create = app.add_subcommand("create", "Create an empty map");
   add_map(c_create);
-  c_create->add_option("--tile-size", create.tile_size, "Tile edge [m]")->check(CLI::PositiveNumber);
+  c_create->add_option("--tile-size", create.tile_size, "Tile edge [m]")
+      ->check(CLI::PositiveNumber);
   c_create->add_option("--origin-x", create.origin_x, "Tile grid origin x in M [m]");
   c_create->add_option("--origin-y", create.origin_y, "Tile grid origin y in M [m]");
   c_create->add_option("--geo", create.geo, "WGS84 origin of M: LAT LON ALT")->expected(3);
@@ -499,7 +540,8 @@ int Main(int argc, char** argv) {
                     "Comma-separated modality plugins that build the layers (default: raw curbs)");
   c_add->add_option("--plugin-dir", add.plugin_dir, "Where to look for shared plugins");
   c_add->add_option("--config", add.config, "YAML with a block per plugin name");
-  c_add->add_option("--voxel", add.voxel, "Raw curb points: voxel size [m]")->check(CLI::PositiveNumber);
+  c_add->add_option("--voxel", add.voxel, "Raw curb points: voxel size [m]")
+      ->check(CLI::PositiveNumber);
   c_add->add_option("--max-pose-gap", add.max_gap, "Raw curb points: max time to a pose [s]")
       ->check(CLI::NonNegativeNumber);
   c_add->add_option("--vertex-spacing", add.spacing, "Keep a pose every this many metres")
@@ -520,7 +562,8 @@ int Main(int argc, char** argv) {
   add_map(c_query);
   c_query->add_option("--x", query.x, "Disc centre x in M [m]")->required();
   c_query->add_option("--y", query.y, "Disc centre y in M [m]")->required();
-  c_query->add_option("--radius", query.radius, "Disc radius [m]")->required()
+  c_query->add_option("--radius", query.radius, "Disc radius [m]")
+      ->required()
       ->check(CLI::NonNegativeNumber);
   c_query->add_option("--layer", query.layers, "Only this layer (repeatable)");
   c_query->add_option("--session", query.sessions, "Only this session name (repeatable)");
@@ -530,7 +573,8 @@ int Main(int argc, char** argv) {
   ExportArgs exp;
   auto* c_export = app.add_subcommand("export", "GeoJSON of curbs and landmarks, or a PLY cloud");
   add_map(c_export);
-  c_export->add_option("--format", exp.format, "geojson or ply")->required()
+  c_export->add_option("--format", exp.format, "geojson or ply")
+      ->required()
       ->check(CLI::IsMember({"geojson", "ply"}));
   c_export->add_option("--out", exp.out, "Output file")->required();
   c_export->add_option("--session", exp.sessions, "Only this session name (repeatable)");

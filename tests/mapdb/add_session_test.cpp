@@ -139,11 +139,13 @@ TEST(AddSessionToMap, PluginsBuildTheLayersInOneTransaction) {
   MapStore store = NewMap(dir.File("m.mzmap"));
   TestBuilder builder;
   AddSessionSummary summary;
-  ASSERT_TRUE(AddSessionToMap(store, a, a.ground_truth(), {&builder}, {}, &summary, &error)) << error;
+  ASSERT_TRUE(AddSessionToMap(store, a, a.ground_truth(), {&builder}, {}, &summary, &error))
+      << error;
   EXPECT_EQ(builder.existing_landmarks, 0u);  // its own landmark is not "existing"
   EXPECT_EQ(summary.elements, 12);
   EXPECT_EQ(summary.builders, (std::vector<std::string>{"test_builder"}));
-  ASSERT_TRUE(AddSessionToMap(store, b, b.ground_truth(), {&builder}, {}, &summary, &error)) << error;
+  ASSERT_TRUE(AddSessionToMap(store, b, b.ground_truth(), {&builder}, {}, &summary, &error))
+      << error;
   EXPECT_EQ(builder.existing_landmarks, 1u);
   QueryResult r;
   ElementQuery q;

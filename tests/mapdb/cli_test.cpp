@@ -6,9 +6,8 @@
 
 #include <cstdlib>
 #include <fstream>
-#include <sstream>
-
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "session_fixture.h"
 #include "test_util.h"
@@ -55,7 +54,8 @@ class Cli : public ::testing::Test {
   static void Sql(const std::string& path, const std::string& sql) {
     sqlite3* db = nullptr;
     ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
-    ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+    ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK)
+        << sqlite3_errmsg(db);
     sqlite3_close(db);
   }
   TempDir dir_;
@@ -160,10 +160,15 @@ TEST_F(Cli, NotAMapNewerSchemaAndMissingFilesForEveryCommand) {
   ASSERT_EQ(Run("create " + newer).code, 0);
   Sql(newer, "UPDATE schema_version SET version = 42");
   const std::string s = Session("s1");
-  const std::vector<std::string> commands = {
-      "sessions {}", "stats {}", "stats {} --json", "check {}", "vacuum {}", "remove-session {} s1",
-      "query {} --x 0 --y 0 --radius 5", "export {} --format ply --out " + F("o.ply"),
-      "add-session {} " + s};
+  const std::vector<std::string> commands = {"sessions {}",
+                                             "stats {}",
+                                             "stats {} --json",
+                                             "check {}",
+                                             "vacuum {}",
+                                             "remove-session {} s1",
+                                             "query {} --x 0 --y 0 --radius 5",
+                                             "export {} --format ply --out " + F("o.ply"),
+                                             "add-session {} " + s};
   for (const auto& c : commands) {
     auto with = [&](const std::string& path) {
       std::string x = c;

@@ -24,7 +24,8 @@ constexpr int kKeep = 6;  // the writer removes older sessions so the file stays
 
 /// The deterministic content of session k.
 VisualLandmark LandmarkOf(int k, int i) {
-  VisualLandmark l = test::Landmark(i * 0.25, (k % 40) * 5.0 + (i % 7), static_cast<std::uint8_t>(k));
+  VisualLandmark l =
+      test::Landmark(i * 0.25, (k % 40) * 5.0 + (i % 7), static_cast<std::uint8_t>(k));
   l.observation_count = 1 + i % 5;
   return l;
 }
@@ -92,11 +93,15 @@ TEST(KillTest, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
   std::uniform_int_distribution<int> delay_us(5000, 120000);
   const int kKills = 40;
   int mid_transaction = 0, max_committed = -1;
+  // On a loaded machine a session may take longer than the longest delay: stretch the delays
+  // while kills make no progress, so the writer commits now and then.
+  double stretch = 1.0;
+  int previous = -1;
   for (int kill = 0; kill < kKills; ++kill) {
     const pid_t pid = ::fork();
     ASSERT_GE(pid, 0);
     if (pid == 0) Writer(path, log);
-    ::usleep(static_cast<useconds_t>(delay_us(rng)));
+    ::usleep(static_cast<useconds_t>(delay_us(rng) * stretch));
     ::kill(pid, SIGKILL);
     int status = 0;
     ASSERT_EQ(::waitpid(pid, &status, 0), pid);
@@ -105,7 +110,8 @@ TEST(KillTest, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
     const auto [state, k] = LastLogLine(log);
     MapStore store;
     std::string error;
-    ASSERT_TRUE(store.Open(path, OpenMode::kReadOnly, &error)) << "after kill " << kill << ": " << error;
+    ASSERT_TRUE(store.Open(path, OpenMode::kReadOnly, &error))
+        << "after kill " << kill << ": " << error;
     CheckReport report;
     ASSERT_TRUE(store.Check(&report, &error)) << error;
     ASSERT_TRUE(report.ok) << "after kill " << kill << ": " << report.problems.front();
@@ -140,11 +146,13 @@ TEST(KillTest, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
     } else if (state == 'B') {
       ++mid_transaction;
     }
+    stretch = k == previous ? std::min(stretch * 1.5, 30.0) : std::max(1.0, stretch * 0.8);
+    previous = k;
   }
   std::printf("[ kill test ] %d kills, %d during a session's transaction, %d sessions committed\n",
               kKills, mid_transaction, max_committed + 1);
   EXPECT_GE(mid_transaction, kKills / 4);  // the kills really hit transactions
-  EXPECT_GT(max_committed, 3);              // and the writer made progress between them
+  EXPECT_GT(max_committed, 3);             // and the writer made progress between them
 }
 
 }  // namespace

@@ -1,11 +1,11 @@
 #pragma once
 // A small session directory on disk (session.yaml, ground_truth.tum, curbs/*.pcd) for the
 // integration tests: a straight drive along +x with curbs 3.5 m left and right.
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "mozard/core/session.h"
 

@@ -18,10 +18,12 @@
 namespace mozard::mapdb {
 
 struct AddSessionOptions {
-  std::string name;                 ///< name in the map; empty: the session's own name
-  double voxel_size_m = 0.10;       ///< raw curb points: voxel edge [m], > 0
-  double max_pose_gap_s = 0.2;      ///< raw curb points: drop observations farther than this from a pose
-  double min_vertex_spacing_m = 0;  ///< keep a pose only when it is this far from the last kept one (0: all)
+  std::string name;            ///< name in the map; empty: the session's own name
+  double voxel_size_m = 0.10;  ///< raw curb points: voxel edge [m], > 0
+  double max_pose_gap_s =
+      0.2;  ///< raw curb points: drop observations farther than this from a pose
+  double min_vertex_spacing_m =
+      0;  ///< keep a pose only when it is this far from the last kept one (0: all)
 
   bool IsValid(std::string* error) const;
 };
@@ -32,8 +34,8 @@ struct AddSessionSummary {
   std::int64_t elements = 0;
   std::int64_t curb_observations_used = 0;
   std::int64_t curb_observations_skipped = 0;  ///< no pose near in time
-  std::int64_t curb_points_stored = 0;          ///< after voxelization
-  std::vector<std::string> builders;            ///< plugin names that built layers
+  std::int64_t curb_points_stored = 0;         ///< after voxelization
+  std::vector<std::string> builders;           ///< plugin names that built layers
   double seconds = 0;
   std::string BriefReport() const;
 };

@@ -38,19 +38,20 @@ enum class OpenMode { kReadOnly, kReadWrite };
 /// Why an Open or Create failed (the CLI maps these to exit codes, see docs/mapdb.md).
 enum class OpenStatus {
   kOk,
-  kMissingFile,   ///< no file at the path (Open), or the directory does not exist (Create)
-  kNotAMap,       ///< not an SQLite file, or an SQLite file without the MOZARD map tables
-  kNewerSchema,   ///< written by a newer MOZARD (schema version > kSchemaVersion)
-  kLocked,        ///< another connection holds a lock longer than the busy timeout
-  kExists,        ///< Create: a file is already there
-  kFailed,        ///< anything else (I/O error, permissions, ...)
+  kMissingFile,  ///< no file at the path (Open), or the directory does not exist (Create)
+  kNotAMap,      ///< not an SQLite file, or an SQLite file without the MOZARD map tables
+  kNewerSchema,  ///< written by a newer MOZARD (schema version > kSchemaVersion)
+  kLocked,       ///< another connection holds a lock longer than the busy timeout
+  kExists,       ///< Create: a file is already there
+  kFailed,       ///< anything else (I/O error, permissions, ...)
 };
 const char* ToString(OpenStatus status);
 
 /// Options of a new map, fixed at creation.
 struct MapCreateOptions {
   double tile_size_m = 100.0;  ///< edge of the square tiles [m], > 0
-  double origin_x = 0.0;       ///< tile grid origin in M [m]: tile (0,0) is [x0, x0+size) x [y0, y0+size)
+  double origin_x =
+      0.0;  ///< tile grid origin in M [m]: tile (0,0) is [x0, x0+size) x [y0, y0+size)
   double origin_y = 0.0;
   std::optional<GeoReference> geo_reference;  ///< the WGS84 origin of M, when known
   std::string name;                           ///< free text (shown by `mozard-map stats`)
@@ -60,9 +61,9 @@ struct MapCreateOptions {
 
 /// Options of a connection.
 struct ConnectionOptions {
-  int busy_timeout_ms = 5000;     ///< how long to wait for another writer's lock
-  int cache_size_kib = 16384;     ///< SQLite page cache per connection
-  bool synchronous_full = true;   ///< PRAGMA synchronous=FULL (durable commits); NORMAL otherwise
+  int busy_timeout_ms = 5000;    ///< how long to wait for another writer's lock
+  int cache_size_kib = 16384;    ///< SQLite page cache per connection
+  bool synchronous_full = true;  ///< PRAGMA synchronous=FULL (durable commits); NORMAL otherwise
 };
 
 /// The map's metadata.
@@ -88,15 +89,16 @@ struct SessionRecord {
   std::string name;  ///< unique in the map
   std::string date;  ///< ISO 8601 date
   std::vector<std::string> conditions;
-  std::string added;                ///< ISO 8601 UTC time the session was committed
-  std::int64_t vertex_count = 0;    ///< as written in the session's transaction
-  std::int64_t element_count = 0;   ///< elements written in the session's transaction
+  std::string added;               ///< ISO 8601 UTC time the session was committed
+  std::int64_t vertex_count = 0;   ///< as written in the session's transaction
+  std::int64_t element_count = 0;  ///< elements written in the session's transaction
 };
 
 /// Which elements a radius query returns. Empty lists mean "all".
 struct ElementQuery {
   Disc disc;
-  std::vector<std::string> layers;  ///< layers::kCurbSplines, layers::kCurbPoints, ... or plugin layers
+  std::vector<std::string>
+      layers;  ///< layers::kCurbSplines, layers::kCurbPoints, ... or plugin layers
   std::vector<SessionId> sessions;
 };
 
@@ -135,7 +137,7 @@ struct SessionStats {
   std::int64_t vertices = 0;
   double trajectory_km = 0.0;  ///< length of the vertex path
   std::vector<LayerStats> layers;
-  std::int64_t bytes = 0;      ///< all layers plus vertices
+  std::int64_t bytes = 0;  ///< all layers plus vertices
 };
 
 struct MapStats {
@@ -207,7 +209,8 @@ class MapStore {
   bool NearVertices(const VertexQuery& query, std::vector<MapVertex>* vertices,
                     std::string* error) const;
   /// All vertices of a session, sorted by stamp.
-  bool SessionVertices(SessionId session, std::vector<MapVertex>* vertices, std::string* error) const;
+  bool SessionVertices(SessionId session, std::vector<MapVertex>* vertices,
+                       std::string* error) const;
   /// All elements of a session (for export), optionally of some layers only.
   bool SessionElements(SessionId session, const std::vector<std::string>& layers,
                        QueryResult* result, std::string* error) const;

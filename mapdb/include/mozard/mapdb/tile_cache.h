@@ -44,9 +44,9 @@ struct TileCacheStats {
   std::int64_t misses = 0;      ///< tile lookups that had to load (in the caller's thread)
   std::int64_t prefetched = 0;  ///< tiles loaded by the prefetcher
   std::int64_t evicted = 0;
-  std::int64_t tiles = 0;       ///< tiles held now
-  std::int64_t bytes = 0;       ///< bytes held now (estimate of the decoded elements)
-  std::int64_t reloads = 0;     ///< times the cache was dropped because the file changed
+  std::int64_t tiles = 0;    ///< tiles held now
+  std::int64_t bytes = 0;    ///< bytes held now (estimate of the decoded elements)
+  std::int64_t reloads = 0;  ///< times the cache was dropped because the file changed
   std::string BriefReport() const;
 };
 

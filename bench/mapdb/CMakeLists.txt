@@ -1,0 +1,7 @@
+# The map store benchmark: a generated street-network map, radius queries through the tile cache
+# and uncached, a tile-index baseline, insert rate, file size and bytes per km (docs/benchmarks.md).
+if(TARGET mozard::mapdb)
+  add_executable(mapdb_bench mapdb_bench.cpp)
+  target_link_libraries(mapdb_bench PRIVATE mozard::mapdb SQLite::SQLite3 CLI11::CLI11)
+  mozard_target_warnings(mapdb_bench)
+endif()

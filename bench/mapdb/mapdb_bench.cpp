@@ -1,0 +1,405 @@
+// mapdb benchmark: generates a street-network map (default 100 km of road, 10 sessions,
+// 1e6 landmarks, 1e5 curb splines), then measures radius queries (30 m, 100 m) through the tile
+// cache and uncached (R*Tree), next to a baseline that finds elements through the B-tree index of
+// their tile instead of the R*Tree; inserts per second, file size and bytes per km per layer.
+//
+//   mapdb_bench [--km 100] [--sessions 10] [--out /tmp/mapdb_bench.mzmap] [--queries 2000]
+#include <sqlite3.h>
+
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "mozard/mapdb/map_store.h"
+#include "mozard/mapdb/tile_cache.h"
+
+namespace mozard::mapdb {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double Seconds(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
+struct Args {
+  double km = 100.0;
+  int sessions = 10;
+  double landmarks_per_m = 1.0;   ///< per session and metre of road
+  double spline_length_m = 20.0;  ///< curb splines on both sides of every street
+  double vertex_spacing_m = 2.0;
+  double tile_size_m = 100.0;
+  int queries = 2000;
+  std::string out = "/tmp/mapdb_bench.mzmap";
+  bool keep = false;
+};
+
+/// A square grid of streets: n lines east-west and n north-south, each `length` long.
+struct Streets {
+  int n = 0;
+  double length = 0, spacing = 0;
+  /// A point `s` metres along street `i` (i < n: east-west at y = i * spacing; else north-south).
+  Eigen::Vector2d At(int i, double s, double* heading) const {
+    if (i < n) {
+      *heading = 0.0;
+      return {s, i * spacing};
+    }
+    *heading = M_PI / 2;
+    return {(i - n) * spacing, s};
+  }
+};
+
+Streets MakeStreets(double km) {
+  // 2 n lines of length L = (n - 1) * spacing; pick n so that blocks are ~130 m.
+  Streets s;
+  s.spacing = 130.0;
+  s.n = std::max(2, static_cast<int>(std::round(0.5 + std::sqrt(km * 1000.0 / (2 * s.spacing)))));
+  s.length = km * 1000.0 / (2.0 * s.n);
+  s.spacing = s.length / (s.n - 1);
+  return s;
+}
+
+struct Percentiles {
+  double p50 = 0, p99 = 0, mean = 0;
+};
+
+Percentiles Summarize(std::vector<double> us) {
+  Percentiles p;
+  if (us.empty()) return p;
+  std::sort(us.begin(), us.end());
+  p.p50 = us[us.size() / 2];
+  p.p99 =
+      us[std::min(us.size() - 1, static_cast<std::size_t>(0.99 * static_cast<double>(us.size())))];
+  for (double u : us) p.mean += u;
+  p.mean /= static_cast<double>(us.size());
+  return p;
+}
+
+/// Baseline: elements found through the B-tree index of their tile (tile of the box centre), with
+/// the tiles around the disc widened by one tile for elements that stick out.
+class TileIndexBaseline {
+ public:
+  bool Open(const std::string& path, double tile, std::string* error) {
+    tile_ = tile;
+    if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK ||
+        sqlite3_prepare_v2(
+            db_,
+            "SELECT e.id, e.layer_id, e.data FROM tiles t JOIN elements e ON"
+            " e.tile_id = t.id WHERE t.ix BETWEEN ?1 AND ?2 AND t.iy BETWEEN ?3 AND ?4",
+            -1, &st_, nullptr) != SQLITE_OK) {
+      *error = sqlite3_errmsg(db_);
+      return false;
+    }
+    sqlite3_exec(db_, "PRAGMA cache_size = -16384", nullptr, nullptr, nullptr);
+    return true;
+  }
+  ~TileIndexBaseline() {
+    sqlite3_finalize(st_);
+    sqlite3_close(db_);
+  }
+  /// Counts elements whose decoded position lies within the disc plus the margin of a spline.
+  std::size_t Query(const Disc& d) {
+    auto idx = [&](double v) { return static_cast<std::int64_t>(std::floor(v / tile_)); };
+    sqlite3_bind_int64(st_, 1, idx(d.x - d.radius) - 1);
+    sqlite3_bind_int64(st_, 2, idx(d.x + d.radius) + 1);
+    sqlite3_bind_int64(st_, 3, idx(d.y - d.radius) - 1);
+    sqlite3_bind_int64(st_, 4, idx(d.y + d.radius) + 1);
+    std::size_t n = 0;
+    while (sqlite3_step(st_) == SQLITE_ROW) {
+      const auto* p = static_cast<const std::uint8_t*>(sqlite3_column_blob(st_, 2));
+      const int size = sqlite3_column_bytes(st_, 2);
+      if (size < 28) continue;
+      double x, y;  // landmarks and splines both start with a double position after 4 or 12 bytes
+      const int off = sqlite3_column_int64(st_, 1) == 3 ? 4 : 12;
+      std::memcpy(&x, p + off, 8);
+      std::memcpy(&y, p + off + 8, 8);
+      if (std::hypot(x - d.x, y - d.y) <= d.radius + 25.0) ++n;
+    }
+    sqlite3_reset(st_);
+    return n;
+  }
+
+ private:
+  sqlite3* db_ = nullptr;
+  sqlite3_stmt* st_ = nullptr;
+  double tile_ = 100;
+};
+
+int Run(const Args& a) {
+  std::printf(
+      "mapdb benchmark: %.0f km of road, %d sessions, %.2f landmarks/m/session, "
+      "%.0f m curb splines, tile %.0f m, file %s\n",
+      a.km, a.sessions, a.landmarks_per_m, a.spline_length_m, a.tile_size_m, a.out.c_str());
+  std::filesystem::remove(a.out);
+  std::filesystem::remove(a.out + "-wal");
+  std::filesystem::remove(a.out + "-shm");
+  const Streets streets = MakeStreets(a.km);
+  std::string error;
+  MapStore store;
+  MapCreateOptions co;
+  co.tile_size_m = a.tile_size_m;
+  co.name = "bench";
+  if (!store.Create(a.out, co, &error)) {
+    std::fprintf(stderr, "%s\n", error.c_str());
+    return 1;
+  }
+  // ---- generation
+  // --------------------------------------------------------------------------------
+  std::mt19937_64 rng(42);
+  std::normal_distribution<double> noise(0.0, 0.03);
+  std::uniform_real_distribution<double> side(5.0, 15.0), height(0.5, 8.0);
+  std::int64_t elements = 0, vertices = 0, spline_pieces = 0;
+  std::int64_t n_landmarks = 0, n_splines = 0;
+  const auto t0 = Clock::now();
+  for (int k = 0; k < a.sessions; ++k) {
+    SessionWriter w(&store);
+    std::vector<MapVertex> path;
+    for (int i = 0; i < 2 * streets.n; ++i) {
+      const bool reverse = i % 2 == 1;
+      for (double s = 0; s <= streets.length; s += a.vertex_spacing_m) {
+        double heading;
+        const double along = reverse ? streets.length - s : s;
+        const Eigen::Vector2d p = streets.At(i, along, &heading);
+        MapVertex v;
+        v.stamp = Stamp(static_cast<std::int64_t>(path.size()) * 100000000ll);
+        v.T_MB =
+            Pose::FromXYZYaw(p.x() + 0.3 * k, p.y() + 0.3 * k, 0, heading + (reverse ? M_PI : 0));
+        path.push_back(v);
+      }
+    }
+    std::vector<VertexId> ids;
+    if (!w.AddSession(
+            SessionRecord{
+                SessionId(), "bench-" + std::to_string(k), "2019-08-21", {"synthetic"}, "", 0, 0},
+            path, nullptr, &ids, &error)) {
+      std::fprintf(stderr, "%s\n", error.c_str());
+      return 1;
+    }
+    vertices += static_cast<std::int64_t>(path.size());
+    const double per_vertex = a.vertex_spacing_m;
+    for (int i = 0; i < 2 * streets.n; ++i) {
+      double heading;
+      const std::size_t first =
+          static_cast<std::size_t>(i) *
+          static_cast<std::size_t>(std::floor(streets.length / per_vertex) + 1);
+      // Curb splines on both sides.
+      for (double s = 0; s + a.spline_length_m <= streets.length + 1e-9; s += a.spline_length_m) {
+        for (double off : {-4.0, 4.0}) {
+          CurbSpline c;
+          c.degree = 3;
+          const int n_cp = 7;
+          for (int j = 0; j < n_cp; ++j) {
+            const Eigen::Vector2d p =
+                streets.At(i, s + a.spline_length_m * j / (n_cp - 1), &heading);
+            const Eigen::Vector2d normal(-std::sin(heading), std::cos(heading));
+            const Eigen::Vector2d q = p + (off + noise(rng)) * normal;
+            c.control_points.emplace_back(q.x(), q.y(), -0.1 + noise(rng));
+          }
+          c.knots = {0, 0, 0, 0, 0.25, 0.5, 0.75, 1, 1, 1, 1};
+          const std::size_t vi =
+              std::min(path.size() - 1, first + static_cast<std::size_t>(s / per_vertex));
+          c.source_vertex = ids[vi];
+          w.AddCurbSpline(c);
+          ++n_splines;
+          spline_pieces += n_cp - c.degree;
+        }
+      }
+      // Landmarks beside the street.
+      const int n_lm = static_cast<int>(streets.length * a.landmarks_per_m);
+      for (int j = 0; j < n_lm; ++j) {
+        const double s = (j + 0.5) / a.landmarks_per_m;
+        const Eigen::Vector2d p = streets.At(i, s, &heading);
+        const Eigen::Vector2d normal(-std::sin(heading), std::cos(heading));
+        const Eigen::Vector2d q = p + (j % 2 ? 1.0 : -1.0) * side(rng) * normal;
+        VisualLandmark l;
+        l.position = {q.x(), q.y(), height(rng)};
+        l.descriptor_bytes = 32;
+        l.descriptors.resize(32);
+        for (auto& b : l.descriptors) b = static_cast<std::uint8_t>(rng());
+        l.observation_count = 2 + j % 5;
+        const std::size_t vi =
+            std::min(path.size() - 1, first + static_cast<std::size_t>(s / per_vertex));
+        l.source_vertex = ids[vi];
+        w.AddLandmark(l);
+        ++n_landmarks;
+      }
+    }
+    elements += w.elements_written();
+    if (!w.Commit(&error)) {
+      std::fprintf(stderr, "commit: %s\n", error.c_str());
+      return 1;
+    }
+    std::printf("  session %d written (%.1f s so far)\n", k, Seconds(t0, Clock::now()));
+    std::fflush(stdout);
+  }
+  const double gen_s = Seconds(t0, Clock::now());
+  MapStats stats;
+  if (!store.Stats(&stats, &error)) {
+    std::fprintf(stderr, "%s\n", error.c_str());
+    return 1;
+  }
+  store.Close();
+
+  // ---- queries
+  // -----------------------------------------------------------------------------------
+  MapStore reader;
+  if (!reader.Open(a.out, OpenMode::kReadOnly, &error)) {
+    std::fprintf(stderr, "%s\n", error.c_str());
+    return 1;
+  }
+  TileIndexBaseline baseline;
+  if (!baseline.Open(a.out, a.tile_size_m, &error)) {
+    std::fprintf(stderr, "baseline: %s\n", error.c_str());
+    return 1;
+  }
+  // Query positions: a drive along the streets, one query per metre (what the daemon does), with
+  // 1 m lateral noise; the same positions for every variant.
+  std::vector<Disc> drive;
+  std::vector<double> yaw;
+  {
+    std::uniform_int_distribution<int> street(0, 2 * streets.n - 1);
+    while (static_cast<int>(drive.size()) < a.queries) {
+      const int i = street(rng);
+      for (double s = 0; s < streets.length && static_cast<int>(drive.size()) < a.queries;
+           s += 1.0) {
+        double h;
+        const Eigen::Vector2d p = streets.At(i, s, &h);
+        drive.push_back({p.x() + noise(rng) * 30, p.y() + noise(rng) * 30, 0});
+        yaw.push_back(h);
+      }
+    }
+  }
+  struct Row {
+    std::string what;
+    double radius;
+    Percentiles p;
+    double results;
+  };
+  std::vector<Row> rows;
+  for (double radius : {30.0, 100.0}) {
+    for (const std::vector<std::string>& layer_set :
+         {std::vector<std::string>{}, std::vector<std::string>{layers::kCurbSplines}}) {
+      const std::string lname = layer_set.empty() ? "all layers" : layer_set[0];
+      // Uncached: the R*Tree query straight on the file.
+      std::vector<double> us;
+      double n = 0;
+      for (const Disc& d0 : drive) {
+        ElementQuery q;
+        q.disc = {d0.x, d0.y, radius};
+        q.layers = layer_set;
+        QueryResult r;
+        const auto s = Clock::now();
+        reader.Query(q, &r, &error);
+        us.push_back(Seconds(s, Clock::now()) * 1e6);
+        n += static_cast<double>(r.size());
+      }
+      rows.push_back({"uncached R*Tree, " + lname, radius, Summarize(us),
+                      n / static_cast<double>(drive.size())});
+      // Through the tile cache, driving along with prefetching on the background thread.
+      TileCache cache;
+      TileCacheOptions o;
+      o.prefetch_radius_m = radius + a.tile_size_m;
+      if (!cache.Open(a.out, o, &error)) {
+        std::fprintf(stderr, "%s\n", error.c_str());
+        return 1;
+      }
+      us.clear();
+      n = 0;
+      for (std::size_t i = 0; i < drive.size(); ++i) {
+        if (i % 10 == 0) cache.UpdateVehicle(drive[i].x, drive[i].y, yaw[i], 10.0);
+        if (i == 0) cache.WaitForPrefetch();
+        ElementQuery q;
+        q.disc = {drive[i].x, drive[i].y, radius};
+        q.layers = layer_set;
+        QueryResult r;
+        const auto s = Clock::now();
+        cache.Query(q, &r, &error);
+        us.push_back(Seconds(s, Clock::now()) * 1e6);
+        n += static_cast<double>(r.size());
+      }
+      const TileCacheStats cs = cache.stats();
+      char what[160];
+      std::snprintf(what, sizeof(what), "tile cache, %s (hit rate %.1f%%)", lname.c_str(),
+                    100.0 * static_cast<double>(cs.hits) /
+                        std::max<double>(1.0, static_cast<double>(cs.hits + cs.misses)));
+      rows.push_back({what, radius, Summarize(us), n / static_cast<double>(drive.size())});
+    }
+    // Baseline: tile B-tree index (all layers).
+    std::vector<double> us;
+    double n = 0;
+    for (const Disc& d0 : drive) {
+      const auto s = Clock::now();
+      n += static_cast<double>(baseline.Query({d0.x, d0.y, radius}));
+      us.push_back(Seconds(s, Clock::now()) * 1e6);
+    }
+    rows.push_back({"baseline: tile B-tree index, all layers", radius, Summarize(us),
+                    n / static_cast<double>(drive.size())});
+  }
+
+  // ---- report
+  // ------------------------------------------------------------------------------------
+  std::printf(
+      "\nmap: %lld vertices, %lld landmarks, %lld curb splines (%lld cubic pieces), "
+      "%.1f km of road (5 m cells), %.1f km driven\n",
+      static_cast<long long>(vertices), static_cast<long long>(n_landmarks),
+      static_cast<long long>(n_splines), static_cast<long long>(spline_pieces), stats.road_km,
+      stats.trajectory_km);
+  std::printf("generation: %.1f s, %.0f elements/s (%.0f rows/s with vertices), file %.1f MiB\n",
+              gen_s, static_cast<double>(elements) / gen_s,
+              static_cast<double>(elements + vertices) / gen_s,
+              static_cast<double>(stats.file_bytes) / (1 << 20));
+  std::printf("\n%-55s %8s %10s %10s %10s %10s\n", "radius query", "radius", "p50 [us]", "p99 [us]",
+              "mean [us]", "results");
+  for (const auto& r : rows) {
+    std::printf("%-55s %6.0f m %10.1f %10.1f %10.1f %10.1f\n", r.what.c_str(), r.radius, r.p.p50,
+                r.p.p99, r.p.mean, r.results);
+  }
+  std::printf("\n%-16s %12s %14s %16s %18s\n", "layer", "elements", "bytes", "bytes/km road",
+              "bytes/km driven");
+  for (const auto& l : stats.layers) {
+    std::printf("%-16s %12lld %14lld %16.0f %18.0f\n", l.layer.c_str(),
+                static_cast<long long>(l.elements), static_cast<long long>(l.bytes),
+                static_cast<double>(l.bytes) / stats.road_km,
+                static_cast<double>(l.bytes) / stats.trajectory_km);
+  }
+  std::printf(
+      "\ntargets: p99 <= 1000 us for 30 m through the cache, <= 5000 us uncached; "
+      "curb layer <= 20 KB per km of road (per session: bytes/km driven)\n");
+  if (!a.keep) {
+    std::filesystem::remove(a.out);
+    std::filesystem::remove(a.out + "-wal");
+    std::filesystem::remove(a.out + "-shm");
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
+
+int main(int argc, char** argv) {
+  mozard::mapdb::Args a;
+  CLI::App app{"mapdb benchmark"};
+  app.add_option("--km", a.km, "Road length of the street network [km]")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--sessions", a.sessions, "Sessions (each drives every street)")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--landmarks-per-m", a.landmarks_per_m, "Landmarks per metre and session")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--spline-length", a.spline_length_m, "Curb spline length [m]")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--vertex-spacing", a.vertex_spacing_m, "Vertex spacing [m]")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--tile-size", a.tile_size_m, "Tile size [m]")->check(CLI::PositiveNumber);
+  app.add_option("--queries", a.queries, "Queries per variant")->check(CLI::PositiveNumber);
+  app.add_option("--out", a.out, "Map file to generate (removed afterwards unless --keep)");
+  app.add_flag("--keep", a.keep, "Keep the generated map");
+  CLI11_PARSE(app, argc, argv);
+  return mozard::mapdb::Run(a);
+}
