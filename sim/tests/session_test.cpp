@@ -259,6 +259,29 @@ TEST_F(SmallCity, WorldJsonReproducesTheCityInProcess) {
   EXPECT_NE(error.find("session.yaml"), std::string::npos);
 }
 
+TEST(Occlusion, ParkedCarsHideCurbs) {
+  CityOptions o;
+  o.seed = 5;
+  o.km = 0.3;
+  o.sessions = 1;
+  const City with_cars = GenerateCity(o);
+  ASSERT_GT(with_cars.sessions[0].parked_cars.size(), 10u);
+  City without_cars = with_cars;
+  without_cars.sessions[0].parked_cars.clear();
+  const std::string dir = (std::filesystem::temp_directory_path() /
+                           ("mozard_sim_cars_" + std::to_string(::getpid()))).string();
+  std::filesystem::remove_all(dir);
+  SessionSummary a, b;
+  std::string error;
+  ASSERT_TRUE(WriteSession(with_cars, 1, dir + "/a", &a, &error)) << error;
+  ASSERT_TRUE(WriteSession(without_cars, 1, dir + "/b", &b, &error)) << error;
+  std::filesystem::remove_all(dir);
+  // Fewer curb points behind parked cars, even though curb-like car sills add false positives.
+  EXPECT_LT(a.curb_points, 0.95 * b.curb_points);
+  // Cars also hide low facade landmarks.
+  EXPECT_LT(a.landmark_observations, b.landmark_observations);
+}
+
 TEST_F(SmallCity, RefusesToOverwriteASession) {
   ASSERT_TRUE(ok_);
   std::string error;
