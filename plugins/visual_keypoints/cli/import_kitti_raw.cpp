@@ -25,7 +25,7 @@ int RunImportKittiRaw(const mozard::visual::KittiImportOptions& options) {
 
 }  // namespace
 
-MOZARD_COMMAND(import, "Import recorded data into a session directory (kitti-raw)", [](CLI::App& app) {
+MOZARD_COMMAND(import, "Import recorded data into a session directory (kitti-raw)", ([](CLI::App& app) {
   app.require_subcommand(1);
   auto options = std::make_shared<mozard::visual::KittiImportOptions>();
   CLI::App* kitti = app.add_subcommand(
@@ -41,4 +41,4 @@ MOZARD_COMMAND(import, "Import recorded data into a session directory (kitti-raw
     if (kitti->parsed()) return RunImportKittiRaw(*options);
     return mozard::cli::kExitUsage;
   };
-});
+}));

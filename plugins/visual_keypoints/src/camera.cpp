@@ -76,10 +76,11 @@ bool Camera::Unproject(const Eigen::Vector2d& uv, Eigen::Vector3d* bearing) cons
     // Newton on theta_d(theta) = theta_d, starting at theta_d.
     double theta = std::min(theta_d, c.max_radius);
     for (int it = 0; it < 30; ++it) {
-      using Jet = ceres::Jet<double, 1>;
-      const Jet f = internal::DistortTheta(c, Jet(theta, 0));
-      if (!(f.v[0] > 0)) return false;
-      const double step = (f.a - theta_d) / f.v[0];
+      const double t2 = theta * theta;
+      const double f = internal::DistortTheta(c, theta);
+      const double df = 1 + t2 * (3 * c.k[0] + t2 * (5 * c.k[1] + t2 * (7 * c.k[2] + t2 * 9 * c.k[3])));
+      if (!(df > 0)) return false;
+      const double step = (f - theta_d) / df;
       theta -= step;
       if (std::abs(step) < 1e-14) break;
     }

@@ -60,4 +60,30 @@ bool ProjectPoint(const CameraIntrinsics& c, const T* p_C, T* uv) {
   return true;
 }
 
+/// Like ProjectPoint but total (for cost functions, which must evaluate everywhere the solver
+/// may step): the distortion range is not checked and the depth is clamped to a small positive
+/// value, so a point that moves behind the camera gets a large residual the robust loss bounds,
+/// instead of failing the whole evaluation.
+template <typename T>
+void ProjectPointTotal(const CameraIntrinsics& c, const T* p_C, T* uv) {
+  using std::atan2;
+  using std::sqrt;
+  const T X = p_C[0], Y = p_C[1];
+  const T Z = p_C[2] > T(1e-3) ? p_C[2] : T(1e-3);
+  if (c.type == CameraModel::Type::kPinholeRadTan) {
+    DistortRadTan(c, X / Z, Y / Z, &uv[0], &uv[1]);
+    return;
+  }
+  const T rho2 = X * X + Y * Y;
+  if (!(rho2 > T(1e-24))) {
+    uv[0] = T(c.fx) * X / Z + T(c.cx);
+    uv[1] = T(c.fy) * Y / Z + T(c.cy);
+    return;
+  }
+  const T rho = sqrt(rho2);
+  const T scale = DistortTheta(c, atan2(rho, p_C[2])) / rho;
+  uv[0] = T(c.fx) * X * scale + T(c.cx);
+  uv[1] = T(c.fy) * Y * scale + T(c.cy);
+}
+
 }  // namespace mozard::visual::internal

@@ -29,6 +29,9 @@ bool TrackerOptions::IsValid(std::string* error) const {
   if (!(pixel_sigma > 0)) return (*error = "pixel_sigma: must be > 0", false);
   if (!(huber_px > 0)) return (*error = "huber_px: must be > 0", false);
   if (refine_iterations < 1) return (*error = "refine_iterations: must be >= 1", false);
+  if (max_refine_points < 10) return (*error = "max_refine_points: must be >= 10", false);
+  if (seed_landmarks < 10) return (*error = "seed_landmarks: must be >= 10", false);
+  if (!(refined_window_px > 0)) return (*error = "refined_window_px: must be > 0", false);
   if (min_inliers < 4) return (*error = "min_inliers: must be >= 4 (a pose needs them)", false);
   return true;
 }
@@ -46,6 +49,9 @@ void ReadOptions(config::Section& s, TrackerOptions* o) {
   s.Get("pixel_sigma", &o->pixel_sigma);
   s.Get("huber_px", &o->huber_px);
   s.Get("refine_iterations", &o->refine_iterations);
+  s.Get("max_refine_points", &o->max_refine_points);
+  s.Get("seed_landmarks", &o->seed_landmarks);
+  s.Get("refined_window_px", &o->refined_window_px);
   s.Get("min_inliers", &o->min_inliers);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
 }
@@ -64,7 +70,7 @@ namespace {
 // Keypoints of one frame bucketed in a regular grid (compressed rows) for window queries.
 class KeypointGrid {
  public:
-  static constexpr float kCell = 32.0f;
+  static constexpr float kCell = 16.0f;
 
   KeypointGrid(const CameraFrame& frame, int width, int height)
       : cols_(std::max(1, static_cast<int>(std::ceil(width / kCell)))),
@@ -111,8 +117,8 @@ struct Correspondence {
   int camera;
   Eigen::Vector3d p_M;
   Eigen::Vector2d uv;
-  Eigen::Vector2d normalized;  // undistorted x/z, y/z (valid when has_normalized)
-  bool has_normalized;
+  Eigen::Vector2d normalized = Eigen::Vector2d::Zero();  // undistorted x/z, y/z
+  bool has_normalized = false;
 };
 
 // Squared reprojection error of a correspondence under the body pose; +inf when not projectable.
@@ -183,66 +189,72 @@ int MapTracker::CameraIndex(const std::string& name) const {
   return -1;
 }
 
-TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
-                                  const std::vector<int>& camera_of_frame,
-                                  const PoseWithCovariance& prior,
-                                  const std::vector<VisualLandmark>& landmarks) const {
-  const TrackerOptions& o = options_;
-  TrackingSummary summary;
-  summary.T_MB = prior.pose;
-  summary.landmarks = static_cast<int>(landmarks.size());
-  if (landmarks.empty()) {
-    summary.reason = "no map landmarks near the prior";
-    return summary;
-  }
+namespace {
 
-  // 1. Project every landmark into every camera with the prior; match in the search window.
-  std::vector<Pose> T_CB(cameras_.size());
-  for (size_t c = 0; c < cameras_.size(); ++c) T_CB[c] = cameras_[c].T_BC().inverse();
-  const Pose T_BM = prior.pose.inverse();
-  const Eigen::Matrix<double, 6, 6>& Sigma = prior.covariance;
-  const double range2 = o.max_landmark_range_m * o.max_landmark_range_m;
+// The matches of one pass and their geometry.
+struct Matching {
+  std::vector<LandmarkMatch> matches;
+  std::vector<Correspondence> correspondences;  // same order as matches
+  int candidates = 0;
+};
 
+// Projects the landmarks (every `stride`-th) into every frame with T_MB and matches them to the
+// keypoints in a window: from `covariance` (3 sigma of the projected pose uncertainty, clamped),
+// or of `fixed_radius` pixels when covariance is null.
+void MatchLandmarks(const TrackerOptions& o, const std::vector<Camera>& cameras,
+                    const std::vector<Pose>& T_CB, const std::vector<const CameraFrame*>& frames,
+                    const std::vector<int>& camera_of_frame, const std::vector<KeypointGrid>& grids,
+                    const Pose& T_MB, const Matrix6d* covariance, double fixed_radius,
+                    const std::vector<VisualLandmark>& landmarks, size_t stride, Matching* out) {
   struct Candidate {
     int landmark, keypoint, distance;
   };
-  std::vector<Correspondence> correspondences;
+  const Pose T_BM = T_MB.inverse();
+  const double range2 = o.max_landmark_range_m * o.max_landmark_range_m;
+  std::vector<Candidate> best_for_keypoint;
   for (size_t f = 0; f < frames.size(); ++f) {
     const CameraFrame& frame = *frames[f];
     const int cam = camera_of_frame[f];
-    const Camera& camera = cameras_[cam];
+    const Camera& camera = cameras[cam];
     if (frame.keypoints.empty()) continue;
     const int bytes = frame.descriptor_bytes;
-    const KeypointGrid grid(frame, camera.model().width, camera.model().height);
+    const KeypointGrid& grid = grids[f];
     const Eigen::Matrix3d R_CB = T_CB[cam].rotationMatrix();
+    const Eigen::Vector3d t_CB = T_CB[cam].translation();
     // Best landmark per keypoint (a keypoint observes at most one landmark).
-    std::vector<Candidate> best_for_keypoint(frame.keypoints.size(), {-1, -1, 1 << 20});
-    for (size_t l = 0; l < landmarks.size(); ++l) {
+    best_for_keypoint.assign(frame.keypoints.size(), {-1, -1, 1 << 20});
+    for (size_t l = 0; l < landmarks.size(); l += stride) {
       const VisualLandmark& lm = landmarks[l];
       if (lm.descriptor_bytes != bytes || lm.descriptors.empty()) continue;
       const Eigen::Vector3d p_B = T_BM * lm.position;
-      const Eigen::Vector3d p_C = R_CB * p_B + T_CB[cam].translation();
+      const Eigen::Vector3d p_C = R_CB * p_B + t_CB;
       if (p_C.z() <= 0.1 || p_C.squaredNorm() > range2) continue;
       Eigen::Vector2d uv;
-      Eigen::Matrix<double, 2, 3> Jc;
-      if (!camera.Project(p_C, &uv, &Jc) || !camera.InImage(uv)) continue;
-      ++summary.candidates;
-      Eigen::Matrix<double, 3, 6> Jb;
-      Jb.leftCols<3>() = -Eigen::Matrix3d::Identity();
-      Jb.rightCols<3>() = Skew(p_B);
-      const Eigen::Matrix<double, 2, 6> J = Jc * R_CB * Jb;
-      const Eigen::Matrix2d S = J * Sigma * J.transpose();
-      // Largest eigenvalue of the 2x2 projected covariance.
-      const double tr = S.trace(), det = S.determinant();
-      const double lambda = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
-      const double radius =
-          std::clamp(o.window_sigmas * std::sqrt(std::max(0.0, lambda)), o.min_window_px, o.max_window_px);
+      double radius = fixed_radius;
+      if (covariance) {
+        Eigen::Matrix<double, 2, 3> Jc;
+        if (!camera.Project(p_C, &uv, &Jc) || !camera.InImage(uv)) continue;
+        Eigen::Matrix<double, 3, 6> Jb;
+        Jb.leftCols<3>() = -Eigen::Matrix3d::Identity();
+        Jb.rightCols<3>() = Skew(p_B);
+        const Eigen::Matrix<double, 2, 6> J = Jc * R_CB * Jb;
+        const Eigen::Matrix2d S = J * (*covariance) * J.transpose();
+        // Largest eigenvalue of the 2x2 projected covariance.
+        const double tr = S.trace(), det = S.determinant();
+        const double lambda = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+        radius = std::clamp(o.window_sigmas * std::sqrt(std::max(0.0, lambda)), o.min_window_px,
+                            o.max_window_px);
+      } else if (!camera.Project(p_C, &uv) || !camera.InImage(uv)) {
+        continue;
+      }
+      ++out->candidates;
       const double radius2 = radius * radius;
       int best = 1 << 20, second = 1 << 20, best_k = -1;
       const int n_desc = static_cast<int>(lm.descriptors.size()) / bytes;
+      const float u = static_cast<float>(uv.x()), v = static_cast<float>(uv.y());
       grid.ForEachNear(uv.x(), uv.y(), radius, [&](int k) {
         const Keypoint& kp = frame.keypoints[k];
-        const double du = kp.x - uv.x(), dv = kp.y - uv.y();
+        const float du = kp.x - u, dv = kp.y - v;
         if (du * du + dv * dv > radius2) return;
         const std::uint8_t* d = frame.descriptors.data() + static_cast<size_t>(k) * bytes;
         int dist = 1 << 20;
@@ -263,45 +275,57 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
     }
     for (const Candidate& c : best_for_keypoint) {
       if (c.landmark < 0) continue;
-      summary.matches.push_back({cam, c.keypoint, c.landmark, c.distance});
+      out->matches.push_back({cam, c.keypoint, c.landmark, c.distance});
       Correspondence corr;
       corr.camera = cam;
       corr.p_M = landmarks[c.landmark].position;
       corr.uv = Eigen::Vector2d(frame.keypoints[c.keypoint].x, frame.keypoints[c.keypoint].y);
-      Eigen::Vector3d bearing;
-      corr.has_normalized = camera.Unproject(corr.uv, &bearing) && bearing.z() > 0.2;
-      if (corr.has_normalized) corr.normalized = bearing.head<2>() / bearing.z();
-      correspondences.push_back(corr);
+      corr.has_normalized = false;  // computed by EstimatePose when it samples
+      out->correspondences.push_back(corr);
     }
   }
-  summary.matched = static_cast<int>(correspondences.size());
-  if (summary.matched < o.min_inliers) {
-    summary.reason = summary.candidates == 0 ? "no landmark projects into the images"
-                                             : "too few descriptor matches";
-    return summary;
-  }
+}
 
-  // 2. Multi-camera RANSAC: P3P hypotheses from one camera at a time, scored on all cameras
-  //    (on a fixed random subset for speed); the prior is the first hypothesis.
+// Multi-camera RANSAC (P3P hypotheses from one camera at a time, scored on all cameras on a
+// fixed random subset; `initial` is the first hypothesis), then joint Huber Gauss-Newton over
+// all cameras on the inliers, twice, re-selecting the inliers. False when degenerate.
+bool EstimatePose(const TrackerOptions& o, const std::vector<Camera>& cameras,
+                  const std::vector<Pose>& T_CB, std::vector<Correspondence>& corr,
+                  const Pose& initial, Pose* pose, std::vector<int>* inliers, int* iterations) {
   std::mt19937 rng(12345);
-  const int n = static_cast<int>(correspondences.size());
+  const int n = static_cast<int>(corr.size());
   std::vector<int> order(n);
   std::iota(order.begin(), order.end(), 0);
   std::shuffle(order.begin(), order.end(), rng);
   const std::vector<int> subset(order.begin(), order.begin() + std::min(n, 200));
   const double threshold2 = o.ransac_threshold_px * o.ransac_threshold_px;
 
-  std::vector<std::vector<int>> by_camera(cameras_.size());
-  for (int i = 0; i < n; ++i)
-    if (correspondences[i].has_normalized) by_camera[correspondences[i].camera].push_back(i);
+  auto iterations_needed = [&](int score) {
+    if (score >= static_cast<int>(subset.size())) return 0;  // all consistent: nothing to gain
+    const double w = static_cast<double>(score) / std::max<size_t>(1, subset.size());
+    const double p_good = std::clamp(w * w * w, 1e-9, 1.0 - 1e-9);
+    return static_cast<int>(std::ceil(std::log(1.0 - o.ransac_confidence) / std::log(1.0 - p_good)));
+  };
+  Pose best_pose = initial;
+  int best_score = CountInliers(cameras, T_CB, initial, corr, subset, threshold2);
+  int needed = iterations_needed(best_score);
+
+  // Undistorted coordinates for the P3P samples, only when there will be samples.
+  std::vector<std::vector<int>> by_camera(cameras.size());
+  if (needed > 0) {
+    for (int i = 0; i < n; ++i) {
+      Eigen::Vector3d bearing;
+      corr[i].has_normalized = cameras[corr[i].camera].Unproject(corr[i].uv, &bearing) && bearing.z() > 0.2;
+      if (corr[i].has_normalized) {
+        corr[i].normalized = bearing.head<2>() / bearing.z();
+        by_camera[corr[i].camera].push_back(i);
+      }
+    }
+  }
   std::vector<int> sample_cameras;  // weighted by their correspondence count
   for (size_t c = 0; c < by_camera.size(); ++c)
     if (by_camera[c].size() >= 4)
       sample_cameras.insert(sample_cameras.end(), by_camera[c].size(), static_cast<int>(c));
-
-  Pose best_pose = prior.pose;
-  int best_score = CountInliers(cameras_, T_CB, prior.pose, correspondences, subset, threshold2);
-  int needed = o.ransac_max_iterations;
   int iteration = 0;
   const cv::Matx33d K_identity = cv::Matx33d::eye();
   for (; iteration < std::min(needed, o.ransac_max_iterations) && !sample_cameras.empty(); ++iteration) {
@@ -318,11 +342,11 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
     }
     std::vector<cv::Point3d> object;
     std::vector<cv::Point2d> image;
-    const Eigen::Vector3d origin = correspondences[pick[0]].p_M;  // conditioning
+    const Eigen::Vector3d origin = corr[pick[0]].p_M;  // conditioning
     for (int k : pick) {
-      const Eigen::Vector3d p = correspondences[k].p_M - origin;
+      const Eigen::Vector3d p = corr[k].p_M - origin;
       object.emplace_back(p.x(), p.y(), p.z());
-      image.emplace_back(correspondences[k].normalized.x(), correspondences[k].normalized.y());
+      image.emplace_back(corr[k].normalized.x(), corr[k].normalized.y());
     }
     std::vector<cv::Mat> rvecs, tvecs;
     int solutions = 0;
@@ -342,39 +366,109 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
       // T_CM = T_CO * T_OM with T_OM a pure translation by -origin.
       const Pose T_CM(Eigen::Quaterniond(R_CO).normalized(), t_CO - R_CO * origin);
       const Pose T_MB = T_CM.inverse() * T_CB[cam];
-      const int score = CountInliers(cameras_, T_CB, T_MB, correspondences, subset, threshold2);
+      const int score = CountInliers(cameras, T_CB, T_MB, corr, subset, threshold2);
       if (score > best_score) {
         best_score = score;
         best_pose = T_MB;
-        const double w = static_cast<double>(score) / subset.size();
-        const double p_good = std::max(1e-9, std::min(1.0 - 1e-9, w * w * w));
-        needed = static_cast<int>(std::ceil(std::log(1.0 - o.ransac_confidence) / std::log(1.0 - p_good)));
+        needed = iterations_needed(score);
       }
     }
   }
-  summary.ransac_iterations = iteration;
+  *iterations = iteration;
 
-  // 3. Joint refinement over all cameras on the inliers, twice (re-selecting the inliers).
-  Pose pose = best_pose;
-  std::vector<int> inliers;
+  Pose current = best_pose;
   auto select_inliers = [&](const Pose& T_MB, double t2) {
-    const Pose T_BM_local = T_MB.inverse();
-    inliers.clear();
+    const Pose T_BM = T_MB.inverse();
+    inliers->clear();
     for (int i = 0; i < n; ++i)
-      if (SquaredError(cameras_, T_CB, T_BM_local, correspondences[i]) < t2) inliers.push_back(i);
+      if (SquaredError(cameras, T_CB, T_BM, corr[i]) < t2) inliers->push_back(i);
   };
-  select_inliers(pose, 4.0 * threshold2);
+  select_inliers(current, 4.0 * threshold2);
   for (int round = 0; round < 2; ++round) {
-    if (static_cast<int>(inliers.size()) < 4) break;
-    if (!RefinePose(cameras_, T_CB, correspondences, inliers, o.huber_px, o.refine_iterations, &pose)) {
-      summary.reason = "pose optimization is degenerate";
-      return summary;
-    }
-    select_inliers(pose, round == 0 ? 2.0 * threshold2 : threshold2);
+    if (static_cast<int>(inliers->size()) < 4) break;
+    // The optimization runs on an evenly spread subset when there are many inliers.
+    std::vector<int> use;
+    const size_t step = std::max<size_t>(1, inliers->size() / static_cast<size_t>(o.max_refine_points));
+    for (size_t i = 0; i < inliers->size(); i += step) use.push_back((*inliers)[i]);
+    if (!RefinePose(cameras, T_CB, corr, use, o.huber_px, o.refine_iterations, &current)) return false;
+    select_inliers(current, round == 0 ? 2.0 * threshold2 : threshold2);
   }
+  *pose = current;
+  return true;
+}
+
+}  // namespace
+
+TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
+                                  const std::vector<int>& camera_of_frame,
+                                  const PoseWithCovariance& prior,
+                                  const std::vector<VisualLandmark>& landmarks) const {
+  const TrackerOptions& o = options_;
+  TrackingSummary summary;
+  summary.T_MB = prior.pose;
+  summary.landmarks = static_cast<int>(landmarks.size());
+  if (landmarks.empty()) {
+    summary.reason = "no map landmarks near the prior";
+    return summary;
+  }
+  std::vector<Pose> T_CB(cameras_.size());
+  for (size_t c = 0; c < cameras_.size(); ++c) T_CB[c] = cameras_[c].T_BC().inverse();
+  std::vector<KeypointGrid> grids;
+  grids.reserve(frames.size());
+  for (size_t f = 0; f < frames.size(); ++f) {
+    const CameraModel& m = cameras_[camera_of_frame[f]].model();
+    grids.emplace_back(*frames[f], m.width, m.height);
+  }
+
+  // 1. Seed: a subset of the landmarks matched in the prior's search windows gives a first pose
+  //    (skipped when the map is small). Then all landmarks are matched in small windows around
+  //    their projection with that pose. Without a seed pose, all are matched with the prior's
+  //    windows.
+  Pose start = prior.pose;
+  bool seeded = false;
+  const size_t stride =
+      std::max<size_t>(1, landmarks.size() / static_cast<size_t>(std::max(1, o.seed_landmarks)));
+  if (stride > 1) {
+    Matching seed;
+    MatchLandmarks(o, cameras_, T_CB, frames, camera_of_frame, grids, prior.pose, &prior.covariance, 0.0,
+                   landmarks, stride, &seed);
+    std::vector<int> seed_inliers;
+    int iterations = 0;
+    Pose seed_pose;
+    if (static_cast<int>(seed.correspondences.size()) >= o.min_inliers &&
+        EstimatePose(o, cameras_, T_CB, seed.correspondences, prior.pose, &seed_pose, &seed_inliers,
+                     &iterations) &&
+        static_cast<int>(seed_inliers.size()) >= o.min_inliers) {
+      start = seed_pose;
+      seeded = true;
+      summary.seeded = true;
+    }
+    summary.ransac_iterations += iterations;
+  }
+  Matching all;
+  MatchLandmarks(o, cameras_, T_CB, frames, camera_of_frame, grids, start,
+                 seeded ? nullptr : &prior.covariance, o.refined_window_px, landmarks, 1, &all);
+  summary.candidates = all.candidates;
+  summary.matched = static_cast<int>(all.matches.size());
+  summary.matches = std::move(all.matches);
+  if (summary.matched < o.min_inliers) {
+    summary.reason = summary.candidates == 0 ? "no landmark projects into the images"
+                                             : "too few descriptor matches";
+    return summary;
+  }
+
+  // 2. Robust pose over all cameras, then the paper's criterion.
+  Pose pose;
+  std::vector<int> inliers;
+  int iterations = 0;
+  if (!EstimatePose(o, cameras_, T_CB, all.correspondences, start, &pose, &inliers, &iterations)) {
+    summary.reason = "pose optimization is degenerate";
+    return summary;
+  }
+  summary.ransac_iterations += iterations;
   double sum2 = 0;
-  const Pose T_BM_final = pose.inverse();
-  for (int i : inliers) sum2 += SquaredError(cameras_, T_CB, T_BM_final, correspondences[i]);
+  const Pose T_BM = pose.inverse();
+  for (int i : inliers) sum2 += SquaredError(cameras_, T_CB, T_BM, all.correspondences[i]);
   summary.inliers = static_cast<int>(inliers.size());
   summary.final_rms_px = inliers.empty() ? 0.0 : std::sqrt(sum2 / inliers.size());
   for (int i : inliers) summary.inlier_matches.push_back(summary.matches[i]);

@@ -12,7 +12,8 @@
 namespace mozard::visual::internal {
 
 /// residual = (project(T_CB * T_MB^-1 * p_M) - uv) / sigma_px, on the parameter blocks
-/// p_MB (3) and q_MB (4, Eigen order x y z w).
+/// p_MB (3) and q_MB (4, Eigen order x y z w). Evaluates everywhere (ProjectPointTotal): a
+/// graph solve never fails because one landmark left a camera's field of view.
 class ReprojectionError {
  public:
   ReprojectionError(const CameraIntrinsics& camera, const Pose& T_BC, const Eigen::Vector3d& p_M,
@@ -31,7 +32,7 @@ class ReprojectionError {
     const Eigen::Matrix<T, 3, 1> p_B = q.conjugate() * (p_M_.cast<T>() - t);
     const Eigen::Matrix<T, 3, 1> p_C = q_CB_.cast<T>() * p_B + t_CB_.cast<T>();
     T uv[2];
-    if (!ProjectPoint(camera_, p_C.data(), uv)) return false;
+    ProjectPointTotal(camera_, p_C.data(), uv);
     residual[0] = (uv[0] - T(uv_.x())) * T(inv_sigma_);
     residual[1] = (uv[1] - T(uv_.y())) * T(inv_sigma_);
     return true;

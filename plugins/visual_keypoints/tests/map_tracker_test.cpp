@@ -68,12 +68,23 @@ TEST(MapTracker, RansacRejectsWrongLandmarkPositions) {
   // Move 30 % of the map landmarks by metres: their matches must become outliers, the pose stay.
   auto corrupted = scene.landmarks;
   for (size_t i = 0; i < corrupted.size(); i += 3) corrupted[i].position += Eigen::Vector3d(0.0, 0.0, 1.5);
-  const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
   const auto prior = Prior(scene.truth, 0.3, 1.0 * M_PI / 180.0);
-  const TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, corrupted);
-  ASSERT_TRUE(s.success) << s.BriefReport();
-  EXPECT_LT((s.T_MB.translation() - scene.truth.translation()).norm(), 0.05);
-  EXPECT_LT(s.inliers, 0.8 * s.matched);
+  // Without the seed stage every landmark is matched in the prior's wide windows, so the moved
+  // ones are matched too and RANSAC has to reject them; with it (default) they must not survive.
+  TrackerOptions unseeded;
+  unseeded.seed_landmarks = 1000000;
+  for (const TrackerOptions& options : {unseeded, TrackerOptions()}) {
+    const MapTracker tracker(options, Cameras(scene.rig));
+    const TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, corrupted);
+    ASSERT_TRUE(s.success) << s.BriefReport();
+    EXPECT_LT((s.T_MB.translation() - scene.truth.translation()).norm(), 0.05);
+    int corrupted_inliers = 0;
+    for (const auto& m : s.inlier_matches) corrupted_inliers += m.landmark % 3 == 0;
+    EXPECT_LT(corrupted_inliers, s.inliers / 50) << s.BriefReport();
+    if (options.seed_landmarks == unseeded.seed_landmarks) {
+      EXPECT_LT(s.inliers, 0.8 * s.matched);
+    }
+  }
 }
 
 TEST(MapTracker, ReportsWhyItFails) {
@@ -125,6 +136,12 @@ TEST(ReprojectionError, JacobiansMatchNumericalDifferences) {
   ASSERT_TRUE(cost->Evaluate(params.data(), residual, nullptr));
   EXPECT_NEAR(residual[0], -1.5, 1e-9);
   EXPECT_NEAR(residual[1], 0.5, 1e-9);
+  // Behind the camera the cost still evaluates (large and finite), so a graph solve goes on.
+  std::unique_ptr<ceres::CostFunction> behind(internal::ReprojectionError::Create(
+      camera.intrinsics(), camera.T_BC(), T_MB * (camera.T_BC() * Eigen::Vector3d(0.5, 0.2, -3.0)), uv, 1.0));
+  ASSERT_TRUE(behind->Evaluate(params.data(), residual, nullptr));
+  EXPECT_TRUE(std::isfinite(residual[0]) && std::isfinite(residual[1]));
+  EXPECT_GT(std::hypot(residual[0], residual[1]), 50.0);
 }
 
 TEST(ReprojectionError, CeresOnTheConstraintsAgreesWithTheTracker) {
@@ -151,9 +168,11 @@ TEST(ReprojectionError, CeresOnTheConstraintsAgreesWithTheTracker) {
   ceres::Solver::Summary summary;
   ceres::Solve(options, &problem, &summary);
   ASSERT_TRUE(summary.IsSolutionUsable());
-  EXPECT_LT((Eigen::Vector3d(p[0], p[1], p[2]) - s.T_MB.translation()).norm(), 2e-3);
+  // The tracker refines on a spread subset of the inliers: the same optimum within millimetres.
+  EXPECT_LT((Eigen::Vector3d(p[0], p[1], p[2]) - s.T_MB.translation()).norm(), 1e-2);
   const Eigen::Quaterniond qs(q[3], q[0], q[1], q[2]);
-  EXPECT_LT(LogSO3(qs.conjugate() * s.T_MB.rotation()).norm(), 1e-4);
+  EXPECT_LT(LogSO3(qs.conjugate() * s.T_MB.rotation()).norm(), 5e-4);
+  EXPECT_LT((Eigen::Vector3d(p[0], p[1], p[2]) - scene.truth.translation()).norm(), 0.02);
 }
 
 }  // namespace

@@ -46,6 +46,15 @@ class FeatureExtractor {
 bool ReadGrayImage(const std::string& path, GrayImage* image, std::string* error);
 bool WriteGrayImage(const std::string& path, const GrayImage& image, std::string* error);
 
+/// Bits set in a 64-bit word (SWAR: the build has no -mpopcnt, where __builtin_popcountll
+/// becomes a slow library call).
+inline int PopCount64(std::uint64_t x) {
+  x = x - ((x >> 1) & 0x5555555555555555ULL);
+  x = (x & 0x3333333333333333ULL) + ((x >> 2) & 0x3333333333333333ULL);
+  x = (x + (x >> 4)) & 0x0F0F0F0F0F0F0F0FULL;
+  return static_cast<int>((x * 0x0101010101010101ULL) >> 56);
+}
+
 /// Hamming distance of two binary descriptors of `bytes` bytes.
 inline int HammingDistance(const std::uint8_t* a, const std::uint8_t* b, int bytes) {
   int d = 0;
@@ -54,7 +63,7 @@ inline int HammingDistance(const std::uint8_t* a, const std::uint8_t* b, int byt
     std::uint64_t x, y;
     __builtin_memcpy(&x, a + i, 8);
     __builtin_memcpy(&y, b + i, 8);
-    d += __builtin_popcountll(x ^ y);
+    d += PopCount64(x ^ y);
   }
   for (; i < bytes; ++i) d += __builtin_popcount(static_cast<unsigned>(a[i] ^ b[i]));
   return d;

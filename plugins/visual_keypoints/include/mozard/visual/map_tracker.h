@@ -31,7 +31,10 @@ struct TrackerOptions {
   double ransac_confidence = 0.999;
   double pixel_sigma = 1.0;       ///< measurement std dev of a keypoint [px] (constraint weight)
   double huber_px = 2.0;          ///< robust loss scale [px]
-  int refine_iterations = 10;     ///< Ceres iterations per refinement round
+  int refine_iterations = 10;     ///< Gauss-Newton iterations per refinement round
+  int max_refine_points = 400;    ///< refinement runs on at most this many (spread) inliers
+  int seed_landmarks = 400;       ///< landmarks matched with the prior's windows for a first pose
+  double refined_window_px = 10.0;  ///< window radius around projections with the seed pose [px]
   int min_inliers = 10;           ///< success criterion (the paper: 10)
 
   bool IsValid(std::string* error) const;
@@ -55,6 +58,7 @@ struct TrackingSummary {
   int matched = 0;       ///< descriptor matches in the search windows
   int inliers = 0;       ///< matches consistent with the optimized pose
   int ransac_iterations = 0;
+  bool seeded = false;   ///< the seed stage found a pose (small windows for all landmarks)
   double final_rms_px = 0.0;  ///< RMS reprojection error of the inliers [px]
   std::vector<LandmarkMatch> matches;         ///< all matches
   std::vector<LandmarkMatch> inlier_matches;  ///< the inliers

@@ -1,0 +1,10 @@
+# Visual map tracking per 4-camera frame (precomputed features) and feature extraction per image.
+if(MOZARD_BUILD_BENCHMARKS AND TARGET mozard_visual)
+  find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs features2d calib3d)
+  add_executable(visual_tracking_bench visual_tracking_bench.cpp)
+  target_link_libraries(visual_tracking_bench PRIVATE mozard::visual ${OpenCV_LIBS})
+  target_include_directories(visual_tracking_bench PRIVATE
+    ${PROJECT_SOURCE_DIR}/plugins/visual_keypoints/tests)
+  target_compile_definitions(visual_tracking_bench PRIVATE MOZARD_SHARED_DIR="${MOZARD_SHARED_DIR}")
+  mozard_target_warnings(visual_tracking_bench)
+endif()
