@@ -39,6 +39,7 @@ struct Args {
   int queries = 2000;
   std::string out = "/tmp/mapdb_bench.mzmap";
   bool keep = false;
+  bool reuse = false;
 };
 
 /// A square grid of streets: n lines east-west and n north-south, each `length` long.
@@ -137,16 +138,19 @@ int Run(const Args& a) {
       "mapdb benchmark: %.0f km of road, %d sessions, %.2f landmarks/m/session, "
       "%.0f m curb splines, tile %.0f m, file %s\n",
       a.km, a.sessions, a.landmarks_per_m, a.spline_length_m, a.tile_size_m, a.out.c_str());
-  std::filesystem::remove(a.out);
-  std::filesystem::remove(a.out + "-wal");
-  std::filesystem::remove(a.out + "-shm");
+  const bool reuse = a.reuse && std::filesystem::exists(a.out);
+  if (!reuse) {
+    std::filesystem::remove(a.out);
+    std::filesystem::remove(a.out + "-wal");
+    std::filesystem::remove(a.out + "-shm");
+  }
   const Streets streets = MakeStreets(a.km);
   std::string error;
   MapStore store;
   MapCreateOptions co;
   co.tile_size_m = a.tile_size_m;
   co.name = "bench";
-  if (!store.Create(a.out, co, &error)) {
+  if (reuse ? !store.Open(a.out, OpenMode::kReadWrite, &error) : !store.Create(a.out, co, &error)) {
     std::fprintf(stderr, "%s\n", error.c_str());
     return 1;
   }
@@ -158,7 +162,7 @@ int Run(const Args& a) {
   std::int64_t elements = 0, vertices = 0, spline_pieces = 0;
   std::int64_t n_landmarks = 0, n_splines = 0;
   const auto t0 = Clock::now();
-  for (int k = 0; k < a.sessions; ++k) {
+  for (int k = 0; k < (reuse ? 0 : a.sessions); ++k) {
     SessionWriter w(&store);
     std::vector<MapVertex> path;
     for (int i = 0; i < 2 * streets.n; ++i) {
@@ -244,6 +248,14 @@ int Run(const Args& a) {
   if (!store.Stats(&stats, &error)) {
     std::fprintf(stderr, "%s\n", error.c_str());
     return 1;
+  }
+  if (reuse) {
+    std::printf("  reusing the map in %s (generation not timed)\n", a.out.c_str());
+    vertices = stats.vertices;
+    for (const auto& l : stats.layers) {
+      if (l.layer == layers::kLandmarks) n_landmarks = l.elements;
+      if (l.layer == layers::kCurbSplines) n_splines = l.elements, spline_pieces = 4 * l.elements;
+    }
   }
   store.Close();
 
@@ -347,7 +359,7 @@ int Run(const Args& a) {
   // ------------------------------------------------------------------------------------
   std::printf(
       "\nmap: %lld vertices, %lld landmarks, %lld curb splines (%lld cubic pieces), "
-      "%.1f km of road (5 m cells), %.1f km driven\n",
+      "%.1f km of road (union of paths), %.1f km driven\n",
       static_cast<long long>(vertices), static_cast<long long>(n_landmarks),
       static_cast<long long>(n_splines), static_cast<long long>(spline_pieces), stats.road_km,
       stats.trajectory_km);
@@ -372,7 +384,7 @@ int Run(const Args& a) {
   std::printf(
       "\ntargets: p99 <= 1000 us for 30 m through the cache, <= 5000 us uncached; "
       "curb layer <= 20 KB per km of road (per session: bytes/km driven)\n");
-  if (!a.keep) {
+  if (!a.keep && !a.reuse) {
     std::filesystem::remove(a.out);
     std::filesystem::remove(a.out + "-wal");
     std::filesystem::remove(a.out + "-shm");
@@ -400,6 +412,7 @@ int main(int argc, char** argv) {
   app.add_option("--queries", a.queries, "Queries per variant")->check(CLI::PositiveNumber);
   app.add_option("--out", a.out, "Map file to generate (removed afterwards unless --keep)");
   app.add_flag("--keep", a.keep, "Keep the generated map");
+  app.add_flag("--reuse", a.reuse, "Use the map at --out when it exists (implies --keep)");
   CLI11_PARSE(app, argc, argv);
   return mozard::mapdb::Run(a);
 }

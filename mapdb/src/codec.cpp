@@ -66,11 +66,40 @@ float FloatUp(double v) {
 
 // Spline: u8 format, u8 degree, u16 pad, u32 n_control, u32 n_knots, f64 x3 anchor (the first
 // control point), f32 x3 per control point (offset from the anchor), f32 per knot.
+namespace {
+constexpr std::uint16_t kUniformKnots =
+    1;  // spline flag: clamped uniform knots, first and last only
+
+/// The clamped uniform knot vector of n control points and degree p over [a, b].
+std::vector<double> UniformKnots(std::size_t n, int p, double a, double b) {
+  std::vector<double> k(n + static_cast<std::size_t>(p) + 1);
+  const std::size_t deg = static_cast<std::size_t>(p);
+  for (std::size_t i = 0; i < k.size(); ++i) {
+    if (i <= deg) {
+      k[i] = a;
+    } else if (i >= n) {
+      k[i] = b;
+    } else {
+      k[i] = a + (b - a) * static_cast<double>(i - deg) / static_cast<double>(n - deg);
+    }
+  }
+  return k;
+}
+}  // namespace
+
 std::vector<std::uint8_t> EncodeSpline(const CurbSpline& s) {
+  // Clamped uniform knots (the usual curb fit) are stored as their first and last value.
+  bool uniform = !s.knots.empty() && s.knots.size() == s.control_points.size() + s.degree + 1;
+  if (uniform) {
+    const auto u = UniformKnots(s.control_points.size(), s.degree, s.knots.front(), s.knots.back());
+    for (std::size_t i = 0; i < u.size() && uniform; ++i) {
+      uniform = static_cast<float>(u[i]) == static_cast<float>(s.knots[i]);
+    }
+  }
   ByteWriter w;
   w.Put<std::uint8_t>(kFormat);
   w.Put<std::uint8_t>(static_cast<std::uint8_t>(s.degree));
-  w.Put<std::uint16_t>(0);
+  w.Put<std::uint16_t>(uniform ? kUniformKnots : 0);
   w.Put<std::uint32_t>(static_cast<std::uint32_t>(s.control_points.size()));
   w.Put<std::uint32_t>(static_cast<std::uint32_t>(s.knots.size()));
   const Eigen::Vector3d anchor =
@@ -79,20 +108,28 @@ std::vector<std::uint8_t> EncodeSpline(const CurbSpline& s) {
   for (const auto& p : s.control_points) {
     for (int i = 0; i < 3; ++i) w.Put<float>(static_cast<float>(p[i] - anchor[i]));
   }
-  for (double k : s.knots) w.Put<float>(static_cast<float>(k));
+  if (uniform) {
+    w.Put<float>(static_cast<float>(s.knots.front()));
+    w.Put<float>(static_cast<float>(s.knots.back()));
+  } else {
+    for (double k : s.knots) w.Put<float>(static_cast<float>(k));
+  }
   return w.Take();
 }
 
 bool DecodeSpline(const std::uint8_t* data, std::size_t size, CurbSpline* s) {
   ByteReader r(data, size);
   std::uint8_t format = 0, degree = 0;
-  std::uint16_t pad = 0;
+  std::uint16_t flags = 0;
   std::uint32_t n_control = 0, n_knots = 0;
-  if (!r.Get(&format) || format != kFormat || !r.Get(&degree) || !r.Get(&pad) ||
+  if (!r.Get(&format) || format != kFormat || !r.Get(&degree) || !r.Get(&flags) ||
       !r.Get(&n_control) || !r.Get(&n_knots)) {
     return false;
   }
-  if (r.remaining() != 24 + 12ull * n_control + 4ull * n_knots) return false;
+  const bool uniform = flags & kUniformKnots;
+  if (uniform && (degree < 1 || n_knots != n_control + degree + 1u)) return false;
+  const std::size_t knot_floats = uniform ? 2 : n_knots;
+  if (r.remaining() != 24 + 12ull * n_control + 4ull * knot_floats) return false;
   double anchor[3] = {0, 0, 0};
   for (double& a : anchor) r.Get(&a);
   s->degree = degree;
@@ -104,11 +141,17 @@ bool DecodeSpline(const std::uint8_t* data, std::size_t size, CurbSpline* s) {
       p[i] = anchor[i] + f;
     }
   }
-  s->knots.resize(n_knots);
-  for (double& k : s->knots) {
+  std::vector<double> stored(knot_floats);
+  for (double& k : stored) {
     float f = 0.f;
     r.Get(&f);
     k = f;
+  }
+  if (uniform) {
+    s->knots = UniformKnots(n_control, degree, stored[0], stored[1]);
+    for (double& k : s->knots) k = static_cast<float>(k);  // as a float knot vector would be
+  } else {
+    s->knots = std::move(stored);
   }
   return true;
 }

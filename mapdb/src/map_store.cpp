@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <unordered_map>
 #include <unordered_set>
 
 #include "store_impl.h"
@@ -809,13 +810,42 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
   }
   if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(db, "counting elements"));
   for (auto& kv : totals) stats->layers.push_back(kv.second);
-  // Vertices: counts, path length, covered 5 m cells (the union over sessions: each road once).
+  // Vertices: counts, path length, and the km of road: the union of all paths, sampled every
+  // metre, where a sample within kRoadWidth of a counted one (of another session, or of the same
+  // session more than kRevisit metres of driving earlier) is the same road.
   Statement vs(db, "SELECT session_id, x, y FROM vertices ORDER BY session_id, stamp_ns", error);
   if (!vs.ok()) return false;
-  std::unordered_set<std::uint64_t> cells;
-  constexpr double kCell = 5.0;
+  constexpr double kRoadWidth = 5.0, kStep = 1.0, kRevisit = 20.0;
+  struct Sample {
+    float x, y, s;
+    std::int64_t session;
+  };
+  std::unordered_map<std::uint64_t, std::vector<Sample>> grid;
+  auto cell_key = [](std::int64_t cx, std::int64_t cy) {
+    return static_cast<std::uint64_t>(cx) * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint64_t>(cy);
+  };
+  std::int64_t road_samples = 0;
+  auto sample = [&](double px, double py, double s, std::int64_t sid) {
+    const auto cx = static_cast<std::int64_t>(std::floor(px / kRoadWidth));
+    const auto cy = static_cast<std::int64_t>(std::floor(py / kRoadWidth));
+    for (std::int64_t dx = -1; dx <= 1; ++dx) {
+      for (std::int64_t dy = -1; dy <= 1; ++dy) {
+        auto it = grid.find(cell_key(cx + dx, cy + dy));
+        if (it == grid.end()) continue;
+        for (const Sample& q : it->second) {
+          if (std::hypot(q.x - px, q.y - py) <= kRoadWidth &&
+              (q.session != sid || std::abs(q.s - s) > kRevisit)) {
+            return;  // road counted already
+          }
+        }
+      }
+    }
+    grid[cell_key(cx, cy)].push_back(
+        {static_cast<float>(px), static_cast<float>(py), static_cast<float>(s), sid});
+    ++road_samples;
+  };
   std::int64_t last_session = -1;
-  double lx = 0, ly = 0;
+  double lx = 0, ly = 0, driven = 0, next_sample = 0;
   while ((rc = vs.Step()) == SQLITE_ROW) {
     const std::int64_t sid = vs.Int(0);
     const double x = vs.Double(1), y = vs.Double(2);
@@ -824,18 +854,18 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     SessionStats& ss = *session->second;
     ss.vertices++;
     ss.bytes += internal::kVertexRowOverhead;
-    // Cells along the segment from the previous vertex (sampled every half cell).
-    const bool continues = sid == last_session;
-    const double seg = continues ? std::hypot(x - lx, y - ly) : 0.0;
-    ss.trajectory_km += seg / 1000.0;
-    const int steps = continues ? static_cast<int>(std::ceil(seg / (kCell / 2))) : 0;
-    for (int i = 0; i <= steps; ++i) {
-      const double f = steps ? static_cast<double>(i) / steps : 1.0;
-      const double px = continues ? lx + f * (x - lx) : x, py = continues ? ly + f * (y - ly) : y;
-      const auto cx = static_cast<std::int64_t>(std::floor(px / kCell));
-      const auto cy = static_cast<std::int64_t>(std::floor(py / kCell));
-      cells.insert(static_cast<std::uint64_t>(cx) * 0x9E3779B97F4A7C15ull ^
-                   static_cast<std::uint64_t>(cy));
+    if (sid != last_session) {
+      driven = 0;
+      next_sample = kStep;
+      sample(x, y, 0.0, sid);
+    } else {
+      const double seg = std::hypot(x - lx, y - ly);
+      ss.trajectory_km += seg / 1000.0;
+      for (; next_sample <= driven + seg; next_sample += kStep) {
+        const double f = seg > 0 ? (next_sample - driven) / seg : 1.0;
+        sample(lx + f * (x - lx), ly + f * (y - ly), next_sample, sid);
+      }
+      driven += seg;
     }
     last_session = sid;
     lx = x, ly = y;
@@ -845,7 +875,7 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     stats->vertices += s.vertices;
     stats->trajectory_km += s.trajectory_km;
   }
-  stats->road_km = static_cast<double>(cells.size()) * kCell / 1000.0;
+  stats->road_km = static_cast<double>(road_samples) * kStep / 1000.0;
   Statement ts(db, "SELECT count(*) FROM tiles", error);
   if (!ts.ok()) return false;
   if (ts.Step() == SQLITE_ROW) stats->tiles = ts.Int(0);

@@ -136,6 +136,9 @@ TEST(MapStore, EveryElementTypeRoundTrips) {
   spline.source_vertex = vids[2];
   w.AddCurbSpline(spline);
   const ElementId spline_id = w.last_element_id();
+  CurbSpline odd = Spline(1001.0, -1996.0);
+  odd.knots = {0, 0, 0, 0, 0.3, 1, 1, 1, 1};  // not uniform: stored knot by knot
+  w.AddCurbSpline(odd);
   CurbPoints points;
   points.source_vertex = vids[3];
   points.points = {{1002.f, -1998.f, 0.1f}, {1002.5f, -1998.2f, 0.12f}};
@@ -159,7 +162,7 @@ TEST(MapStore, EveryElementTypeRoundTrips) {
   EXPECT_EQ(sessions[0].date, "2020-01-02");
   EXPECT_EQ(sessions[0].conditions, (std::vector<std::string>{"rain", "night"}));
   EXPECT_EQ(sessions[0].vertex_count, 10);
-  EXPECT_EQ(sessions[0].element_count, 4);
+  EXPECT_EQ(sessions[0].element_count, 5);
 
   std::vector<MapVertex> vertices;
   ASSERT_TRUE(s.SessionVertices(sid, &vertices, &error));
@@ -172,7 +175,13 @@ TEST(MapStore, EveryElementTypeRoundTrips) {
 
   QueryResult r;
   ASSERT_TRUE(s.SessionElements(sid, {}, &r, &error)) << error;
-  ASSERT_EQ(r.curb_splines.size(), 1u);
+  ASSERT_EQ(r.curb_splines.size(), 2u);
+  std::sort(r.curb_splines.begin(), r.curb_splines.end(),
+            [](const auto& a, const auto& b) { return a.id < b.id; });
+  ASSERT_EQ(r.curb_splines[1].knots.size(), odd.knots.size());
+  for (std::size_t i = 0; i < odd.knots.size(); ++i) {
+    EXPECT_EQ(r.curb_splines[1].knots[i], static_cast<double>(static_cast<float>(odd.knots[i])));
+  }
   const CurbSpline& rs = r.curb_splines[0];
   EXPECT_EQ(rs.id, spline_id);
   EXPECT_EQ(rs.session, sid);

@@ -147,7 +147,7 @@ struct MapStats {
   std::int64_t tiles = 0;
   std::int64_t vertices = 0;
   double trajectory_km = 0.0;   ///< summed over sessions
-  double road_km = 0.0;         ///< union of the sessions' paths on a 5 m grid (each road once)
+  double road_km = 0.0;         ///< union of the paths (within 5 m = same road), each road once
   std::int64_t file_bytes = 0;  ///< the database file (page_count * page_size)
 };
 
