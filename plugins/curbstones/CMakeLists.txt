@@ -24,11 +24,17 @@ mozard_target_warnings(mozard_curbstones_core)
 # ---- part B: the plugin class -------------------------------------------------------------------
 # mozard_add_plugin(NAME curbstones SOURCES src/curbstone_plugin.cpp LIBS mozard_curbstones_core)
 
+# ---- part A: the `mozard detect-curbs` command (OpenCV only for its top-down PNG) -----------------
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+mozard_add_command(NAME detect_curbs SOURCES cli/detect_curbs_command.cpp
+  LIBS mozard_curbstones_core opencv_core opencv_imgproc opencv_imgcodecs)
+target_include_directories(mozard_command_detect_curbs SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+
 # ---- tests --------------------------------------------------------------------------------------
 if(MOZARD_BUILD_TESTS)
   # part A
   mozard_add_test(NAME curbstones_map_tests
-    SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp
+    SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp tests/detector_test.cpp
     LIBS mozard_curbstones_core)
   # part B: tracking
   mozard_add_test(NAME curbstones_ndt_tests

@@ -118,12 +118,14 @@ class HeightGrid {
 struct Ring {
   std::vector<int> idx;
   std::vector<double> s, z, h;
-  std::vector<double> sum_z, sum_zz;  // prefix sums (size + 1)
+  std::vector<double> sum_z, sum_zz, sum_s, sum_ss, sum_sz;  // prefix sums (size + 1)
   std::vector<int> gap_count;         // prefix count of gaps > max_gap (size)
 
   struct Stats {
     int n = 0;
     double mean = 0, sigma = 0;
+    double mean_s = 0, slope = 0;  // line z = mean + slope * (s - mean_s)
+    double At(double s_query) const { return mean + slope * (s_query - mean_s); }
   };
   // Points [a, b] inclusive.
   Stats Window(int a, int b) const {
@@ -131,8 +133,13 @@ struct Ring {
     st.n = b - a + 1;
     if (st.n <= 0) return st;
     const double sz = sum_z[b + 1] - sum_z[a], szz = sum_zz[b + 1] - sum_zz[a];
+    const double ss = sum_s[b + 1] - sum_s[a], sss = sum_ss[b + 1] - sum_ss[a];
+    const double ssz = sum_sz[b + 1] - sum_sz[a];
     st.mean = sz / st.n;
     st.sigma = std::sqrt(std::max(0.0, szz / st.n - st.mean * st.mean));
+    st.mean_s = ss / st.n;
+    const double var_s = sss / st.n - st.mean_s * st.mean_s;
+    st.slope = var_s > 1e-8 ? (ssz / st.n - st.mean_s * st.mean) / var_s : 0.0;
     return st;
   }
   bool Gapless(int a, int b) const { return a >= b || gap_count[b] - gap_count[a] == 0; }
@@ -164,6 +171,7 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (!(max_step_m > min_step_m)) return fail("max_step_m: must be > min_step_m");
   if (!(max_side_sigma_m > 0)) return fail("max_side_sigma_m: must be > 0");
   if (!(max_face_width_m > 0)) return fail("max_face_width_m: must be > 0");
+  if (!(max_side_slope > 0)) return fail("max_side_slope: must be > 0");
   if (!(max_low_side_height_m > 0)) return fail("max_low_side_height_m: must be > 0");
   if (!(max_high_side_height_m > max_low_side_height_m)) {
     return fail("max_high_side_height_m: must be > max_low_side_height_m");
@@ -188,6 +196,7 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
   s.Get("max_step_m", &o->max_step_m);
   s.Get("max_side_sigma_m", &o->max_side_sigma_m);
   s.Get("max_face_width_m", &o->max_face_width_m);
+  s.Get("max_side_slope", &o->max_side_slope);
   s.Get("max_low_side_height_m", &o->max_low_side_height_m);
   s.Get("max_high_side_height_m", &o->max_high_side_height_m);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
@@ -291,6 +300,9 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
     ring.h.resize(n);
     ring.sum_z.assign(n + 1, 0.0);
     ring.sum_zz.assign(n + 1, 0.0);
+    ring.sum_s.assign(n + 1, 0.0);
+    ring.sum_ss.assign(n + 1, 0.0);
+    ring.sum_sz.assign(n + 1, 0.0);
     ring.gap_count.assign(n, 0);
     for (int k = 0; k < n; ++k) {
       const LidarPoint& p = pts[m[k]];
@@ -301,6 +313,9 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
       ring.h[k] = h[m[k]];
       ring.sum_z[k + 1] = ring.sum_z[k] + p.z;
       ring.sum_zz[k + 1] = ring.sum_zz[k] + double(p.z) * p.z;
+      ring.sum_s[k + 1] = ring.sum_s[k] + ring.s[k];
+      ring.sum_ss[k + 1] = ring.sum_ss[k] + ring.s[k] * ring.s[k];
+      ring.sum_sz[k + 1] = ring.sum_sz[k] + ring.s[k] * p.z;
     }
     int a_begin = 0;  // start of the window before i (two pointers)
     for (int i = 0; i < n; ++i) {
@@ -308,15 +323,22 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
       const int a = a_begin;
       if (i - a + 1 < o.min_window_points || !ring.Gapless(a, i)) continue;
       const Ring::Stats A = ring.Window(a, i);
-      if (A.sigma > o.max_side_sigma_m) continue;
+      if (A.sigma > o.max_side_sigma_m || std::abs(A.slope) > o.max_side_slope) continue;
       // Search the other flat side across a face of at most max_face_width_m.
-      for (int j = i + 1; j < n && ring.s[j] - ring.s[i] <= o.max_face_width_m; ++j) {
+      // (A gap inside the face is an occlusion shadow's edge, not a curb: stop there.)
+      for (int j = i + 1; j < n && ring.s[j] - ring.s[i] <= o.max_face_width_m &&
+                          ring.gap_count[j] == ring.gap_count[i];
+           ++j) {
         int b = j;
         while (b + 1 < n && ring.s[b + 1] - ring.s[j] <= o.window_m) ++b;
         if (b - j + 1 < o.min_window_points || !ring.Gapless(j, b)) continue;
         const Ring::Stats B = ring.Window(j, b);
-        if (B.sigma > o.max_side_sigma_m) continue;
-        const double step = B.mean - A.mean;
+        if (B.sigma > o.max_side_sigma_m || std::abs(B.slope) > o.max_side_slope) continue;
+        // The rise across the face, less what the sides' own slope explains (a tilted or
+        // cambered road makes a ring rise smoothly: that is no curb).
+        const double face = ring.s[j] - ring.s[i];
+        const double step =
+            B.At(ring.s[j]) - A.At(ring.s[i]) - 0.5 * (A.slope + B.slope) * face;
         if (std::abs(step) < o.min_step_m || std::abs(step) > o.max_step_m) continue;
         // Low side on the road, high side a pavement (not an obstacle).
         const bool up = step > 0;

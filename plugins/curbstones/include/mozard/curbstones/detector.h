@@ -48,8 +48,12 @@ struct CurbDetectorOptions {
   int min_window_points = 3;  ///< points needed in each side window
   double min_step_m = 0.06;   ///< curb height range
   double max_step_m = 0.30;
-  double max_side_sigma_m = 0.03;   ///< flatness of each side (z standard deviation)
-  double max_face_width_m = 0.40;   ///< horizontal extent of the step itself
+  double max_side_sigma_m = 0.02;   ///< flatness of each side (z standard deviation)
+  /// Horizontal extent of the step along the ring: a curb beside the car is crossed obliquely
+  /// by the rings, so its face spans tens of cm of the ring's trace (up to ~1 m; longer faces
+  /// also admit more false steps on KITTI, see docs/curbstones.md).
+  double max_face_width_m = 0.6;
+  double max_side_slope = 0.08;     ///< dz/ds of each flat side (ramps are not flat sides)
   double max_low_side_height_m = 0.20;   ///< low side above ground (it must be road)
   double max_high_side_height_m = 0.45;  ///< high side above ground (pavement, not an obstacle)
 
