@@ -27,6 +27,30 @@ map:
   refit_min_gain: 0.03            # ... and keep the wide fit when its GS is this much higher
   seed: 1
 
+
+# The geometric LiDAR curb detector (`mozard detect-curbs`; stands in for the paper's CNN + LiDAR
+# detector). Tuned on KITTI 00 (Velodyne HDL-64E).
+detector:
+  ring_mode: auto                 # order (KITTI point order) | elevation | auto
+  expected_rings: 64
+  min_elevation_deg: -24.9        # elevation binning (ring_mode elevation)
+  max_elevation_deg: 2.0
+  min_range_m: 2.5
+  max_range_m: 30.0
+  ground_cell_m: 2.0              # local ground height per cell
+  ground_plane_distance_m: 0.15   # RANSAC ground plane inlier distance
+  ground_max_height_m: 0.25
+  window_m: 0.40                  # flat side windows along the ring
+  max_gap_m: 0.30                 # larger gaps break a ring (occlusion shadows)
+  min_window_points: 3
+  min_step_m: 0.06                # curb height range
+  max_step_m: 0.30
+  max_side_sigma_m: 0.02          # flatness of both sides
+  max_face_width_m: 0.6           # horizontal extent of the step along the ring
+  max_side_slope: 0.08            # tilted ground is not a flat side
+  max_low_side_height_m: 0.20     # low side is road
+  max_high_side_height_m: 0.45    # high side is pavement, not an obstacle
+
 # Map-tracking per LiDAR frame (CurbTracker, docs/curbstones.md "Tracking").
 tracking:
   outlier_ratio: 0.10             # paper: "fixed ratio" of worst-fitting input points removed, then refine

@@ -35,6 +35,7 @@ if(MOZARD_BUILD_TESTS)
   # part A
   mozard_add_test(NAME curbstones_map_tests
     SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp tests/detector_test.cpp
+      tests/map_building_test.cpp
     LIBS mozard_curbstones_core)
   # part B: tracking
   mozard_add_test(NAME curbstones_ndt_tests
