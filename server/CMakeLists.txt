@@ -29,7 +29,8 @@ if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME server_tests
     SOURCES tests/factors_test.cpp tests/odometry_test.cpp tests/pose_graph_test.cpp
             tests/collator_test.cpp tests/localizer_test.cpp tests/plugin_loader_test.cpp
-    LIBS mozard::server Ceres::ceres)
+            tests/replay_test.cpp
+    LIBS mozard::server Ceres::ceres nlohmann_json::nlohmann_json)
   mozard_link_builtin_plugins(server_tests)
 
   # Shared plugins for the loader tests: the real gnss_position module (mozard_add_plugin), and

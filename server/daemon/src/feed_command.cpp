@@ -2,8 +2,6 @@
 /// order (odometry first at equal stamps, like the collator), in real time or as fast as the
 /// daemon takes it; then flushes the daemon and reads its trajectory back.
 
-#include <httplib.h>
-
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -20,6 +18,10 @@
 #include "mozard/core/command.h"
 #include "mozard/core/session.h"
 #include "wire.h"
+
+// Last, and without its DNS macros: <arpa/nameser_compat.h> (pulled in by httplib) defines T_MB.
+#include <httplib.h>
+#undef T_MB
 
 namespace mozard::daemon {
 namespace {
@@ -147,20 +149,40 @@ int RunFeed(const FeedArgs& args) {
     return cli::kExitBadInput;
   }
 
+  Feeder feeder(args, reader);
+  if (auto res = feeder.client().Get("/readyz"); !res || res->status != 200) {
+    std::fprintf(stderr, "mozard feed: the daemon at %s is not ready%s\n", args.url.c_str(),
+                 res ? (": " + res->body).c_str() : " (no response)");
+    return cli::kExitFailed;
+  }
+
+  // Send only what the daemon's localizer consumes (as replay does).
+  std::set<std::string> consumed;
+  if (auto res = feeder.client().Get("/v1/status"); res && res->status == 200) {
+    const auto status = nlohmann::json::parse(res->body, nullptr, false);
+    if (status.is_object() && status.contains("consumes") && status["consumes"].is_array()) {
+      for (const auto& t : status["consumes"]) {
+        if (t.is_string()) consumed.insert(t.get<std::string>());
+      }
+    }
+  }
+  auto wanted = [&](const char* stream, const char* type) {
+    return streams.count(stream) && consumed.count(type);
+  };
   std::vector<Event> events;
-  if (streams.count("odometry")) {
+  if (wanted("odometry", "wheel_odometry")) {
     for (size_t i = 0; i < reader.odometry().size(); ++i) events.push_back({reader.odometry()[i].stamp, 0, i, ""});
   }
-  if (streams.count("gnss")) {
+  if (wanted("gnss", "gnss")) {
     for (size_t i = 0; i < reader.gnss().size(); ++i) events.push_back({reader.gnss()[i].stamp, 1, i, ""});
   }
-  if (streams.count("curbs")) {
+  if (wanted("curbs", "curbs")) {
     for (Stamp s : reader.curb_stamps()) events.push_back({s, 2, 0, ""});
   }
-  if (streams.count("lidar")) {
+  if (wanted("lidar", "lidar_scan")) {
     for (Stamp s : reader.lidar_stamps()) events.push_back({s, 3, 0, ""});
   }
-  if (streams.count("keypoints")) {
+  if (wanted("keypoints", "camera_frames")) {
     for (const auto& [camera, stamps] : reader.keypoint_stamps()) {
       for (Stamp s : stamps) events.push_back({s, 4, 0, camera});
     }
@@ -168,13 +190,6 @@ int RunFeed(const FeedArgs& args) {
   std::stable_sort(events.begin(), events.end(), [](const Event& a, const Event& b) {
     return std::tie(a.stamp.ns, a.order, a.camera) < std::tie(b.stamp.ns, b.order, b.camera);
   });
-
-  Feeder feeder(args, reader);
-  if (auto res = feeder.client().Get("/readyz"); !res || res->status != 200) {
-    std::fprintf(stderr, "mozard feed: the daemon at %s is not ready%s\n", args.url.c_str(),
-                 res ? (": " + res->body).c_str() : " (no response)");
-    return cli::kExitFailed;
-  }
 
   const auto wall0 = std::chrono::steady_clock::now();
   std::map<int, std::int64_t> rejected;  // by HTTP status

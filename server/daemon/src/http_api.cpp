@@ -1,7 +1,5 @@
 #include "http_api.h"
 
-#include <httplib.h>
-
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -13,6 +11,10 @@
 #include <spdlog/spdlog.h>
 
 #include "wire.h"
+
+// Last, and without its DNS macros: <arpa/nameser_compat.h> (pulled in by httplib) defines T_MB.
+#include <httplib.h>
+#undef T_MB
 
 namespace mozard::daemon {
 namespace {
@@ -389,6 +391,7 @@ struct ApiServer::Impl {
     const auto cache = service->tile_cache_stats();
     json body{{"state", server::ToString(service->Latest().state)},
               {"plugins", service->plugin_names()},
+              {"consumes", service->consumed_streams()},
               {"frames", s.frames},
               {"localized_frames", s.localized_frames},
               {"odometry_samples", s.odometry_samples},
@@ -555,7 +558,7 @@ struct ApiServer::Impl {
 
     // Responses httplib makes itself (unknown route, oversized body, bad request line) get the
     // same JSON shape.
-    http.set_error_handler([](R req, S res) {
+    http.set_error_handler(httplib::Server::HandlerWithResponse([](R req, S res) {
       if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
       std::string message = "error";
       if (res.status == 404) message = "no such endpoint: " + req.method + " " + req.path;
@@ -564,7 +567,7 @@ struct ApiServer::Impl {
       if (res.status == 405) message = "method not allowed";
       Reply(res, res.status, message);
       return httplib::Server::HandlerResponse::Handled;
-    });
+    }));
     http.set_exception_handler([](R req, S res, std::exception_ptr ep) {
       std::string what = "unknown exception";
       try {

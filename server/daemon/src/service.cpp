@@ -306,6 +306,8 @@ void LocalizationService::Publish(const std::vector<server::FrameReport>& report
   std::lock_guard<std::mutex> lock(report_mutex_);
   for (const auto& r : reports) {
     if (r.has_pose) {
+      // As replay: one pose per stamp, the newest report of that stamp wins.
+      if (!trajectory_.empty() && trajectory_.back().stamp == r.stamp) trajectory_.pop_back();
       trajectory_.push_back({r.stamp, r.T_MB.pose});
       while (trajectory_.size() > static_cast<size_t>(config_.daemon.trajectory_capacity)) {
         trajectory_.pop_front();
@@ -385,6 +387,17 @@ std::size_t LocalizationService::queue_depth() const {
 server::LocalizerSummary LocalizationService::summary() const {
   std::lock_guard<std::mutex> lock(localizer_mutex_);
   return localizer_->summary();
+}
+
+std::vector<std::string> LocalizationService::consumed_streams() const {
+  std::lock_guard<std::mutex> lock(localizer_mutex_);
+  std::vector<std::string> out;
+  for (auto t : {plugin::MeasurementType::kWheelOdometry, plugin::MeasurementType::kGnss,
+                 plugin::MeasurementType::kCurbs, plugin::MeasurementType::kLidarScan,
+                 plugin::MeasurementType::kCameraFrames}) {
+    if (localizer_->Consumes(t)) out.push_back(plugin::ToString(t));
+  }
+  return out;
 }
 
 std::vector<std::string> LocalizationService::plugin_names() const {

@@ -133,6 +133,8 @@ class LocalizationService {
   const DaemonConfig& config() const { return config_; }
   Metrics& metrics() { return metrics_; }
   std::vector<std::string> plugin_names() const;
+  /// Measurement types (plugin::ToString names) a plugin or the estimator consumes.
+  std::vector<std::string> consumed_streams() const;
 
  private:
   struct Job;

@@ -5,6 +5,8 @@
 #include <limits>
 #include <set>
 
+#include <Eigen/Eigenvalues>
+
 namespace mozard::daemon {
 namespace {
 
@@ -130,16 +132,13 @@ bool FiniteFloats(const float* v, int n) {
 }  // namespace
 
 bool ParseObject(const std::string& body, nlohmann::json* object, std::string* error) {
-  // allow_exceptions = false: a parse error yields a discarded value instead of throwing.
-  json parsed = json::parse(body, nullptr, false);
-  if (parsed.is_discarded()) {
-    // Re-parse with exceptions only to get the position of the error for the message.
-    try {
-      (void)json::parse(body);
-    } catch (const json::parse_error& e) {
-      return Fail(error, std::string("malformed JSON: ") + e.what());
-    }
-    return Fail(error, "malformed JSON");
+  // nlohmann throws parse_error on syntax and out_of_range on number overflow (1e999): both are
+  // the client's fault, so both become messages.
+  json parsed;
+  try {
+    parsed = json::parse(body);
+  } catch (const json::exception& e) {
+    return Fail(error, std::string("malformed JSON: ") + e.what());
   }
   if (!parsed.is_object()) return Fail(error, "body must be a JSON object");
   *object = std::move(parsed);

@@ -50,8 +50,9 @@ TEST(Wire, OdometryFieldErrorsNameTheField) {
   EXPECT_NE(error.find("linear_velocity_B: must be an array of 3"), std::string::npos) << error;
   EXPECT_FALSE(DecodeOdometry(Parse(R"({"stamp_ns": 4, "linear_velocity_B": [1, "x", 0], )" + ok_rest + "}"), &m, &error));
   EXPECT_NE(error.find("linear_velocity_B[1]: must be a number"), std::string::npos) << error;
-  EXPECT_FALSE(DecodeOdometry(Parse(R"({"stamp_ns": 4, "linear_velocity_B": [1e999, 0, 0], )" + ok_rest + "}"), &m, &error));
-  EXPECT_NE(error.find("finite"), std::string::npos) << error;
+  nlohmann::json j;
+  EXPECT_FALSE(ParseObject(R"({"stamp_ns": 4, "linear_velocity_B": [1e999, 0, 0]})", &j, &error));
+  EXPECT_NE(error.find("malformed JSON"), std::string::npos) << error;
   EXPECT_FALSE(DecodeOdometry(Parse(R"({"stamp_ns": 4, "linear_velocity_B": [1, 0, 0], "speed": 3, )" + ok_rest + "}"), &m, &error));
   EXPECT_NE(error.find("speed: unknown field"), std::string::npos) << error;
   EXPECT_FALSE(DecodeOdometry(Parse(R"({"stamp_ns": 4, )" + ok_rest + "}"), &m, &error));

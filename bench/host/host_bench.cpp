@@ -1,0 +1,163 @@
+// Benchmarks of the localization host (docs/benchmarks.md):
+//   1. graph update time (AddNode + constraints + Solve + covariance of the newest pose), p50/p99,
+//      for windows of 10, 20 and 50 poses, with the constraint mix of a curbs + visual frame;
+//   2. with --map MAP --session DIR: replay frames/s per plugin mix (the full Localizer).
+// Usage: host_bench [--updates N] [--map MAP.db --session DIR [--mixes a,b;c;...]]
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <ceres/ceres.h>
+#include <spdlog/spdlog.h>
+
+#include "mozard/mapdb/tile_cache.h"
+#include "mozard/server/pose_graph.h"
+#include "mozard/server/replay.h"
+
+namespace {
+
+using namespace mozard;
+using Clock = std::chrono::steady_clock;
+
+double Percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t i = std::min(v.size() - 1, static_cast<size_t>(p * (v.size() - 1) + 0.5));
+  return v[i];
+}
+
+/// A reprojection-like cost (what the visual plugin adds): a landmark seen by a camera looking
+/// along the body x axis, normalized coordinates scaled by a focal length of 500 px.
+struct Bearing {
+  Eigen::Vector3d landmark_M, bearing_C;
+  template <typename T>
+  bool operator()(const T* p, const T* q, T* r) const {
+    const Eigen::Map<const Eigen::Matrix<T, 3, 1>> t(p);
+    const Eigen::Map<const Eigen::Quaternion<T>> R(q);
+    const Eigen::Matrix<T, 3, 1> l = R.conjugate() * (landmark_M.cast<T>() - t);
+    const Eigen::Matrix<T, 3, 1> c(-l.y(), -l.z(), l.x());
+    r[0] = T(500.0) * (c.x() / c.z() - T(bearing_C.x() / bearing_C.z()));
+    r[1] = T(500.0) * (c.y() / c.z() - T(bearing_C.y() / bearing_C.z()));
+    return true;
+  }
+};
+
+void BenchGraph(int window, int updates, int landmarks_per_frame) {
+  server::PoseGraphOptions o;
+  o.window_size = window;
+  server::PoseGraph graph(o);
+  std::mt19937 rng(3);
+  std::normal_distribution<double> n(0.0, 1.0);
+  PoseWithCovariance prior;
+  Vector6d s;
+  s << 1, 1, 0.3, 0.02, 0.02, 0.1;
+  prior.covariance = s.cwiseAbs2().asDiagonal();
+  graph.Initialize(Stamp(0), prior);
+  const Pose step = Pose::FromXYZYaw(1.0, 0.0, 0.0, 0.01);
+  Vector6d q;
+  q << 0.03, 0.03, 0.06, 0.002, 0.002, 0.004;
+  const Covariance6d Q = q.cwiseAbs2().asDiagonal();
+  Pose truth;
+  std::vector<double> total, solve, cov;
+  const auto loss = std::make_shared<ceres::HuberLoss>(2.0);
+  for (int k = 1; k <= updates + window; ++k) {
+    truth = truth * step;
+    const Stamp t(k * 100000000LL);
+    const auto t0 = Clock::now();
+    graph.AddNode(t, step, Q);
+    plugin::PoseConstraint c;  // a curb alignment: lateral + heading
+    c.stamp = t;
+    c.T_MB = truth;
+    c.information = Matrix6d::Zero();
+    c.information(1, 1) = 1 / (0.05 * 0.05);
+    c.information(5, 5) = 1 / (0.01 * 0.01);
+    graph.AddPoseConstraint(c);
+    for (int i = 0; i < landmarks_per_frame; ++i) {
+      Bearing b;
+      b.landmark_M = truth * Eigen::Vector3d(10 + 20 * std::abs(n(rng)), 5 * n(rng), 2 + n(rng));
+      // a camera looking along x: camera z = body x
+      const Eigen::Vector3d l_B = truth.inverse() * b.landmark_M;
+      b.bearing_C = Eigen::Vector3d(-l_B.y(), -l_B.z(), l_B.x());
+      plugin::CostConstraint cc;
+      cc.stamp = t;
+      cc.kind = "reprojection";
+      cc.cost = std::make_shared<ceres::AutoDiffCostFunction<Bearing, 2, 3, 4>>(new Bearing(b));
+      cc.loss = loss;
+      graph.AddCostConstraint(cc);
+    }
+    const server::GraphUpdateSummary u = graph.Optimize();
+    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    if (k > window) {  // the window is full: steady state
+      total.push_back(ms);
+      solve.push_back(u.solve_ms);
+      cov.push_back(u.covariance_ms);
+    }
+  }
+  std::printf("graph window=%3d landmarks/frame=%2d: update p50 %.3f ms  p99 %.3f ms  (solve p50 %.3f, "
+              "covariance p50 %.3f)  target <= 2 ms for 20 poses\n",
+              window, landmarks_per_frame, Percentile(total, 0.5), Percentile(total, 0.99),
+              Percentile(solve, 0.5), Percentile(cov, 0.5));
+}
+
+std::vector<std::string> Split(const std::string& s, char sep) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string item;
+  while (std::getline(ss, item, sep)) out.push_back(item);
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int updates = 500;
+  std::string map_path, session, mixes = "curbstones;visual_keypoints;curbstones,visual_keypoints";
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--updates" && i + 1 < argc) updates = std::atoi(argv[++i]);
+    else if (a == "--map" && i + 1 < argc) map_path = argv[++i];
+    else if (a == "--session" && i + 1 < argc) session = argv[++i];
+    else if (a == "--mixes" && i + 1 < argc) mixes = argv[++i];
+    else {
+      std::fprintf(stderr, "usage: host_bench [--updates N] [--map MAP --session DIR [--mixes a,b;c]]\n");
+      return 2;
+    }
+  }
+  spdlog::set_level(spdlog::level::warn);
+  for (int window : {10, 20, 50}) {
+    for (int landmarks : {0, 20}) BenchGraph(window, updates, landmarks);
+  }
+  if (map_path.empty() || session.empty()) {
+    std::printf("replay: skipped (give --map MAP --session DIR)\n");
+    return 0;
+  }
+  for (const std::string& mix : Split(mixes, ';')) {
+    mapdb::TileCache map;
+    mapdb::TileCacheOptions co;
+    co.background_thread = false;
+    std::string error;
+    if (!map.Open(map_path, co, &error)) {
+      std::fprintf(stderr, "%s\n", error.c_str());
+      return 3;
+    }
+    server::ReplayOptions o;
+    o.session_dir = session;
+    o.plugins = Split(mix, ',');
+    server::ReplaySummary s;
+    if (!server::RunReplay(o, map, &s, &error)) {
+      std::fprintf(stderr, "replay %s: %s\n", mix.c_str(), error.c_str());
+      return 1;
+    }
+    std::printf("replay [%s]: %lld frames in %.2f s = %.1f frames/s (%.1f frames/s in the localizer), "
+                "%.1f%% localized\n",
+                mix.c_str(), static_cast<long long>(s.frames), s.wall_s, s.frames_per_s(),
+                s.processing_s > 0 ? s.frames / s.processing_s : 0.0,
+                s.frames > 0 ? 100.0 * s.localizer.localized_frames / s.frames : 0.0);
+  }
+  return 0;
+}
