@@ -179,7 +179,7 @@ int main(int argc, char** argv) {
               "plugin Process (+ query, constraints), CPU time", prc.p50, prc.p99, prc.mean);
   std::printf("  %-52s p50 %7.2f ms  p99 %7.2f ms  mean %7.2f ms\n",
               "plugin Process (+ query, constraints), wall time", pr.p50, pr.p99, pr.mean);
-  std::printf("  %-52s p50 %7.2f ms  p99 %7.2f ms  mean %7.2f ms  (%zu frames)\n",
+  std::printf("  %-52s p50 %7.2f ms  p99 %7.2f ms  mean %7.2f ms  (%zu frames, wall)\n",
               "baseline: BFMatcher global + solvePnPRansac/camera", bl.p50, bl.p99, bl.mean, baseline_ms.size());
   std::printf("  paper (VIZARD map tracking, Xeon E3-1505M): 27-48 ms\n");
   std::printf("  localized %d/%d frames (%d seeded), %.0f inliers per frame\n", successes, frames_to_run,
@@ -207,17 +207,19 @@ int main(int argc, char** argv) {
       fo.detector = detector;
       fo.max_features = n;
       const FeatureExtractor extractor(fo);
-      std::vector<double> ms;
+      std::vector<double> ms, cpu;
       CameraFrame f;
       f.camera = "cam";
       for (int i = 0; i < 20; ++i) {
+        const double c0 = ThreadCpuMs();
         const auto t0 = Clock::now();
         extractor.Extract(image, &f, &error);
         ms.push_back(Ms(t0, Clock::now()));
+        cpu.push_back(ThreadCpuMs() - c0);
       }
-      const Stats s = Percentiles(ms);
-      std::printf("  %-6s max %-5d -> %5zu keypoints   p50 %7.2f ms  p99 %7.2f ms\n", detector.c_str(), n,
-                  f.keypoints.size(), s.p50, s.p99);
+      const Stats s = Percentiles(ms), c = Percentiles(cpu);
+      std::printf("  %-6s max %-5d -> %5zu keypoints   CPU p50 %7.2f ms  p99 %7.2f ms   wall p50 %7.2f ms\n",
+                  detector.c_str(), n, f.keypoints.size(), c.p50, c.p99, s.p50);
     }
   }
   return 0;

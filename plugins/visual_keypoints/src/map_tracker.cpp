@@ -67,7 +67,8 @@ std::string TrackingSummary::BriefReport() const {
 
 namespace {
 
-// Keypoints of one frame bucketed in a regular grid (compressed rows) for window queries.
+// Keypoints of one frame bucketed in a regular grid (compressed rows) for window queries; the
+// coordinates are stored in cell order next to the indices, so a window scan reads memory in order.
 class KeypointGrid {
  public:
   static constexpr float kCell = 16.0f;
@@ -84,21 +85,33 @@ class KeypointGrid {
     }
     std::partial_sum(start_.begin(), start_.end(), start_.begin());
     index_.resize(n);
+    xs_.resize(n);
+    ys_.resize(n);
     std::vector<int> fill(start_.begin(), start_.end() - 1);
-    for (int i = 0; i < n; ++i) index_[fill[cell[i]]++] = i;
+    for (int i = 0; i < n; ++i) {
+      const int slot = fill[cell[i]]++;
+      index_[slot] = i;
+      xs_[slot] = frame.keypoints[i].x;
+      ys_[slot] = frame.keypoints[i].y;
+    }
   }
 
+  /// Calls f(keypoint index) for every keypoint within `radius` of (u, v).
   template <typename F>
-  void ForEachNear(double u, double v, double radius, F&& f) const {
+  void ForEachWithin(float u, float v, float radius, F&& f) const {
+    const float r2 = radius * radius;
     const int c0 = std::max(0, static_cast<int>((u - radius) / kCell));
     const int c1 = std::min(cols_ - 1, static_cast<int>((u + radius) / kCell));
     const int r0 = std::max(0, static_cast<int>((v - radius) / kCell));
     const int r1 = std::min(rows_ - 1, static_cast<int>((v + radius) / kCell));
-    for (int r = r0; r <= r1; ++r)
-      for (int c = c0; c <= c1; ++c) {
-        const int cell = r * cols_ + c;
-        for (int k = start_[cell]; k < start_[cell + 1]; ++k) f(index_[k]);
+    for (int r = r0; r <= r1; ++r) {
+      // Cells of one row are contiguous in the compressed layout.
+      const int begin = start_[r * cols_ + c0], end = start_[r * cols_ + c1 + 1];
+      for (int k = begin; k < end; ++k) {
+        const float du = xs_[k] - u, dv = ys_[k] - v;
+        if (du * du + dv * dv <= r2) f(index_[k]);
       }
+    }
   }
 
  private:
@@ -110,6 +123,7 @@ class KeypointGrid {
   int cols_, rows_;
   std::vector<int> start_;
   std::vector<int> index_;
+  std::vector<float> xs_, ys_;
 };
 
 // A correspondence ready for pose estimation.
@@ -212,6 +226,8 @@ void MatchLandmarks(const TrackerOptions& o, const std::vector<Camera>& cameras,
   const Pose T_BM = T_MB.inverse();
   const double range2 = o.max_landmark_range_m * o.max_landmark_range_m;
   std::vector<Candidate> best_for_keypoint;
+  std::vector<Eigen::Vector3d> p_B_of(landmarks.size());  // landmarks in B, once for all cameras
+  for (size_t l = 0; l < landmarks.size(); l += stride) p_B_of[l] = T_BM * landmarks[l].position;
   for (size_t f = 0; f < frames.size(); ++f) {
     const CameraFrame& frame = *frames[f];
     const int cam = camera_of_frame[f];
@@ -226,7 +242,7 @@ void MatchLandmarks(const TrackerOptions& o, const std::vector<Camera>& cameras,
     for (size_t l = 0; l < landmarks.size(); l += stride) {
       const VisualLandmark& lm = landmarks[l];
       if (lm.descriptor_bytes != bytes || lm.descriptors.empty()) continue;
-      const Eigen::Vector3d p_B = T_BM * lm.position;
+      const Eigen::Vector3d& p_B = p_B_of[l];
       const Eigen::Vector3d p_C = R_CB * p_B + t_CB;
       if (p_C.z() <= 0.1 || p_C.squaredNorm() > range2) continue;
       Eigen::Vector2d uv;
@@ -248,14 +264,10 @@ void MatchLandmarks(const TrackerOptions& o, const std::vector<Camera>& cameras,
         continue;
       }
       ++out->candidates;
-      const double radius2 = radius * radius;
       int best = 1 << 20, second = 1 << 20, best_k = -1;
       const int n_desc = static_cast<int>(lm.descriptors.size()) / bytes;
-      const float u = static_cast<float>(uv.x()), v = static_cast<float>(uv.y());
-      grid.ForEachNear(uv.x(), uv.y(), radius, [&](int k) {
-        const Keypoint& kp = frame.keypoints[k];
-        const float du = kp.x - u, dv = kp.y - v;
-        if (du * du + dv * dv > radius2) return;
+      grid.ForEachWithin(static_cast<float>(uv.x()), static_cast<float>(uv.y()),
+                         static_cast<float>(radius), [&](int k) {
         const std::uint8_t* d = frame.descriptors.data() + static_cast<size_t>(k) * bytes;
         int dist = 1 << 20;
         for (int j = 0; j < n_desc; ++j)

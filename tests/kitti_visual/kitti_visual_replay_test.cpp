@@ -1,0 +1,96 @@
+// The KITTI experiment through the real path: `mozard-map add-session` (mapdb::AddSessionToMap
+// with the visual_keypoints plugin as builder, into an SQLite map file) for the even frames, then
+// `mozard replay` (server::RunReplay: collator, Localizer initialized from GNSS, pose graph with
+// odometry and the plugin's reprojection factors) for the odd frames. Recall and median position
+// error against OXTS over the camera frames.
+#include <algorithm>
+#include <filesystem>
+#include <iostream>
+
+#include <gtest/gtest.h>
+
+#include "mozard/core/session.h"
+#include "mozard/mapdb/add_session.h"
+#include "mozard/mapdb/map_store.h"
+#include "mozard/server/replay.h"
+#include "mozard/visual/kitti_raw.h"
+#include "mozard/visual/map_builder.h"
+#include "mozard/visual/visual_keypoints_plugin.h"
+
+namespace mozard::visual {
+namespace {
+
+namespace fs = std::filesystem;
+const std::string kDrive = std::string(MOZARD_SHARED_DIR) + "/data/kitti-raw-2011-09-26-part1";
+const char* kPluginYaml =
+    "plugins:\n  visual_keypoints:\n    features:\n      max_features: 2000\n";
+
+TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
+  if (!fs::exists(kDrive + "/image_00/data")) GTEST_SKIP() << "KITTI data absent: " << kDrive;
+  const fs::path tmp = fs::temp_directory_path() / ("mozard_kitti_replay_" + std::to_string(::getpid()));
+  fs::remove_all(tmp);
+  std::string error;
+  KittiImportSummary import_summary;
+  ASSERT_TRUE(ImportKittiRaw({kDrive, (tmp / "map").string(), "kitti-even", 2, 0}, &import_summary, &error))
+      << error;
+  ASSERT_TRUE(ImportKittiRaw({kDrive, (tmp / "query").string(), "kitti-odd", 2, 1}, &import_summary, &error))
+      << error;
+  session::SessionReader map_session, query_session;
+  ASSERT_TRUE(map_session.Open((tmp / "map").string(), &error)) << error;
+  ASSERT_TRUE(query_session.Open((tmp / "query").string(), &error)) << error;
+
+  // 1. mozard-map add-session: the even frames with their OXTS poses.
+  mapdb::MapStore store;
+  mapdb::MapCreateOptions create;
+  create.geo_reference = map_session.info().geo_reference;
+  create.name = "kitti";
+  ASSERT_TRUE(store.Create((tmp / "map.mzmap").string(), create, &error)) << error;
+  VisualKeypointsPlugin builder;
+  VisualKeypointsOptions options;
+  options.features.max_features = 2000;
+  ASSERT_TRUE(builder.SetOptions(options, &error)) << error;
+  mapdb::AddSessionSummary added;
+  ASSERT_TRUE(mapdb::AddSessionToMap(store, map_session, map_session.ground_truth(), {&builder},
+                                     mapdb::AddSessionOptions(), &added, &error))
+      << error;
+  std::cout << "add-session: " << added.BriefReport() << "; " << builder.last_build_summary().BriefReport()
+            << "\n";
+  ASSERT_GT(added.elements, 500);
+
+  // 2. mozard replay of the odd frames against the map, with only this plugin (VIZARD mode).
+  server::LocalizerConfig config;
+  ASSERT_TRUE(server::ParseLocalizerConfig(kPluginYaml, "kitti.yaml", {"visual_keypoints"}, &config, &error))
+      << error;
+  server::ReplayOptions replay;
+  replay.session_dir = (tmp / "query").string();
+  replay.plugins = {"visual_keypoints"};
+  const mapdb::StoreMapAccess access(&store);
+  int camera_frames = 0, localized = 0;
+  std::vector<double> errors;
+  server::ReplaySummary summary;
+  const auto& truth = query_session.ground_truth();
+  ASSERT_TRUE(server::RunReplay(
+      replay, config, access, &summary, &error, [&](const server::FrameReport& report) {
+        if (report.type != plugin::MeasurementType::kCameraFrames) return;
+        ++camera_frames;
+        if (!report.localized || !report.has_pose) return;
+        ++localized;
+        Pose T_true;
+        if (InterpolatePose(truth, report.stamp, 0.25, &T_true))
+          errors.push_back((report.T_MB.pose.translation() - T_true.translation()).norm());
+      }))
+      << error;
+  std::sort(errors.begin(), errors.end());
+  const double median = errors.empty() ? 1e9 : errors[errors.size() / 2];
+  const double recall = camera_frames ? static_cast<double>(localized) / camera_frames : 0.0;
+  std::cout << "replay: " << summary.BriefReport() << "\nKITTI visual (replay): " << localized << "/"
+            << camera_frames << " camera frames localized (recall " << 100 * recall
+            << " %), median position error " << median << " m\n";
+  EXPECT_GE(camera_frames, 55);
+  EXPECT_GE(recall, 0.95);
+  EXPECT_LE(median, 0.3);
+  fs::remove_all(tmp);
+}
+
+}  // namespace
+}  // namespace mozard::visual
