@@ -8,7 +8,7 @@ add_library(mozard_sim
 add_library(mozard::sim ALIAS mozard_sim)
 target_include_directories(mozard_sim PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
-target_link_libraries(mozard_sim PUBLIC mozard::api mozard::core PRIVATE fmt::fmt nlohmann_json::nlohmann_json)
+target_link_libraries(mozard_sim PUBLIC mozard::api mozard::core PRIVATE fmt::fmt nlohmann_json::nlohmann_json Threads::Threads)
 mozard_target_warnings(mozard_sim)
 
 mozard_add_command(NAME sim SOURCES cli/sim_command.cpp LIBS mozard::sim)

@@ -12,6 +12,7 @@ struct SimArgs {
   std::uint64_t seed = 1;
   double km = 3.0;
   int sessions = 5;
+  int threads = 2;
 };
 
 int RunSim(const SimArgs& args) {
@@ -26,7 +27,7 @@ int RunSim(const SimArgs& args) {
   }
   const mozard::sim::City city = mozard::sim::GenerateCity(options);
   mozard::sim::SimSummary summary;
-  if (!mozard::sim::WriteCity(city, args.out, &summary, &error)) {
+  if (!mozard::sim::WriteCity(city, args.out, &summary, &error, args.threads)) {
     std::cerr << "mozard sim: " << error << "\n";
     return mozard::cli::kExitFailed;
   }
@@ -42,5 +43,6 @@ MOZARD_COMMAND(sim, "Generate the synthetic city (world.json) and its sessions s
   app.add_option("--seed", args->seed, "Random seed (the city and every session are deterministic)");
   app.add_option("--km", args->km, "Length of the driven road [km], 0.3..20 (default 3)");
   app.add_option("--sessions", args->sessions, "Number of sessions, months apart (default 5)");
+  app.add_option("--threads", args->threads, "Sessions generated in parallel (default 2; same output)");
   return [args]() { return RunSim(*args); };
 });

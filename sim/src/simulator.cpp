@@ -1,11 +1,14 @@
 // City generation (world + session plans), the rig, exact trajectories, options and reports.
 #include "mozard/sim/simulator.h"
 
+#include <algorithm>
+#include <atomic>
 #include <cassert>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <sstream>
+#include <thread>
 
 #include <fmt/format.h>
 
@@ -255,7 +258,7 @@ std::string SimSummary::FullReport() const {
 }
 
 bool WriteCity(const City& city, const std::string& directory, SimSummary* summary,
-               std::string* error) {
+               std::string* error, int threads) {
   const auto t0 = std::chrono::steady_clock::now();
   std::error_code ec;
   std::filesystem::create_directories(directory, ec);
@@ -286,12 +289,30 @@ bool WriteCity(const City& city, const std::string& directory, SimSummary* summa
   }
   if (!WriteWorldJson(city, (std::filesystem::path(directory) / "world.json").string(), error))
     return false;
-  for (const SessionPlan& plan : city.sessions) {
-    SessionSummary s;
-    if (!WriteSession(city, plan.number, (std::filesystem::path(directory) / plan.name).string(),
-                      &s, error))
+  // Sessions are independent (each has its own random streams): write them in parallel.
+  const std::size_t n = city.sessions.size();
+  std::vector<SessionSummary> summaries(n);
+  std::vector<std::string> errors(n);
+  std::vector<char> ok(n, 0);
+  std::atomic<std::size_t> next{0};
+  auto worker = [&]() {
+    for (std::size_t i = next++; i < n; i = next++) {
+      const SessionPlan& plan = city.sessions[i];
+      ok[i] = WriteSession(city, plan.number, (std::filesystem::path(directory) / plan.name).string(),
+                           &summaries[i], &errors[i]);
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int t = 1; t < std::clamp(threads, 1, static_cast<int>(std::max<std::size_t>(1, n))); ++t)
+    pool.emplace_back(worker);
+  worker();
+  for (std::thread& t : pool) t.join();
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!ok[i]) {
+      if (error) *error = errors[i];
       return false;
-    out.sessions.push_back(s);
+    }
+    out.sessions.push_back(summaries[i]);
   }
   out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return true;

@@ -162,10 +162,11 @@ bool WriteSession(const City& city, int session, const std::string& directory,
 /// markings, zones, construction changes, per-session parked cars and conditions) as JSON.
 bool WriteWorldJson(const City& city, const std::string& path, std::string* error);
 
-/// Writes `directory`/world.json and `directory`/s1 ... s<N>. Refuses (before writing anything)
-/// when a session directory exists and is not empty.
+/// Writes `directory`/world.json and `directory`/s1 ... s<N>, `threads` sessions at a time (the
+/// output does not depend on it). Refuses (before writing anything) when a session directory
+/// exists and is not empty.
 bool WriteCity(const City& city, const std::string& directory, SimSummary* summary,
-               std::string* error);
+               std::string* error, int threads = 1);
 
 /// Reads the options a world.json was generated with (seed, km, sessions, noise), so that
 /// GenerateCity(options) reproduces the city, its exact trajectories and its World in-process.
