@@ -317,6 +317,13 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
       ring.sum_ss[k + 1] = ring.sum_ss[k] + ring.s[k] * ring.s[k];
       ring.sum_sz[k + 1] = ring.sum_sz[k] + ring.s[k] * p.z;
     }
+    // End of the window starting at each point (two pointers).
+    std::vector<int> window_end(n);
+    for (int j = 0, b = 0; j < n; ++j) {
+      b = std::max(b, j);
+      while (b + 1 < n && ring.s[b + 1] - ring.s[j] <= o.window_m) ++b;
+      window_end[j] = b;
+    }
     int a_begin = 0;  // start of the window before i (two pointers)
     for (int i = 0; i < n; ++i) {
       while (ring.s[i] - ring.s[a_begin] > o.window_m) ++a_begin;
@@ -329,8 +336,7 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
       for (int j = i + 1; j < n && ring.s[j] - ring.s[i] <= o.max_face_width_m &&
                           ring.gap_count[j] == ring.gap_count[i];
            ++j) {
-        int b = j;
-        while (b + 1 < n && ring.s[b + 1] - ring.s[j] <= o.window_m) ++b;
+        const int b = window_end[j];
         if (b - j + 1 < o.min_window_points || !ring.Gapless(j, b)) continue;
         const Ring::Stats B = ring.Window(j, b);
         if (B.sigma > o.max_side_sigma_m || std::abs(B.slope) > o.max_side_slope) continue;
