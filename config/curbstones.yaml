@@ -54,6 +54,7 @@ detector:
 # Map-tracking per LiDAR frame (CurbTracker, docs/curbstones.md "Tracking").
 tracking:
   outlier_ratio: 0.10             # paper: "fixed ratio" of worst-fitting input points removed, then refine
+  coarse_min_sigma: 0.20          # [m] cell std. dev. floor of the first, coarse alignment
   information_scale: 0.1          # one measurement per matched NDT cell, 10x the cell variance
   degeneracy_ratio: 0.002         # eigen-directions weaker than this (relative) get no information
   degeneracy_length: 10.0         # lever arm [m] that makes yaw comparable to metres
@@ -64,7 +65,7 @@ tracking:
     min_points_per_cell: 3
     eigen_ratio: 0.01             # Magnusson's covariance clamp
     line_ratio: 0.1               # cells flatter than this give no information along themselves
-    min_sigma: 0.01               # [m]
+    min_sigma: 0.10               # [m] floor of a cell std. dev. (refinement)
     outlier_ratio: 0.55           # NDT mixture outlier weight (PCL default)
     max_iterations: 35
     transformation_epsilon: 0.001

@@ -12,6 +12,10 @@ add_library(mozard_curbstones_core STATIC
   src/detector.cpp
   # part B: tracking
   src/ndt.cpp
+  src/pcl_ndt.cpp
+  src/reference_retrieval.cpp
+  src/sanity_check.cpp
+  src/curb_tracker.cpp
 )
 target_include_directories(mozard_curbstones_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
@@ -22,7 +26,7 @@ set_target_properties(mozard_curbstones_core PROPERTIES POSITION_INDEPENDENT_COD
 mozard_target_warnings(mozard_curbstones_core)
 
 # ---- part B: the plugin class -------------------------------------------------------------------
-# mozard_add_plugin(NAME curbstones SOURCES src/curbstone_plugin.cpp LIBS mozard_curbstones_core)
+mozard_add_plugin(NAME curbstones SOURCES src/curbstone_plugin.cpp LIBS mozard_curbstones_core)
 
 # ---- part A: the `mozard detect-curbs` command (OpenCV only for its top-down PNG) -----------------
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
@@ -41,4 +45,10 @@ if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME curbstones_ndt_tests
     SOURCES tests/ndt_test.cpp
     LIBS mozard_curbstones_core)
+  mozard_add_test(NAME curbstones_tracking_tests
+    SOURCES tests/curb_tracker_test.cpp
+    LIBS mozard_curbstones_core)
+  mozard_add_test(NAME curbstones_plugin_tests
+    SOURCES tests/curbstone_plugin_test.cpp
+    LIBS mozard_plugin_curbstones)
 endif()

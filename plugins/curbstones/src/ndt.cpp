@@ -48,7 +48,7 @@ struct Evaluation {
 
 /// The NDT cost at `c`; with derivatives when `derivatives` is set.
 template <bool kDerivatives>
-Evaluation Evaluate(const NdtMap& map, const Prepared& prep, const PlanarCorrection& c, double d1,
+Evaluation EvaluateCost(const NdtMap& map, const Prepared& prep, const PlanarCorrection& c, double d1,
                     double d2, std::vector<double>* point_scores = nullptr,
                     std::unordered_set<int>* cells = nullptr) {
   Evaluation ev;
@@ -90,7 +90,7 @@ Evaluation Evaluate(const NdtMap& map, const Prepared& prep, const PlanarCorrect
         Eigen::Matrix3d h = JtCJ - d2 * a * a.transpose();
         h(2, 2) += Ce.dot(h_yaw);
         ev.hessian += w * h;
-        ev.information += E * JtCJ;
+        ev.information += E * (J.transpose() * cell.normal_information * J);
       }
     });
     if (any) ++ev.points_with_cells;
@@ -117,6 +117,7 @@ bool NdtOptions::IsValid(std::string* error) const {
   if (min_points_per_cell < 3) return fail("min_points_per_cell: must be >= 3 (2D covariance)");
   if (!(eigen_ratio > 0.0 && eigen_ratio <= 1.0)) return fail("eigen_ratio: must be in (0, 1]");
   if (!(min_sigma_m > 0.0)) return fail("min_sigma: must be > 0 m");
+  if (!(line_ratio >= 0.0 && line_ratio <= 1.0)) return fail("line_ratio: must be in [0, 1]");
   if (!(outlier_ratio > 0.0 && outlier_ratio < 1.0)) return fail("outlier_ratio: must be in (0, 1)");
   if (max_iterations < 1) return fail("max_iterations: must be >= 1");
   if (!(transformation_epsilon > 0.0)) return fail("transformation_epsilon: must be > 0");
@@ -131,6 +132,7 @@ void ReadOptions(config::Section& section, NdtOptions* options) {
   section.Get("min_points_per_cell", &options->min_points_per_cell);
   section.Get("eigen_ratio", &options->eigen_ratio);
   section.Get("min_sigma", &options->min_sigma_m);
+  section.Get("line_ratio", &options->line_ratio);
   section.Get("outlier_ratio", &options->outlier_ratio);
   section.Get("max_iterations", &options->max_iterations);
   section.Get("transformation_epsilon", &options->transformation_epsilon);
@@ -203,12 +205,18 @@ bool NdtMap::Build(const std::vector<Eigen::Vector3f>& points_M, const NdtOption
     const Eigen::Vector2d mean = a.sum / a.count;
     Eigen::Matrix2d cov = (a.sum_sq - a.count * mean * mean.transpose()) / (a.count - 1);
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(cov);
-    Eigen::Vector2d lambda = es.eigenvalues();
-    lambda = lambda.cwiseMax(std::max(min_var, options.eigen_ratio * lambda.maxCoeff()));
+    const Eigen::Vector2d raw = es.eigenvalues();  // ascending
+    const Eigen::Vector2d lambda =
+        raw.cwiseMax(std::max(min_var, options.eigen_ratio * raw.maxCoeff()));
     Cell cell;
     cell.mean = mean + origin_;
-    cell.information =
-        es.eigenvectors() * lambda.cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
+    const Eigen::Matrix2d& V = es.eigenvectors();
+    cell.information = V * lambda.cwiseInverse().asDiagonal() * V.transpose();
+    if (raw[0] < options.line_ratio * raw[1]) {
+      cell.normal_information = V.col(0) * V.col(0).transpose() / lambda[0];
+    } else {
+      cell.normal_information = cell.information;
+    }
     cell.count = a.count;
     grid_[g] = static_cast<std::int32_t>(cells_.size());
     cells_.push_back(cell);
@@ -252,7 +260,7 @@ NdtSummary Ndt::Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& poi
   const double n = static_cast<double>(points_S.size());
 
   PlanarCorrection c = initial;
-  Evaluation ev = Evaluate<true>(map, prep, c, d1_, d2_);
+  Evaluation ev = EvaluateCost<true>(map, prep, c, d1_, d2_);
   summary.initial_score = -ev.cost / n;
   for (int it = 0; it < options_.max_iterations; ++it) {
     summary.iterations = it + 1;
@@ -273,7 +281,7 @@ NdtSummary Ndt::Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& poi
     double next_cost = 0.0;
     for (int ls = 0; ls < 8; ++ls) {
       next = {c.x + alpha * step.x(), c.y + alpha * step.y(), c.yaw + alpha * step.z()};
-      next_cost = Evaluate<false>(map, prep, next, d1_, d2_).cost;
+      next_cost = EvaluateCost<false>(map, prep, next, d1_, d2_).cost;
       if (next_cost <= ev.cost + 1e-4 * alpha * slope) break;
       alpha *= 0.5;
     }
@@ -282,18 +290,36 @@ NdtSummary Ndt::Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& poi
       break;
     }
     c = next;
-    ev = Evaluate<true>(map, prep, c, d1_, d2_);
+    ev = EvaluateCost<true>(map, prep, c, d1_, d2_);
     const double moved = (alpha * step).norm();
     if (moved < options_.transformation_epsilon) {
       summary.converged = true;
       break;
     }
   }
+  const NdtSummary at = Evaluate(map, points_S, T_MS, c);
+  summary.correction = at.correction;
+  summary.score = at.score;
+  summary.points_with_cells = at.points_with_cells;
+  summary.cells_matched = at.cells_matched;
+  summary.hessian = at.hessian;
+  summary.information = at.information;
+  return summary;
+}
+
+NdtSummary Ndt::Evaluate(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
+                         const Pose& T_MS, const PlanarCorrection& correction) const {
+  NdtSummary summary;
+  summary.points = static_cast<int>(points_S.size());
+  summary.correction = correction;
+  summary.correction.yaw = WrapAngle(correction.yaw);
+  if (points_S.empty() || map.empty()) return summary;
+  const Prepared prep = Prepare(points_S, T_MS);
   std::unordered_set<int> cells;
-  ev = Evaluate<true>(map, prep, c, d1_, d2_, nullptr, &cells);
-  summary.correction = c;
-  summary.correction.yaw = WrapAngle(c.yaw);
-  summary.score = -ev.cost / n;
+  const Evaluation ev = EvaluateCost<true>(map, prep, correction, d1_, d2_,
+                                                           nullptr, &cells);
+  summary.score = -ev.cost / static_cast<double>(points_S.size());
+  summary.initial_score = summary.score;
   summary.points_with_cells = ev.points_with_cells;
   summary.cells_matched = static_cast<int>(cells.size());
   summary.hessian = ev.hessian;
@@ -305,7 +331,7 @@ double Ndt::Cost(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S
                  const Pose& T_MS, const PlanarCorrection& correction, Eigen::Vector3d* gradient,
                  Eigen::Matrix3d* hessian) const {
   const Prepared prep = Prepare(points_S, T_MS);
-  const Evaluation ev = Evaluate<true>(map, prep, correction, d1_, d2_);
+  const Evaluation ev = EvaluateCost<true>(map, prep, correction, d1_, d2_);
   if (gradient) *gradient = ev.gradient;
   if (hessian) *hessian = ev.hessian;
   return ev.cost;
@@ -316,7 +342,7 @@ std::vector<double> Ndt::PointScores(const NdtMap& map, const std::vector<Eigen:
   std::vector<double> scores;
   if (map.empty()) return std::vector<double>(points_S.size(), 0.0);
   const Prepared prep = Prepare(points_S, T_MS);
-  Evaluate<false>(map, prep, correction, d1_, d2_, &scores);
+  EvaluateCost<false>(map, prep, correction, d1_, d2_, &scores);
   return scores;
 }
 

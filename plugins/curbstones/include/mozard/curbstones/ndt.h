@@ -34,7 +34,12 @@ struct NdtOptions {
   double resolution_m = 1.0;           ///< grid cell size [m]
   int min_points_per_cell = 3;         ///< cells with fewer map points get no distribution
   double eigen_ratio = 0.01;           ///< min/max covariance eigenvalue clamp (Magnusson, PCL)
-  double min_sigma_m = 0.01;           ///< absolute floor of a cell's standard deviation [m]
+  /// Floor of a cell's standard deviation [m]. Thin curb cells (2-3 cm) make the cost a narrow
+  /// well; 0.1 m keeps a useful basin and still centres on the curb.
+  double min_sigma_m = 0.10;
+  /// A cell whose min/max eigenvalue ratio (before the clamp) is below this is line-like: its
+  /// along-line direction gives no information (NdtMap::Cell::normal_information).
+  double line_ratio = 0.1;
   double outlier_ratio = 0.55;         ///< mixture weight of the uniform outlier part (PCL: 0.55)
   int max_iterations = 35;             ///< Newton iterations per alignment (PCL default 35)
   double transformation_epsilon = 1e-3;  ///< stop when |step| (m, and rad x 1 m) is below this
@@ -46,7 +51,7 @@ struct NdtOptions {
 };
 
 /// Reads the keys of NdtOptions from `section` (key names as the fields, without unit suffixes:
-/// resolution, min_points_per_cell, eigen_ratio, min_sigma, outlier_ratio, max_iterations,
+/// resolution, min_points_per_cell, eigen_ratio, min_sigma, line_ratio, outlier_ratio, max_iterations,
 /// transformation_epsilon, max_step, max_step_yaw, max_grid_cells) and validates them.
 void ReadOptions(config::Section& section, NdtOptions* options);
 
@@ -64,6 +69,10 @@ class NdtMap {
   struct Cell {
     Eigen::Vector2d mean = Eigen::Vector2d::Zero();
     Eigen::Matrix2d information = Eigen::Matrix2d::Zero();  ///< inverse regularized covariance
+    /// What the cell says about the pose: its information without the direction along a
+    /// line-like cell (a curb piece fixes nothing along itself; the regularized extent along it
+    /// is an artifact of the clamp). Equal to `information` for blob-like cells (corners).
+    Eigen::Matrix2d normal_information = Eigen::Matrix2d::Zero();
     int count = 0;
   };
 
@@ -106,8 +115,9 @@ struct NdtSummary {
   int cells_matched = 0;         ///< distinct map cells that matched at the end
   /// Hessian of the NDT cost (negative score sum) w.r.t. (x, y, yaw) at the estimate.
   Eigen::Matrix3d hessian = Eigen::Matrix3d::Zero();
-  /// Its Gauss-Newton part divided by -d1*d2: sum of exp-weighted J^T Sigma^-1 J, positive
-  /// semidefinite, in units of 1/m^2 (x, y) and 1/rad^2 (yaw): the information the points give.
+  /// Its Gauss-Newton part divided by -d1*d2 (sum of exp-weighted J^T Sigma^-1 J), with each
+  /// cell's normal_information for Sigma^-1: positive semidefinite, in 1/m^2 (x, y) and 1/rad^2
+  /// (yaw), the information the points give; nothing along straight curbs.
   Eigen::Matrix3d information = Eigen::Matrix3d::Zero();
   std::string BriefReport() const;
 };
@@ -122,6 +132,10 @@ class Ndt {
   /// T_MS * A * p over A. `T_MS` carries z, roll and pitch (kept fixed).
   NdtSummary Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
                    const Pose& T_MS, const PlanarCorrection& initial = PlanarCorrection()) const;
+
+  /// The summary of `correction` without optimizing (iterations 0): score, Hessian, information.
+  NdtSummary Evaluate(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
+                      const Pose& T_MS, const PlanarCorrection& correction) const;
 
   /// Per-point likelihood score (sum over neighbour cells of -d1 exp(-d2/2 m)) at `correction`.
   std::vector<double> PointScores(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,

@@ -1,0 +1,321 @@
+#include "mozard/curbstones/curb_tracker.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numeric>
+
+#include <Eigen/Eigenvalues>
+
+#include "mozard/core/config.h"
+#include "pcl_ndt.h"
+
+namespace mozard::curbstones {
+
+struct CurbTracker::CacheEntry {
+  VertexId key;
+  ReferenceCloud cloud;
+  NdtMap coarse_map;  ///< cells with the coarse sigma floor (first alignment)
+  NdtMap map;         ///< cells for refinement, scores and information
+  std::unique_ptr<PclNdt> pcl;  ///< only with NdtImplementation::kPcl
+};
+
+namespace {
+
+constexpr double kRadToDeg = 180.0 / M_PI;
+
+/// Planar part (x, y, yaw) of a 6-DoF correction.
+PlanarCorrection ToPlanar(const Pose& A) {
+  return {A.translation().x(), A.translation().y(), A.yaw()};
+}
+
+std::string DirectionName(const Eigen::Vector3d& v) {
+  static const char* kNames[3] = {"body x", "body y", "yaw"};
+  std::string name;
+  for (int i = 0; i < 3; ++i) {
+    if (std::abs(v[i]) < 0.3) continue;
+    if (!name.empty()) name += " + ";
+    name += kNames[i];
+  }
+  return name;
+}
+
+/// Keeps the (1 - ratio) best-scoring points.
+std::vector<Eigen::Vector3f> BestPoints(const std::vector<Eigen::Vector3f>& points,
+                                        const std::vector<double>& scores, double ratio) {
+  const std::size_t keep =
+      points.size() - static_cast<std::size_t>(std::floor(ratio * points.size()));
+  std::vector<std::size_t> order(points.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::nth_element(order.begin(), order.begin() + (keep > 0 ? keep - 1 : 0), order.end(),
+                   [&](std::size_t a, std::size_t b) { return scores[a] > scores[b]; });
+  order.resize(keep);
+  std::sort(order.begin(), order.end());
+  std::vector<Eigen::Vector3f> out;
+  out.reserve(keep);
+  for (std::size_t i : order) out.push_back(points[i]);
+  return out;
+}
+
+}  // namespace
+
+bool CurbTrackerOptions::IsValid(std::string* error) const {
+  auto fail = [&](const char* message) { return (*error = message, false); };
+  if (!(outlier_ratio >= 0.0 && outlier_ratio < 0.9)) return fail("outlier_ratio: must be in [0, 0.9)");
+  if (!(coarse_min_sigma_m > 0.0)) return fail("coarse_min_sigma: must be > 0 m");
+  if (!(information_scale > 0.0)) return fail("information_scale: must be > 0");
+  if (!(degeneracy_ratio >= 0.0 && degeneracy_ratio < 1.0)) {
+    return fail("degeneracy_ratio: must be in [0, 1)");
+  }
+  if (!(degeneracy_length_m > 0.0)) return fail("degeneracy_length: must be > 0 m");
+  if (cache_size < 1) return fail("cache_size: must be >= 1");
+  std::string sub;
+  if (!ndt.IsValid(&sub)) return (*error = "ndt." + sub, false);
+  if (!retrieval.IsValid(&sub)) return (*error = "retrieval." + sub, false);
+  if (!sanity.IsValid(&sub)) return (*error = "sanity." + sub, false);
+  return true;
+}
+
+void ReadOptions(config::Section& section, CurbTrackerOptions* options) {
+  section.Get("outlier_ratio", &options->outlier_ratio);
+  section.Get("coarse_min_sigma", &options->coarse_min_sigma_m);
+  section.Get("information_scale", &options->information_scale);
+  section.Get("degeneracy_ratio", &options->degeneracy_ratio);
+  section.Get("degeneracy_length", &options->degeneracy_length_m);
+  section.Get("cache_size", &options->cache_size);
+  config::Section ndt = section.Child("ndt");
+  std::string implementation =
+      options->implementation == NdtImplementation::kPcl ? "pcl" : "ours";
+  ndt.Get("implementation", &implementation);
+  ndt.Validate([&](std::string* e) {
+    if (implementation == "ours") {
+      options->implementation = NdtImplementation::kOurs;
+    } else if (implementation == "pcl") {
+      options->implementation = NdtImplementation::kPcl;
+    } else {
+      *e = "implementation: must be 'ours' or 'pcl', is '" + implementation + "'";
+      return false;
+    }
+    return true;
+  });
+  ReadOptions(ndt, &options->ndt);
+  config::Section retrieval = section.Child("retrieval");
+  ReadOptions(retrieval, &options->retrieval);
+  config::Section sanity = section.Child("sanity");
+  ReadOptions(sanity, &options->sanity);
+  section.Validate([&](std::string* e) {
+    // Sub-blocks validated above; here only this block's own keys.
+    CurbTrackerOptions own = *options;
+    own.ndt = NdtOptions();
+    own.retrieval = ReferenceRetrievalOptions();
+    own.sanity = SanityCheckOptions();
+    return own.IsValid(e);
+  });
+}
+
+ConstraintInformation PlanarInformationToConstraint(const Eigen::Matrix3d& planar_information,
+                                                    const PlanarCorrection& c,
+                                                    double degeneracy_ratio,
+                                                    double degeneracy_length_m) {
+  ConstraintInformation out;
+  // (x, y, yaw) of A -> body-frame perturbation delta at T_est = T̂ A:
+  // A Exp(delta) = (Rz(yaw + d_yaw), t + Rz(yaw) d_xy), so theta = theta0 + J delta.
+  Eigen::Matrix3d J = Eigen::Matrix3d::Identity();
+  J.topLeftCorner<2, 2>() << std::cos(c.yaw), -std::sin(c.yaw), std::sin(c.yaw), std::cos(c.yaw);
+  Eigen::Matrix3d info = J.transpose() * planar_information * J;
+  info = 0.5 * (info + info.transpose());
+
+  // Degeneracy on a unit-consistent matrix: yaw expressed as displacement at a lever arm L.
+  const Eigen::Vector3d d(1.0, 1.0, 1.0 / degeneracy_length_m);  // delta = D * delta_n
+  const Eigen::Matrix3d normalized = d.asDiagonal() * info * d.asDiagonal();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(normalized);
+  Eigen::Vector3d lambda = es.eigenvalues();  // ascending
+  const double max_lambda = std::max(lambda[2], 0.0);
+  out.weakest_eigen_ratio = max_lambda > 0.0 ? std::max(lambda[0], 0.0) / max_lambda : 0.0;
+  out.weakest_direction = DirectionName(es.eigenvectors().col(0));
+  Eigen::Vector3d null_weight = Eigen::Vector3d::Zero();
+  for (int i = 0; i < 3; ++i) {
+    if (!(lambda[i] > degeneracy_ratio * max_lambda) || max_lambda <= 0.0) {
+      lambda[i] = 0.0;
+      ++out.degenerate_directions;
+      null_weight += es.eigenvectors().col(i).cwiseAbs2();
+    }
+  }
+  for (int i = 0; i < 3; ++i) out.unobserved[i] = null_weight[i] > 0.5;
+  const Eigen::Matrix3d clipped_n =
+      es.eigenvectors() * lambda.asDiagonal() * es.eigenvectors().transpose();
+  const Eigen::Vector3d d_inv = d.cwiseInverse();
+  const Eigen::Matrix3d clipped = d_inv.asDiagonal() * clipped_n * d_inv.asDiagonal();
+  // Embed (rho_x, rho_y, phi_z) into [rho; phi]; z, roll and pitch stay unobserved (zero).
+  const int index[3] = {0, 1, 5};
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 3; ++k) out.information(index[r], index[k]) = clipped(r, k);
+  }
+  return out;
+}
+
+CurbTracker::CurbTracker(const CurbTrackerOptions& options)
+    : options_(options), retrieval_(options.retrieval), sanity_(options.sanity),
+      ndt_(options.ndt) {}
+
+CurbTracker::~CurbTracker() = default;
+
+void CurbTracker::ClearCache() { cache_.clear(); }
+
+const CurbTracker::CacheEntry* CurbTracker::Lookup(const Reference& reference,
+                                                   const plugin::MapAccess& map, bool* hit,
+                                                   std::string* error) {
+  for (auto it = cache_.begin(); it != cache_.end(); ++it) {
+    if ((*it)->key == reference.vertex.id) {
+      cache_.splice(cache_.begin(), cache_, it);
+      *hit = true;
+      ++cache_hits_;
+      return cache_.front().get();
+    }
+  }
+  *hit = false;
+  ++cache_misses_;
+  auto entry = std::make_unique<CacheEntry>();
+  entry->key = reference.vertex.id;
+  entry->cloud = retrieval_.Cloud(reference, map);
+  if (!entry->cloud.points_M.empty()) {
+    if (!entry->map.Build(entry->cloud.points_M, options_.ndt, error)) return nullptr;
+    NdtOptions coarse = options_.ndt;
+    coarse.min_sigma_m = std::max(options_.ndt.min_sigma_m, options_.coarse_min_sigma_m);
+    if (!entry->coarse_map.Build(entry->cloud.points_M, coarse, error)) return nullptr;
+    if (options_.implementation == NdtImplementation::kPcl) {
+      entry->pcl = std::make_unique<PclNdt>(options_.ndt, entry->cloud.points_M);
+    }
+  }
+  cache_.push_front(std::move(entry));
+  while (static_cast<int>(cache_.size()) > options_.cache_size) cache_.pop_back();
+  return cache_.front().get();
+}
+
+plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose& T_MB_prior,
+                                       const plugin::MapAccess& map) {
+  plugin::FrameResult result;
+  auto& stats = result.stats;
+  const std::vector<Eigen::Vector3f>& input = curbs.points_B;
+  stats["input_points"] = static_cast<double>(input.size());
+
+  // 1-2. Reference retrieval and its (cached) map cloud.
+  const Reference reference = retrieval_.Find(T_MB_prior, map);
+  stats["vertices_in_radius"] = reference.vertices_in_radius;
+  stats["curb_vertices_in_radius"] = reference.curb_vertices_in_radius;
+  if (!reference.found) {
+    result.reason = "reference retrieval: " + reference.reason;
+    stats["map_points"] = 0;
+    return result;
+  }
+  stats["reference_vertex"] = static_cast<double>(reference.vertex.id.value);
+  stats["reference_distance_m"] = reference.distance_m;
+  bool hit = false;
+  std::string error;
+  const CacheEntry* entry = Lookup(reference, map, &hit, &error);
+  stats["cache_hit"] = hit ? 1.0 : 0.0;
+  if (!entry) {
+    result.reason = "map cloud: " + error;
+    return result;
+  }
+  stats["map_points"] = static_cast<double>(entry->cloud.points_M.size());
+  stats["map_splines"] = entry->cloud.splines;
+
+  // 3. Sanity check, part 1: enough points on both sides.
+  if (!sanity_.CheckCounts(static_cast<int>(input.size()),
+                           static_cast<int>(entry->cloud.points_M.size()), &result.reason)) {
+    return result;
+  }
+
+  // 4. Registration of all input points, starting at the prior.
+  auto align = [&](const NdtMap& ndt_map, const std::vector<Eigen::Vector3f>& points,
+                   const PlanarCorrection& start, int* iterations) {
+    if (options_.implementation == NdtImplementation::kPcl) {
+      const PclNdt::Result r = entry->pcl->Align(points, T_MB_prior * start.ToPose());
+      *iterations += r.iterations;
+      stats["pcl_probability"] = r.probability;
+      return ToPlanar(T_MB_prior.inverse() * r.T_MS);
+    }
+    const NdtSummary s = ndt_.Align(ndt_map, points, T_MB_prior, start);
+    *iterations += s.iterations;
+    return s.correction;
+  };
+  int iterations = 0;
+  const PlanarCorrection first = align(entry->coarse_map, input, PlanarCorrection(), &iterations);
+
+  // 5. Fixed-ratio outlier removal and refinement.
+  const std::vector<double> scores = ndt_.PointScores(entry->map, input, T_MB_prior, first);
+  const std::vector<Eigen::Vector3f> kept = BestPoints(input, scores, options_.outlier_ratio);
+  const PlanarCorrection refined = align(entry->map, kept, first, &iterations);
+
+  // Scores and information at the refined alignment, with our NDT model for both backends.
+  const NdtSummary final_eval = ndt_.Evaluate(entry->map, kept, T_MB_prior, refined);
+  const PlanarCorrection c = final_eval.correction;
+  const std::vector<double> final_scores = ndt_.PointScores(entry->map, input, T_MB_prior, c);
+  const double inlier_threshold = -ndt_.d1() * std::exp(-0.5 * ndt_.d2());  // 1 sigma
+  int inliers = 0;
+  double score_all = 0.0, score_kept = 0.0;
+  for (double s : final_scores) {
+    inliers += s >= inlier_threshold ? 1 : 0;
+    score_all += s;
+  }
+  for (double s : ndt_.PointScores(entry->map, kept, T_MB_prior, c)) score_kept += s;
+  score_all /= std::max<std::size_t>(1, input.size());
+  score_kept /= std::max<std::size_t>(1, kept.size());
+  stats["kept_points"] = static_cast<double>(kept.size());
+  stats["score"] = score_kept;
+  stats["score_all_points"] = score_all;
+  stats["iterations"] = iterations;
+  stats["inlier_ratio"] = static_cast<double>(inliers) / std::max<std::size_t>(1, input.size());
+  stats["cells_matched"] = final_eval.cells_matched;
+  stats["correction_x_m"] = c.x;
+  stats["correction_y_m"] = c.y;
+  stats["correction_yaw_deg"] = c.yaw * kRadToDeg;
+
+  // 7 (computed before the verdict so rejected frames report their geometry too).
+  const double per_cell = final_eval.points_with_cells > 0
+                              ? static_cast<double>(final_eval.cells_matched) /
+                                    final_eval.points_with_cells
+                              : 0.0;
+  const ConstraintInformation ci = PlanarInformationToConstraint(
+      final_eval.information * (options_.information_scale * per_cell), c,
+      options_.degeneracy_ratio, options_.degeneracy_length_m);
+  stats["weakest_eigen"] = ci.weakest_eigen_ratio;
+  stats["degenerate_directions"] = ci.degenerate_directions;
+  // Conditional standard deviations per axis; -1 where the axis is not observed.
+  auto sigma = [&](int axis, int i) {
+    return !ci.unobserved[axis] && ci.information(i, i) > 0.0
+               ? 1.0 / std::sqrt(ci.information(i, i))
+               : -1.0;
+  };
+  stats["sigma_x_m"] = sigma(0, 0);
+  stats["sigma_y_m"] = sigma(1, 1);
+  stats["sigma_yaw_deg"] = sigma(2, 5) > 0 ? sigma(2, 5) * kRadToDeg : -1.0;
+
+  // 6. Sanity check, part 2.
+  if (!sanity_.CheckAlignment(score_kept, c, &result.reason)) return result;
+  if (ci.degenerate_directions >= 3) {
+    result.reason = "no observable direction (information below degeneracy_ratio everywhere)";
+    return result;
+  }
+
+  plugin::PoseConstraint constraint;
+  constraint.stamp = curbs.stamp;
+  constraint.T_MB = T_MB_prior * c.ToPose();
+  constraint.information = ci.information;
+  result.constraints.poses.push_back(constraint);
+  result.accepted = true;
+  char buffer[200];
+  if (ci.degenerate_directions > 0) {
+    std::snprintf(buffer, sizeof(buffer), "score %.2f >= P_min; degenerate along %s (eigen ratio %.3f)",
+                  score_kept, ci.weakest_direction.c_str(), ci.weakest_eigen_ratio);
+  } else {
+    std::snprintf(buffer, sizeof(buffer),
+                  "score %.2f >= P_min; fully constrained, weakest %s (eigen ratio %.3f)",
+                  score_kept, ci.weakest_direction.c_str(), ci.weakest_eigen_ratio);
+  }
+  result.reason = buffer;
+  return result;
+}
+
+}  // namespace mozard::curbstones

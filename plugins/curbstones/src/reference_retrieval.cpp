@@ -1,0 +1,106 @@
+#include "mozard/curbstones/reference_retrieval.h"
+
+#include <cmath>
+#include <unordered_set>
+
+#include "mozard/core/config.h"
+
+namespace mozard::curbstones {
+
+bool ReferenceRetrievalOptions::IsValid(std::string* error) const {
+  auto fail = [&](const char* message) { return (*error = message, false); };
+  if (!(r_lookup_m > 0.0)) return fail("r_lookup: must be > 0 m");
+  if (!(max_yaw_difference_rad > 0.0 && max_yaw_difference_rad <= M_PI)) {
+    return fail("max_yaw_difference_deg: must be in (0, 180]");
+  }
+  if (!(map_radius_m > 0.0)) return fail("map_radius: must be > 0 m");
+  std::string sampler_error;
+  if (!sampler.IsValid(&sampler_error)) {
+    *error = "sample_spacing: " + sampler_error;
+    return false;
+  }
+  return true;
+}
+
+void ReadOptions(config::Section& section, ReferenceRetrievalOptions* options) {
+  section.Get("r_lookup", &options->r_lookup_m);
+  double yaw_deg = options->max_yaw_difference_rad * 180.0 / M_PI;
+  section.Get("max_yaw_difference_deg", &yaw_deg);
+  options->max_yaw_difference_rad = yaw_deg * M_PI / 180.0;
+  section.Get("map_radius", &options->map_radius_m);
+  section.Get("sample_spacing", &options->sampler.spacing_m);
+  section.Validate([&](std::string* e) { return options->IsValid(e); });
+}
+
+ReferenceRetrieval::ReferenceRetrieval(const ReferenceRetrievalOptions& options)
+    : options_(options), sampler_(options.sampler) {}
+
+Reference ReferenceRetrieval::Find(const Pose& T_MB_prior, const plugin::MapAccess& map) const {
+  Reference ref;
+  const Eigen::Vector3d p = T_MB_prior.translation();
+  const double prior_yaw = T_MB_prior.yaw();
+  const std::vector<MapVertex> vertices = map.Vertices({p.x(), p.y(), options_.r_lookup_m});
+  ref.vertices_in_radius = static_cast<int>(vertices.size());
+  if (vertices.empty()) {
+    ref.reason = "no map vertex within r_lookup of the prior";
+    return ref;
+  }
+  // Curb-bearing vertices: sources of curb elements. An element observed from a vertex lies
+  // within the detection range of it, so elements near the lookup disc suffice.
+  const Disc elements_disc{p.x(), p.y(), options_.r_lookup_m + options_.map_radius_m};
+  std::unordered_set<VertexId> sources;
+  for (const CurbSpline& s : map.CurbSplines(elements_disc)) sources.insert(s.source_vertex);
+  for (const CurbPoints& s : map.CurbPointSets(elements_disc)) sources.insert(s.source_vertex);
+
+  double best = std::numeric_limits<double>::infinity();
+  for (const MapVertex& v : vertices) {
+    if (!sources.count(v.id)) continue;
+    const double d = (v.T_MB.translation() - p).head<2>().norm();
+    if (d > options_.r_lookup_m) continue;
+    ++ref.curb_vertices_in_radius;
+    const double dyaw = std::abs(WrapAngle(v.T_MB.yaw() - prior_yaw));
+    if (dyaw > options_.max_yaw_difference_rad) {
+      ++ref.rejected_by_yaw;
+      continue;
+    }
+    if (d < best) {
+      best = d;
+      ref.found = true;
+      ref.vertex = v;
+      ref.distance_m = d;
+      ref.yaw_difference_rad = dyaw;
+    }
+  }
+  if (!ref.found) {
+    if (ref.curb_vertices_in_radius == 0) {
+      ref.reason = "no curb-bearing vertex within r_lookup of the prior (" +
+                   std::to_string(ref.vertices_in_radius) + " vertices without curbs)";
+    } else {
+      ref.reason = "all " + std::to_string(ref.rejected_by_yaw) +
+                   " curb-bearing vertices within r_lookup exceed the yaw limit";
+    }
+  }
+  return ref;
+}
+
+ReferenceCloud ReferenceRetrieval::Cloud(const Reference& reference,
+                                         const plugin::MapAccess& map) const {
+  ReferenceCloud cloud;
+  if (!reference.found) return cloud;
+  const Eigen::Vector3d c = reference.vertex.T_MB.translation();
+  const Disc disc{c.x(), c.y(), options_.map_radius_m};
+  const std::vector<CurbSpline> splines = map.CurbSplines(disc);
+  for (const CurbSpline& s : splines) {
+    if (!IsValidSpline(s, nullptr)) {
+      ++cloud.invalid_splines;
+      continue;
+    }
+    const int n = sampler_.Sample(s, disc, &cloud.points_M);
+    cloud.spline_points += n;
+    if (n > 0) ++cloud.splines;
+  }
+  cloud.raw_points = ClipPoints(map.CurbPointSets(disc), disc, &cloud.points_M);
+  return cloud;
+}
+
+}  // namespace mozard::curbstones
