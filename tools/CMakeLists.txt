@@ -1,5 +1,7 @@
 # The `mozard` tool. Modules add their subcommands as OBJECT libraries with mozard_add_command()
 # (cmake/MozardCommands.cmake); they are collected here.
+add_subdirectory(demo)
+
 add_executable(mozard mozard/main.cpp)
 target_link_libraries(mozard PRIVATE mozard::core CLI11::CLI11)
 target_compile_definitions(mozard PRIVATE MOZARD_VERSION="${PROJECT_VERSION}")

@@ -1,0 +1,272 @@
+#include "demo.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "mozard/core/config.h"
+#include "mozard/mapdb/add_session.h"
+#include "mozard/mapdb/map_store.h"
+#include "mozard/mapdb/tile_cache.h"
+#include "mozard/plugin_registry.h"
+#include "mozard/server/localizer.h"
+#include "mozard/server/replay.h"
+#include "mozard/sim/simulator.h"
+#include "report.h"
+
+namespace fs = std::filesystem;
+
+namespace mozard::demo {
+namespace {
+
+constexpr const char* kMarker = ".mozard-demo";
+constexpr const char* kCurbPlugin = "curbstones";
+constexpr const char* kVisualPlugin = "visual_keypoints";
+
+bool Fail(std::string* error, const std::string& text) {
+  if (error) *error = text;
+  return false;
+}
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+// Clears what an earlier demo left in `dir`; refuses a folder with files of someone else.
+bool PrepareOutput(const fs::path& dir, std::string* error) {
+  std::error_code ec;
+  if (fs::exists(dir, ec)) {
+    if (!fs::is_directory(dir, ec)) return Fail(error, dir.string() + ": exists and is not a directory");
+    if (!fs::is_empty(dir, ec) && !fs::exists(dir / kMarker, ec))
+      return Fail(error, dir.string() +
+                             ": exists, is not empty and was not written by `mozard demo`; choose "
+                             "another --out");
+    for (const auto& entry : fs::directory_iterator(dir, ec)) fs::remove_all(entry.path(), ec);
+  }
+  fs::create_directories(dir / "runs", ec);
+  if (ec) return Fail(error, dir.string() + ": cannot create: " + ec.message());
+  std::ofstream(dir / kMarker) << "written by mozard demo; the next run replaces this folder's contents\n";
+  return true;
+}
+
+bool LoadConfig(const std::string& path, const std::vector<std::string>& plugins,
+                server::LocalizerConfig* config, std::string* error) {
+  if (path.empty()) return server::ParseLocalizerConfig("", "<defaults>", plugins, config, error);
+  return server::LoadLocalizerConfig(path, plugins, config, error);
+}
+
+// The modality plugins that build map layers, configured like the localizer's.
+bool MakeBuilders(const server::LocalizerConfig& config, const SensorRig& rig,
+                  std::vector<plugin::PluginHandle>* builders, std::string* error) {
+  builders->clear();
+  for (const auto& entry : config.plugins) {
+    plugin::PluginHandle p = plugin::CreatePlugin(entry.name, config.plugin_dir, error);
+    if (!p) return false;
+    config::Section empty;
+    config::Section& options = entry.options ? *entry.options : empty;
+    if (!p->Configure(options, error)) return false;
+    if (!p->SetRig(rig, error)) return false;
+    builders->push_back(std::move(p));
+  }
+  return true;
+}
+
+bool AddToMap(const std::string& map_path, const session::SessionReader& session,
+              const std::vector<session::StampedPose>& poses,
+              const std::vector<plugin::PluginHandle>& builders, std::string* error) {
+  mapdb::MapStore store;
+  if (!store.Open(map_path, mapdb::OpenMode::kReadWrite, error)) return false;
+  std::vector<plugin::ModalityPlugin*> raw;
+  for (const auto& b : builders) raw.push_back(b.get());
+  mapdb::AddSessionSummary summary;
+  if (!mapdb::AddSessionToMap(store, session, poses, raw, {}, &summary, error)) return false;
+  spdlog::info("demo: map += {}: {}", session.info().name, summary.BriefReport());
+  return true;
+}
+
+ModuleTiming Timing(const std::string& module, std::vector<double> ms) {
+  ModuleTiming t;
+  t.module = module;
+  t.calls = static_cast<std::int64_t>(ms.size());
+  if (ms.empty()) return t;
+  double sum = 0;
+  for (double v : ms) sum += v;
+  t.mean_ms = sum / static_cast<double>(ms.size());
+  t.p50_ms = eval::Percentile(ms, 50);
+  t.p99_ms = eval::Percentile(ms, 99);
+  return t;
+}
+
+struct System {
+  std::string name;
+  std::vector<std::string> plugins;
+  server::LocalizerConfig config;
+};
+
+// One replay + evaluation.
+bool Localize(const System& system, const mapdb::TileCache& map, const session::SessionReader& session,
+              int map_sessions, int session_number, const fs::path& run_dir, RunResult* run,
+              RunTrace* trace, std::string* error) {
+  server::ReplayOptions ro;
+  ro.session_dir = session.directory();
+  ro.tum_path = (run_dir / (system.name + ".tum")).string();
+  ro.frames_path = (run_dir / (system.name + ".frames.jsonl")).string();
+  std::vector<eval::FrameStatus> frames, curb_frames, visual_frames;
+  std::map<std::string, std::vector<double>> module_ms;
+  trace->system = system.name;
+  trace->frames.clear();
+  auto on_frame = [&](const server::FrameReport& r) {
+    frames.push_back({r.stamp, r.localized});
+    bool curb = false, visual = false;
+    for (const auto& p : r.plugins) {
+      module_ms[p.plugin].push_back(p.milliseconds);
+      if (p.plugin == kCurbPlugin) curb = p.accepted;
+      if (p.plugin == kVisualPlugin) visual = p.accepted;
+    }
+    curb_frames.push_back({r.stamp, curb});
+    visual_frames.push_back({r.stamp, visual});
+    if (r.graph.nodes > 0) module_ms["pose_graph"].push_back(r.graph.solve_ms + r.graph.covariance_ms);
+    module_ms["frame_total"].push_back(r.total_ms);
+    if (r.has_pose)
+      trace->frames.push_back({r.stamp, r.T_MB.pose.translation().x(), r.T_MB.pose.translation().y(),
+                               curb, visual, r.localized});
+  };
+  server::ReplaySummary rs;
+  if (!server::RunReplay(ro, system.config, map, &rs, error, on_frame)) return false;
+  std::vector<session::StampedPose> estimate;
+  if (!session::ReadTum(ro.tum_path, &estimate, error)) return false;
+  if (estimate.empty())
+    return Fail(error, system.name + " produced no pose on " + session.info().name +
+                           " (never initialized): see " + ro.frames_path);
+  run->system = system.name;
+  run->map_sessions = map_sessions;
+  run->map_label = MapLabel(map_sessions);
+  run->session = session_number;
+  run->session_name = session.info().name;
+  run->replay_wall_s = rs.wall_s;
+  run->frames_per_s = rs.frames_per_s();
+  const auto& reference = session.ground_truth();
+  eval::EvalOptions eo;
+  if (!eval::Evaluate(estimate, reference, &frames, eo, &run->eval, error)) return false;
+  eval::EvalResult part;
+  if (eval::Evaluate(estimate, reference, &curb_frames, eo, &part, error)) run->curb_recall = part.recall;
+  if (eval::Evaluate(estimate, reference, &visual_frames, eo, &part, error)) run->visual_recall = part.recall;
+  run->timings.clear();
+  for (auto& [module, ms] : module_ms) run->timings.push_back(Timing(module, ms));
+  trace->reference = reference;
+  trace->estimate = estimate;
+  spdlog::info("demo: {:6} map {} on {}: {}", system.name, run->map_label, run->session_name,
+               run->eval.BriefReport());
+  return true;
+}
+
+}  // namespace
+
+bool DemoOptions::IsValid(std::string* error) const {
+  if (out_dir.empty()) return Fail(error, "out: must not be empty");
+  if (km < 0) return Fail(error, "km: must be >= 0 (0 = default)");
+  if (sessions != 0 && (sessions < 2 || sessions > 10)) return Fail(error, "sessions: must be 2..10 (0 = default)");
+  return true;
+}
+
+bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error) {
+  if (!options.IsValid(error)) return false;
+  const auto t0 = std::chrono::steady_clock::now();
+  const fs::path out(options.out_dir);
+  if (!PrepareOutput(out, error)) return false;
+  *result = DemoResult();
+
+  // 1. The city.
+  sim::CityOptions co;
+  co.seed = options.seed;
+  co.km = options.km > 0 ? options.km : (options.quick ? 0.8 : 3.0);
+  co.sessions = options.sessions > 0 ? options.sessions : (options.quick ? 3 : 5);
+  std::string why;
+  if (!co.IsValid(&why)) return Fail(error, "city options: " + why);
+  const sim::City city = sim::GenerateCity(co);
+  sim::SimSummary sim_summary;
+  if (!sim::WriteCity(city, (out / "city").string(), &sim_summary, error)) return false;
+  result->sim_s = Seconds(t0);
+  spdlog::info("demo: city of {:.1f} km with {} sessions in {:.1f} s", sim_summary.trunk_length_m / 1000,
+               co.sessions, result->sim_s);
+
+  std::vector<session::SessionReader> sessions(co.sessions);
+  for (int i = 0; i < co.sessions; ++i)
+    if (!sessions[i].Open((out / "city" / ("s" + std::to_string(i + 1))).string(), error)) return false;
+
+  // 2. Configuration of both systems, and the map builders.
+  std::string config_path = options.config_path;
+  if (config_path.empty() && fs::exists("config/localizer.yaml")) config_path = "config/localizer.yaml";
+  std::vector<System> systems = {{"MOZARD", {kVisualPlugin, kCurbPlugin}, {}},
+                                 {"VIZARD", {kVisualPlugin}, {}}};
+  for (auto& s : systems)
+    if (!LoadConfig(config_path, s.plugins, &s.config, error)) return false;
+  std::vector<plugin::PluginHandle> builders;
+  if (!MakeBuilders(systems[0].config, sessions[0].info().rig, &builders, error)) return false;
+
+  // 3. The base map from session 1 with its reference poses.
+  const auto tm = std::chrono::steady_clock::now();
+  const std::string map_path = (out / "map.db").string();
+  {
+    mapdb::MapStore store;
+    mapdb::MapCreateOptions mo;
+    mo.geo_reference = sessions[0].info().geo_reference;
+    mo.name = "mozard demo city (seed " + std::to_string(co.seed) + ")";
+    if (!store.Create(map_path, mo, error)) return false;
+  }
+  if (!AddToMap(map_path, sessions[0], sessions[0].ground_truth(), builders, error)) return false;
+  result->mapping_s += Seconds(tm);
+
+  // 4. Table I: each map against every later session, then the next session joins the map.
+  std::vector<RunTrace> traces;
+  for (int m = 1; m < co.sessions; ++m) {
+    mapdb::TileCache cache;
+    if (!cache.Open(map_path, {}, error)) return false;
+    std::vector<session::StampedPose> next_poses;
+    for (int k = m + 1; k <= co.sessions; ++k) {
+      for (const auto& system : systems) {
+        const fs::path run_dir = out / "runs" / ("map" + std::to_string(m)) / ("s" + std::to_string(k));
+        fs::create_directories(run_dir);
+        const auto tl = std::chrono::steady_clock::now();
+        RunResult run;
+        RunTrace trace;
+        if (!Localize(system, cache, sessions[k - 1], m, k, run_dir, &run, &trace, error)) return false;
+        result->localization_s += Seconds(tl);
+        if (system.name == "MOZARD" && k == m + 1) next_poses = trace.estimate;
+        trace.map_sessions = m;
+        trace.session = k;
+        // Keep the traces the plots need: every run on the base map.
+        if (m == 1) traces.push_back(std::move(trace));
+        result->runs.push_back(std::move(run));
+      }
+    }
+    cache.Close();
+    if (m + 1 < co.sessions) {
+      const auto ta = std::chrono::steady_clock::now();
+      if (!AddToMap(map_path, sessions[m], next_poses, builders, error)) return false;
+      result->mapping_s += Seconds(ta);
+    }
+  }
+  result->total_s = Seconds(t0);
+
+  // 5. Report.
+  result->report_path = (out / "report.md").string();
+  result->json_path = (out / "report.json").string();
+  if (!WriteReport(*result, city, traces, out.string(), error)) return false;
+  std::ofstream(result->json_path) << result->ToJson() << "\n";
+  if (!options.json_path.empty()) {
+    std::ofstream j(options.json_path);
+    if (!j) return Fail(error, options.json_path + ": cannot write");
+    j << result->ToJson() << "\n";
+  }
+  return true;
+}
+
+}  // namespace mozard::demo

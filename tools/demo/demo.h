@@ -1,0 +1,63 @@
+#pragma once
+/// \file The main job: the paper's iterative multi-session experiment (Table I) on the synthetic
+/// city, MOZARD (visual + curbs) against VIZARD (visual only). See docs/evaluation.md.
+///
+///   1. generate the city (sim) with N sessions;
+///   2. build the map from session 1 with its RTK reference poses (the base map);
+///   3. for each map (S1), (S1;S2), ...: localize every later session with MOZARD and with VIZARD
+///      (replay, the daemon's code), evaluate against the RTK reference, then add the next session
+///      to the map with the poses MOZARD estimated for it;
+///   4. print the table in the paper's layout and write report.md with plots and report.json.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "mozard/eval/evaluation.h"
+
+namespace mozard::demo {
+
+struct DemoOptions {
+  std::string out_dir = "demo-out";  ///< created; refused when it holds files not made by the demo
+  bool quick = false;                ///< a small city: about a minute (CI runs it)
+  std::string config_path;           ///< localizer config; "" = config/localizer.yaml if present
+  std::string json_path;             ///< extra copy of report.json ("" = only out_dir/report.json)
+  std::uint64_t seed = 1;
+  double km = 0;                     ///< 0 = the mode's default (3 km; quick 0.8 km)
+  int sessions = 0;                  ///< 0 = the mode's default (5; quick 3)
+
+  bool IsValid(std::string* error) const;
+};
+
+/// Runtime of one module over a run [ms per call].
+struct ModuleTiming {
+  std::string module;
+  std::int64_t calls = 0;
+  double mean_ms = 0, p50_ms = 0, p99_ms = 0;
+};
+
+/// One localization run: a system on a session against a map.
+struct RunResult {
+  std::string system;      ///< "MOZARD" or "VIZARD"
+  int map_sessions = 0;    ///< the map holds sessions 1..map_sessions
+  std::string map_label;   ///< "(s1;s2)"
+  int session = 0;         ///< the localized session's number
+  std::string session_name;
+  eval::EvalResult eval;
+  double curb_recall = 0, visual_recall = 0;  ///< recall counting one modality's frames only
+  std::vector<ModuleTiming> timings;
+  double replay_wall_s = 0;
+  double frames_per_s = 0;
+};
+
+struct DemoResult {
+  std::vector<RunResult> runs;
+  double sim_s = 0, mapping_s = 0, localization_s = 0, total_s = 0;
+  std::string report_path, json_path;
+  std::string Table() const;  ///< the paper's layout, as text
+  std::string ToJson() const;
+};
+
+bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error);
+
+}  // namespace mozard::demo
