@@ -457,39 +457,53 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
     }
     summary.ransac_iterations += iterations;
   }
-  Matching all;
-  MatchLandmarks(o, cameras_, T_CB, frames, camera_of_frame, grids, start,
-                 seeded ? nullptr : &prior.covariance, o.refined_window_px, landmarks, 1, &all);
-  summary.candidates = all.candidates;
-  summary.matched = static_cast<int>(all.matches.size());
-  summary.matches = std::move(all.matches);
-  if (summary.matched < o.min_inliers) {
-    summary.reason = summary.candidates == 0 ? "no landmark projects into the images"
-                                             : "too few descriptor matches";
-    return summary;
+  // 2. Robust pose over all cameras, then the paper's criterion. When the seeded pass fails
+  //    (a poor seed pose puts the small windows beside the keypoints), it is retried once with
+  //    the prior's windows.
+  auto match_and_estimate = [&](bool use_seed) {
+    summary.inlier_matches.clear();
+    summary.inliers = 0;
+    summary.final_rms_px = 0.0;
+    Matching all;
+    MatchLandmarks(o, cameras_, T_CB, frames, camera_of_frame, grids, use_seed ? start : prior.pose,
+                   use_seed ? nullptr : &prior.covariance, o.refined_window_px, landmarks, 1, &all);
+    summary.candidates = all.candidates;
+    summary.matched = static_cast<int>(all.matches.size());
+    summary.matches = std::move(all.matches);
+    if (summary.matched < o.min_inliers) {
+      summary.reason = summary.candidates == 0 ? "no landmark projects into the images"
+                                               : "too few descriptor matches";
+      return false;
+    }
+    Pose pose;
+    std::vector<int> inliers;
+    int iterations = 0;
+    const bool ok = EstimatePose(o, cameras_, T_CB, all.correspondences, use_seed ? start : prior.pose,
+                                 &pose, &inliers, &iterations);
+    summary.ransac_iterations += iterations;
+    if (!ok) {
+      summary.reason = "pose optimization is degenerate";
+      return false;
+    }
+    double sum2 = 0;
+    const Pose T_BM = pose.inverse();
+    for (int i : inliers) sum2 += SquaredError(cameras_, T_CB, T_BM, all.correspondences[i]);
+    summary.inliers = static_cast<int>(inliers.size());
+    summary.final_rms_px = inliers.empty() ? 0.0 : std::sqrt(sum2 / inliers.size());
+    for (int i : inliers) summary.inlier_matches.push_back(summary.matches[i]);
+    if (summary.inliers < o.min_inliers) {
+      summary.reason = "too few inliers after pose optimization";
+      return false;
+    }
+    summary.T_MB = pose;
+    summary.reason.clear();
+    return true;
+  };
+  summary.success = match_and_estimate(seeded);
+  if (!summary.success && seeded) {
+    summary.seeded = false;
+    summary.success = match_and_estimate(false);
   }
-
-  // 2. Robust pose over all cameras, then the paper's criterion.
-  Pose pose;
-  std::vector<int> inliers;
-  int iterations = 0;
-  if (!EstimatePose(o, cameras_, T_CB, all.correspondences, start, &pose, &inliers, &iterations)) {
-    summary.reason = "pose optimization is degenerate";
-    return summary;
-  }
-  summary.ransac_iterations += iterations;
-  double sum2 = 0;
-  const Pose T_BM = pose.inverse();
-  for (int i : inliers) sum2 += SquaredError(cameras_, T_CB, T_BM, all.correspondences[i]);
-  summary.inliers = static_cast<int>(inliers.size());
-  summary.final_rms_px = inliers.empty() ? 0.0 : std::sqrt(sum2 / inliers.size());
-  for (int i : inliers) summary.inlier_matches.push_back(summary.matches[i]);
-  if (summary.inliers < o.min_inliers) {
-    summary.reason = "too few inliers after pose optimization";
-    return summary;
-  }
-  summary.T_MB = pose;
-  summary.success = true;
   return summary;
 }
 

@@ -34,7 +34,7 @@ struct TrackerOptions {
   int refine_iterations = 10;     ///< Gauss-Newton iterations per refinement round
   int max_refine_points = 400;    ///< refinement runs on at most this many (spread) inliers
   int seed_landmarks = 400;       ///< landmarks matched with the prior's windows for a first pose
-  double refined_window_px = 10.0;  ///< window radius around projections with the seed pose [px]
+  double refined_window_px = 6.0;   ///< window radius around projections with the seed pose [px]
   int min_inliers = 10;           ///< success criterion (the paper: 10)
 
   bool IsValid(std::string* error) const;
