@@ -29,6 +29,9 @@ namespace {
 constexpr const char* kMarker = ".mozard-demo";
 constexpr const char* kCurbPlugin = "curbstones";
 constexpr const char* kVisualPlugin = "visual_keypoints";
+/// A session joins the map with the poses of its localized frames whose horizontal 1-sigma is
+/// below this [m]; dead-reckoned or lost stretches are left out, so they cannot corrupt the map.
+constexpr double kMaxJoinSigmaM = 0.3;
 
 bool Fail(std::string* error, const std::string& text) {
   if (error) *error = text;
@@ -134,6 +137,13 @@ bool Localize(const System& system, const mapdb::TileCache& map, const session::
     visual_frames.push_back({r.stamp, visual});
     if (r.graph.nodes > 0) module_ms["pose_graph"].push_back(r.graph.solve_ms + r.graph.covariance_ms);
     module_ms["frame_total"].push_back(r.total_ms);
+    if (r.has_pose && r.localized) {
+      const auto& c = r.T_MB.covariance;
+      if (std::sqrt(c(0, 0) + c(1, 1)) < kMaxJoinSigmaM) {
+        if (!trace->localized.empty() && trace->localized.back().stamp == r.stamp) trace->localized.pop_back();
+        trace->localized.push_back({r.stamp, r.T_MB.pose});
+      }
+    }
     if (r.has_pose)
       trace->frames.push_back({r.stamp, r.T_MB.pose.translation().x(), r.T_MB.pose.translation().y(),
                                curb, visual, r.localized});
@@ -239,7 +249,7 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
         RunTrace trace;
         if (!Localize(system, cache, sessions[k - 1], m, k, run_dir, &run, &trace, error)) return false;
         result->localization_s += Seconds(tl);
-        if (system.name == "MOZARD" && k == m + 1) next_poses = trace.estimate;
+        if (system.name == "MOZARD" && k == m + 1) next_poses = trace.localized;
         trace.map_sessions = m;
         trace.session = k;
         // Keep the traces the plots need: every run on the base map.

@@ -21,6 +21,9 @@ struct RunTrace {
   int map_sessions = 0, session = 0;
   std::vector<TracePoint> frames;
   std::vector<session::StampedPose> reference, estimate;
+  /// Poses of frames that a map constraint localized with a horizontal sigma below the demo's
+  /// bound: what the session contributes when it joins the map.
+  std::vector<session::StampedPose> localized;
 };
 
 /// "(s1;s2;s3)" for a map of sessions 1..n.
