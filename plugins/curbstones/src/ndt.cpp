@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
-#include <unordered_set>
 
 #include <Eigen/Eigenvalues>
 
@@ -46,11 +45,12 @@ struct Evaluation {
   int points_with_cells = 0;
 };
 
-/// The NDT cost at `c`; with derivatives when `derivatives` is set.
-template <bool kDerivatives>
+/// The NDT cost at `c`; with gradient and Hessian when kDerivatives is set, and with the
+/// information matrix as well when kInformation is set (only needed once, at the end).
+template <bool kDerivatives, bool kInformation = false>
 Evaluation EvaluateCost(const NdtMap& map, const Prepared& prep, const PlanarCorrection& c, double d1,
                     double d2, std::vector<double>* point_scores = nullptr,
-                    std::unordered_set<int>* cells = nullptr) {
+                    std::vector<char>* cells = nullptr) {
   Evaluation ev;
   const double cy = std::cos(c.yaw), sy = std::sin(c.yaw);
   Eigen::Matrix2d Rz;
@@ -78,19 +78,20 @@ Evaluation EvaluateCost(const NdtMap& map, const Prepared& prep, const PlanarCor
       ev.cost += d1 * E;
       point_score -= d1 * E;
       any = true;
-      if (cells) cells->insert(index);
+      if (cells) (*cells)[index] = 1;
       if constexpr (kDerivatives) {
         const Eigen::Vector3d a(Ce.dot(A_col0), Ce.dot(A_col1), Ce.dot(j_yaw));
         Eigen::Matrix<double, 2, 3> J;
         J << A_col0, A_col1, j_yaw;
-        const Eigen::Matrix<double, 2, 3> CJ = cell.information * J;
-        Eigen::Matrix3d JtCJ = J.transpose() * CJ;
+        const Eigen::Matrix3d JtCJ = J.transpose() * (cell.information * J);
         const double w = -d1 * d2 * E;  // > 0
         ev.gradient += w * a;
         Eigen::Matrix3d h = JtCJ - d2 * a * a.transpose();
         h(2, 2) += Ce.dot(h_yaw);
         ev.hessian += w * h;
-        ev.information += E * (J.transpose() * cell.normal_information * J);
+        if constexpr (kInformation) {
+          ev.information += E * (J.transpose() * (cell.normal_information * J));
+        }
       }
     });
     if (any) ++ev.points_with_cells;
@@ -315,13 +316,13 @@ NdtSummary Ndt::Evaluate(const NdtMap& map, const std::vector<Eigen::Vector3f>& 
   summary.correction.yaw = WrapAngle(correction.yaw);
   if (points_S.empty() || map.empty()) return summary;
   const Prepared prep = Prepare(points_S, T_MS);
-  std::unordered_set<int> cells;
-  const Evaluation ev = EvaluateCost<true>(map, prep, correction, d1_, d2_,
-                                                           nullptr, &cells);
+  std::vector<char> cells(static_cast<std::size_t>(map.num_cells()), 0);
+  const Evaluation ev =
+      EvaluateCost<true, true>(map, prep, correction, d1_, d2_, nullptr, &cells);
   summary.score = -ev.cost / static_cast<double>(points_S.size());
   summary.initial_score = summary.score;
   summary.points_with_cells = ev.points_with_cells;
-  summary.cells_matched = static_cast<int>(cells.size());
+  summary.cells_matched = static_cast<int>(std::count(cells.begin(), cells.end(), 1));
   summary.hessian = ev.hessian;
   summary.information = ev.information;
   return summary;
