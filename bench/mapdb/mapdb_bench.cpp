@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <random>
 #include <string>
@@ -24,6 +25,13 @@ namespace mozard::mapdb {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+/// CPU time of this thread [us]: what a query costs, whatever else runs on the machine.
+double ThreadCpuUs() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) * 1e6 + static_cast<double>(t.tv_nsec) * 1e-3;
+}
 
 double Seconds(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double>(b - a).count();
@@ -293,6 +301,7 @@ int Run(const Args& a) {
     double radius;
     Percentiles p;
     double results;
+    Percentiles cpu;
   };
   std::vector<Row> rows;
   for (double radius : {30.0, 100.0}) {
@@ -300,7 +309,7 @@ int Run(const Args& a) {
          {std::vector<std::string>{}, std::vector<std::string>{layers::kCurbSplines}}) {
       const std::string lname = layer_set.empty() ? "all layers" : layer_set[0];
       // Uncached: the R*Tree query straight on the file.
-      std::vector<double> us;
+      std::vector<double> us, cpu;
       double n = 0;
       for (const Disc& d0 : drive) {
         ElementQuery q;
@@ -308,12 +317,14 @@ int Run(const Args& a) {
         q.layers = layer_set;
         QueryResult r;
         const auto s = Clock::now();
+        const double c = ThreadCpuUs();
         reader.Query(q, &r, &error);
+        cpu.push_back(ThreadCpuUs() - c);
         us.push_back(Seconds(s, Clock::now()) * 1e6);
         n += static_cast<double>(r.size());
       }
       rows.push_back({"uncached R*Tree, " + lname, radius, Summarize(us),
-                      n / static_cast<double>(drive.size())});
+                      n / static_cast<double>(drive.size()), Summarize(cpu)});
       // Through the tile cache, driving along with prefetching on the background thread.
       TileCache cache;
       TileCacheOptions o;
@@ -323,6 +334,7 @@ int Run(const Args& a) {
         return 1;
       }
       us.clear();
+      cpu.clear();
       n = 0;
       for (std::size_t i = 0; i < drive.size(); ++i) {
         if (i % 10 == 0) cache.UpdateVehicle(drive[i].x, drive[i].y, yaw[i], 10.0);
@@ -332,7 +344,9 @@ int Run(const Args& a) {
         q.layers = layer_set;
         QueryResult r;
         const auto s = Clock::now();
+        const double c = ThreadCpuUs();
         cache.Query(q, &r, &error);
+        cpu.push_back(ThreadCpuUs() - c);
         us.push_back(Seconds(s, Clock::now()) * 1e6);
         n += static_cast<double>(r.size());
       }
@@ -341,18 +355,21 @@ int Run(const Args& a) {
       std::snprintf(what, sizeof(what), "tile cache, %s (hit rate %.1f%%)", lname.c_str(),
                     100.0 * static_cast<double>(cs.hits) /
                         std::max<double>(1.0, static_cast<double>(cs.hits + cs.misses)));
-      rows.push_back({what, radius, Summarize(us), n / static_cast<double>(drive.size())});
+      rows.push_back(
+          {what, radius, Summarize(us), n / static_cast<double>(drive.size()), Summarize(cpu)});
     }
     // Baseline: tile B-tree index (all layers).
-    std::vector<double> us;
+    std::vector<double> us, cpu;
     double n = 0;
     for (const Disc& d0 : drive) {
       const auto s = Clock::now();
+      const double c = ThreadCpuUs();
       n += static_cast<double>(baseline.Query({d0.x, d0.y, radius}));
+      cpu.push_back(ThreadCpuUs() - c);
       us.push_back(Seconds(s, Clock::now()) * 1e6);
     }
     rows.push_back({"baseline: tile B-tree index, all layers", radius, Summarize(us),
-                    n / static_cast<double>(drive.size())});
+                    n / static_cast<double>(drive.size()), Summarize(cpu)});
   }
 
   // ---- report
@@ -363,16 +380,23 @@ int Run(const Args& a) {
       static_cast<long long>(vertices), static_cast<long long>(n_landmarks),
       static_cast<long long>(n_splines), static_cast<long long>(spline_pieces), stats.road_km,
       stats.trajectory_km);
-  std::printf("generation: %.1f s, %.0f elements/s (%.0f rows/s with vertices), file %.1f MiB\n",
-              gen_s, static_cast<double>(elements) / gen_s,
-              static_cast<double>(elements + vertices) / gen_s,
-              static_cast<double>(stats.file_bytes) / (1 << 20));
-  std::printf("\n%-55s %8s %10s %10s %10s %10s\n", "radius query", "radius", "p50 [us]", "p99 [us]",
-              "mean [us]", "results");
-  for (const auto& r : rows) {
-    std::printf("%-55s %6.0f m %10.1f %10.1f %10.1f %10.1f\n", r.what.c_str(), r.radius, r.p.p50,
-                r.p.p99, r.p.mean, r.results);
+  if (reuse) {
+    std::printf("generation: not timed (reused), file %.1f MiB\n",
+                static_cast<double>(stats.file_bytes) / (1 << 20));
+  } else {
+    std::printf("generation: %.1f s, %.0f elements/s (%.0f rows/s with vertices), file %.1f MiB\n",
+                gen_s, static_cast<double>(elements) / gen_s,
+                static_cast<double>(elements + vertices) / gen_s,
+                static_cast<double>(stats.file_bytes) / (1 << 20));
   }
+  std::printf("\n%-52s %8s %9s %9s %9s %9s %9s %8s\n",
+              "radius query (wall = elapsed, cpu = thread)", "radius", "wall p50", "wall p99",
+              "wall mean", "cpu p50", "cpu p99", "results");
+  for (const auto& r : rows) {
+    std::printf("%-52s %6.0f m %9.1f %9.1f %9.1f %9.1f %9.1f %8.1f\n", r.what.c_str(), r.radius,
+                r.p.p50, r.p.p99, r.p.mean, r.cpu.p50, r.cpu.p99, r.results);
+  }
+  std::printf("(times in microseconds)\n");
   std::printf("\n%-16s %12s %14s %16s %18s\n", "layer", "elements", "bytes", "bytes/km road",
               "bytes/km driven");
   for (const auto& l : stats.layers) {
