@@ -51,6 +51,15 @@ plugin::FrameResult TrackWithOffset(const Scene& s, const FakeMap& map, Offset o
   return tracker.Track(o, synthetic::OffsetPrior(s.T_MB, off.x, off.y, off.yaw), map);
 }
 
+/// One line of alignment error for the table in docs/evaluation.md.
+void PrintAlignment(const std::string& scene, Offset off, const Eigen::Vector3d& e,
+                    const plugin::FrameResult& r) {
+  std::printf("[ align    ] %-12s offset x %5.2f y %5.2f yaw %5.2f deg -> error x %7.4f y %7.4f "
+              "yaw %7.4f deg, score %.2f, %s\n",
+              scene.c_str(), off.x, off.y, off.yaw / kDeg, e.x(), e.y(), e.z() / kDeg,
+              r.stats.at("score"), r.reason.c_str());
+}
+
 /// One line for the evaluation table in docs/evaluation.md.
 void PrintVerdict(const char* name, const plugin::FrameResult& r) {
   const auto get = [&](const char* k) { return r.stats.count(k) ? r.stats.at(k) : -1.0; };
@@ -75,6 +84,7 @@ TEST(CurbTracker, StraightRoadRecoversLateralAndYawAndReportsAlongRoadDegenerate
   const plugin::FrameResult r = TrackWithOffset(s, map, {0.0, 0.5, 3 * kDeg});
   ASSERT_TRUE(r.accepted) << Report(r);
   const Eigen::Vector3d e = ErrorOf(s, r);
+  PrintAlignment(s.name, {0.0, 0.5, 3 * kDeg}, e, r);
   EXPECT_LT(std::abs(e.y()), 0.03) << Report(r);
   EXPECT_LT(std::abs(e.z()), 0.2 * kDeg) << Report(r);
   EXPECT_NE(r.reason.find("degenerate along body x"), std::string::npos) << Report(r);
@@ -101,6 +111,7 @@ TEST(CurbTracker, AlongRoadOffsetOnAStraightRoadIsNotClaimed) {
   const FakeMap map = MapOf(s);
   const plugin::FrameResult r = TrackWithOffset(s, map, {1.0, 0.3, 0.0});
   ASSERT_TRUE(r.accepted) << Report(r);
+  PrintAlignment(s.name, {1.0, 0.3, 0.0}, ErrorOf(s, r), r);
   EXPECT_LT(std::abs(ErrorOf(s, r).y()), 0.03);
   const Matrix6d& I = r.constraints.poses[0].information;
   EXPECT_LT(I(0, 0), 1e-6 * I(1, 1));
@@ -114,6 +125,7 @@ TEST(CurbTracker, RecoversAllOffsetsOnBendIntersectionAndRoundabout) {
       const plugin::FrameResult r = TrackWithOffset(s, map, off);
       ASSERT_TRUE(r.accepted) << s.name << ": " << Report(r);
       const Eigen::Vector3d e = ErrorOf(s, r);
+      PrintAlignment(s.name, off, e, r);
       EXPECT_LT(std::abs(e.x()), 0.05) << s.name << ": " << Report(r);
       EXPECT_LT(std::abs(e.y()), 0.03) << s.name << ": " << Report(r);
       EXPECT_LT(std::abs(e.z()), 0.2 * kDeg) << s.name << ": " << Report(r);
