@@ -378,7 +378,9 @@ struct Localizer::Impl {
     if (r.has_pose && state != EstimatorState::kInitializing) {
       const double sigma = HorizontalSigma(r.T_MB);
       if (r.localized) last_accepted = data.stamp;
-      if (sigma > config.estimator.lost_sigma_m) {
+      // Lost only after dead reckoning: right after a (re-)initialization the sigma is the
+      // GNSS fix's, which may itself exceed the bound.
+      if (sigma > config.estimator.lost_sigma_m && state == EstimatorState::kDeadReckoning) {
         char why[128];
         std::snprintf(why, sizeof(why), "horizontal sigma %.2f m > %.2f m", sigma,
                       config.estimator.lost_sigma_m);

@@ -6,6 +6,8 @@
 
 #include <ceres/ceres.h>
 #include <Eigen/Cholesky>
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
 
 #include "mozard/core/config.h"
 #include "mozard/server/factors.h"
@@ -297,23 +299,46 @@ GraphUpdateSummary PoseGraph::Optimize() {
 
   if (options_.compute_covariance) {
     const auto t1 = std::chrono::steady_clock::now();
-    Node* newest = nodes_.back().get();
-    ceres::Covariance::Options co;
-    co.num_threads = 1;
-    co.algorithm_type = ceres::SPARSE_QR;
-    ceres::Covariance covariance(co);
-    const std::vector<std::pair<const double*, const double*>> blocks = {
-        {newest->p, newest->p}, {newest->p, newest->q}, {newest->q, newest->q}};
-    if (covariance.Compute(blocks, problem_.get())) {
-      Eigen::Matrix<double, 6, 6, Eigen::RowMajor> tangent;
-      if (covariance.GetCovarianceMatrixInTangentSpace({newest->p, newest->q}, tangent.data())) {
-        newest_covariance_ = CeresTangentToBodyCovariance(newest->pose().rotation(), tangent);
-        s.covariance_ok = true;
-      }
+    Matrix6d tangent;
+    if (NewestTangentCovariance(&tangent)) {
+      newest_covariance_ = CeresTangentToBodyCovariance(nodes_.back()->pose().rotation(), tangent);
+      s.covariance_ok = true;
     }
     s.covariance_ms = Ms(t1);
   }
   return s;
+}
+
+bool PoseGraph::NewestTangentCovariance(Matrix6d* tangent) const {
+  // The marginal covariance of the newest pose from the Gauss-Newton Hessian H = J^T J of the
+  // whole window at the solution (robust losses applied), in Ceres' tangent space: the last 6
+  // columns of H^-1, by a sparse LDLT of H (banded for the odometry chain).
+  ceres::Problem::EvaluateOptions eval;
+  for (const auto& n : nodes_) {
+    eval.parameter_blocks.push_back(n->p);
+    eval.parameter_blocks.push_back(n->q);
+  }
+  eval.apply_loss_function = true;
+  eval.num_threads = 1;
+  ceres::CRSMatrix crs;
+  if (!problem_->Evaluate(eval, nullptr, nullptr, nullptr, &crs)) return false;
+  std::vector<Eigen::Triplet<double>> triplets;
+  triplets.reserve(crs.values.size());
+  for (int r = 0; r < crs.num_rows; ++r) {
+    for (int k = crs.rows[r]; k < crs.rows[r + 1]; ++k) triplets.emplace_back(r, crs.cols[k], crs.values[k]);
+  }
+  Eigen::SparseMatrix<double> J(crs.num_rows, crs.num_cols);
+  J.setFromTriplets(triplets.begin(), triplets.end());
+  const Eigen::SparseMatrix<double> H = J.transpose() * J;
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(H);
+  if (ldlt.info() != Eigen::Success) return false;
+  Eigen::MatrixXd E = Eigen::MatrixXd::Zero(crs.num_cols, 6);
+  E.bottomRows<6>().setIdentity();
+  const Eigen::MatrixXd X = ldlt.solve(E);
+  if (ldlt.info() != Eigen::Success || !X.allFinite()) return false;
+  const Matrix6d c = X.bottomRows<6>();
+  *tangent = 0.5 * (c + c.transpose());
+  return true;
 }
 
 ConstraintCounts PoseGraph::ConstraintsAt(Stamp stamp) const {

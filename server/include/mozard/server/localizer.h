@@ -19,7 +19,7 @@
 ///                                   orientation and height from the vertex, as in the paper)
 ///   tracking      -> dead_reckoning no map constraint accepted for `dead_reckoning_after_s`
 ///   dead_reckoning-> tracking       a map constraint accepted again
-///   any           -> lost           the horizontal position sigma exceeds `lost_sigma_m`
+///   dead_reckoning-> lost           the horizontal position sigma exceeds `lost_sigma_m`
 ///   lost          -> tracking       re-initialized from the next usable GNSS fix (also moving)
 /// A plugin is a *map-constraint plugin* when it requests map layers (map_layers() not empty);
 /// `localized` in a report is true when one of those accepted the frame.

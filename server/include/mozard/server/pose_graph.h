@@ -33,6 +33,7 @@ struct PoseGraphOptions {
   double pose_loss_scale = 3.0;        ///< Huber threshold on whitened pose residuals [sigma]; 0: none
   double position_loss_scale = 3.0;    ///< Huber threshold on whitened position residuals; 0: none
   bool compute_covariance = true;      ///< covariance of the newest pose after each update
+                                       ///< (from the window's Gauss-Newton Hessian)
 
   bool IsValid(std::string* error) const;
 };
@@ -100,6 +101,7 @@ class PoseGraph {
   struct Factor;
   struct Node;
   void MarginalizeOldest();
+  bool NewestTangentCovariance(Matrix6d* tangent) const;
   void AddFactor(Node* node, const std::string& kind, std::shared_ptr<ceres::CostFunction> cost,
                  std::shared_ptr<ceres::LossFunction> loss, bool position_only);
   Node* Find(Stamp stamp) const;
