@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <random>
 #include <sstream>
 #include <string>
@@ -23,6 +24,13 @@ namespace {
 
 using namespace mozard;
 using Clock = std::chrono::steady_clock;
+
+/// CPU time of this thread [ms]: what one core spends, whatever the machine's load.
+double ThreadCpuMs() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
 
 double Percentile(std::vector<double> v, double p) {
   if (v.empty()) return 0;
@@ -63,12 +71,13 @@ void BenchGraph(int window, int updates, int landmarks_per_frame) {
   q << 0.03, 0.03, 0.06, 0.002, 0.002, 0.004;
   const Covariance6d Q = q.cwiseAbs2().asDiagonal();
   Pose truth;
-  std::vector<double> total, solve, cov;
+  std::vector<double> total, cpu, solve, cov;
   const auto loss = std::make_shared<ceres::HuberLoss>(2.0);
   for (int k = 1; k <= updates + window; ++k) {
     truth = truth * step;
     const Stamp t(k * 100000000LL);
     const auto t0 = Clock::now();
+    const double c0 = ThreadCpuMs();
     graph.AddNode(t, step, Q);
     plugin::PoseConstraint c;  // a curb alignment: lateral + heading
     c.stamp = t;
@@ -92,16 +101,19 @@ void BenchGraph(int window, int updates, int landmarks_per_frame) {
     }
     const server::GraphUpdateSummary u = graph.Optimize();
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    const double cpu_ms = ThreadCpuMs() - c0;
     if (k > window) {  // the window is full: steady state
       total.push_back(ms);
+      cpu.push_back(cpu_ms);
       solve.push_back(u.solve_ms);
       cov.push_back(u.covariance_ms);
     }
   }
-  std::printf("graph window=%3d landmarks/frame=%2d: update p50 %.3f ms  p99 %.3f ms  (solve p50 %.3f, "
-              "covariance p50 %.3f)  target <= 2 ms for 20 poses\n",
-              window, landmarks_per_frame, Percentile(total, 0.5), Percentile(total, 0.99),
-              Percentile(solve, 0.5), Percentile(cov, 0.5));
+  std::printf("graph window=%3d landmarks/frame=%2d: update CPU p50 %.3f p99 %.3f ms, wall p50 %.3f "
+              "p99 %.3f ms (solve p50 %.3f, covariance p50 %.3f ms wall); target <= 2 ms for 20\n",
+              window, landmarks_per_frame, Percentile(cpu, 0.5), Percentile(cpu, 0.99),
+              Percentile(total, 0.5), Percentile(total, 0.99), Percentile(solve, 0.5),
+              Percentile(cov, 0.5));
 }
 
 std::vector<std::string> Split(const std::string& s, char sep) {
