@@ -212,12 +212,14 @@ std::string Section::Where(const std::string& key) const {
                                                                  : YAML::Mark::null_mark());
   }
   // Descend along dotted keys ("ndt.resolution").
-  YAML::Node n = impl_->node;
+  // yaml-cpp's Node::operator= writes into the tree; reset() rebinds the handle instead.
+  YAML::Node n;
+  n.reset(impl_->node);
   std::stringstream ss(key);
   std::string part;
   while (std::getline(ss, part, '.')) {
     if (!n.IsMap() || !n[part].IsDefined()) return MarkText(impl_->state->file, impl_->node.Mark());
-    n = n[part];
+    n.reset(n[part]);
   }
   return MarkText(impl_->state->file, n.Mark());
 }

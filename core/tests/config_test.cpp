@@ -110,5 +110,25 @@ TEST(Config, SkippedBlocksAreNotReportedAndCanBeDumped) {
   EXPECT_EQ(p.Where("gnss"), "p.yaml:3:5");
 }
 
+TEST(Config, WhereDoesNotChangeTheTree) {
+  Section root;
+  std::string err;
+  ASSERT_TRUE(Section::LoadString("a:\n  b:\n    c: 1\n  d: 2\n", "w.yaml", &root, &err));
+  Section a = root.Child("a");
+  EXPECT_EQ(a.Where("b.c"), "w.yaml:3:8");
+  EXPECT_EQ(a.Where("d"), "w.yaml:4:6");
+  EXPECT_TRUE(a.Has("b"));
+  EXPECT_TRUE(a.Has("d"));
+  EXPECT_EQ(a.Keys(), (std::vector<std::string>{"b", "d"}));
+  int d = 0;
+  a.Get("d", &d);
+  EXPECT_EQ(d, 2);
+  Section b = a.Child("b");
+  int c = 0;
+  b.Get("c", &c);
+  EXPECT_EQ(c, 1);
+  EXPECT_TRUE(root.Finish(&err)) << err;
+}
+
 }  // namespace
 }  // namespace mozard::config
