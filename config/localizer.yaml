@@ -29,6 +29,10 @@ localizer:
     dead_reckoning_after_s: 1.0      # no accepted map constraint this long -> dead_reckoning
     lost_sigma_m: 3.0                # horizontal 1-sigma beyond this -> lost (re-init from GNSS)
     reinit_heading_gate_rad: 1.6
+    restart_gap_s: 2.0               # no measurement this long -> restart (initializing)
+    gnss_divergence_m: 15.0          # GNSS watchdog: a fix this far (or 5 sigma) from the estimate
+    gnss_divergence_sigmas: 5.0      #   disagrees; this many disagreeing fixes in a row -> lost
+    gnss_divergence_fixes: 4
 
 # The modality plugins, in processing order, each with its options block (the plugin's own
 # defaults apply to keys not given). `mozard replay --plugins a,b` selects among them; a plugin

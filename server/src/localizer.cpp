@@ -40,6 +40,10 @@ bool EstimatorOptions::IsValid(std::string* error) const {
   if (!(init_height_sigma_m > 0)) return fail("init_height_sigma_m: must be > 0");
   if (!(dead_reckoning_after_s > 0)) return fail("dead_reckoning_after_s: must be > 0");
   if (!(lost_sigma_m > 0)) return fail("lost_sigma_m: must be > 0");
+  if (!(restart_gap_s >= 0)) return fail("restart_gap_s: must be >= 0 (0 disables)");
+  if (!(gnss_divergence_m > 0)) return fail("gnss_divergence_m: must be > 0");
+  if (!(gnss_divergence_sigmas > 0)) return fail("gnss_divergence_sigmas: must be > 0");
+  if (gnss_divergence_fixes < 0) return fail("gnss_divergence_fixes: must be >= 0 (0 disables)");
   if (!(reinit_heading_gate_rad > 0)) return fail("reinit_heading_gate_rad: must be > 0");
   return true;
 }
@@ -52,6 +56,10 @@ void ReadOptions(config::Section& section, EstimatorOptions* o) {
   section.Get("init_height_sigma_m", &o->init_height_sigma_m);
   section.Get("dead_reckoning_after_s", &o->dead_reckoning_after_s);
   section.Get("lost_sigma_m", &o->lost_sigma_m);
+  section.Get("restart_gap_s", &o->restart_gap_s);
+  section.Get("gnss_divergence_m", &o->gnss_divergence_m);
+  section.Get("gnss_divergence_sigmas", &o->gnss_divergence_sigmas);
+  section.Get("gnss_divergence_fixes", &o->gnss_divergence_fixes);
   section.Get("reinit_heading_gate_rad", &o->reinit_heading_gate_rad);
   section.Validate([o](std::string* e) { return o->IsValid(e); });
 }
@@ -222,6 +230,9 @@ struct Localizer::Impl {
   PoseGraph graph;
   EstimatorState state = EstimatorState::kInitializing;
   Stamp last_accepted;
+  std::optional<Stamp> last_data;  ///< stamp of the previous measurement (restart on a gap)
+  int gnss_disagreements = 0;      ///< consecutive fixes far from the estimate
+  FrameReport pending;             ///< events of measurements without a report (odometry)
   std::string last_init_failure;
   LocalizerSummary summary;
 
@@ -230,7 +241,7 @@ struct Localizer::Impl {
     const std::string text =
         std::string(ToString(state)) + " -> " + ToString(to) + ": " + reason;
     spdlog::info("localizer {:.3f}: {}", stamp.ToSeconds(), text);
-    r->event = text;
+    r->event += (r->event.empty() ? "" : "; ") + text;
     state = to;
   }
 
@@ -284,9 +295,44 @@ struct Localizer::Impl {
     return true;
   }
 
+  /// Back to initializing after a gap in the data: the old pose says nothing about where the
+  /// vehicle is now.
+  void Restart(Stamp stamp, double gap_s, FrameReport* r) {
+    graph.Reset();
+    odometry.Reset();
+    gnss_disagreements = 0;
+    char why[96];
+    std::snprintf(why, sizeof(why), "no measurement for %.1f s: restarting", gap_s);
+    Transition(EstimatorState::kInitializing, stamp, why, r);
+  }
+
+  /// The GNSS watchdog (EstimatorOptions::gnss_divergence_*). True when the estimate diverged.
+  bool GnssDisagrees(const GnssFix& fix, const PoseWithCovariance& estimate) {
+    const EstimatorOptions& o = config.estimator;
+    GeoReference origin;
+    if (o.gnss_divergence_fixes == 0 || !map.GetGeoReference(&origin)) return false;
+    const Eigen::Vector3d enu =
+        GeodeticToEnu(origin, fix.latitude_deg, fix.longitude_deg, fix.altitude_m);
+    const double d = (enu.head<2>() - estimate.pose.translation().head<2>()).norm();
+    const double sigma = std::hypot(fix.horizontal_sigma_m, HorizontalSigma(estimate));
+    if (d > std::max(o.gnss_divergence_m, o.gnss_divergence_sigmas * sigma)) {
+      ++gnss_disagreements;
+    } else {
+      gnss_disagreements = 0;
+    }
+    return gnss_disagreements >= o.gnss_divergence_fixes;
+  }
+
   std::optional<FrameReport> Process(const SensorData& data) {
     const auto t0 = std::chrono::steady_clock::now();
     const plugin::Measurement view = data.View();
+    FrameReport& restart_report = pending;
+    const EstimatorOptions& eo = config.estimator;
+    if (last_data && eo.restart_gap_s > 0 && graph.initialized() &&
+        (data.stamp - *last_data).ToSeconds() > eo.restart_gap_s) {
+      Restart(data.stamp, (data.stamp - *last_data).ToSeconds(), &restart_report);
+    }
+    if (!last_data || data.stamp > *last_data) last_data = data.stamp;
     if (data.type == MeasurementType::kWheelOdometry) {
       odometry.Add(data.odometry);
       ++summary.odometry_samples;
@@ -296,6 +342,16 @@ struct Localizer::Impl {
       if (std::find(s.consumes.begin(), s.consumes.end(), data.type) != s.consumes.end()) {
         consumers.push_back(&s);
       }
+    }
+    // The watchdog: GNSS that keeps disagreeing with the estimate means it went wrong.
+    if (data.type == MeasurementType::kGnss && graph.initialized() &&
+        (state == EstimatorState::kTracking || state == EstimatorState::kDeadReckoning) &&
+        GnssDisagrees(data.gnss, graph.Newest())) {
+      char why[128];
+      std::snprintf(why, sizeof(why), "%d GNSS fixes in a row disagree with the estimate",
+                    gnss_disagreements);
+      gnss_disagreements = 0;
+      Transition(EstimatorState::kLost, data.stamp, why, &restart_report);
     }
     const bool wants_gnss = data.type == MeasurementType::kGnss &&
                             (state == EstimatorState::kInitializing || state == EstimatorState::kLost);
@@ -308,6 +364,8 @@ struct Localizer::Impl {
     FrameReport r;
     r.stamp = data.stamp;
     r.type = data.type;
+    r.event = pending.event;
+    pending.event.clear();
 
     // 1. (Re-)initialize from a GNSS fix.
     if (wants_gnss) {
@@ -324,7 +382,7 @@ struct Localizer::Impl {
       } else if (reason != last_init_failure) {
         spdlog::warn("localizer {:.3f}: cannot initialize: {}", data.stamp.ToSeconds(), reason);
         last_init_failure = reason;
-        r.event = "cannot initialize: " + reason;
+        r.event += (r.event.empty() ? "" : "; ") + std::string("cannot initialize: ") + reason;
       }
     }
 

@@ -237,6 +237,65 @@ TEST(Localizer, GetsLostAndReinitializesFromGnssWhileMoving) {
   EXPECT_GE(localizer->summary().reinitializations, 1);
 }
 
+TEST(Localizer, RestartsAfterAGapInTheData) {
+  Drive d = MakeDrive(0.0);
+  // The recorder is off between 8 s and 12 s: nothing arrives; the vehicle kept moving.
+  std::vector<SensorData> kept;
+  for (const auto& m : d.data) {
+    const double t = m.stamp.ToSeconds();
+    if (t <= 8.0 || t >= 12.0) kept.push_back(m);
+  }
+  d.data = kept;
+  std::string error;
+  auto localizer = Localizer::Create(Config("plugins: {truth_curbs: {}}\n"), d.map, &error);
+  ASSERT_TRUE(localizer) << error;
+  const auto reports = RunDrive(*localizer, d);
+  bool restarted = false, reinitialized = false;
+  for (const auto& r : reports) {
+    if (r.event.find("no measurement for 4.0 s: restarting") != std::string::npos) restarted = true;
+    if (restarted && r.event.find("initializing -> tracking: initialized") != std::string::npos) {
+      reinitialized = true;
+      EXPECT_GE(r.stamp.ToSeconds(), 12.0);
+    }
+    if (r.type == MeasurementType::kCurbs && r.stamp.ToSeconds() > 13.0) {
+      EXPECT_EQ(r.state, EstimatorState::kTracking);
+      EXPECT_LT(std::abs(r.T_MB.pose.translation().y() - Truth(r.stamp).translation().y()), 0.2);
+    }
+  }
+  // The restart happens on the first measurement after the gap (odometry, which makes no
+  // report); its event travels with the next report, the re-initialization from GNSS at 12 s.
+  EXPECT_TRUE(restarted);
+  EXPECT_TRUE(reinitialized);
+  EXPECT_EQ(localizer->state(), EstimatorState::kTracking);
+}
+
+TEST(Localizer, GnssWatchdogDeclaresADivergedEstimateLost) {
+  Drive d = MakeDrive(0.0);
+  // From 10 s on, every GNSS fix is 40 m north of the estimate: as if curbs had locked on to a
+  // parallel street. Four fixes in a row must make the estimator lost and re-initialize.
+  for (auto& m : d.data) {
+    if (m.type != MeasurementType::kGnss || m.stamp.ToSeconds() < 10.0) continue;
+    Eigen::Vector3d p = GeodeticToEnu(*d.map.geo_reference, m.gnss.latitude_deg, m.gnss.longitude_deg,
+                                      m.gnss.altitude_m);
+    p.y() += 40.0;
+    EnuToGeodetic(*d.map.geo_reference, p, &m.gnss.latitude_deg, &m.gnss.longitude_deg, &m.gnss.altitude_m);
+  }
+  std::string error;
+  auto localizer = Localizer::Create(Config("plugins: {truth_curbs: {}}\n"), d.map, &error);
+  ASSERT_TRUE(localizer) << error;
+  const auto reports = RunDrive(*localizer, d);
+  bool lost = false;
+  for (const auto& r : reports) {
+    if (!lost && r.event.find("-> lost: 4 GNSS fixes in a row disagree with the estimate") != std::string::npos) {
+      lost = true;
+      EXPECT_NEAR(r.stamp.ToSeconds(), 13.0, 1e-6);
+    }
+  }
+  EXPECT_TRUE(lost);
+  // The shifted fixes lie off the map (no vertex within 30 m): no re-initialization from them.
+  EXPECT_EQ(localizer->summary().reinitializations, 0);
+}
+
 TEST(Localizer, StaysInitializingWithoutGeoReferenceAndSaysWhy) {
   Drive d = MakeDrive(0.0, 3.0);
   d.map.geo_reference.reset();

@@ -56,6 +56,16 @@ struct EstimatorOptions {
   double lost_sigma_m = 3.0;             ///< [m] horizontal 1-sigma bound -> lost
   double reinit_heading_gate_rad = 1.6;  ///< [rad] re-init prefers vertices within this of the
                                          ///< dead-reckoned heading (both driving directions)
+  /// [s] a gap this long without any measurement (the recorder was off, the vehicle may have
+  /// moved anywhere) restarts the estimator: back to initializing. 0 disables.
+  double restart_gap_s = 2.0;
+  /// GNSS watchdog while tracking or dead reckoning: a fix farther from the estimate than
+  /// max(gnss_divergence_m, gnss_divergence_sigmas x the combined 1-sigma) counts as
+  /// disagreeing; `gnss_divergence_fixes` disagreeing fixes in a row mean the estimate has
+  /// diverged (a wrong map association): state lost, re-initialized from GNSS. 0 fixes disables.
+  double gnss_divergence_m = 15.0;
+  double gnss_divergence_sigmas = 5.0;
+  int gnss_divergence_fixes = 4;
 
   bool IsValid(std::string* error) const;
 };
