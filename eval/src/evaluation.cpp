@@ -167,12 +167,17 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
   const Travel travel(reference, options.max_reference_gap_s, options.min_travel_step_m);
   r.reference_distance_m = travel.total();
   const Duration hold = Duration::FromSeconds(options.max_frame_hold_s);
-  for (std::size_t k = 0; k < status.size(); ++k) {
+  // A successful frame covers the travel until the next successful frame, at most `hold`: a
+  // failed frame of one modality between two successes of another (a camera frame in a park
+  // between two accepted curb frames) does not end the localization, a run of failures does.
+  std::size_t next_success = status.size();
+  for (std::size_t k = status.size(); k-- > 0;) {
     if (!status[k].localized) continue;
     ++r.localized_frames;
     Stamp end = status[k].stamp + hold;
-    if (k + 1 < status.size()) end = std::min(end, status[k + 1].stamp);
+    if (next_success < status.size()) end = std::min(end, status[next_success].stamp);
     r.localized_distance_m += travel.At(end) - travel.At(status[k].stamp);
+    next_success = k;
   }
   r.recall = r.reference_distance_m > 0 ? r.localized_distance_m / r.reference_distance_m : 0.0;
 

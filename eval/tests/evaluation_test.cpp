@@ -73,7 +73,9 @@ TEST(Evaluate, RecallWithoutFramesCountsEachPoseForItsHoldTime) {
   EvalResult r;
   std::string error;
   // Five poses 2 s apart hold 0.5 s each: 5 * 0.5 m of 10 m.
-  ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, EvalOptions(), &r, &error)) << error;
+  EvalOptions half;
+  half.max_frame_hold_s = 0.5;
+  ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, half, &r, &error)) << error;
   EXPECT_NEAR(r.reference_distance_m, 10.0, 1e-9);
   EXPECT_NEAR(r.recall, 0.25, 1e-9);
   // Holding up to 3 s each pose covers the 2 m to the next one (the last one to the end).
@@ -81,6 +83,23 @@ TEST(Evaluate, RecallWithoutFramesCountsEachPoseForItsHoldTime) {
   o.max_frame_hold_s = 3.0;
   ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, o, &r, &error)) << error;
   EXPECT_NEAR(r.recall, 1.0, 1e-9);
+}
+
+TEST(Evaluate, AFailedFrameBetweenTwoSuccessesDoesNotCutTheCoverage) {
+  // Successes every 1 s (curbs), failures at +0.5 s (a camera in a park): with a 1.2 s hold the
+  // successes cover everything up to the last one at 8 s; from 8 s on only 1.2 s more: 9.2 of 10 m.
+  std::vector<FrameStatus> frames;
+  for (int i = 0; i <= 8; ++i) {
+    frames.push_back({S(i), true});
+    frames.push_back({Stamp(S(i).ns + 500000000), false});
+  }
+  EvalOptions o;
+  o.max_frame_hold_s = 1.2;
+  EvalResult r;
+  std::string error;
+  ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), &frames, o, &r, &error)) << error;
+  EXPECT_EQ(r.localized_frames, 9);
+  EXPECT_NEAR(r.recall, 0.92, 1e-9);
 }
 
 TEST(Evaluate, FramesDecideSuccessAndWhichPosesAreEvaluated) {
@@ -176,7 +195,9 @@ TEST(Evaluate, RejectsBadInputWithAMessage) {
 TEST(Evaluate, JsonCarriesTheMetrics) {
   EvalResult r;
   std::string error;
-  ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, EvalOptions(), &r, &error)) << error;
+  EvalOptions o;
+  o.max_frame_hold_s = 0.5;
+  ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, o, &r, &error)) << error;
   const std::string json = r.ToJson();
   EXPECT_NE(json.find("\"recall\""), std::string::npos);
   EXPECT_NE(json.find("\"lateral_m\""), std::string::npos);

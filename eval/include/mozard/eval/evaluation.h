@@ -32,9 +32,11 @@ struct FrameStatus {
 struct EvalOptions {
   /// An estimate is associated with the nearest reference pose within this time [s].
   double max_time_difference_s = 0.01;
-  /// A frame's success status holds until the next frame, but at most this long [s]; reference
+  /// A successful frame localizes the travel until the next successful frame, but at most this
+  /// long [s] (1.5 periods of the 10 Hz sensors); failed frames in between do not cut it short;
+  /// reference
   /// travel not covered by a successful frame counts as not localized.
-  double max_frame_hold_s = 0.5;
+  double max_frame_hold_s = 0.15;
   /// Reference steps longer than this [s] are gaps (no travel counted, e.g. between the routes).
   double max_reference_gap_s = 1.0;
   /// Distance of reference travel over which the RPE is computed [m].
