@@ -48,6 +48,7 @@ class Feeder {
   Feeder(const FeedArgs& args, const session::SessionReader& reader)
       : args_(args), reader_(reader), client_(args.url) {
     client_.set_keep_alive(true);
+    client_.set_tcp_nodelay(true);
     client_.set_read_timeout(60, 0);
     client_.set_write_timeout(60, 0);
     client_.set_connection_timeout(5, 0);

@@ -585,6 +585,10 @@ struct ApiServer::Impl {
     const auto& o = service->config().daemon;
     http.set_payload_max_length(static_cast<size_t>(o.max_body_bytes));
     http.set_read_timeout(10, 0);
+    // Many small requests per second on one connection: no Nagle delay, no reconnects.
+    http.set_tcp_nodelay(true);
+    http.set_keep_alive_max_count(1000000);
+    http.set_keep_alive_timeout(30);
     http.set_write_timeout(10, 0);
     const int threads = o.http_threads;
     http.new_task_queue = [threads] { return new httplib::ThreadPool(static_cast<size_t>(threads)); };

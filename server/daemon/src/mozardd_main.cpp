@@ -14,6 +14,7 @@
 #include <thread>
 
 #include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include "http_api.h"
@@ -26,6 +27,8 @@ using namespace mozard;
 
 int Run(const std::string& config_path, const std::string& map, const std::string& bind, int port,
         const std::string& log_level) {
+  // Logs go to stderr (journald); stdout carries only the start and stop lines.
+  spdlog::set_default_logger(spdlog::stderr_color_mt("mozardd"));
   spdlog::set_level(spdlog::level::from_str(log_level));
   // Block the signals in every thread; one thread takes them with sigwait.
   sigset_t signals;

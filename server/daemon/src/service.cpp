@@ -124,6 +124,7 @@ std::unique_ptr<LocalizationService> LocalizationService::Create(const DaemonCon
   cache.byte_budget = static_cast<std::int64_t>(o.tile_cache_mib * 1024.0 * 1024.0);
   cache.prefetch_radius_m = o.prefetch_radius_m;
   cache.connection.synchronous_full = false;  // read-only
+  cache.background_thread = false;  // deterministic, as replay: prefetching in UpdateVehicle
   if (!s->map_.Open(o.map, cache, error)) return nullptr;
   if (!s->admin_.Open(o.map, mapdb::OpenMode::kReadOnly, error, cache.connection)) return nullptr;
   s->localizer_ = server::Localizer::Create(config.localizer, s->map_, error);
@@ -272,10 +273,12 @@ void LocalizationService::WorkerLoop() {
           break;
         }
       }
-      PoseWithCovariance pose;
-      if (!reports.empty() && localizer_->CurrentPose(&pose)) {
-        const auto& t = pose.pose.translation();
-        map_.UpdateVehicle(t.x(), t.y(), pose.pose.yaw(), last_speed_mps_);
+      // Tile prefetching around every new pose, inside this thread and exactly as `mozard replay`
+      // does it, so the daemon's map queries (and estimates) equal replay's.
+      for (const auto& r : reports) {
+        if (!r.has_pose) continue;
+        const auto& t = r.T_MB.pose.translation();
+        map_.UpdateVehicle(t.x(), t.y(), r.T_MB.pose.yaw(), 0.0);
       }
     }
     Publish(reports);

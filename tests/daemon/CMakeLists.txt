@@ -1,0 +1,26 @@
+# Integration tests of mozardd: the real daemon binary on a loopback port, a simulated session
+# fed over HTTP, compared with the replay library on the same data.
+if(NOT TARGET mozardd OR NOT TARGET mozard-map OR NOT TARGET mozard_sim)
+  return()
+endif()
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+set(DAEMON_WORLD ${CMAKE_CURRENT_BINARY_DIR}/world)
+add_test(NAME daemon_world
+  COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/make_world.sh $<TARGET_FILE:mozard>
+          $<TARGET_FILE:mozard-map> ${DAEMON_WORLD})
+set_tests_properties(daemon_world PROPERTIES FIXTURES_SETUP daemon_world TIMEOUT 600)
+
+add_executable(daemon_integration_test daemon_integration_test.cpp)
+target_link_libraries(daemon_integration_test PRIVATE mozard::server mozard::mapdb mozard::core
+  PkgConfig::HTTPLIB nlohmann_json::nlohmann_json GTest::gtest_main Threads::Threads)
+target_compile_definitions(daemon_integration_test PRIVATE
+  MOZARDD_EXE="$<TARGET_FILE:mozardd>" MOZARD_EXE="$<TARGET_FILE:mozard>"
+  DAEMON_TEST_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+mozard_link_builtin_plugins(daemon_integration_test)
+mozard_target_warnings(daemon_integration_test)
+add_test(NAME daemon_integration_test COMMAND daemon_integration_test)
+set_tests_properties(daemon_integration_test PROPERTIES
+  FIXTURES_REQUIRED daemon_world TIMEOUT 900 LABELS integration
+  ENVIRONMENT "MOZARD_DAEMON_WORLD=${DAEMON_WORLD}")

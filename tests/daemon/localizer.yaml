@@ -1,0 +1,3 @@
+# The localizer of the daemon integration tests: curbstones on the map's raw curb points.
+plugins:
+  curbstones: {}
