@@ -83,3 +83,6 @@ tracking:
     min_score: 1.2                # paper: P_min, Magnusson's mean likelihood score
     max_correction: 2.0           # [m] larger corrections are rejected (ours)
     max_correction_yaw_deg: 10.0  # (ours)
+    innovation_gate: true         # the correction must agree with the prior (99.9 % chi-square, ours)
+    gate_floor_sigma_m: 0.15      # [m] floor of the prior's x/y sigma in the gate
+    gate_floor_sigma_yaw_deg: 1.0 # floor of the prior's yaw sigma in the gate

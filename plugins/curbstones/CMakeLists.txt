@@ -46,7 +46,7 @@ if(MOZARD_BUILD_TESTS)
     SOURCES tests/ndt_test.cpp
     LIBS mozard_curbstones_core)
   mozard_add_test(NAME curbstones_tracking_tests
-    SOURCES tests/curb_tracker_test.cpp
+    SOURCES tests/curb_tracker_test.cpp tests/sanity_gate_test.cpp
     LIBS mozard_curbstones_core)
   mozard_add_test(NAME curbstones_plugin_tests
     SOURCES tests/curbstone_plugin_test.cpp

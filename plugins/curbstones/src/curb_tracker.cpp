@@ -193,7 +193,8 @@ const CurbTracker::CacheEntry* CurbTracker::Lookup(const Reference& reference,
 }
 
 plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose& T_MB_prior,
-                                       const plugin::MapAccess& map) {
+                                       const plugin::MapAccess& map,
+                                       const Covariance6d* prior_covariance) {
   plugin::FrameResult result;
   auto& stats = result.stats;
   const std::vector<Eigen::Vector3f>& input = curbs.points_B;
@@ -297,6 +298,12 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   if (ci.degenerate_directions >= 3) {
     result.reason = "no observable direction (information below degeneracy_ratio everywhere)";
     return result;
+  }
+  if (prior_covariance) {
+    double m2 = 0.0;
+    const bool consistent = sanity_.CheckConsistency(c, *prior_covariance, ci.information, &m2, &result.reason);
+    stats["mahalanobis2"] = m2;
+    if (!consistent) return result;
   }
 
   plugin::PoseConstraint constraint;

@@ -66,7 +66,7 @@ class CurbstonePlugin : public plugin::ModalityPlugin {
       result.reason = "no pose prior yet (initializing)";
       result.stats["input_points"] = static_cast<double>(measurement.curbs->points_B.size());
     } else {
-      result = tracker_->Track(*measurement.curbs, prior.T_MB.pose, map);
+      result = tracker_->Track(*measurement.curbs, prior.T_MB.pose, map, &prior.T_MB.covariance);
     }
     result.milliseconds =
         std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();

@@ -98,8 +98,11 @@ class CurbTracker {
   /// Tracks one frame of curb detections against the map. The result carries the constraint
   /// when accepted, and always stats (input_points, map_points, score, iterations,
   /// inlier_ratio, weakest_eigen, ...) and a reason.
+  /// With `prior_covariance` (pose.h convention) the correction must also agree with the prior:
+  /// the innovation gate of SanityCheck::CheckConsistency.
   plugin::FrameResult Track(const CurbObservation& curbs, const Pose& T_MB_prior,
-                            const plugin::MapAccess& map);
+                            const plugin::MapAccess& map,
+                            const Covariance6d* prior_covariance = nullptr);
 
   int cache_hits() const { return cache_hits_; }
   int cache_misses() const { return cache_misses_; }

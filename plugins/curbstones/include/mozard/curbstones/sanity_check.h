@@ -8,6 +8,7 @@
 #include <string>
 
 #include "mozard/curbstones/ndt.h"
+#include "mozard/pose.h"
 
 namespace mozard {
 namespace config {
@@ -25,11 +26,20 @@ struct SanityCheckOptions {
   double min_score = 1.2;
   double max_correction_m = 2.0;               ///< |(x, y)| of T_align [m]
   double max_correction_yaw_rad = 0.17453292;  ///< |yaw| of T_align (10 deg)
+  /// Innovation gate: the correction, in the directions the alignment observes, must lie within
+  /// the 99.9 % chi-square bound of the prior's covariance plus the alignment's own. A curb that
+  /// moved (construction) or a parked car's edge taken for a curb aligns well (high score) but
+  /// jumps the pose by many sigmas; the gate rejects it. The prior's sigmas are floored first,
+  /// because a graph that fused many frames is often overconfident.
+  bool innovation_gate = true;
+  double gate_floor_sigma_m = 0.15;       ///< floor of the prior's x, y sigma [m]
+  double gate_floor_sigma_yaw_rad = 0.0175;  ///< floor of the prior's yaw sigma (1 deg)
 
   bool IsValid(std::string* error) const;
 };
 
-/// Reads min_input_points, min_map_points, min_score, max_correction, max_correction_yaw_deg.
+/// Reads min_input_points, min_map_points, min_score, max_correction, max_correction_yaw_deg,
+/// innovation_gate, gate_floor_sigma_m, gate_floor_sigma_yaw_deg.
 void ReadOptions(config::Section& section, SanityCheckOptions* options);
 
 class SanityCheck {
@@ -41,6 +51,11 @@ class SanityCheck {
   bool CheckCounts(int input_points, int map_points, std::string* reason) const;
   /// After registration: the score reaches P_min and the correction is plausible.
   bool CheckAlignment(double score, const PlanarCorrection& correction, std::string* reason) const;
+  /// The innovation gate (see SanityCheckOptions::innovation_gate). `prior_covariance` and
+  /// `information` are 6x6 in the body-frame [rho; phi] convention; only (x, y, yaw) are used, and
+  /// only the directions `information` observes. Writes the Mahalanobis distance squared.
+  bool CheckConsistency(const PlanarCorrection& correction, const Matrix6d& prior_covariance,
+                        const Matrix6d& information, double* mahalanobis2, std::string* reason) const;
 
  private:
   SanityCheckOptions options_;
