@@ -2,7 +2,7 @@
 # Soak test of mozardd: one long simulated drive (default 8 km of road, about 20 minutes of
 # driving in its session s2) fed at maximum speed; the daemon's resident memory is sampled every
 # second. Prints a summary and writes rss.csv (seconds since start, RSS in KiB, frames).
-#   tests/daemon/soak.sh [BUILD_DIR] [WORK_DIR] [KM]
+#   [TILE_CACHE_MIB=256] tests/daemon/soak.sh [BUILD_DIR] [WORK_DIR] [KM]
 # Result of a run goes into docs/benchmarks.md ("mozardd soak").
 set -eu
 build=${1:-build}
@@ -20,6 +20,7 @@ daemon:
   localizer: $here/localizer.yaml
   rig: $work/world/s2/session.yaml
   token: soak
+  tile_cache_mib: ${TILE_CACHE_MIB:-256}
 YAML
 "$mozardd" --config "$work/mozardd.yaml" --log-level warn > "$work/mozardd.out" 2> "$work/mozardd.err" &
 pid=$!
@@ -30,7 +31,7 @@ echo "t_s,rss_kib,frames" > "$work/rss.csv"
 start=$(date +%s)
 (
   while kill -0 $pid 2>/dev/null; do
-    rss=$(sed -n 's/^VmRSS: *\([0-9]*\) kB/\1/p' /proc/$pid/status 2>/dev/null || echo 0)
+    rss=$(awk '/^VmRSS/ {print $2}' /proc/$pid/status 2>/dev/null || echo 0)
     frames=$(curl -s "$url/metrics" | sed -n 's/^mozard_frames_total \([0-9]*\)/\1/p')
     echo "$(( $(date +%s) - start )),$rss,${frames:-0}" >> "$work/rss.csv"
     sleep 1
