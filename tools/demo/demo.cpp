@@ -237,8 +237,12 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
   // 4. Table I: each map against every later session, then the next session joins the map.
   std::vector<RunTrace> traces;
   for (int m = 1; m < co.sessions; ++m) {
+    // Tiles load on demand in the replay's thread: a background prefetcher would make the order
+    // of query results (and so the runs) depend on timing.
     mapdb::TileCache cache;
-    if (!cache.Open(map_path, {}, error)) return false;
+    mapdb::TileCacheOptions cache_options;
+    cache_options.background_thread = false;
+    if (!cache.Open(map_path, cache_options, error)) return false;
     std::vector<session::StampedPose> next_poses;
     for (int k = m + 1; k <= co.sessions; ++k) {
       for (const auto& system : systems) {
