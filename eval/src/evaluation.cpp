@@ -179,7 +179,10 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
     r.localized_distance_m += travel.At(end) - travel.At(status[k].stamp);
     next_success = k;
   }
-  r.recall = r.reference_distance_m > 0 ? r.localized_distance_m / r.reference_distance_m : 0.0;
+  // Clamped: the sum of covered pieces can exceed the total by rounding (1 + 3e-15).
+  r.recall = r.reference_distance_m > 0
+                 ? std::clamp(r.localized_distance_m / r.reference_distance_m, 0.0, 1.0)
+                 : 0.0;
 
   // Association and pose errors.
   const std::int64_t tol = Duration::FromSeconds(options.max_time_difference_s).ns;

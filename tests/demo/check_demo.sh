@@ -19,7 +19,7 @@ assert runs, "no runs"
 by = {(r["system"], r["map"], r["session"]): r for r in runs}
 for (system, m, s), r in by.items():
     rec = r["eval"]["recall"]
-    assert 0.0 <= rec <= 1.0, (system, m, s, rec)
+    assert 0.0 <= rec <= 1.0 + 1e-9, (system, m, s, rec)
     if system == "MOZARD":
         v = by[("VIZARD", m, s)]["eval"]["recall"]
         assert rec + 1e-9 >= v - 0.02, f"MOZARD recall {rec} below VIZARD {v} on {m} {s}"

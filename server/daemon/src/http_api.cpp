@@ -1,11 +1,13 @@
 #include "http_api.h"
 
+#include <thread>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <functional>
 #include <set>
 #include <sstream>
+#include <thread>
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
@@ -617,6 +619,12 @@ void ApiServer::Run() { impl_->http.listen_after_bind(); }
 
 void ApiServer::Stop() {
   impl_->stopping = true;
+  // A signal may come before Run() entered the accept loop, and httplib's stop() does nothing
+  // while the server is not running yet (the daemon then never exited). Wait until it runs, at
+  // most 10 s.
+  for (int i = 0; i < 1000 && !impl_->http.is_running(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   impl_->http.stop();
 }
 
