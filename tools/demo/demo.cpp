@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <map>
 #include <sstream>
 
@@ -237,31 +238,42 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
   // 4. Table I: each map against every later session, then the next session joins the map.
   std::vector<RunTrace> traces;
   for (int m = 1; m < co.sessions; ++m) {
+    // The two systems run side by side (one thread each, 2 cores), each with its own tile cache.
     // Tiles load on demand in the replay's thread: a background prefetcher would make the order
     // of query results (and so the runs) depend on timing.
-    mapdb::TileCache cache;
     mapdb::TileCacheOptions cache_options;
     cache_options.background_thread = false;
-    if (!cache.Open(map_path, cache_options, error)) return false;
+    std::vector<mapdb::TileCache> caches(systems.size());
+    for (auto& cache : caches)
+      if (!cache.Open(map_path, cache_options, error)) return false;
     std::vector<session::StampedPose> next_poses;
     for (int k = m + 1; k <= co.sessions; ++k) {
-      for (const auto& system : systems) {
-        const fs::path run_dir = out / "runs" / ("map" + std::to_string(m)) / ("s" + std::to_string(k));
-        fs::create_directories(run_dir);
-        const auto tl = std::chrono::steady_clock::now();
-        RunResult run;
-        RunTrace trace;
-        if (!Localize(system, cache, sessions[k - 1], m, k, run_dir, &run, &trace, error)) return false;
-        result->localization_s += Seconds(tl);
-        if (system.name == "MOZARD" && k == m + 1) next_poses = trace.localized;
-        trace.map_sessions = m;
-        trace.session = k;
+      const fs::path run_dir = out / "runs" / ("map" + std::to_string(m)) / ("s" + std::to_string(k));
+      fs::create_directories(run_dir);
+      const auto tl = std::chrono::steady_clock::now();
+      std::vector<RunResult> runs(systems.size());
+      std::vector<RunTrace> run_traces(systems.size());
+      std::vector<std::string> errors(systems.size());
+      std::vector<std::future<bool>> jobs;
+      for (size_t i = 0; i < systems.size(); ++i) {
+        jobs.push_back(std::async(std::launch::async, [&, i] {
+          return Localize(systems[i], caches[i], sessions[k - 1], m, k, run_dir, &runs[i],
+                          &run_traces[i], &errors[i]);
+        }));
+      }
+      for (size_t i = 0; i < systems.size(); ++i)
+        if (!jobs[i].get()) return Fail(error, errors[i]);
+      result->localization_s += Seconds(tl);
+      for (size_t i = 0; i < systems.size(); ++i) {
+        if (systems[i].name == "MOZARD" && k == m + 1) next_poses = run_traces[i].localized;
+        run_traces[i].map_sessions = m;
+        run_traces[i].session = k;
         // Keep the traces the plots need: every run on the base map.
-        if (m == 1) traces.push_back(std::move(trace));
-        result->runs.push_back(std::move(run));
+        if (m == 1) traces.push_back(std::move(run_traces[i]));
+        result->runs.push_back(std::move(runs[i]));
       }
     }
-    cache.Close();
+    for (auto& cache : caches) cache.Close();
     if (m + 1 < co.sessions) {
       const auto ta = std::chrono::steady_clock::now();
       if (!AddToMap(map_path, sessions[m], next_poses, builders, error)) return false;
