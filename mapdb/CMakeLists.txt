@@ -1,8 +1,15 @@
 # mapdb: the SQLite map store (library mozard::mapdb), the session importer (mozard::mapdb_import,
 # needs the session reader of core) and the admin tool mozard-map.
+# The element codec alone (no SQLite): map builders count bytes with it (mozard/mapdb/codec.h).
+add_library(mozard_mapdb_codec src/codec.cpp)
+add_library(mozard::mapdb_codec ALIAS mozard_mapdb_codec)
+target_include_directories(mozard_mapdb_codec PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+target_link_libraries(mozard_mapdb_codec PUBLIC mozard::api)
+mozard_target_warnings(mozard_mapdb_codec)
+
 add_library(mozard_mapdb
   src/sqlite.cpp
-  src/codec.cpp
   src/schema.cpp
   src/map_store.cpp
   src/session_writer.cpp
@@ -10,7 +17,7 @@ add_library(mozard_mapdb
 add_library(mozard::mapdb ALIAS mozard_mapdb)
 target_include_directories(mozard_mapdb PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
-target_link_libraries(mozard_mapdb PUBLIC mozard::api Threads::Threads
+target_link_libraries(mozard_mapdb PUBLIC mozard::api mozard::mapdb_codec Threads::Threads
   PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json)
 mozard_target_warnings(mozard_mapdb)
 
@@ -28,7 +35,7 @@ mozard_target_warnings(mozard-map)
 
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME mapdb_tests
-    SOURCES tests/map_store_test.cpp tests/tile_cache_test.cpp
+    SOURCES tests/map_store_test.cpp tests/tile_cache_test.cpp tests/codec_test.cpp
     LIBS mozard::mapdb SQLite::SQLite3)
   target_include_directories(mapdb_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 endif()

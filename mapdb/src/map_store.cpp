@@ -220,7 +220,19 @@ bool MapStore::Impl::LoadLayers(std::string* error) {
     layers_by_id[l.id] = l;
   }
   if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(db, "reading layers"));
+  Statement dv(db, "PRAGMA data_version", error);
+  if (!dv.ok()) return false;
+  if (dv.Step() == SQLITE_ROW) layers_data_version = dv.Int(0);
   return true;
+}
+
+bool MapStore::Impl::RefreshLayers(std::string* error) {
+  Statement* st = Prepared("PRAGMA data_version", error);
+  if (!st) return false;
+  const std::int64_t v = st->Step() == SQLITE_ROW ? st->Int(0) : -1;
+  st->Reset();
+  if (v == layers_data_version) return true;
+  return LoadLayers(error);
 }
 
 bool MapStore::Impl::LayerId(const std::string& name, int create_kind, std::int64_t* id,
@@ -240,6 +252,8 @@ bool MapStore::Impl::LayerId(const std::string& name, int create_kind, std::int6
   st->Bind(2, create_kind);
   if (!st->Run(db, "registering layer '" + name + "'", error)) return false;
   Layer l{sqlite3_last_insert_rowid(db), name, create_kind};
+  // Its own R*Tree, in the same transaction (a rolled back session takes the layer with it).
+  if (!internal::CreateLayerBoxTable(db, l.id, error)) return false;
   layers_by_name[name] = l;
   layers_by_id[l.id] = l;
   *id = l.id;
@@ -296,89 +310,93 @@ bool MapStore::Impl::QueryBox(const Box& q, const std::set<std::int64_t>& layer_
                               const std::set<std::int64_t>& sessions, const Disc* disc,
                               QueryResult* result, internal::BoxedResult* boxed,
                               std::string* error) const {
-  static const std::string kAll =
-      "SELECT e.id, b.layer_id, b.session_id, e.vertex_id, e.observations, e.data,"
-      " b.min_x, b.min_y, b.max_x, b.max_y FROM element_box b JOIN elements e ON e.id = b.id"
-      " WHERE b.max_x >= ?1 AND b.min_x <= ?3 AND b.max_y >= ?2 AND b.min_y <= ?4";
-  static const std::string kOneLayer = kAll + " AND b.layer_id = ?5";
   auto* self = const_cast<Impl*>(this);  // the statement cache is not observable state
-  const bool one = layer_ids.size() == 1;
-  Statement* st = self->Prepared(one ? kOneLayer : kAll, error);
-  if (!st) return false;
-  st->Bind(1, q[0]);
-  st->Bind(2, q[1]);
-  st->Bind(3, q[2]);
-  st->Bind(4, q[3]);
-  if (one) st->Bind(5, *layer_ids.begin());
-  int rc;
-  while ((rc = st->Step()) == SQLITE_ROW) {
-    const std::int64_t layer_id = st->Int(1);
-    const std::int64_t session_id = st->Int(2);
-    if (!layer_ids.empty() && !one && !layer_ids.count(layer_id)) continue;
-    if (!sessions.empty() && !sessions.count(session_id)) continue;
-    const Box box{st->Double(6), st->Double(7), st->Double(8), st->Double(9)};
-    if (disc && !BoxMeetsDisc(box[0], box[1], box[2], box[3], *disc)) continue;
-    auto layer = layers_by_id.find(layer_id);
-    if (layer == layers_by_id.end()) {
-      st->Reset();
-      return SetError(error, "element " + std::to_string(st->Int(0)) + ": unknown layer id");
-    }
-    const ElementId id(st->Int(0));
-    const SessionId session(session_id);
-    const VertexId vertex(st->IsNull(3) ? -1 : st->Int(3));
-    std::size_t size = 0;
-    const std::uint8_t* data = st->Blob(5, &size);
-    bool ok = false;
-    switch (layer->second.kind) {
-      case internal::kSpline: {
-        CurbSpline s;
-        s.id = id, s.session = session, s.source_vertex = vertex;
-        ok = internal::DecodeSpline(data, size, &s);
-        if (ok) result->curb_splines.push_back(std::move(s));
-        if (ok && boxed) boxed->spline_boxes.push_back(box);
-        break;
-      }
-      case internal::kPoints: {
-        CurbPoints p;
-        p.id = id, p.session = session, p.source_vertex = vertex;
-        ok = internal::DecodePoints(data, size, &p);
-        if (ok) result->curb_points.push_back(std::move(p));
-        if (ok && boxed) boxed->points_boxes.push_back(box);
-        break;
-      }
-      case internal::kLandmark: {
-        VisualLandmark l;
-        l.id = LandmarkId(id.value), l.session = session, l.source_vertex = vertex;
-        l.observation_count = static_cast<int>(st->Int(4));
-        ok = internal::DecodeLandmark(data, size, &l);
-        if (ok) result->landmarks.push_back(std::move(l));
-        if (ok && boxed) boxed->landmark_boxes.push_back(box);
-        break;
-      }
-      case internal::kGeneric: {
-        GenericElement g;
-        g.id = id, g.session = session, g.source_vertex = vertex, g.layer = layer->second.name;
-        ok = internal::DecodeGeneric(data, size, &g);
-        if (ok) result->generic.push_back(std::move(g));
-        if (ok && boxed) {
-          boxed->generic_boxes.push_back(box);
-          boxed->generic_layer_ids.push_back(layer_id);
-        }
-        break;
-      }
-      default:
-        break;
-    }
-    if (!ok) {
-      st->Reset();
-      return SetError(error, path + ": element " + std::to_string(id.value) + " of layer '" +
-                                 layer->second.name + "': corrupt payload");
+  std::vector<const Layer*> wanted;
+  if (layer_ids.empty()) {
+    for (const auto& kv : layers_by_name) wanted.push_back(&kv.second);
+  } else {
+    for (std::int64_t id : layer_ids) {
+      auto it = layers_by_id.find(id);
+      if (it != layers_by_id.end()) wanted.push_back(&it->second);
     }
   }
-  st->Reset();
-  if (rc != SQLITE_DONE) {
-    self->SetStatusFromCode(rc);
-    return SetError(error, internal::SqliteError(db, "querying elements"));
+  for (const Layer* layer : wanted) {
+    // One R*Tree per layer (schema 3): a query of one layer visits that layer's boxes only.
+    Statement* st = self->Prepared(
+        "SELECT e.id, b.session_id, e.vertex_id, e.observations, e.data,"
+        " b.min_x, b.min_y, b.max_x, b.max_y FROM " +
+            internal::BoxTable(layer->id) +
+            " b JOIN elements e ON e.id = b.id"
+            " WHERE b.max_x >= ?1 AND b.min_x <= ?3 AND b.max_y >= ?2 AND b.min_y <= ?4",
+        error);
+    if (!st) return false;
+    st->Bind(1, q[0]);
+    st->Bind(2, q[1]);
+    st->Bind(3, q[2]);
+    st->Bind(4, q[3]);
+    int rc;
+    while ((rc = st->Step()) == SQLITE_ROW) {
+      const std::int64_t session_id = st->Int(1);
+      if (!sessions.empty() && !sessions.count(session_id)) continue;
+      const Box box{st->Double(5), st->Double(6), st->Double(7), st->Double(8)};
+      if (disc && !BoxMeetsDisc(box[0], box[1], box[2], box[3], *disc)) continue;
+      const ElementId id(st->Int(0));
+      const SessionId session(session_id);
+      const VertexId vertex(st->IsNull(2) ? -1 : st->Int(2));
+      std::size_t size = 0;
+      const std::uint8_t* data = st->Blob(4, &size);
+      bool ok = false;
+      switch (layer->kind) {
+        case internal::kSpline: {
+          CurbSpline s;
+          s.id = id, s.session = session, s.source_vertex = vertex;
+          ok = internal::DecodeSpline(data, size, &s);
+          if (ok) result->curb_splines.push_back(std::move(s));
+          if (ok && boxed) boxed->spline_boxes.push_back(box);
+          break;
+        }
+        case internal::kPoints: {
+          CurbPoints p;
+          p.id = id, p.session = session, p.source_vertex = vertex;
+          ok = internal::DecodePoints(data, size, &p);
+          if (ok) result->curb_points.push_back(std::move(p));
+          if (ok && boxed) boxed->points_boxes.push_back(box);
+          break;
+        }
+        case internal::kLandmark: {
+          VisualLandmark l;
+          l.id = LandmarkId(id.value), l.session = session, l.source_vertex = vertex;
+          l.observation_count = static_cast<int>(st->Int(3));
+          ok = internal::DecodeLandmark(data, size, &l);
+          if (ok) result->landmarks.push_back(std::move(l));
+          if (ok && boxed) boxed->landmark_boxes.push_back(box);
+          break;
+        }
+        case internal::kGeneric: {
+          GenericElement g;
+          g.id = id, g.session = session, g.source_vertex = vertex, g.layer = layer->name;
+          ok = internal::DecodeGeneric(data, size, &g);
+          if (ok) result->generic.push_back(std::move(g));
+          if (ok && boxed) {
+            boxed->generic_boxes.push_back(box);
+            boxed->generic_layer_ids.push_back(layer->id);
+          }
+          break;
+        }
+        default:
+          break;
+      }
+      if (!ok) {
+        st->Reset();
+        return SetError(error, path + ": element " + std::to_string(id.value) + " of layer '" +
+                                   layer->name + "': corrupt payload");
+      }
+    }
+    st->Reset();
+    if (rc != SQLITE_DONE) {
+      self->SetStatusFromCode(rc);
+      return SetError(error, internal::SqliteError(db, "querying elements"));
+    }
   }
   return true;
 }
@@ -658,6 +676,7 @@ bool MapStore::FindSession(const std::string& name, SessionRecord* session,
 
 bool MapStore::Layers(std::vector<std::string>* layers, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
+  if (!impl_->RefreshLayers(error)) return false;
   layers->clear();
   for (const auto& kv : impl_->layers_by_name) layers->push_back(kv.first);
   return true;
@@ -665,6 +684,7 @@ bool MapStore::Layers(std::vector<std::string>* layers, std::string* error) cons
 
 bool MapStore::Query(const ElementQuery& query, QueryResult* result, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
+  if (!impl_->RefreshLayers(error)) return false;
   result->clear();
   if (!(query.disc.radius >= 0)) return SetError(error, "query radius must be >= 0");
   std::set<std::int64_t> layer_ids;
@@ -679,6 +699,7 @@ bool MapStore::Query(const ElementQuery& query, QueryResult* result, std::string
 bool MapStore::QueryTile(TileKey tile, const std::vector<std::string>& layers, QueryResult* result,
                          std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
+  if (!impl_->RefreshLayers(error)) return false;
   result->clear();
   std::set<std::int64_t> layer_ids;
   bool none = false;
@@ -749,6 +770,7 @@ bool MapStore::SessionVertices(SessionId session, std::vector<MapVertex>* vertic
 bool MapStore::SessionElements(SessionId session, const std::vector<std::string>& layers,
                                QueryResult* result, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
+  if (!impl_->RefreshLayers(error)) return false;
   result->clear();
   std::set<std::int64_t> layer_ids;
   bool none = false;
@@ -776,6 +798,7 @@ bool MapStore::Tiles(std::vector<TileKey>* tiles, std::string* error) const {
 
 bool MapStore::Stats(MapStats* stats, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
+  if (!impl_->RefreshLayers(error)) return false;
   *stats = MapStats();
   stats->info = impl_->info;
   std::vector<SessionRecord> sessions;
@@ -788,6 +811,56 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     by_id[s.id.value] = &stats->sessions.back();
   }
   sqlite3* db = impl_->db;
+  // Bytes per row outside the payload, measured from the pages of each b-tree (dbstat): a
+  // layer's own R*Tree pages split over its rows, plus per element row a share of the elements
+  // table's pages that are not payload and of its indexes; per vertex the vertex table, its
+  // indexes and the vertex R*Tree. Without dbstat: fixed estimates.
+  std::map<std::int64_t, double> layer_row_bytes;  // R*Tree bytes per row, by layer id
+  double element_row_bytes = internal::kElementRowOverhead, vertex_row_bytes = 0;
+  stats->bytes_measured = false;
+  {
+    std::string why;
+    Statement pages(db, "SELECT name, pgsize FROM dbstat WHERE aggregate = TRUE", &why);
+    std::map<std::string, std::int64_t> by_name;
+    int prc = SQLITE_DONE;
+    if (pages.ok()) {
+      while ((prc = pages.Step()) == SQLITE_ROW) by_name[pages.Text(0)] = pages.Int(1);
+    }
+    std::int64_t n_elements = 0, payload = 0, n_vertices = 0;
+    Statement totals_st(db, "SELECT count(*), coalesce(sum(length(data)), 0) FROM elements", &why);
+    Statement vcount(db, "SELECT count(*) FROM vertices", &why);
+    if (pages.ok() && prc == SQLITE_DONE && totals_st.ok() && totals_st.Step() == SQLITE_ROW &&
+        vcount.ok() && vcount.Step() == SQLITE_ROW) {
+      n_elements = totals_st.Int(0);
+      payload = totals_st.Int(1);
+      n_vertices = vcount.Int(0);
+      auto sum_prefix = [&](const std::string& prefix) {
+        std::int64_t b = 0;
+        for (const auto& kv : by_name) {
+          if (kv.first.compare(0, prefix.size(), prefix) == 0) b += kv.second;
+        }
+        return b;
+      };
+      std::int64_t element_tables = by_name["elements"];
+      for (const char* index : {"elements_by_session", "elements_by_vertex", "elements_by_tile"}) {
+        element_tables += by_name[index];
+      }
+      element_row_bytes =
+          n_elements ? static_cast<double>(element_tables - payload) / n_elements : 0.0;
+      const std::int64_t vertex_tables = by_name["vertices"] + by_name["vertices_by_session"] +
+                                         by_name["vertices_by_tile"] + sum_prefix("vertex_box_");
+      vertex_row_bytes = n_vertices ? static_cast<double>(vertex_tables) / n_vertices : 0.0;
+      Statement per_layer(db, "SELECT layer_id, count(*) FROM elements GROUP BY layer_id", &why);
+      while (per_layer.ok() && per_layer.Step() == SQLITE_ROW) {
+        const std::string table = internal::BoxTable(per_layer.Int(0)) + "_";
+        layer_row_bytes[per_layer.Int(0)] =
+            static_cast<double>(sum_prefix(table)) / static_cast<double>(per_layer.Int(1));
+      }
+      stats->bytes_measured = true;
+    } else {
+      vertex_row_bytes = internal::kVertexRowOverhead;
+    }
+  }
   // Per session and layer: counts and payload bytes.
   Statement st(db,
                "SELECT session_id, layer_id, count(*), sum(length(data)) FROM elements"
@@ -801,11 +874,16 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     auto layer = impl_->layers_by_id.find(st.Int(1));
     auto session = by_id.find(st.Int(0));
     if (layer == impl_->layers_by_id.end() || session == by_id.end()) continue;
-    LayerStats ls{layer->second.name, st.Int(2),
-                  st.Int(3) + st.Int(2) * internal::kElementRowOverhead};
+    const double per_row = element_row_bytes + layer_row_bytes[st.Int(1)];
+    LayerStats ls;
+    ls.layer = layer->second.name;
+    ls.elements = st.Int(2);
+    ls.payload_bytes = st.Int(3);
+    ls.bytes = ls.payload_bytes + std::llround(per_row * static_cast<double>(ls.elements));
     session->second->layers.push_back(ls);
     session->second->bytes += ls.bytes;
     totals[ls.layer].elements += ls.elements;
+    totals[ls.layer].payload_bytes += ls.payload_bytes;
     totals[ls.layer].bytes += ls.bytes;
   }
   if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(db, "counting elements"));
@@ -853,7 +931,6 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     if (session == by_id.end()) continue;
     SessionStats& ss = *session->second;
     ss.vertices++;
-    ss.bytes += internal::kVertexRowOverhead;
     if (sid != last_session) {
       driven = 0;
       next_sample = kStep;
@@ -871,7 +948,8 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     lx = x, ly = y;
   }
   if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(db, "reading vertices"));
-  for (const auto& s : stats->sessions) {
+  for (auto& s : stats->sessions) {
+    s.bytes += std::llround(vertex_row_bytes * static_cast<double>(s.vertices));
     stats->vertices += s.vertices;
     stats->trajectory_km += s.trajectory_km;
   }
@@ -888,6 +966,7 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
 
 bool MapStore::Check(CheckReport* report, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
+  if (!impl_->RefreshLayers(error)) return false;
   *report = CheckReport();
   sqlite3* db = impl_->db;
   auto problem = [&](const std::string& p) {
@@ -924,14 +1003,14 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
     }
     report->notes.push_back("foreign keys: " + std::to_string(n) + " orphan rows");
   }
-  // R*Tree: its own consistency, then the same ids as the tables and boxes that contain the
-  // exact geometry.
-  for (const char* table : {"element_box", "vertex_box"}) {
-    Statement st(db, std::string("SELECT rtreecheck('") + table + "')", error);
+  // R*Trees (one per layer, one of vertices): their own consistency, then the same ids as the
+  // tables and boxes that contain the exact geometry.
+  std::vector<std::string> box_tables = {"vertex_box"};
+  for (const auto& kv : impl_->layers_by_id) box_tables.push_back(internal::BoxTable(kv.first));
+  for (const std::string& table : box_tables) {
+    Statement st(db, "SELECT rtreecheck('" + table + "')", error);
     if (!st.ok()) return false;
-    if (st.Step() == SQLITE_ROW && st.Text(0) != "ok") {
-      problem(std::string(table) + ": " + st.Text(0));
-    }
+    if (st.Step() == SQLITE_ROW && st.Text(0) != "ok") problem(table + ": " + st.Text(0));
   }
   auto count = [&](const std::string& sql, std::int64_t* n) {
     Statement st(db, sql, error);
@@ -940,12 +1019,25 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
     return true;
   };
   std::int64_t missing = 0, extra = 0, elements = 0, vertices = 0, vmissing = 0, vextra = 0;
+  std::int64_t unknown_layer = 0;
+  for (const auto& kv : impl_->layers_by_id) {
+    const std::string table = internal::BoxTable(kv.first);
+    const std::string layer = std::to_string(kv.first);
+    std::int64_t m = 0, x = 0;
+    if (!count("SELECT count(*) FROM elements e WHERE e.layer_id = " + layer +
+                   " AND NOT EXISTS (SELECT 1 FROM " + table + " b WHERE b.id = e.id)",
+               &m) ||
+        !count("SELECT count(*) FROM " + table + " b WHERE NOT EXISTS (SELECT 1 FROM elements e" +
+                   " WHERE e.id = b.id AND e.layer_id = " + layer + ")",
+               &x)) {
+      return false;
+    }
+    missing += m;
+    extra += x;
+  }
   if (!count("SELECT count(*) FROM elements e WHERE NOT EXISTS"
-             " (SELECT 1 FROM element_box b WHERE b.id = e.id)",
-             &missing) ||
-      !count("SELECT count(*) FROM element_box b WHERE NOT EXISTS"
-             " (SELECT 1 FROM elements e WHERE e.id = b.id)",
-             &extra) ||
+             " (SELECT 1 FROM layers l WHERE l.id = e.layer_id)",
+             &unknown_layer) ||
       !count("SELECT count(*) FROM elements", &elements) ||
       !count("SELECT count(*) FROM vertices", &vertices) ||
       !count("SELECT count(*) FROM vertices v WHERE NOT EXISTS"
@@ -957,66 +1049,64 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
     return false;
   }
   if (missing) problem(std::to_string(missing) + " elements have no R*Tree box");
-  if (extra) problem(std::to_string(extra) + " R*Tree boxes have no element");
+  if (extra) problem(std::to_string(extra) + " R*Tree boxes have no element (of their layer)");
+  if (unknown_layer) problem(std::to_string(unknown_layer) + " elements of an unknown layer");
   if (vmissing) problem(std::to_string(vmissing) + " vertices have no R*Tree box");
   if (vextra) problem(std::to_string(vextra) + " vertex R*Tree boxes have no vertex");
   {
-    // Every box must contain its element's exact geometry, and its columns must match the row.
-    Statement st(db,
-                 "SELECT e.id, e.layer_id, e.session_id, e.data, b.min_x, b.max_x, b.min_y,"
-                 " b.max_y, b.min_z, b.max_z, b.layer_id, b.session_id FROM elements e"
-                 " JOIN element_box b ON b.id = e.id",
-                 error);
-    if (!st.ok()) return false;
+    // Every box must contain its element's exact geometry, and its session must match the row.
     std::int64_t bad = 0, corrupt = 0;
-    while (st.Step() == SQLITE_ROW) {
-      auto layer = impl_->layers_by_id.find(st.Int(1));
-      if (layer == impl_->layers_by_id.end()) {
-        ++corrupt;
-        continue;
-      }
-      std::size_t size = 0;
-      const std::uint8_t* data = st.Blob(3, &size);
-      double box[6];
-      bool ok = true;
-      switch (layer->second.kind) {
-        case internal::kSpline: {
-          CurbSpline s;
-          ok = internal::DecodeSpline(data, size, &s);
-          BoundingBox(s, box);
-          break;
+    for (const auto& kv : impl_->layers_by_id) {
+      const int kind = kv.second.kind;
+      Statement st(db,
+                   "SELECT e.id, e.session_id, e.data, b.min_x, b.max_x, b.min_y, b.max_y,"
+                   " b.min_z, b.max_z, b.session_id FROM elements e JOIN " +
+                       internal::BoxTable(kv.first) + " b ON b.id = e.id",
+                   error);
+      if (!st.ok()) return false;
+      while (st.Step() == SQLITE_ROW) {
+        std::size_t size = 0;
+        const std::uint8_t* data = st.Blob(2, &size);
+        double box[6];
+        bool ok = true;
+        switch (kind) {
+          case internal::kSpline: {
+            CurbSpline s;
+            ok = internal::DecodeSpline(data, size, &s);
+            BoundingBox(s, box);
+            break;
+          }
+          case internal::kPoints: {
+            CurbPoints p;
+            ok = internal::DecodePoints(data, size, &p);
+            BoundingBox(p, box);
+            break;
+          }
+          case internal::kLandmark: {
+            VisualLandmark l;
+            ok = internal::DecodeLandmark(data, size, &l);
+            BoundingBox(l, box);
+            break;
+          }
+          default: {
+            GenericElement g;
+            ok = internal::DecodeGeneric(data, size, &g);
+            for (int i = 0; i < 3; ++i) box[i] = g.box_min[i], box[i + 3] = g.box_max[i];
+          }
         }
-        case internal::kPoints: {
-          CurbPoints p;
-          ok = internal::DecodePoints(data, size, &p);
-          BoundingBox(p, box);
-          break;
+        if (!ok) {
+          if (corrupt++ < 5) problem("element " + std::to_string(st.Int(0)) + ": corrupt payload");
+          continue;
         }
-        case internal::kLandmark: {
-          VisualLandmark l;
-          ok = internal::DecodeLandmark(data, size, &l);
-          BoundingBox(l, box);
-          break;
-        }
-        default: {
-          GenericElement g;
-          ok = internal::DecodeGeneric(data, size, &g);
-          for (int i = 0; i < 3; ++i) box[i] = g.box_min[i], box[i + 3] = g.box_max[i];
-        }
-      }
-      if (!ok) {
-        if (corrupt++ < 5) problem("element " + std::to_string(st.Int(0)) + ": corrupt payload");
-        continue;
-      }
-      const bool contains = st.Double(4) <= box[0] && st.Double(5) >= box[3] &&
-                            st.Double(6) <= box[1] && st.Double(7) >= box[4] &&
-                            st.Double(8) <= box[2] && st.Double(9) >= box[5];
-      const bool columns = st.Int(10) == st.Int(1) && st.Int(11) == st.Int(2);
-      if (!contains || !columns) {
-        if (bad++ < 5) {
-          problem(
-              "element " + std::to_string(st.Int(0)) +
-              (contains ? ": R*Tree layer/session differ" : ": R*Tree box does not contain it"));
+        const bool contains = st.Double(3) <= box[0] && st.Double(4) >= box[3] &&
+                              st.Double(5) <= box[1] && st.Double(6) >= box[4] &&
+                              st.Double(7) <= box[2] && st.Double(8) >= box[5];
+        const bool columns = st.Int(9) == st.Int(1);
+        if (!contains || !columns) {
+          if (bad++ < 5) {
+            problem("element " + std::to_string(st.Int(0)) +
+                    (contains ? ": R*Tree session differs" : ": R*Tree box does not contain it"));
+          }
         }
       }
     }
@@ -1091,6 +1181,7 @@ bool MapStore::RemoveSession(SessionId session, std::string* error) {
     impl_->SetStatusFromCode(code);
     return false;
   }
+  if (!impl_->LoadLayers(error)) return false;  // every layer's R*Tree, as of this transaction
   std::string why;
   Statement exists(db, "SELECT 1 FROM sessions WHERE id = ?1", &why);
   if (!exists.ok()) return SetError(error, why);
@@ -1099,15 +1190,22 @@ bool MapStore::RemoveSession(SessionId session, std::string* error) {
     return SetError(error, "no session with id " + std::to_string(session.value));
   }
   // The R*Trees have no foreign keys: remove their rows first, then let the cascade do the rest.
-  const char* steps[] = {
-      "DELETE FROM element_box WHERE id IN (SELECT id FROM elements WHERE session_id = ?1)",
+  std::vector<std::string> steps;
+  for (const auto& kv : impl_->layers_by_id) {
+    steps.push_back("DELETE FROM " + internal::BoxTable(kv.first) +
+                    " WHERE id IN (SELECT id FROM elements WHERE session_id = ?1 AND layer_id = " +
+                    std::to_string(kv.first) + ")");
+  }
+  for (const char* sql : {
       "DELETE FROM vertex_box WHERE id IN (SELECT id FROM vertices WHERE session_id = ?1)",
       "DELETE FROM elements WHERE session_id = ?1",
       "DELETE FROM vertices WHERE session_id = ?1",
       "DELETE FROM sessions WHERE id = ?1",
       "DELETE FROM tiles WHERE NOT EXISTS (SELECT 1 FROM vertices v WHERE v.tile_id = tiles.id)"
-      " AND NOT EXISTS (SELECT 1 FROM elements e WHERE e.tile_id = tiles.id) AND ?1 = ?1"};
-  for (const char* sql : steps) {
+      " AND NOT EXISTS (SELECT 1 FROM elements e WHERE e.tile_id = tiles.id) AND ?1 = ?1"}) {
+    steps.push_back(sql);
+  }
+  for (const std::string& sql : steps) {
     Statement st(db, sql, &why);
     if (!st.ok()) return SetError(error, why);
     st.Bind(1, session.value);

@@ -1,5 +1,6 @@
 // The schema and its migrations (docs/mapdb.md, "Schema"). Migration i takes version i-1 to i.
 #include <string>
+#include <vector>
 
 #include "store_impl.h"
 
@@ -62,15 +63,60 @@ INSERT INTO vertex_box(id, min_x, max_x, min_y, max_y, session_id)
   SELECT id, x, x, y, y, session_id FROM vertices;
 )sql";
 
-const char* const kMigrations[] = {kVersion1, kVersion2};
+// Version 3: one R*Tree per layer (element_box_<layer id>, without the layer column), filled from
+// the shared element_box of versions 1 and 2, which is dropped. Payload formats 2 (quantized curb
+// splines and points) are written from version 3 on; format 1 payloads stay and stay readable.
+bool MigrateTo3(sqlite3* db, std::string* error) {
+  std::vector<std::int64_t> layer_ids;
+  {
+    Statement st(db, "SELECT id FROM layers ORDER BY id", error);
+    if (!st.ok()) return false;
+    int rc;
+    while ((rc = st.Step()) == SQLITE_ROW) layer_ids.push_back(st.Int(0));
+    if (rc != SQLITE_DONE) {
+      if (error) *error = SqliteError(db, "reading layers");
+      return false;
+    }
+  }
+  for (std::int64_t id : layer_ids) {
+    const std::string table = BoxTable(id);
+    if (!CreateLayerBoxTable(db, id, error) ||
+        !Exec(db,
+              "INSERT INTO " + table +
+                  "(id, min_x, max_x, min_y, max_y, min_z, max_z, session_id)"
+                  " SELECT id, min_x, max_x, min_y, max_y, min_z, max_z, session_id"
+                  " FROM element_box WHERE layer_id = " +
+                  std::to_string(id),
+              error)) {
+      return false;
+    }
+  }
+  return Exec(db, "DROP TABLE element_box", error);
+}
+
+using MigrationStep = bool (*)(sqlite3*, std::string*);
+bool MigrateTo1(sqlite3* db, std::string* error) { return Exec(db, kVersion1, error); }
+bool MigrateTo2(sqlite3* db, std::string* error) { return Exec(db, kVersion2, error); }
+
+const MigrationStep kMigrations[] = {MigrateTo1, MigrateTo2, MigrateTo3};
 static_assert(sizeof(kMigrations) / sizeof(kMigrations[0]) == kSchemaVersion,
               "one migration per schema version");
 
 }  // namespace
 
+std::string BoxTable(std::int64_t layer_id) { return "element_box_" + std::to_string(layer_id); }
+
+bool CreateLayerBoxTable(sqlite3* db, std::int64_t layer_id, std::string* error) {
+  return Exec(db,
+              "CREATE VIRTUAL TABLE " + BoxTable(layer_id) +
+                  " USING rtree(id, min_x, max_x, min_y, max_y, min_z, max_z,"
+                  " +session_id INTEGER)",
+              error);
+}
+
 bool Migrate(sqlite3* db, int from, int to, std::string* error) {
   for (int v = from + 1; v <= to; ++v) {
-    if (!Exec(db, kMigrations[v - 1], error) ||
+    if (!kMigrations[v - 1](db, error) ||
         !Exec(db, "UPDATE schema_version SET version = " + std::to_string(v), error)) {
       if (error) *error = "migration to schema version " + std::to_string(v) + ": " + *error;
       return false;

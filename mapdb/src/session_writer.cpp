@@ -191,10 +191,10 @@ bool SessionWriter::AddElement(const std::string& layer, int kind, VertexId vert
       "INSERT INTO elements(layer_id, session_id, vertex_id, tile_id, observations, data)"
       " VALUES (?1,?2,?3,?4,?5,?6)",
       &why);
-  Statement* bins = impl->Prepared(
-      "INSERT INTO element_box(id, min_x, max_x, min_y, max_y, min_z, max_z, layer_id, session_id)"
-      " VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9)",
-      &why);
+  Statement* bins = impl->Prepared("INSERT INTO " + internal::BoxTable(layer_id) +
+                                       "(id, min_x, max_x, min_y, max_y, min_z, max_z, session_id)"
+                                       " VALUES (?1,?2,?3,?4,?5,?6,?7,?8)",
+                                   &why);
   if (!ins || !bins) {
     Fail(why);
     return false;
@@ -219,8 +219,7 @@ bool SessionWriter::AddElement(const std::string& layer, int kind, VertexId vert
     bins->Bind(2 + 2 * i, static_cast<double>(internal::FloatDown(box[i])));
     bins->Bind(3 + 2 * i, static_cast<double>(internal::FloatUp(box[i + 3])));
   }
-  bins->Bind(8, layer_id);
-  bins->Bind(9, session_.value);
+  bins->Bind(8, session_.value);
   if (!bins->Run(db, "indexing an element of layer '" + layer + "'", &why)) {
     impl->SetStatusFromCode(sqlite3_extended_errcode(db));
     Fail(why);
@@ -232,30 +231,39 @@ bool SessionWriter::AddElement(const std::string& layer, int kind, VertexId vert
 }
 
 void SessionWriter::AddCurbSpline(const CurbSpline& spline) {
-  if (spline.degree < 1 || spline.degree > 255 ||
-      spline.control_points.size() < static_cast<std::size_t>(spline.degree) + 1 ||
-      spline.knots.size() !=
-          spline.control_points.size() + static_cast<std::size_t>(spline.degree) + 1) {
+  if (!internal::Encodable(spline)) {
     Fail(
-        "curb spline: needs degree in [1, 255], at least degree + 1 control points and "
-        "control points + degree + 1 knots");
+        "curb spline: needs degree in [1, 255], at least degree + 1 control points, "
+        "control points + degree + 1 knots and finite coordinates within 1e9 m");
+    return;
+  }
+  // The box of what is stored (coordinates on the 1 mm grid), so that it contains what a query
+  // gives back.
+  const std::vector<std::uint8_t> data = internal::EncodeSpline(spline);
+  CurbSpline stored;
+  if (!internal::DecodeSpline(data.data(), data.size(), &stored)) {
+    Fail("curb spline: encoding failed");
     return;
   }
   double box[6];
-  BoundingBox(spline, box);
-  AddElement(layers::kCurbSplines, internal::kSpline, spline.source_vertex, box,
-             internal::EncodeSpline(spline), 0);
+  BoundingBox(stored, box);
+  AddElement(layers::kCurbSplines, internal::kSpline, spline.source_vertex, box, data, 0);
 }
 
 void SessionWriter::AddCurbPoints(const CurbPoints& points) {
-  if (points.points.empty()) {
-    Fail("curb points: empty point set");
+  if (points.points.empty() || !internal::Encodable(points)) {
+    Fail("curb points: empty point set, or coordinates not finite or beyond 1e9 m");
+    return;
+  }
+  const std::vector<std::uint8_t> data = internal::EncodePoints(points);
+  CurbPoints stored;
+  if (!internal::DecodePoints(data.data(), data.size(), &stored)) {
+    Fail("curb points: encoding failed");
     return;
   }
   double box[6];
-  BoundingBox(points, box);
-  AddElement(layers::kCurbPoints, internal::kPoints, points.source_vertex, box,
-             internal::EncodePoints(points), 0);
+  BoundingBox(stored, box);
+  AddElement(layers::kCurbPoints, internal::kPoints, points.source_vertex, box, data, 0);
 }
 
 void SessionWriter::AddLandmark(const VisualLandmark& landmark) {

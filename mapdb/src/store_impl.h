@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "mozard/mapdb/map_store.h"
+#include "codec.h"
 #include "sqlite.h"
 
 namespace mozard::mapdb {
@@ -28,22 +29,15 @@ using Box = std::array<double, 4>;
 inline constexpr std::int64_t kElementRowOverhead = 64;
 inline constexpr std::int64_t kVertexRowOverhead = 100;
 
-/// Applies migrations so that the schema goes from `from` to `to` (0 = empty file).
+/// Applies migrations so that the schema goes from `from` to `to` (0 = empty file), inside the
+/// caller's transaction.
 bool Migrate(sqlite3* db, int from, int to, std::string* error);
 
-/// Rounds a double box outward to floats (what the R*Tree stores, never smaller).
-float FloatDown(double v);
-float FloatUp(double v);
+/// The R*Tree of a layer's element boxes (schema 3): "element_box_<layer id>".
+std::string BoxTable(std::int64_t layer_id);
+/// Creates a layer's R*Tree (in the caller's transaction: a new layer is registered with it).
+bool CreateLayerBoxTable(sqlite3* db, std::int64_t layer_id, std::string* error);
 
-// ---- element payloads (little endian; see docs/mapdb.md) ----------------------------------------
-std::vector<std::uint8_t> EncodeSpline(const CurbSpline& spline);
-std::vector<std::uint8_t> EncodePoints(const CurbPoints& points);
-std::vector<std::uint8_t> EncodeLandmark(const VisualLandmark& landmark);
-std::vector<std::uint8_t> EncodeGeneric(const GenericElement& element);
-bool DecodeSpline(const std::uint8_t* data, std::size_t size, CurbSpline* spline);
-bool DecodePoints(const std::uint8_t* data, std::size_t size, CurbPoints* points);
-bool DecodeLandmark(const std::uint8_t* data, std::size_t size, VisualLandmark* landmark);
-bool DecodeGeneric(const std::uint8_t* data, std::size_t size, GenericElement* element);
 
 /// Decoded elements with the R*Tree box of each (parallel arrays), as the tile cache keeps them.
 struct BoxedResult {
@@ -81,6 +75,10 @@ struct MapStore::Impl {
   internal::Statement* Prepared(const std::string& sql, std::string* error);
   bool LoadInfo(std::string* error);
   bool LoadLayers(std::string* error);
+  /// Reloads the layers when another connection committed since they were read (a plugin may
+  /// have registered a layer).
+  bool RefreshLayers(std::string* error);
+  std::int64_t layers_data_version = -1;
   /// Layer id by name; creates the layer (inside the caller's transaction) when `create_kind` > 0.
   bool LayerId(const std::string& name, int create_kind, std::int64_t* id, std::string* error);
   /// Id of a tile row, created when missing (inside the caller's transaction).

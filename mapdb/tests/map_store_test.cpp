@@ -6,6 +6,7 @@
 
 #include <fstream>
 
+#include "mozard/mapdb/codec.h"
 #include "store_impl.h"
 #include "test_util.h"
 
@@ -461,10 +462,21 @@ TEST(MapStore, StatsCountLayersBytesAndKilometres) {
   EXPECT_NEAR(stats.trajectory_km, 2.0, 1e-9);
   EXPECT_NEAR(stats.road_km, 1.0, 0.02);
   EXPECT_EQ(stats.vertices, 2002);
+  EXPECT_TRUE(stats.bytes_measured);  // Debian's SQLite has dbstat
   for (const auto& l : stats.layers) {
     if (l.layer == layers::kCurbSplines || l.layer == layers::kLandmarks) {
       EXPECT_EQ(l.elements, 400);
-      EXPECT_GT(l.bytes, 400 * internal::kElementRowOverhead);
+      // Payload: exactly the codec's size of what AddRoad wrote.
+      std::int64_t expected = 0;
+      for (double y : {0.0, 0.5}) {
+        for (int i = 0; i + 4 < 1001; i += 5) {
+          expected += l.layer == layers::kCurbSplines ? EncodedSize(Spline(i, y + 3))
+                                                      : EncodedSize(Landmark(i, y + 5));
+        }
+      }
+      EXPECT_EQ(l.payload_bytes, expected);
+      // Rows cost something beyond the payload: ids, indexes, the layer's R*Tree pages.
+      EXPECT_GT(l.bytes, l.payload_bytes + 400 * 20);
     } else {
       EXPECT_EQ(l.elements, 0);
     }
@@ -489,9 +501,9 @@ TEST(MapStore, CheckFindsBrokenIndexesAndIncompleteSessions) {
     EXPECT_TRUE(report.ok);
   }
   RawExec(path,
-          "DELETE FROM element_box WHERE id = (SELECT min(id) FROM element_box);"
-          "UPDATE element_box SET min_x = min_x + 1, max_x = max_x + 1"
-          " WHERE id = (SELECT max(id) FROM element_box);"
+          "DELETE FROM element_box_1 WHERE id = (SELECT min(id) FROM element_box_1);"
+          "UPDATE element_box_3 SET min_x = min_x + 1, max_x = max_x + 1"
+          " WHERE id = (SELECT max(id) FROM element_box_3);"
           "PRAGMA foreign_keys = OFF; DELETE FROM vertices WHERE id = 7;");
   MapStore s;
   ASSERT_TRUE(s.Open(path, OpenMode::kReadOnly, &error));
@@ -532,7 +544,7 @@ TEST(MapStore, OldSchemaIsMigratedOnReadWriteOpen) {
   EXPECT_FALSE(s.Open(path, OpenMode::kReadOnly, &error));
   EXPECT_NE(error.find("migration"), std::string::npos) << error;
   ASSERT_TRUE(s.Open(path, OpenMode::kReadWrite, &error)) << error;
-  EXPECT_EQ(s.info().schema_version, 2);
+  EXPECT_EQ(s.info().schema_version, 3);
   VertexQuery q;
   q.x = 3, q.y = 4, q.radius = 0.5, q.yaw = M_PI / 2, q.max_yaw_difference = 0.01;
   std::vector<MapVertex> v;
@@ -541,6 +553,213 @@ TEST(MapStore, OldSchemaIsMigratedOnReadWriteOpen) {
   CheckReport report;
   ASSERT_TRUE(s.Check(&report, &error));
   EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+}
+
+/// A schema-2 map written the way version 2 wrote it: one shared element R*Tree with a layer
+/// column, format 1 payloads (f32 offsets), a plugin layer.
+void WriteVersion2Map(const std::string& path, const CurbSpline& spline, const CurbPoints& points,
+                      const VisualLandmark& landmark, const GenericElement& generic) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  std::string error;
+  ASSERT_TRUE(internal::Migrate(db, 0, 2, &error)) << error;
+  ASSERT_TRUE(internal::Exec(
+      db,
+      "UPDATE schema_version SET version = 2;"
+      "INSERT INTO meta VALUES ('format','mozard-map'),('tile_size_m','50'),"
+      "('origin_x','0'),('origin_y','0'),('name','v2'),('created','2026');"
+      "INSERT INTO sessions(id,name,date,conditions,added,vertex_count,element_count) VALUES "
+      "(1,'s','','[]','',1,4);"
+      "INSERT INTO tiles(id,ix,iy) VALUES (1,0,0);"
+      "INSERT INTO vertices(id,session_id,stamp_ns,x,y,z,qx,qy,qz,qw,tile_id,yaw)"
+      " VALUES (1,1,5,3,4,0,0,0,0,1,1,0);"
+      "INSERT INTO vertex_box VALUES (1,3,3,4,4,1);"
+      "INSERT INTO layers(id,name,kind) VALUES (4,'poles',4);",
+      &error))
+      << error;
+  struct Row {
+    std::int64_t id, layer;
+    std::vector<std::uint8_t> data;
+    double box[6];
+    int observations;
+  };
+  std::vector<Row> rows;
+  rows.push_back({10, 1, internal::EncodeSplineV1(spline), {}, 0});
+  BoundingBox(spline, rows.back().box);
+  rows.push_back({11, 2, internal::EncodePointsV1(points), {}, 0});
+  BoundingBox(points, rows.back().box);
+  rows.push_back({12, 3, internal::EncodeLandmark(landmark), {}, landmark.observation_count});
+  BoundingBox(landmark, rows.back().box);
+  rows.push_back({13, 4, internal::EncodeGeneric(generic), {}, 0});
+  for (int i = 0; i < 3; ++i) {
+    rows.back().box[i] = generic.box_min[i], rows.back().box[i + 3] = generic.box_max[i];
+  }
+  for (const Row& r : rows) {
+    internal::Statement e(db,
+                          "INSERT INTO elements(id,layer_id,session_id,vertex_id,tile_id,"
+                          "observations,data) VALUES (?1,?2,1,1,1,?3,?4)",
+                          &error);
+    ASSERT_TRUE(e.ok()) << error;
+    e.Bind(1, r.id);
+    e.Bind(2, r.layer);
+    e.Bind(3, r.observations);
+    e.Bind(4, r.data);
+    ASSERT_TRUE(e.Run(db, "element", &error)) << error;
+    internal::Statement b(db, "INSERT INTO element_box VALUES (?1,?2,?3,?4,?5,?6,?7,?8,1)",
+                          &error);
+    ASSERT_TRUE(b.ok()) << error;
+    b.Bind(1, r.id);
+    for (int i = 0; i < 3; ++i) {
+      b.Bind(2 + 2 * i, static_cast<double>(internal::FloatDown(r.box[i])));
+      b.Bind(3 + 2 * i, static_cast<double>(internal::FloatUp(r.box[i + 3])));
+    }
+    b.Bind(8, r.layer);
+    ASSERT_TRUE(b.Run(db, "box", &error)) << error;
+  }
+  sqlite3_close(db);
+}
+
+TEST(MapStore, Version2MapIsMigratedToOneRTreePerLayerAndItsOldPayloadsStayReadable) {
+  TempDir dir;
+  const std::string path = dir.File("v2.mzmap");
+  CurbSpline spline = Spline(10.123456, 20.654321);  // not on the 1 mm grid: format 1 keeps it
+  CurbPoints points;
+  points.points = {{11.1234f, 21.5678f, 0.1f}, {12.f, 22.f, 0.2f}};
+  VisualLandmark landmark = Landmark(13, 23, 5);
+  GenericElement generic;
+  generic.layer = "poles";
+  generic.box_min = {14, 24, 0};
+  generic.box_max = {14.5, 24.5, 3};
+  generic.data = {9, 8, 7};
+  WriteVersion2Map(path, spline, points, landmark, generic);
+
+  MapStore s;
+  std::string error;
+  EXPECT_FALSE(s.Open(path, OpenMode::kReadOnly, &error));  // needs the migration first
+  ASSERT_TRUE(s.Open(path, OpenMode::kReadWrite, &error)) << error;
+  EXPECT_EQ(s.info().schema_version, 3);
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  s.Close();
+  // The shared R*Tree is gone; each layer has its own with its rows.
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  auto count = [&](const std::string& sql) {
+    internal::Statement st(db, sql, &error);
+    return st.ok() && st.Step() == SQLITE_ROW ? st.Int(0) : -1;
+  };
+  EXPECT_EQ(count("SELECT count(*) FROM sqlite_master WHERE name = 'element_box'"), 0);
+  for (int layer = 1; layer <= 4; ++layer) {
+    EXPECT_EQ(count("SELECT count(*) FROM element_box_" + std::to_string(layer)), 1) << layer;
+  }
+  sqlite3_close(db);
+
+  ASSERT_TRUE(s.Open(path, OpenMode::kReadOnly, &error)) << error;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = {12, 22, 10};
+  ASSERT_TRUE(s.Query(q, &r, &error)) << error;
+  ASSERT_EQ(r.curb_splines.size(), 1u);
+  for (std::size_t i = 0; i < spline.control_points.size(); ++i) {
+    EXPECT_LT((r.curb_splines[0].control_points[i] - spline.control_points[i]).norm(), 1e-5);
+  }
+  ASSERT_EQ(r.curb_points.size(), 1u);
+  EXPECT_EQ(r.curb_points[0].points, points.points);  // format 1: the floats as written
+  ASSERT_EQ(r.landmarks.size(), 1u);
+  EXPECT_EQ(r.landmarks[0].descriptors, landmark.descriptors);
+  EXPECT_EQ(r.landmarks[0].observation_count, 3);
+  ASSERT_EQ(r.generic.size(), 1u);
+  EXPECT_EQ(r.generic[0].layer, "poles");
+  EXPECT_EQ(r.generic[0].data, generic.data);
+  q.layers = {"poles"};
+  ASSERT_TRUE(s.Query(q, &r, &error)) << error;
+  EXPECT_EQ(r.size(), 1u);
+  s.Close();
+  // New sessions go to the per-layer trees in the new formats, next to the old ones.
+  ASSERT_TRUE(s.Open(path, OpenMode::kReadWrite, &error)) << error;
+  AddRoad(s, "new", 0, 20);
+  ASSERT_TRUE(s.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  ASSERT_TRUE(s.RemoveSession(SessionId(1), &error)) << error;
+  ASSERT_TRUE(s.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  q.layers = {};
+  q.disc.radius = 30;
+  ASSERT_TRUE(s.Query(q, &r, &error)) << error;
+  EXPECT_TRUE(r.generic.empty());
+  EXPECT_FALSE(r.curb_splines.empty());
+}
+
+TEST(MapStore, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) {
+  TempDir dir;
+  const std::string path = dir.File("m.mzmap");
+  MapStore s = NewMap(path);
+  std::string error;
+  GenericElement g;
+  g.layer = "signs";
+  g.box_min = {1, 1, 0};
+  g.box_max = {2, 2, 1};
+  g.data = {1};
+  {
+    SessionWriter w(&s);
+    ASSERT_TRUE(w.AddSession(test::Rec("gone"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+    w.AddGeneric(g);
+    ASSERT_TRUE(w.ok()) << w.error();
+  }  // rolled back
+  std::vector<std::string> layers;
+  ASSERT_TRUE(s.Layers(&layers, &error));
+  EXPECT_EQ(std::count(layers.begin(), layers.end(), "signs"), 0);
+  // A reader opened before the layer existed sees it after the writer commits.
+  MapStore reader;
+  ASSERT_TRUE(reader.Open(path, OpenMode::kReadOnly, &error)) << error;
+  {
+    SessionWriter w(&s);
+    ASSERT_TRUE(w.AddSession(test::Rec("kept"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+    w.AddGeneric(g);
+    w.AddLandmark(Landmark(1.5, 1.5));
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  ElementQuery q;
+  q.disc = {1.5, 1.5, 1};
+  q.layers = {"signs"};
+  QueryResult r;
+  ASSERT_TRUE(reader.Query(q, &r, &error)) << error;
+  ASSERT_EQ(r.generic.size(), 1u);
+  EXPECT_TRUE(r.landmarks.empty());
+  q.layers = {};
+  ASSERT_TRUE(reader.Query(q, &r, &error)) << error;
+  EXPECT_EQ(r.size(), 2u);
+  CheckReport report;
+  ASSERT_TRUE(reader.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  bool noted = false;
+  for (const auto& n : report.notes) noted = noted || n.find("R*Tree") != std::string::npos;
+  EXPECT_TRUE(noted);
+}
+
+TEST(MapStore, CheckFindsABoxInTheWrongLayersTree) {
+  TempDir dir;
+  const std::string path = dir.File("m.mzmap");
+  {
+    MapStore s = NewMap(path);
+    AddRoad(s, "a", 0, 10);
+  }
+  // Move a landmark's box into the spline tree.
+  RawExec(path,
+          "INSERT INTO element_box_1 SELECT * FROM element_box_3 WHERE id = "
+          "(SELECT min(id) FROM element_box_3);"
+          "DELETE FROM element_box_3 WHERE id = (SELECT min(id) FROM element_box_3);");
+  MapStore s;
+  std::string error;
+  ASSERT_TRUE(s.Open(path, OpenMode::kReadOnly, &error)) << error;
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error)) << error;
+  EXPECT_FALSE(report.ok);
+  std::string all;
+  for (const auto& p : report.problems) all += p + "\n";
+  EXPECT_NE(all.find("have no element (of their layer)"), std::string::npos) << all;
+  EXPECT_NE(all.find("elements have no R*Tree box"), std::string::npos) << all;
 }
 
 TEST(MapStore, ReadersSeeTheLastCommitWhileAWriterWritesAndLockedWritersReportIt) {

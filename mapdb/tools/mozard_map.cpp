@@ -258,6 +258,7 @@ nlohmann::json LayersJson(const std::vector<LayerStats>& layers, double km) {
   for (const auto& l : layers) {
     j[l.layer] = {{"elements", l.elements},
                   {"bytes", l.bytes},
+                  {"payload_bytes", l.payload_bytes},
                   {"bytes_per_km", km > 0 ? static_cast<double>(l.bytes) / km : 0.0}};
   }
   return j;
@@ -288,6 +289,7 @@ int RunStats(const Common& c) {
                         {"trajectory_km", st.trajectory_km},
                         {"road_km", st.road_km},
                         {"file_bytes", st.file_bytes},
+                        {"bytes_measured", st.bytes_measured},
                         {"layers", LayersJson(st.layers, st.road_km)},
                         {"sessions", sessions}};
     std::cout << j.dump(2) << "\n";
@@ -299,10 +301,14 @@ int RunStats(const Common& c) {
   std::printf("%lld sessions, %lld vertices, %.3f km driven, %.3f km of road\n\n",
               static_cast<long long>(st.sessions.size()), static_cast<long long>(st.vertices),
               st.trajectory_km, st.road_km);
-  std::printf("%-24s %-16s %10s %12s %12s\n", "session", "layer", "elements", "bytes", "bytes/km");
+  std::printf("bytes: payload plus each row's share of the file (%s)\n\n",
+              st.bytes_measured ? "measured from the pages" : "estimated");
+  std::printf("%-24s %-16s %10s %12s %12s %12s\n", "session", "layer", "elements", "bytes",
+              "payload", "bytes/km");
   auto row = [](const std::string& who, const LayerStats& l, double km) {
-    std::printf("%-24s %-16s %10lld %12lld %12.0f\n", who.c_str(), l.layer.c_str(),
+    std::printf("%-24s %-16s %10lld %12lld %12lld %12.0f\n", who.c_str(), l.layer.c_str(),
                 static_cast<long long>(l.elements), static_cast<long long>(l.bytes),
+                static_cast<long long>(l.payload_bytes),
                 km > 0 ? static_cast<double>(l.bytes) / km : 0.0);
   };
   for (const auto& s : st.sessions) {

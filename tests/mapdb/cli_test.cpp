@@ -259,7 +259,7 @@ TEST_F(Cli, CheckReportsProblemsWithExitCodeOne) {
   Result r = Run("check " + m + " --json");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_TRUE(nlohmann::json::parse(r.out)["ok"].get<bool>());
-  Sql(m, "DELETE FROM element_box WHERE id = (SELECT min(id) FROM element_box)");
+  Sql(m, "DELETE FROM element_box_2 WHERE id = (SELECT min(id) FROM element_box_2)");  // curb_points
   r = Run("check " + m + " --json");
   EXPECT_EQ(r.code, 1);
   const auto j = nlohmann::json::parse(r.out);

@@ -31,7 +31,7 @@ namespace mozard::mapdb {
 
 /// The schema version this build writes. Older files are migrated on a read-write open; newer
 /// files are refused (OpenStatus::kNewerSchema).
-inline constexpr int kSchemaVersion = 2;
+inline constexpr int kSchemaVersion = 3;
 
 enum class OpenMode { kReadOnly, kReadWrite };
 
@@ -129,7 +129,8 @@ struct VertexQuery {
 struct LayerStats {
   std::string layer;
   std::int64_t elements = 0;
-  std::int64_t bytes = 0;  ///< payload bytes plus a fixed per-row estimate (see docs/mapdb.md)
+  std::int64_t bytes = 0;  ///< payload bytes plus the rows' share of the file (docs/mapdb.md)
+  std::int64_t payload_bytes = 0;  ///< the encoded elements alone (mapdb::EncodedSize)
 };
 
 struct SessionStats {
@@ -149,6 +150,9 @@ struct MapStats {
   double trajectory_km = 0.0;   ///< summed over sessions
   double road_km = 0.0;         ///< union of the paths (within 5 m = same road), each road once
   std::int64_t file_bytes = 0;  ///< the database file (page_count * page_size)
+  /// True when the per-row bytes were measured from the file's pages (SQLite's dbstat); false
+  /// when they are fixed estimates (an SQLite without dbstat).
+  bool bytes_measured = false;
 };
 
 /// One problem `Check` found.

@@ -1,0 +1,179 @@
+// The element codec: format 2 (1 mm quantized curb splines and points) round trips within the
+// stated error anywhere in M, sizes, implicit and explicit knots, old payloads, corrupt input.
+#include "mozard/mapdb/codec.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "codec.h"
+
+namespace mozard::mapdb {
+namespace {
+
+CurbSpline RandomSpline(std::mt19937_64& rng, double x0, double y0, int n, double length) {
+  std::uniform_real_distribution<double> jitter(-0.3, 0.3);
+  CurbSpline s;
+  s.degree = 3;
+  for (int i = 0; i < n; ++i) {
+    s.control_points.emplace_back(x0 + length * i / (n - 1) + jitter(rng), y0 + jitter(rng),
+                                  -0.1 + 0.1 * jitter(rng));
+  }
+  s.knots.assign(4, 0.0);
+  for (int i = 1; i < n - 3; ++i) s.knots.push_back(static_cast<double>(i) / (n - 3));
+  s.knots.insert(s.knots.end(), 4, 1.0);
+  return s;
+}
+
+TEST(Codec, QuantizedSplinesComeBackWithinHalfAMillimetrePerAxisAnywhereInM) {
+  std::mt19937_64 rng(7);
+  double worst = 0.0;
+  for (double far : {0.0, 1234.5678, -98765.4321, 4.2e6, -8.9e8}) {  // up to UTM-like offsets
+    for (int k = 0; k < 200; ++k) {
+      const CurbSpline s = RandomSpline(rng, far + k, far - 3.0 * k, 4 + k % 9, 5.0 + k % 40);
+      const auto bytes = internal::EncodeSpline(s);
+      CurbSpline d;
+      ASSERT_TRUE(internal::DecodeSpline(bytes.data(), bytes.size(), &d));
+      ASSERT_EQ(d.control_points.size(), s.control_points.size());
+      ASSERT_EQ(d.knots.size(), s.knots.size());
+      EXPECT_EQ(d.degree, 3);
+      for (std::size_t i = 0; i < s.control_points.size(); ++i) {
+        const Eigen::Vector3d e = d.control_points[i] - s.control_points[i];
+        EXPECT_LE(e.cwiseAbs().maxCoeff(), 0.5e-3 + 1e-9) << far;
+        worst = std::max(worst, e.norm());
+      }
+      for (std::size_t i = 0; i < s.knots.size(); ++i) {
+        EXPECT_NEAR(d.knots[i], s.knots[i], 1e-7);
+      }
+      EXPECT_EQ(EncodedSize(s), static_cast<std::int64_t>(bytes.size()));
+      // Encoding what was decoded gives the same bytes: the grid is fixed in M.
+      EXPECT_EQ(internal::EncodeSpline(d), bytes);
+    }
+  }
+  EXPECT_LT(worst, 1e-3);  // at most sqrt(3) * 0.5 mm
+}
+
+TEST(Codec, ASevenPointCurbSplineTakesAThirdOfTheOldFormat) {
+  std::mt19937_64 rng(1);
+  const CurbSpline s = RandomSpline(rng, 2500.0, 1300.0, 7, 20.0);  // the benchmark's curb
+  const std::int64_t now = EncodedSize(s);
+  const auto old = static_cast<std::int64_t>(internal::EncodeSplineV1(s).size());
+  EXPECT_EQ(old, 128);  // 36 + 12 * 7 + 2 knot floats
+  // 4 header bytes, 4 + 4 + 2 for the first point, 2 + 2 + 1 per 3.3 m step (0.3 m jitter),
+  // no knots.
+  EXPECT_LE(now, 44);
+  EXPECT_GE(now, 20);
+}
+
+TEST(Codec, KnotsAreImplicitWhenUniformAndExplicitOtherwise) {
+  std::mt19937_64 rng(3);
+  CurbSpline unit = RandomSpline(rng, 0, 0, 7, 20.0);
+  CurbSpline domain = unit;
+  for (double& k : domain.knots) k = 5.0 + 20.0 * k;  // uniform over [5, 25]
+  CurbSpline odd = unit;
+  odd.knots[4] = 0.1;  // not uniform
+  const std::int64_t a = EncodedSize(unit), b = EncodedSize(domain), c = EncodedSize(odd);
+  EXPECT_EQ(b, a + 8);                                    // the domain as two floats
+  EXPECT_EQ(c, a + 4 * static_cast<std::int64_t>(odd.knots.size()));  // every knot
+  for (const CurbSpline* s : {&unit, &domain, &odd}) {
+    const CurbSpline d = StoredForm(*s);
+    ASSERT_EQ(d.knots.size(), s->knots.size());
+    for (std::size_t i = 0; i < d.knots.size(); ++i) {
+      EXPECT_EQ(d.knots[i], static_cast<double>(static_cast<float>(s->knots[i])));
+    }
+  }
+  CurbSpline linear;  // degree 1, 2 points
+  linear.degree = 1;
+  linear.control_points = {{0, 0, 0}, {3, 4, 0}};
+  linear.knots = {0, 0, 1, 1};
+  const CurbSpline d = StoredForm(linear);
+  EXPECT_EQ(d.degree, 1);
+  EXPECT_EQ(d.knots, linear.knots);
+  EXPECT_EQ(d.control_points, linear.control_points);
+}
+
+TEST(Codec, RawCurbPointsAreQuantizedToo) {
+  CurbPoints p;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<float> u(-2.f, 2.f);
+  for (int i = 0; i < 100; ++i) p.points.emplace_back(3000.f + u(rng), -4000.f + u(rng), u(rng));
+  const auto bytes = internal::EncodePoints(p);
+  EXPECT_EQ(EncodedSize(p), static_cast<std::int64_t>(bytes.size()));
+  EXPECT_LE(bytes.size(), 100u * 12 / 2 + 8);  // 2 bytes per axis for steps up to 8 m
+  CurbPoints d;
+  ASSERT_TRUE(internal::DecodePoints(bytes.data(), bytes.size(), &d));
+  ASSERT_EQ(d.points.size(), p.points.size());
+  for (std::size_t i = 0; i < p.points.size(); ++i) {
+    // Half a millimetre of grid plus half a float step at 4 km (0.24 mm).
+    EXPECT_LE((d.points[i] - p.points[i]).cwiseAbs().maxCoeff(), 0.75e-3f);
+  }
+}
+
+TEST(Codec, OldFormatPayloadsStillDecode) {
+  std::mt19937_64 rng(9);
+  const CurbSpline s = RandomSpline(rng, 100.123456, -50.654321, 6, 15.0);
+  const auto old = internal::EncodeSplineV1(s);
+  CurbSpline d;
+  ASSERT_TRUE(internal::DecodeSpline(old.data(), old.size(), &d));
+  for (std::size_t i = 0; i < s.control_points.size(); ++i) {
+    EXPECT_LT((d.control_points[i] - s.control_points[i]).norm(), 1e-5);
+  }
+  CurbPoints p;
+  p.points = {{1.2345f, 2.3456f, 3.4567f}};
+  const auto oldp = internal::EncodePointsV1(p);
+  CurbPoints dp;
+  ASSERT_TRUE(internal::DecodePoints(oldp.data(), oldp.size(), &dp));
+  EXPECT_EQ(dp.points, p.points);
+}
+
+TEST(Codec, CorruptPayloadsAreRejectedNotRead) {
+  std::mt19937_64 rng(11);
+  const CurbSpline s = RandomSpline(rng, 10, 10, 7, 20.0);
+  const auto bytes = internal::EncodeSpline(s);
+  CurbSpline d;
+  for (std::size_t n = 0; n < bytes.size(); ++n) {
+    EXPECT_FALSE(internal::DecodeSpline(bytes.data(), n, &d)) << n;  // every truncation
+  }
+  auto longer = bytes;
+  longer.push_back(0);
+  EXPECT_FALSE(internal::DecodeSpline(longer.data(), longer.size(), &d));
+  auto bad_format = bytes;
+  bad_format[0] = 7;
+  EXPECT_FALSE(internal::DecodeSpline(bad_format.data(), bad_format.size(), &d));
+  auto huge = bytes;
+  huge[3] = 0xff;  // control point count's varint runs on
+  EXPECT_FALSE(internal::DecodeSpline(huge.data(), huge.size(), &d));
+  CurbPoints p;
+  p.points = {{1, 2, 3}, {4, 5, 6}};
+  const auto pb = internal::EncodePoints(p);
+  CurbPoints dp;
+  for (std::size_t n = 0; n < pb.size(); ++n) {
+    EXPECT_FALSE(internal::DecodePoints(pb.data(), n, &dp)) << n;
+  }
+  const std::vector<std::uint8_t> overflow = {2, 1, 0xfe, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+                                              0xff, 0xff, 0x01, 0xfe, 0xff, 0xff, 0xff, 0xff,
+                                              0xff, 0xff, 0xff, 0xff, 0x01, 0, 0, 0, 0};
+  EXPECT_FALSE(internal::DecodePoints(overflow.data(), overflow.size(), &dp));
+}
+
+TEST(Codec, GeometryTheStoreCannotEncodeIsRefused) {
+  CurbSpline s;
+  s.degree = 3;
+  s.control_points.assign(4, Eigen::Vector3d(1, 2, 3));
+  s.knots = {0, 0, 0, 0, 1, 1, 1, 1};
+  EXPECT_TRUE(internal::Encodable(s));
+  s.control_points[1].x() = std::nan("");
+  EXPECT_FALSE(internal::Encodable(s));
+  s.control_points[1].x() = 2e9;
+  EXPECT_FALSE(internal::Encodable(s));
+  EXPECT_EQ(StoredForm(s).control_points[1].x(), 2e9);  // given back unchanged
+  s.control_points[1].x() = 1;
+  s.knots.pop_back();
+  EXPECT_FALSE(internal::Encodable(s));
+  CurbPoints p;
+  p.points = {{1, 2, std::numeric_limits<float>::infinity()}};
+  EXPECT_FALSE(internal::Encodable(p));
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
