@@ -5,6 +5,7 @@
 map:
   max_time_offset_s: 0.5          # observations farther in time from every vertex are dropped
   voxel_leaf_m: 0.30              # paper: voxel grid, 30 cm, voxel means
+  min_voxel_points: 3             # ours: sparser voxels are false detections, dropped
   cluster_tolerance_m: 2.0        # paper: Euclidean clustering, 2 m
   min_cluster_voxels: 3           # smaller clusters are noise
   max_subcluster_extent_m: 20.0   # paper: sub-clusters of at most 20 m

@@ -29,6 +29,7 @@ constexpr int kDegree = 3;
 
 struct Voxel {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  int count = 0;  // raw points in the voxel
   VertexId vertex;  // the vertex most of the voxel's points came from
 };
 
@@ -73,6 +74,7 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     const Acc& a = grid.at(key);
     Voxel v;
     v.mean = a.sum / a.count;
+    v.count = a.count;
     v.vertex = std::max_element(a.votes.begin(), a.votes.end(), [](const auto& x, const auto& y) {
                  return x.second < y.second;
                })->first;
@@ -375,6 +377,7 @@ bool ParameterizationOptions::IsValid(std::string* error) const {
   if (!(cluster_tolerance_m > 0 && cluster_tolerance_m <= 100)) {
     return fail("cluster_tolerance_m: must be in (0, 100]");
   }
+  if (min_voxel_points < 1) return fail("min_voxel_points: must be >= 1");
   if (min_cluster_voxels < 1) return fail("min_cluster_voxels: must be >= 1");
   if (!(max_subcluster_extent_m > 1)) return fail("max_subcluster_extent_m: must be > 1");
   if (!(min_length_width_ratio >= 1)) return fail("min_length_width_ratio: must be >= 1");
@@ -408,6 +411,7 @@ bool ParameterizationOptions::IsValid(std::string* error) const {
 void ReadOptions(config::Section& s, ParameterizationOptions* o) {
   s.Get("voxel_leaf_m", &o->voxel_leaf_m);
   s.Get("cluster_tolerance_m", &o->cluster_tolerance_m);
+  s.Get("min_voxel_points", &o->min_voxel_points);
   s.Get("min_cluster_voxels", &o->min_cluster_voxels);
   s.Get("max_subcluster_extent_m", &o->max_subcluster_extent_m);
   s.Get("min_length_width_ratio", &o->min_length_width_ratio);
@@ -460,10 +464,10 @@ double ParameterizationSummary::CompressionVsVoxels() const {
 
 std::string ParameterizationSummary::BriefReport() const {
   return fmt::format(
-      "curb parameterization: {} points -> {} voxels, {} clusters, {} segments: {} splines, {} "
-      "fallbacks ({} points); RMS {:.3f} m; GS min/median/mean {:.2f}/{:.2f}/{:.2f}; {} B stored "
-      "({:.1f}x vs voxels)",
-      input_points, voxels, clusters, segments, splines, fallbacks, fallback_points, rms_m,
+      "curb parameterization: {} points -> {} voxels ({} sparse dropped), {} clusters, {} "
+      "segments: {} splines, {} fallbacks ({} points); RMS {:.3f} m; GS min/median/mean "
+      "{:.2f}/{:.2f}/{:.2f}; {} B stored ({:.1f}x vs voxels)",
+      input_points, voxels, sparse_voxels, clusters, segments, splines, fallbacks, fallback_points, rms_m,
       goodness_min, goodness_median, goodness_mean, spline_bytes + fallback_bytes,
       CompressionVsVoxels());
 }
@@ -471,7 +475,8 @@ std::string ParameterizationSummary::BriefReport() const {
 std::string ParameterizationSummary::FullReport() const {
   std::ostringstream out;
   out << BriefReport() << "\n";
-  out << fmt::format("  dropped voxels (small clusters): {}\n", dropped_voxels);
+  out << fmt::format("  dropped voxels: {} sparse (< min_voxel_points), {} in small clusters\n",
+                     sparse_voxels, dropped_voxels);
   out << fmt::format("  bytes: splines {}, fallbacks {}, voxels {}, raw {}\n", spline_bytes,
                      fallback_bytes, voxel_bytes, raw_bytes);
   for (size_t i = 0; i < segment_reports.size(); ++i) {
@@ -559,9 +564,14 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
   sum.input_points = int(points.size());
   sum.raw_bytes = 8 + 12 * std::int64_t(points.size());
 
-  // 1. Voxel means.
-  const std::vector<Voxel> voxels = VoxelMeans(points, o.voxel_leaf_m);
+  // 1. Voxel means; sparse voxels (isolated false detections) are dropped.
+  std::vector<Voxel> voxels = VoxelMeans(points, o.voxel_leaf_m);
   sum.voxels = int(voxels.size());
+  voxels.erase(std::remove_if(voxels.begin(), voxels.end(),
+                              [&](const Voxel& v) { return v.count < o.min_voxel_points; }),
+               voxels.end());
+  sum.sparse_voxels = sum.voxels - int(voxels.size());
+  // The baseline of the compression: the kept voxel means stored as raw points.
   sum.voxel_bytes = 8 + 12 * std::int64_t(voxels.size());
   if (voxels.empty()) {
     if (summary) *summary = sum;
@@ -630,6 +640,7 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
     const Shape& shape = shapes[oi];
     SegmentReport report;
     report.voxels = int(idx.size());
+    report.centre_M = shape.centre;
     report.length_m = shape.length;
     report.width_m = shape.width;
     report.wide = shape.width > o.wide_segment_width_m;
@@ -718,7 +729,8 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
       sq_sum += report.rms_m * report.rms_m * double(x.size());
       sq_count += int(x.size());
       goodness.push_back(best_score);
-      sum.spline_bytes += EncodedBytes(best);
+      report.bytes = EncodedBytes(best);
+      sum.spline_bytes += report.bytes;
       ++sum.splines;
       layers->splines.push_back(std::move(best));
     } else {
@@ -727,7 +739,8 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
       set.source_vertex = source;
       set.points.reserve(x.size());
       for (const auto& p : x) set.points.push_back(p.cast<float>());
-      sum.fallback_bytes += EncodedBytes(set);
+      report.bytes = EncodedBytes(set);
+      sum.fallback_bytes += report.bytes;
       sum.fallback_points += int(x.size());
       ++sum.fallbacks;
       layers->point_sets.push_back(std::move(set));

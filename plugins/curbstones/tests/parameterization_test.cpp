@@ -94,8 +94,9 @@ TEST(CurbParameterization, SyntheticCurbsBecomeAccurateCompactSplines) {
       EXPECT_EQ(s.fallbacks, 0);
       EXPECT_LT(s.rms_m, 0.05 + sigma);
       EXPECT_GT(s.goodness_min, 0.6);
-      // Splines stay on the true curve: every sample within 3 sigma + 15 cm of the centre line
-      // (0.25 control points per metre cut corners of radius 4 m by up to ~20 cm).
+      // Splines stay on the true curve: every sample within 3 sigma + 17 cm of the centre line
+      // (0.25 control points per metre cut corners of radius 4 m by up to ~25 cm: a 17 m
+      // sub-cluster that ends 2 m into the arc is not "wide" and gets 4 control points).
       std::vector<Eigen::Vector3f> samples;
       SplineSampler().Sample(layers.splines, Disc{0, 0, 1e6}, &samples);
       double worst = 0.0;
@@ -106,7 +107,7 @@ TEST(CurbParameterization, SyntheticCurbsBecomeAccurateCompactSplines) {
         }
         worst = std::max(worst, best);
       }
-      EXPECT_LT(worst, 3 * sigma + 0.15) << "worst deviation of a spline sample";
+      EXPECT_LT(worst, 3 * sigma + 0.17) << "worst deviation of a spline sample";
     }
   }
 }
@@ -122,7 +123,9 @@ TEST(CurbParameterization, CompressionAgainstVoxelizedPoints) {
   std::cout << (getenv("CURB_VERBOSE") ? s.FullReport() : s.BriefReport()) << "\n";
   EXPECT_EQ(s.clusters, 2);
   EXPECT_EQ(s.fallbacks, 0);
-  EXPECT_GE(s.CompressionVsVoxels(), 10.0);  // measured 13.7x; the paper's 20 m cap limits it
+  // Measured 8.4x against the kept voxel means (13.7x against all voxels, the sparse ones
+  // included, before min_voxel_points); the paper's 20 m cap limits it.
+  EXPECT_GE(s.CompressionVsVoxels(), 8.0);
 }
 
 TEST(CurbParameterization, BlobsFallBackToRawPoints) {
@@ -137,19 +140,47 @@ TEST(CurbParameterization, BlobsFallBackToRawPoints) {
   EXPECT_EQ(s.fallbacks, 1);
   ASSERT_EQ(layers.point_sets.size(), 1u);
   EXPECT_EQ(layers.point_sets[0].source_vertex, VertexId(4));
-  EXPECT_EQ(int(layers.point_sets[0].points.size()), s.voxels);
+  EXPECT_EQ(int(layers.point_sets[0].points.size()), s.voxels - s.sparse_voxels);
   EXPECT_EQ(s.segment_reports[0].fallback_reason, "ratio");
+}
+
+TEST(CurbParameterization, SparseVoxelsAreDroppedAsFalseDetections) {
+  // A curb seen on three passes, and false detections scattered around it (one point each, as
+  // the simulator's clutter and a detector's stray steps): with min_voxel_points = 1 (the
+  // paper's pipeline) they join the curb into wide clusters; the default drops them.
+  std::mt19937 rng(21);
+  auto pts = MakeCurb(Straight(0, 0, 0), 40.0, 0.03, &rng);
+  std::uniform_real_distribution<double> ux(0.0, 40.0), uy(-6.0, 6.0), uz(0.0, 0.3);
+  for (int i = 0; i < 600; ++i) pts.push_back({Eigen::Vector3d(ux(rng), uy(rng), uz(rng)), VertexId(1)});
+  CurbLayers with_clutter, cleaned;
+  ParameterizationOptions paper;
+  paper.min_voxel_points = 1;
+  ParameterizationSummary a, b;
+  std::string error;
+  ASSERT_TRUE(CurbParameterization(paper).Run(pts, &with_clutter, &a, &error)) << error;
+  ASSERT_TRUE(CurbParameterization().Run(pts, &cleaned, &b, &error)) << error;
+  std::cout << "clutter, min_voxel_points 1: " << a.BriefReport() << "\n";
+  std::cout << "clutter, default:            " << b.BriefReport() << "\n";
+  EXPECT_EQ(a.sparse_voxels, 0);
+  EXPECT_GE(b.sparse_voxels, 550);  // nearly every clutter point is alone in its voxel
+  EXPECT_GT(a.fallback_points, a.voxels / 2);  // measured: every segment fell back ("ratio")
+  EXPECT_EQ(b.fallbacks, 0);
+  EXPECT_EQ(b.splines, 2);  // 40 m in two sub-clusters of 20 m
+  EXPECT_LT(b.rms_m, 0.05);
 }
 
 TEST(CurbParameterization, SmallClustersAreDroppedAndSourceVertexIsTheMajority) {
   std::mt19937 rng(9);
   auto pts = MakeCurb(Straight(0, 0, 0), 12.0, 0.03, &rng);
   for (auto& p : pts) p.vertex = VertexId(p.p_M.x() < 8.0 ? 11 : 12);
-  pts.push_back({Eigen::Vector3d(50, 50, 0), VertexId(1)});  // an isolated detection
+  // An isolated detection (one voxel of 5 points, so not sparse): a cluster below 3 voxels.
+  for (int i = 0; i < 5; ++i) pts.push_back({Eigen::Vector3d(50, 50 + 0.01 * i, 0), VertexId(1)});
+  pts.push_back({Eigen::Vector3d(-50, 50, 0), VertexId(1)});  // a single point: sparse
   CurbLayers layers;
   const ParameterizationSummary s = Parameterize(pts, &layers);
   EXPECT_EQ(s.clusters, 2);
   EXPECT_EQ(s.dropped_voxels, 1);
+  EXPECT_GE(s.sparse_voxels, 1);
   ASSERT_EQ(layers.splines.size(), 1u);
   EXPECT_EQ(layers.splines[0].source_vertex, VertexId(11));
   EXPECT_EQ(layers.splines[0].control_points.size(), 4u);  // 12 m * 0.25 -> 3, at least 4

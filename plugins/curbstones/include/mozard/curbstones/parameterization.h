@@ -34,6 +34,11 @@ namespace mozard::curbstones {
 struct ParameterizationOptions {
   // 1. subsampling
   double voxel_leaf_m = 0.30;  ///< voxel grid leaf; the mean of each voxel is kept [m]
+  /// Voxels holding fewer raw points are dropped as noise before clustering (ours: a curb is
+  /// detected in many frames of a drive, a false detection in one; isolated false detections
+  /// otherwise join curbs into wide clusters that fail the SVD test). 1 = keep every voxel, the
+  /// paper's pipeline.
+  int min_voxel_points = 3;
   // 2. clustering
   double cluster_tolerance_m = 2.0;  ///< Euclidean clustering distance [m]
   int min_cluster_voxels = 3;        ///< smaller clusters are dropped as noise
@@ -83,6 +88,7 @@ struct TaggedPoint {
 /// What happened to one sub-cluster.
 struct SegmentReport {
   int voxels = 0;
+  Eigen::Vector2d centre_M = Eigen::Vector2d::Zero();  ///< centroid of the voxel means (xy)
   double length_m = 0.0;       ///< extent along the major axis
   double width_m = 0.0;        ///< sqrt(12) * standard deviation along the minor axis
   bool wide = false;
@@ -91,6 +97,7 @@ struct SegmentReport {
   int control_points = 0;
   double goodness = 0.0;       ///< GS of the kept spline (0 when none)
   double rms_m = 0.0;          ///< RMS distance of the sub-cluster's voxel means to the spline
+  std::int64_t bytes = 0;      ///< what is stored for it (spline or raw points), mapdb encoding
 };
 
 /// Report of one parameterization run.
@@ -98,6 +105,7 @@ struct ParameterizationSummary {
   int input_points = 0;
   int voxels = 0;
   int clusters = 0;
+  int sparse_voxels = 0;   ///< voxels below min_voxel_points (dropped before clustering)
   int dropped_voxels = 0;  ///< in clusters below min_cluster_voxels
   int segments = 0;        ///< sub-clusters
   int splines = 0;
@@ -109,7 +117,7 @@ struct ParameterizationSummary {
   /// knot bytes; point set 8 + 12 per point bytes).
   std::int64_t spline_bytes = 0;
   std::int64_t fallback_bytes = 0;
-  std::int64_t voxel_bytes = 0;  ///< all voxel means stored as one raw point set
+  std::int64_t voxel_bytes = 0;  ///< the kept (not sparse) voxel means as one raw point set
   std::int64_t raw_bytes = 0;    ///< all input points stored as one raw point set
   std::vector<SegmentReport> segment_reports;
 
