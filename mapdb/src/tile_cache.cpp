@@ -12,10 +12,46 @@ namespace mozard::mapdb {
 
 using internal::Box;
 
+/// Element indexes by grid cell of the tile (compressed rows: the items of cell c are
+/// items[start[c] .. start[c + 1])). An element is listed in every cell its box meets.
+struct CellIndex {
+  std::vector<std::uint32_t> start;
+  std::vector<std::uint32_t> items;
+};
+
 struct TileCache::Tile {
   internal::BoxedResult elements;
+  CellIndex splines, points, landmarks, generic;
+  double x0 = 0, y0 = 0, cell = 1;  ///< the tile's corner and the cell edge [m]
+  int cells = 1;                    ///< cells per axis
   std::vector<MapVertex> vertices;
   std::int64_t bytes = 0;
+
+  /// Cell column/row of a coordinate, clamped to the tile.
+  int CellX(double x) const { return Clamp((x - x0) / cell); }
+  int CellY(double y) const { return Clamp((y - y0) / cell); }
+  int Clamp(double c) const {
+    if (!(c >= 0)) return 0;
+    return c >= cells ? cells - 1 : static_cast<int>(c);
+  }
+  void Build(const std::vector<Box>& boxes, CellIndex* index) const {
+    const std::size_t n_cells = static_cast<std::size_t>(cells) * static_cast<std::size_t>(cells);
+    std::vector<std::uint32_t> count(n_cells + 1, 0);
+    auto each_cell = [&](const Box& b, auto&& f) {
+      const int cx0 = CellX(b[0]), cx1 = CellX(b[2]), cy0 = CellY(b[1]), cy1 = CellY(b[3]);
+      for (int cy = cy0; cy <= cy1; ++cy) {
+        for (int cx = cx0; cx <= cx1; ++cx) f(static_cast<std::size_t>(cy * cells + cx));
+      }
+    };
+    for (const Box& b : boxes) each_cell(b, [&](std::size_t c) { ++count[c + 1]; });
+    for (std::size_t c = 0; c < n_cells; ++c) count[c + 1] += count[c];
+    index->start = count;
+    index->items.resize(count[n_cells]);
+    for (std::size_t i = 0; i < boxes.size(); ++i) {
+      each_cell(boxes[i],
+                [&](std::size_t c) { index->items[count[c]++] = static_cast<std::uint32_t>(i); });
+    }
+  }
 };
 
 namespace {
@@ -54,14 +90,28 @@ std::int64_t EstimateBytes(const internal::BoxedResult& e, const std::vector<Map
   return b + 256;
 }
 
+std::int64_t IndexBytes(const CellIndex& i) {
+  return static_cast<std::int64_t>((i.start.capacity() + i.items.capacity()) *
+                                   sizeof(std::uint32_t));
+}
+
 }  // namespace
+
+void QueryView::clear() {
+  curb_splines.clear();
+  curb_points.clear();
+  landmarks.clear();
+  generic.clear();
+  tiles.clear();
+}
 
 std::string TileCacheStats::BriefReport() const {
   char buf[256];
   std::snprintf(buf, sizeof(buf),
-                "tile cache: %lld hits, %lld misses, %lld prefetched, %lld evicted, %lld tiles, "
-                "%.1f MiB, %lld reloads",
+                "tile cache: %lld hits, %lld misses (%lld waited for the prefetcher), %lld "
+                "prefetched, %lld evicted, %lld tiles, %.1f MiB, %lld reloads",
                 static_cast<long long>(hits), static_cast<long long>(misses),
+                static_cast<long long>(waits),
                 static_cast<long long>(prefetched), static_cast<long long>(evicted),
                 static_cast<long long>(tiles), static_cast<double>(bytes) / (1 << 20),
                 static_cast<long long>(reloads));
@@ -73,6 +123,7 @@ bool TileCacheOptions::IsValid(std::string* error) const {
   if (!(prefetch_radius_m >= 0)) return SetError(error, "prefetch_radius_m: must be >= 0");
   if (!(lookahead_s >= 0)) return SetError(error, "lookahead_s: must be >= 0");
   if (!(min_lookahead_m >= 0)) return SetError(error, "min_lookahead_m: must be >= 0");
+  if (index_cells < 1 || index_cells > 64) return SetError(error, "index_cells: must be in [1, 64]");
   if (connection.busy_timeout_ms < 0) return SetError(error, "busy_timeout_ms: must be >= 0");
   return true;
 }
@@ -102,6 +153,7 @@ void TileCache::Close() {
     queue_.clear();
   }
   queue_cv_.notify_all();
+  loaded_cv_.notify_all();
   if (thread_.joinable()) thread_.join();
   std::lock_guard<std::mutex> lock(mutex_);
   tiles_.clear();
@@ -129,6 +181,7 @@ TileCacheStats TileCache::stats() const {
 bool TileCache::LoadTile(const MapStore& store, TileKey key, Tile* tile, std::string* error) const {
   Box box;
   store.TileBounds(key, &box[0], &box[1], &box[2], &box[3]);
+  if (!store.impl()->RefreshLayers(error)) return false;
   std::set<std::int64_t> layer_ids;
   bool none = false;
   store.impl()->ResolveLayers(options_.layers, &layer_ids, &none);
@@ -142,11 +195,21 @@ bool TileCache::LoadTile(const MapStore& store, TileKey key, Tile* tile, std::st
     const Eigen::Vector3d& t = v.T_MB.translation();
     if (store.TileOf(t.x(), t.y()) == key) tile->vertices.push_back(std::move(v));
   }
-  tile->bytes = EstimateBytes(tile->elements, tile->vertices);
+  tile->x0 = box[0];
+  tile->y0 = box[1];
+  tile->cells = options_.index_cells;
+  tile->cell = (box[2] - box[0]) / options_.index_cells;
+  tile->Build(tile->elements.spline_boxes, &tile->splines);
+  tile->Build(tile->elements.points_boxes, &tile->points);
+  tile->Build(tile->elements.landmark_boxes, &tile->landmarks);
+  tile->Build(tile->elements.generic_boxes, &tile->generic);
+  tile->bytes = EstimateBytes(tile->elements, tile->vertices) + IndexBytes(tile->splines) +
+                IndexBytes(tile->points) + IndexBytes(tile->landmarks) + IndexBytes(tile->generic);
   return true;
 }
 
 void TileCache::InsertTile(TileKey key, TilePtr tile, bool prefetch) const {
+  std::vector<TilePtr> victims;  // freed after the lock is released (thousands of elements)
   std::lock_guard<std::mutex> lock(mutex_);
   if (tiles_.count(key)) return;
   lru_.push_front(key);
@@ -158,6 +221,7 @@ void TileCache::InsertTile(TileKey key, TilePtr tile, bool prefetch) const {
     lru_.pop_back();
     auto it = tiles_.find(victim);
     stats_.bytes -= it->second.first->bytes;
+    victims.push_back(std::move(it->second.first));
     tiles_.erase(it);
     stats_.evicted++;
   }
@@ -165,7 +229,7 @@ void TileCache::InsertTile(TileKey key, TilePtr tile, bool prefetch) const {
 
 TileCache::TilePtr TileCache::GetTile(TileKey key, bool prefetch, std::string* error) const {
   {
-    std::lock_guard<std::mutex> lock(mutex_);
+    std::unique_lock<std::mutex> lock(mutex_);
     auto it = tiles_.find(key);
     if (it != tiles_.end()) {
       if (!prefetch) {
@@ -175,6 +239,22 @@ TileCache::TilePtr TileCache::GetTile(TileKey key, bool prefetch, std::string* e
       return it->second.first;
     }
     if (!prefetch) stats_.misses++;
+    // The prefetcher is loading it: wait rather than load it twice (and compete for the disk).
+    if (loading_.count(key)) {
+      stats_.waits++;
+      loaded_cv_.wait(lock, [&] { return stop_ || !loading_.count(key); });
+      it = tiles_.find(key);
+      if (it != tiles_.end()) {
+        lru_.splice(lru_.begin(), lru_, it->second.second);
+        return it->second.first;
+      }
+    }
+    // Load it here; the prefetcher need not.
+    auto queued = std::find(queue_.begin(), queue_.end(), key);
+    if (queued != queue_.end()) {
+      queue_.erase(queued);
+      if (queue_.empty() && !busy_) idle_cv_.notify_all();
+    }
   }
   auto tile = std::make_shared<Tile>();
   {
@@ -204,20 +284,20 @@ std::vector<TileKey> TileCache::TilesMeeting(const Disc& disc) const {
   return keys;
 }
 
-bool TileCache::Query(const ElementQuery& query, QueryResult* result, std::string* error) const {
-  result->clear();
+bool TileCache::AllCached(const ElementQuery& query) const {
+  if (options_.layers.empty()) return true;
+  if (query.layers.empty()) return false;
+  for (const auto& l : query.layers) {
+    if (!Wanted(options_.layers, l)) return false;
+  }
+  return true;
+}
+
+bool TileCache::View(const ElementQuery& query, QueryView* view, std::string* error) const {
+  view->clear();
   if (!foreground_.is_open()) return SetError(error, "tile cache not open");
   if (!(query.disc.radius >= 0)) return SetError(error, "query radius must be >= 0");
-  // Layers the cache does not hold go to the database directly.
-  bool all_cached = true;
-  if (!options_.layers.empty()) {
-    if (query.layers.empty()) all_cached = false;
-    for (const auto& l : query.layers) all_cached = all_cached && Wanted(options_.layers, l);
-  }
-  if (!all_cached) {
-    std::lock_guard<std::mutex> lock(fg_mutex_);
-    return foreground_.Query(query, result, error);
-  }
+  if (!AllCached(query)) return SetError(error, "the query asks for layers the cache does not hold");
   const Disc& d = query.disc;
   const std::vector<TileKey> keys = TilesMeeting(d);
   if (keys.empty()) return true;
@@ -229,45 +309,79 @@ bool TileCache::Query(const ElementQuery& query, QueryResult* result, std::strin
     const TileKey t = foreground_.TileOf(b[0], b[1]);
     return TileKey{std::max(t.ix, qlo.ix), std::max(t.iy, qlo.iy)};
   };
-  auto keep = [&](const auto& e, const Box& b, TileKey key) {
-    return (sessions.empty() || sessions.count(e.session.value)) &&
-           BoxMeetsDisc(b[0], b[1], b[2], b[3], d) && first_tile(b) == key;
-  };
   const bool splines = Wanted(query.layers, layers::kCurbSplines);
   const bool points = Wanted(query.layers, layers::kCurbPoints);
   const bool landmarks = Wanted(query.layers, layers::kLandmarks);
+  bool generic = query.layers.empty();
+  for (const auto& l : query.layers) {
+    generic = generic || (l != layers::kCurbSplines && l != layers::kCurbPoints &&
+                          l != layers::kLandmarks);
+  }
   for (TileKey key : keys) {
     TilePtr tile = GetTile(key, false, error);
     if (!tile) return false;
-    const internal::BoxedResult& e = tile->elements;
-    if (splines) {
-      for (std::size_t i = 0; i < e.result.curb_splines.size(); ++i) {
-        if (keep(e.result.curb_splines[i], e.spline_boxes[i], key)) {
-          result->curb_splines.push_back(e.result.curb_splines[i]);
+    view->tiles.push_back(tile);
+    const Tile& t = *tile;
+    const internal::BoxedResult& e = t.elements;
+    const int qcx0 = t.CellX(d.x - d.radius), qcx1 = t.CellX(d.x + d.radius);
+    const int qcy0 = t.CellY(d.y - d.radius), qcy1 = t.CellY(d.y + d.radius);
+    // The elements in the cells the disc's square meets, each once (in the first of those cells
+    // it is listed in, and in the first of the query's tiles its box meets), whose box meets the
+    // disc, of the wanted sessions.
+    auto collect = [&](const auto& elements, const std::vector<Box>& boxes,
+                       const CellIndex& index, auto&& extra, auto* out) {
+      for (int cy = qcy0; cy <= qcy1; ++cy) {
+        for (int cx = qcx0; cx <= qcx1; ++cx) {
+          const std::size_t c = static_cast<std::size_t>(cy * t.cells + cx);
+          for (std::uint32_t k = index.start[c]; k < index.start[c + 1]; ++k) {
+            const std::uint32_t i = index.items[k];
+            const Box& b = boxes[i];
+            if (std::max(t.CellX(b[0]), qcx0) != cx || std::max(t.CellY(b[1]), qcy0) != cy) {
+              continue;
+            }
+            const auto& x = elements[i];
+            if ((sessions.empty() || sessions.count(x.session.value)) &&
+                BoxMeetsDisc(b[0], b[1], b[2], b[3], d) && first_tile(b) == key && extra(x)) {
+              out->push_back(&x);
+            }
+          }
         }
       }
-    }
-    if (points) {
-      for (std::size_t i = 0; i < e.result.curb_points.size(); ++i) {
-        if (keep(e.result.curb_points[i], e.points_boxes[i], key)) {
-          result->curb_points.push_back(e.result.curb_points[i]);
-        }
-      }
-    }
+    };
+    auto any = [](const auto&) { return true; };
+    if (splines) collect(e.result.curb_splines, e.spline_boxes, t.splines, any, &view->curb_splines);
+    if (points) collect(e.result.curb_points, e.points_boxes, t.points, any, &view->curb_points);
     if (landmarks) {
-      for (std::size_t i = 0; i < e.result.landmarks.size(); ++i) {
-        if (keep(e.result.landmarks[i], e.landmark_boxes[i], key)) {
-          result->landmarks.push_back(e.result.landmarks[i]);
-        }
-      }
+      collect(e.result.landmarks, e.landmark_boxes, t.landmarks, any, &view->landmarks);
     }
-    for (std::size_t i = 0; i < e.result.generic.size(); ++i) {
-      const GenericElement& g = e.result.generic[i];
-      if (Wanted(query.layers, g.layer) && keep(g, e.generic_boxes[i], key)) {
-        result->generic.push_back(g);
-      }
+    if (generic) {
+      collect(
+          e.result.generic, e.generic_boxes, t.generic,
+          [&](const GenericElement& g) { return Wanted(query.layers, g.layer); }, &view->generic);
     }
   }
+  return true;
+}
+
+bool TileCache::Query(const ElementQuery& query, QueryResult* result, std::string* error) const {
+  result->clear();
+  if (!foreground_.is_open()) return SetError(error, "tile cache not open");
+  if (!(query.disc.radius >= 0)) return SetError(error, "query radius must be >= 0");
+  // Layers the cache does not hold go to the database directly.
+  if (!AllCached(query)) {
+    std::lock_guard<std::mutex> lock(fg_mutex_);
+    return foreground_.Query(query, result, error);
+  }
+  QueryView view;
+  if (!View(query, &view, error)) return false;
+  result->curb_splines.reserve(view.curb_splines.size());
+  for (const CurbSpline* x : view.curb_splines) result->curb_splines.push_back(*x);
+  result->curb_points.reserve(view.curb_points.size());
+  for (const CurbPoints* x : view.curb_points) result->curb_points.push_back(*x);
+  result->landmarks.reserve(view.landmarks.size());
+  for (const VisualLandmark* x : view.landmarks) result->landmarks.push_back(*x);
+  result->generic.reserve(view.generic.size());
+  for (const GenericElement* x : view.generic) result->generic.push_back(*x);
   return true;
 }
 
@@ -322,10 +436,11 @@ bool TileCache::ReloadIfChanged() {
     if (!foreground_.is_open()) return false;
     version = foreground_.DataVersion();
   }
+  decltype(tiles_) dropped;  // freed after the lock is released
   std::lock_guard<std::mutex> lock(mutex_);
   if (version == data_version_) return false;
   data_version_ = version;
-  tiles_.clear();
+  dropped.swap(tiles_);
   lru_.clear();
   stats_.bytes = 0;
   stats_.reloads++;
@@ -350,17 +465,25 @@ void TileCache::UpdateVehicle(double x, double y, double yaw, double speed_mps) 
       if (seen.insert(k).second) wanted.push_back(k);
     }
   }
+  // The tiles around the vehicle first (a query now needs them), then along the way ahead.
+  std::stable_sort(wanted.begin(), wanted.end(), [&](TileKey a, TileKey b) {
+    auto dist = [&](TileKey k) {
+      double x0, y0, x1, y1;
+      foreground_.TileBounds(k, &x0, &y0, &x1, &y1);
+      const double dx = std::max({x0 - x, 0.0, x - x1}), dy = std::max({y0 - y, 0.0, y - y1});
+      return dx * dx + dy * dy;
+    };
+    return dist(a) < dist(b);
+  });
   std::vector<TileKey> missing;
   {
     std::lock_guard<std::mutex> lock(mutex_);
     for (TileKey k : wanted) {
-      if (!tiles_.count(k) && std::find(queue_.begin(), queue_.end(), k) == queue_.end()) {
-        missing.push_back(k);
-      }
+      if (!tiles_.count(k) && !loading_.count(k)) missing.push_back(k);
     }
-    if (options_.background_thread) {
-      queue_.insert(queue_.end(), missing.begin(), missing.end());
-    }
+    // What is queued from earlier positions and no longer wanted is dropped: when the prefetcher
+    // is behind, it works on what the vehicle needs now.
+    if (options_.background_thread) queue_.assign(missing.begin(), missing.end());
   }
   if (options_.background_thread) {
     queue_cv_.notify_one();
@@ -410,10 +533,17 @@ void TileCache::PrefetchLoop() {
     if (stop_) break;
     const TileKey key = queue_.front();
     queue_.pop_front();
+    if (tiles_.count(key)) {
+      if (queue_.empty()) idle_cv_.notify_all();
+      continue;
+    }
     busy_ = true;
+    loading_.insert(key);
     lock.unlock();
     Prefetch({key});
     lock.lock();
+    loading_.erase(key);
+    loaded_cv_.notify_all();
     busy_ = false;
     if (queue_.empty()) idle_cv_.notify_all();
   }

@@ -77,6 +77,118 @@ TEST(TileCache, AnswersLikeTheStore) {
   EXPECT_TRUE(b.curb_splines.empty());
 }
 
+template <typename T>
+std::vector<std::int64_t> ViewIds(const std::vector<const T*>& v) {
+  std::vector<std::int64_t> ids;
+  for (const T* e : v) ids.push_back(e->id.value);
+  std::sort(ids.begin(), ids.end());
+  return ids;
+}
+
+TEST(TileCache, ViewsAnswerLikeTheStoreForEveryIndexGrid) {
+  TempDir dir;
+  const std::string path = MakeMap(dir, 3);
+  MapStore store;
+  std::string error;
+  ASSERT_TRUE(store.Open(path, OpenMode::kReadOnly, &error));
+  for (int cells : {1, 3, 8, 64}) {
+    TileCacheOptions o;
+    o.index_cells = cells;
+    TileCache cache;
+    ASSERT_TRUE(cache.Open(path, o, &error)) << error;
+    for (double x : {0.0, 2.5, 19.99, 20.0, 37.3, 150.0, 299.0}) {
+      for (double y : {-4.0, 1.0, 6.1}) {
+        for (double r : {0.0, 0.3, 2.0, 9.0, 45.0}) {
+          for (const std::vector<std::string>& layers :
+               {std::vector<std::string>{}, std::vector<std::string>{layers::kCurbSplines},
+                std::vector<std::string>{"poles", layers::kLandmarks}}) {
+            ElementQuery q;
+            q.disc = {x, y, r};
+            q.layers = layers;
+            if (cells == 3 && r == 9.0) q.sessions = {SessionId(2)};
+            QueryResult a;
+            QueryView v;
+            ASSERT_TRUE(store.Query(q, &a, &error));
+            ASSERT_TRUE(cache.View(q, &v, &error)) << error;
+            EXPECT_EQ(Ids(a.curb_splines), ViewIds(v.curb_splines)) << cells << " " << x << " " << r;
+            EXPECT_EQ(Ids(a.landmarks), ViewIds(v.landmarks)) << cells << " " << x << " " << r;
+            EXPECT_EQ(Ids(a.generic), ViewIds(v.generic)) << cells << " " << x << " " << r;
+            EXPECT_EQ(a.size(), v.size());
+          }
+        }
+      }
+    }
+  }
+  TileCacheOptions bad;
+  bad.index_cells = 0;
+  TileCache c;
+  EXPECT_FALSE(c.Open(path, bad, &error));
+  EXPECT_NE(error.find("index_cells"), std::string::npos);
+}
+
+TEST(TileCache, AViewKeepsItsTilesWhenTheCacheDropsThem) {
+  TempDir dir;
+  const std::string path = MakeMap(dir, 1);
+  TileCacheOptions o;
+  o.layers = {layers::kLandmarks};
+  TileCache cache;
+  std::string error;
+  ASSERT_TRUE(cache.Open(path, o, &error));
+  QueryView v;
+  ASSERT_TRUE(cache.View({{50, 0, 30}, {layers::kLandmarks}, {}}, &v, &error)) << error;
+  ASSERT_FALSE(v.landmarks.empty());
+  const std::vector<std::int64_t> ids = ViewIds(v.landmarks);
+  {
+    MapStore w;
+    ASSERT_TRUE(w.Open(path, OpenMode::kReadWrite, &error)) << error;
+    SessionWriter sw(&w);
+    ASSERT_TRUE(sw.AddSession(test::Rec("new"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+    sw.AddLandmark(Landmark(50, 1));
+    ASSERT_TRUE(sw.Commit(&error)) << error;
+  }
+  EXPECT_TRUE(cache.ReloadIfChanged());
+  EXPECT_EQ(cache.stats().tiles, 0);
+  EXPECT_EQ(ViewIds(v.landmarks), ids);  // still readable
+  for (const VisualLandmark* l : v.landmarks) EXPECT_EQ(l->descriptors.size(), 32u);
+  // Layers the cache does not hold: a view cannot serve them, a copying query can.
+  EXPECT_FALSE(cache.View({{50, 0, 30}, {}, {}}, &v, &error));
+  EXPECT_NE(error.find("does not hold"), std::string::npos);
+  QueryResult r;
+  ASSERT_TRUE(cache.Query({{50, 0, 30}, {layers::kCurbSplines}, {}}, &r, &error)) << error;
+  EXPECT_FALSE(r.curb_splines.empty());
+}
+
+TEST(TileCache, ATileIsLoadedOnceWhenAQueryAndThePrefetcherWantItTogether) {
+  TempDir dir;
+  const std::string path = MakeMap(dir, 2);
+  MapStore store;
+  std::string error;
+  ASSERT_TRUE(store.Open(path, OpenMode::kReadOnly, &error));
+  for (int round = 0; round < 20; ++round) {
+    TileCacheOptions o;
+    o.prefetch_radius_m = 30.0;
+    o.min_lookahead_m = 60.0;
+    TileCache cache;
+    ASSERT_TRUE(cache.Open(path, o, &error));
+    const double x = 10.0 + 13.0 * round;
+    cache.UpdateVehicle(x, 0, 0.0, 10.0);
+    // Right away: the tiles are queued, being loaded, or there already.
+    ElementQuery q;
+    q.disc = {x + 5.0 * (round % 4), 0, 20};
+    QueryResult a, b;
+    ASSERT_TRUE(cache.Query(q, &b, &error)) << error;
+    ASSERT_TRUE(store.Query(q, &a, &error));
+    EXPECT_EQ(Ids(a.landmarks), Ids(b.landmarks));
+    EXPECT_EQ(Ids(a.curb_splines), Ids(b.curb_splines));
+    cache.WaitForPrefetch();
+    const TileCacheStats s = cache.stats();
+    // Every tile held was loaded exactly once: by the prefetcher, or by a query that did not
+    // wait for the prefetcher.
+    EXPECT_EQ(s.prefetched + s.misses - s.waits, s.tiles) << s.BriefReport();
+    EXPECT_EQ(s.evicted, 0);
+  }
+}
+
 TEST(TileCache, CountsHitsAndMissesAndKeepsTheBudget) {
   TempDir dir;
   const std::string path = MakeMap(dir);

@@ -7,6 +7,13 @@
 ///   if (!cache.Open("city.mzmap", {}, &error)) ...
 ///   cache.UpdateVehicle(x, y, yaw, speed);   // each frame: schedules prefetching
 ///   auto splines = cache.CurbSplines({x, y, 50.0});
+///   mapdb::QueryView view;                   // the same without copies: pointers into tiles
+///   cache.View({{x, y, 30.0}, {layers::kLandmarks}, {}}, &view, &error);
+///
+/// Each tile is decoded once, when it is loaded, and indexed by a grid of cells inside it, so a
+/// query visits only the elements of the cells its disc meets. Loading happens without the cache
+/// lock held; a query that needs a tile the prefetcher is loading waits for it instead of loading
+/// it a second time.
 ///
 /// Thread safety: all public methods may be called from any thread.
 
@@ -18,6 +25,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <string>
 #include <thread>
 #include <vector>
@@ -32,6 +40,7 @@ struct TileCacheOptions {
   double prefetch_radius_m = 150.0;        ///< tiles meeting this disc around the vehicle, >= 0
   double lookahead_s = 5.0;                ///< also around the position this far ahead, >= 0
   double min_lookahead_m = 100.0;          ///< lookahead distance at low speed [m], >= 0
+  int index_cells = 8;  ///< per tile, a grid of index_cells^2 cells indexes the elements, 1..64
   bool background_thread = true;           ///< false: prefetching happens inside UpdateVehicle
   std::vector<std::string> layers;         ///< layers to cache; empty: all
   ConnectionOptions connection;
@@ -42,12 +51,28 @@ struct TileCacheOptions {
 struct TileCacheStats {
   std::int64_t hits = 0;        ///< tile lookups served from memory
   std::int64_t misses = 0;      ///< tile lookups that had to load (in the caller's thread)
+  std::int64_t waits = 0;       ///< of the misses: waited for the prefetcher's load of the tile
   std::int64_t prefetched = 0;  ///< tiles loaded by the prefetcher
   std::int64_t evicted = 0;
   std::int64_t tiles = 0;    ///< tiles held now
   std::int64_t bytes = 0;    ///< bytes held now (estimate of the decoded elements)
   std::int64_t reloads = 0;  ///< times the cache was dropped because the file changed
   std::string BriefReport() const;
+};
+
+/// What a query through the cache found, without copies: pointers into the cached tiles, which
+/// the view holds, so they stay valid while the view lives (also when the cache drops the tiles).
+struct QueryView {
+  std::vector<const CurbSpline*> curb_splines;
+  std::vector<const CurbPoints*> curb_points;
+  std::vector<const VisualLandmark*> landmarks;
+  std::vector<const GenericElement*> generic;
+  std::vector<std::shared_ptr<const void>> tiles;  ///< keeps the tiles alive
+
+  std::size_t size() const {
+    return curb_splines.size() + curb_points.size() + landmarks.size() + generic.size();
+  }
+  void clear();
 };
 
 class TileCache : public plugin::MapAccess {
@@ -73,6 +98,9 @@ class TileCache : public plugin::MapAccess {
 
   /// A radius query through the cache (same results as MapStore::Query).
   bool Query(const ElementQuery& query, QueryResult* result, std::string* error) const;
+  /// The same query without copying the elements. Layers the cache does not hold (see
+  /// TileCacheOptions::layers) are not in a view: false with an error.
+  bool View(const ElementQuery& query, QueryView* view, std::string* error) const;
 
   TileCacheStats stats() const;
 
@@ -90,6 +118,7 @@ class TileCache : public plugin::MapAccess {
   TilePtr GetTile(TileKey key, bool prefetch, std::string* error) const;
   bool LoadTile(const MapStore& store, TileKey key, Tile* tile, std::string* error) const;
   void InsertTile(TileKey key, TilePtr tile, bool prefetch) const;
+  bool AllCached(const ElementQuery& query) const;
   std::vector<TileKey> TilesMeeting(const Disc& disc) const;
   void PrefetchLoop();
   void Prefetch(const std::vector<TileKey>& keys);
@@ -105,8 +134,10 @@ class TileCache : public plugin::MapAccess {
   mutable std::list<TileKey> lru_;  ///< front: most recently used
   mutable TileCacheStats stats_;
   mutable std::int64_t data_version_ = 0;
-  std::deque<TileKey> queue_;
-  std::condition_variable queue_cv_, idle_cv_;
+  mutable std::deque<TileKey> queue_;  ///< to prefetch, most urgent first
+  mutable std::set<TileKey> loading_;  ///< being loaded by the prefetcher now
+  mutable std::condition_variable loaded_cv_, idle_cv_;
+  std::condition_variable queue_cv_;
   bool busy_ = false;
   bool stop_ = false;
   std::thread thread_;
