@@ -6,7 +6,8 @@ if(MOZARD_BUILD_TESTS AND TARGET mozard-map)
     LIBS mozard::mapdb_import SQLite::SQLite3 nlohmann_json::nlohmann_json
     LABELS integration
     TIMEOUT 180)
-  target_include_directories(mapdb_integration_tests PRIVATE ${PROJECT_SOURCE_DIR}/mapdb/tests)
+  target_include_directories(mapdb_integration_tests PRIVATE ${PROJECT_SOURCE_DIR}/mapdb/tests
+    ${PROJECT_SOURCE_DIR}/mapdb/src)
   target_compile_definitions(mapdb_integration_tests PRIVATE
     MOZARD_MAP_BIN="$<TARGET_FILE:mozard-map>")
   add_dependencies(mapdb_integration_tests mozard-map)

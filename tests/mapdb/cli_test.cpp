@@ -11,6 +11,7 @@
 
 #include "session_fixture.h"
 #include "test_util.h"
+#include "v2_map.h"
 
 namespace mozard::mapdb {
 namespace {
@@ -251,6 +252,43 @@ TEST_F(Cli, ExportGeoJsonAndPly) {
   EXPECT_EQ(Run("export " + m + " --format ply --out " + F("x.ply") + " --session nobody").code, 3);
   EXPECT_EQ(Run("export " + m + " --format ply --out " + F("x.ply") + " --layer nope").code, 2);
   EXPECT_EQ(Run("export " + m + " --format ply --out " + F("no/dir/x.ply")).code, 1);
+}
+
+TEST_F(Cli, AVersion2MapIsMigratedByVacuumAndThenChecksClean) {
+  const std::string m = F("v2.mzmap");
+  CurbSpline spline = test::Spline(10.123456, 20.654321);
+  CurbPoints points;
+  points.points = {{11.1234f, 21.5678f, 0.1f}, {12.f, 22.f, 0.2f}};
+  GenericElement generic;
+  generic.layer = "poles";
+  generic.box_min = {14, 24, 0};
+  generic.box_max = {14.5, 24.5, 3};
+  generic.data = {9, 8, 7};
+  test::WriteVersion2Map(m, spline, points, test::Landmark(13, 23, 5), generic);
+  Result r = Run("check " + m);  // read-only: the migration needs a read-write open first
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.err.find("migration"), std::string::npos) << r.err;
+  r = Run("vacuum " + m);
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = Run("check " + m + " --json");
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  const auto check = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(check["ok"].get<bool>());
+  r = Run("query " + m + " --x 12 --y 22 --radius 10 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["elements"].size(), 4u) << r.out;
+  r = Run("query " + m + " --x 12 --y 22 --radius 10 --layer poles --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["elements"].size(), 1u) << r.out;
+  r = Run("stats " + m + " --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto stats = nlohmann::json::parse(r.out);
+  EXPECT_EQ(stats["schema_version"].get<int>(), 3);
+  EXPECT_EQ(stats["layers"]["curb_splines"]["payload_bytes"].get<int>(), 104);  // format 1 kept
+  // A session added now is written in the new formats next to the old one.
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  r = Run("check " + m);
+  EXPECT_EQ(r.code, 0) << r.out << r.err;
 }
 
 TEST_F(Cli, CheckReportsProblemsWithExitCodeOne) {
