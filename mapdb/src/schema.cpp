@@ -1,4 +1,5 @@
 // The schema and its migrations (docs/mapdb.md, "Schema"). Migration i takes version i-1 to i.
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -67,27 +68,78 @@ INSERT INTO vertex_box(id, min_x, max_x, min_y, max_y, session_id)
 // the shared element_box of versions 1 and 2, which is dropped. Payload formats 2 (quantized curb
 // splines and points) are written from version 3 on; format 1 payloads stay and stay readable.
 bool MigrateTo3(sqlite3* db, std::string* error) {
-  std::vector<std::int64_t> layer_ids;
+  std::vector<std::pair<std::int64_t, int>> layers;  // id, kind
   {
-    Statement st(db, "SELECT id FROM layers ORDER BY id", error);
+    Statement st(db, "SELECT id, kind FROM layers ORDER BY id", error);
     if (!st.ok()) return false;
     int rc;
-    while ((rc = st.Step()) == SQLITE_ROW) layer_ids.push_back(st.Int(0));
+    while ((rc = st.Step()) == SQLITE_ROW) {
+      layers.emplace_back(st.Int(0), static_cast<int>(st.Int(1)));
+    }
     if (rc != SQLITE_DONE) {
       if (error) *error = SqliteError(db, "reading layers");
       return false;
     }
   }
-  for (std::int64_t id : layer_ids) {
+  for (auto [id, kind] : layers) {
     const std::string table = BoxTable(id);
-    if (!CreateLayerBoxTable(db, id, error) ||
-        !Exec(db,
-              "INSERT INTO " + table +
-                  "(id, min_x, max_x, min_y, max_y, min_z, max_z, session_id)"
-                  " SELECT id, min_x, max_x, min_y, max_y, min_z, max_z, session_id"
-                  " FROM element_box WHERE layer_id = " +
-                  std::to_string(id),
-              error)) {
+    if (!CreateLayerBoxTable(db, id, error)) return false;
+    if (kind != kSpline && kind != kPoints) {
+      if (!Exec(db,
+                "INSERT INTO " + table +
+                    "(id, min_x, max_x, min_y, max_y, min_z, max_z, session_id)"
+                    " SELECT id, min_x, max_x, min_y, max_y, min_z, max_z, session_id"
+                    " FROM element_box WHERE layer_id = " +
+                    std::to_string(id),
+                error)) {
+        return false;
+      }
+      continue;
+    }
+    // Versions 1 and 2 boxed the geometry as given, not as decoded from its f32 offsets, which
+    // can lie a float step outside: the new box is the old one widened to hold the decoded one.
+    Statement get(db,
+                  "SELECT b.id, b.min_x, b.max_x, b.min_y, b.max_y, b.min_z, b.max_z,"
+                  " b.session_id, e.data FROM element_box b JOIN elements e ON e.id = b.id"
+                  " WHERE b.layer_id = " +
+                      std::to_string(id),
+                  error);
+    Statement put(db,
+                  "INSERT INTO " + table +
+                      "(id, min_x, max_x, min_y, max_y, min_z, max_z, session_id)"
+                      " VALUES (?1,?2,?3,?4,?5,?6,?7,?8)",
+                  error);
+    if (!get.ok() || !put.ok()) return false;
+    int rc;
+    while ((rc = get.Step()) == SQLITE_ROW) {
+      double box[6];
+      std::size_t size = 0;
+      const std::uint8_t* data = get.Blob(8, &size);
+      bool decoded = false;
+      if (kind == kSpline) {
+        CurbSpline s;
+        decoded = DecodeSpline(data, size, &s) && !s.control_points.empty();
+        if (decoded) BoundingBox(s, box);
+      } else {
+        CurbPoints p;
+        decoded = DecodePoints(data, size, &p) && !p.points.empty();
+        if (decoded) BoundingBox(p, box);
+      }
+      put.Bind(1, get.Int(0));
+      for (int i = 0; i < 3; ++i) {
+        double lo = get.Double(1 + 2 * i), hi = get.Double(2 + 2 * i);
+        if (decoded) {  // a corrupt payload keeps its box (check reports it)
+          lo = std::min(lo, static_cast<double>(FloatDown(box[i])));
+          hi = std::max(hi, static_cast<double>(FloatUp(box[i + 3])));
+        }
+        put.Bind(2 + 2 * i, lo);
+        put.Bind(3 + 2 * i, hi);
+      }
+      put.Bind(8, get.Int(7));
+      if (!put.Run(db, "migrating the boxes of layer " + std::to_string(id), error)) return false;
+    }
+    if (rc != SQLITE_DONE) {
+      if (error) *error = SqliteError(db, "migrating the boxes of layer " + std::to_string(id));
       return false;
     }
   }

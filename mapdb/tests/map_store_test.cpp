@@ -5,6 +5,7 @@
 #include <sqlite3.h>
 
 #include <fstream>
+#include <random>
 
 #include "mozard/mapdb/codec.h"
 #include "store_impl.h"
@@ -556,10 +557,34 @@ TEST(MapStore, OldSchemaIsMigratedOnReadWriteOpen) {
   EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
 }
 
+/// A spline whose format 1 decoding (anchor + f32 offsets) pokes out of the float-rounded box of
+/// its exact geometry, the box versions 1 and 2 stored: the migration must widen that box.
+CurbSpline PokingOutOfItsVersion2Box() {
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-0.2, 0.0);
+  for (int attempt = 0; attempt < 100000; ++attempt) {
+    CurbSpline s = Spline(10.123456, 20.654321);  // not on the 1 mm grid: format 1 keeps it
+    for (auto& p : s.control_points) p.y() += u(rng), p.z() = u(rng);
+    double exact[6], got[6];
+    BoundingBox(s, exact);
+    const auto bytes = internal::EncodeSplineV1(s);
+    CurbSpline d;
+    if (!internal::DecodeSpline(bytes.data(), bytes.size(), &d)) break;
+    BoundingBox(d, got);
+    for (int i = 0; i < 3; ++i) {
+      if (got[i] < internal::FloatDown(exact[i]) || got[i + 3] > internal::FloatUp(exact[i + 3])) {
+        return s;
+      }
+    }
+  }
+  ADD_FAILURE() << "no spline found that pokes out of its box";
+  return Spline(10.123456, 20.654321);
+}
+
 TEST(MapStore, Version2MapIsMigratedToOneRTreePerLayerAndItsOldPayloadsStayReadable) {
   TempDir dir;
   const std::string path = dir.File("v2.mzmap");
-  CurbSpline spline = Spline(10.123456, 20.654321);  // not on the 1 mm grid: format 1 keeps it
+  const CurbSpline spline = PokingOutOfItsVersion2Box();
   CurbPoints points;
   points.points = {{11.1234f, 21.5678f, 0.1f}, {12.f, 22.f, 0.2f}};
   VisualLandmark landmark = Landmark(13, 23, 5);
