@@ -82,7 +82,12 @@ ceres::Problem::Options ProblemOptions() {
   o.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   o.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   o.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  o.enable_fast_removal = true;
+  // Not enable_fast_removal: with it, RemoveParameterBlock removes the dependent residual blocks
+  // in the iteration order of an unordered_set of pointers, and each removal moves the last
+  // block into the gap, so the order of the residuals (and every sum over them) depended on
+  // heap addresses: the daemon's estimate differed from replay's with the threads' timing.
+  // The scan over the window's few dozen residual blocks costs nothing measurable.
+  o.enable_fast_removal = false;
   return o;
 }
 
