@@ -55,9 +55,16 @@ struct Bearing {
   }
 };
 
-void BenchGraph(int window, int updates, int landmarks_per_frame) {
-  server::PoseGraphOptions o;
-  o.window_size = window;
+struct GraphRun {
+  std::vector<double> cpu, wall, solve, cov, iterations, error_m;
+  std::vector<Pose> newest;  ///< per update, to compare configurations on the same input
+};
+
+/// One frame per update: AddNode (odometry; marginalization once the window is full), a curb-like
+/// rank-deficient pose constraint (lateral 5 cm, yaw 0.01 rad, with that noise) and
+/// `landmarks_per_frame` reprojection-like autodiff costs (0.5 px noise, Huber), then Optimize().
+/// The same random input for every configuration (fixed seed).
+GraphRun RunGraph(const server::PoseGraphOptions& o, int updates, int landmarks_per_frame) {
   server::PoseGraph graph(o);
   std::mt19937 rng(3);
   std::normal_distribution<double> n(0.0, 1.0);
@@ -71,49 +78,133 @@ void BenchGraph(int window, int updates, int landmarks_per_frame) {
   q << 0.03, 0.03, 0.06, 0.002, 0.002, 0.004;
   const Covariance6d Q = q.cwiseAbs2().asDiagonal();
   Pose truth;
-  std::vector<double> total, cpu, solve, cov;
+  GraphRun run;
   const auto loss = std::make_shared<ceres::HuberLoss>(2.0);
-  for (int k = 1; k <= updates + window; ++k) {
+  for (int k = 1; k <= updates + o.window_size; ++k) {
     truth = truth * step;
     const Stamp t(k * 100000000LL);
-    const auto t0 = Clock::now();
-    const double c0 = ThreadCpuMs();
-    graph.AddNode(t, step, Q);
+    // Inputs first (outside the timed part): what the plugins hand over.
     plugin::PoseConstraint c;  // a curb alignment: lateral + heading
     c.stamp = t;
-    c.T_MB = truth;
+    c.T_MB = truth * Pose::FromXYZYaw(0.0, 0.05 * n(rng), 0.0, 0.01 * n(rng));
     c.information = Matrix6d::Zero();
     c.information(1, 1) = 1 / (0.05 * 0.05);
     c.information(5, 5) = 1 / (0.01 * 0.01);
-    graph.AddPoseConstraint(c);
+    std::vector<plugin::CostConstraint> costs;
     for (int i = 0; i < landmarks_per_frame; ++i) {
       Bearing b;
       b.landmark_M = truth * Eigen::Vector3d(10 + 20 * std::abs(n(rng)), 5 * n(rng), 2 + n(rng));
-      // a camera looking along x: camera z = body x
+      // a camera looking along x: camera z = body x; 0.5 px noise at f = 500 px
       const Eigen::Vector3d l_B = truth.inverse() * b.landmark_M;
-      b.bearing_C = Eigen::Vector3d(-l_B.y(), -l_B.z(), l_B.x());
+      b.bearing_C = Eigen::Vector3d(-l_B.y() / l_B.x() + n(rng) * 0.001,
+                                    -l_B.z() / l_B.x() + n(rng) * 0.001, 1.0);
       plugin::CostConstraint cc;
       cc.stamp = t;
       cc.kind = "reprojection";
       cc.cost = std::make_shared<ceres::AutoDiffCostFunction<Bearing, 2, 3, 4>>(new Bearing(b));
       cc.loss = loss;
-      graph.AddCostConstraint(cc);
+      costs.push_back(std::move(cc));
     }
+    const auto t0 = Clock::now();
+    const double c0 = ThreadCpuMs();
+    graph.AddNode(t, step, Q);
+    graph.AddPoseConstraint(c);
+    for (const auto& cc : costs) graph.AddCostConstraint(cc);
     const server::GraphUpdateSummary u = graph.Optimize();
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
     const double cpu_ms = ThreadCpuMs() - c0;
-    if (k > window) {  // the window is full: steady state
-      total.push_back(ms);
-      cpu.push_back(cpu_ms);
-      solve.push_back(u.solve_ms);
-      cov.push_back(u.covariance_ms);
+    if (k > o.window_size) {  // the window is full: steady state
+      run.wall.push_back(ms);
+      run.cpu.push_back(cpu_ms);
+      run.solve.push_back(u.solve_ms);
+      run.cov.push_back(u.covariance_ms);
+      run.iterations.push_back(u.iterations);
+      run.error_m.push_back((graph.Newest().pose.translation() - truth.translation()).norm());
+      run.newest.push_back(graph.Newest().pose);
     }
   }
-  std::printf("graph window=%3d landmarks/frame=%2d: update CPU p50 %.3f p99 %.3f ms, wall p50 %.3f "
-              "p99 %.3f ms (solve p50 %.3f, covariance p50 %.3f ms wall); target <= 2 ms for 20\n",
-              window, landmarks_per_frame, Percentile(cpu, 0.5), Percentile(cpu, 0.99),
-              Percentile(total, 0.5), Percentile(total, 0.99), Percentile(solve, 0.5),
-              Percentile(cov, 0.5));
+  return run;
+}
+
+double MaxDeviation(const GraphRun& a, const GraphRun& b) {
+  double d = 0;
+  for (size_t i = 0; i < std::min(a.newest.size(), b.newest.size()); ++i) {
+    d = std::max(d, (a.newest[i].translation() - b.newest[i].translation()).norm());
+  }
+  return d;
+}
+
+void PrintRun(const char* label, int window, int landmarks, const GraphRun& r, const GraphRun* base) {
+  std::printf("%-34s %4d %5d | %7.3f %7.3f | %7.3f %7.3f | %6.3f %6.3f | %4.1f | %7.4f",
+              label, window, landmarks, Percentile(r.cpu, 0.5), Percentile(r.cpu, 0.99),
+              Percentile(r.wall, 0.5), Percentile(r.wall, 0.99), Percentile(r.solve, 0.5),
+              Percentile(r.cov, 0.5), Percentile(r.iterations, 0.5), Percentile(r.error_m, 0.5));
+  if (base) {
+    std::printf(" | %5.2fx %9.2e", Percentile(base->cpu, 0.5) / Percentile(r.cpu, 0.5),
+                MaxDeviation(r, *base));
+  }
+  std::printf("\n");
+}
+
+void PrintHeader() {
+  std::printf("%-34s %4s %5s | %15s | %15s | %13s | %4s | %7s | %s\n", "configuration", "win",
+              "reproj", "CPU p50    p99", "wall p50   p99", "solve   cov", "iter", "err_m",
+              "speedup(CPU p50) max|dp| vs baseline [m]");
+}
+
+void BenchGraphs(int updates) {
+  server::PoseGraphOptions baseline;  // the first version (session 1)
+  baseline.analytic_jacobians = false;
+  baseline.linear_solver = "sparse_normal_cholesky";
+  baseline.covariance_method = "sparse";
+  const server::PoseGraphOptions current;  // the defaults
+  std::printf("graph update, %d updates per row with a full window; times in ms (thread CPU, wall); "
+              "solve/cov = p50 wall of Optimize's parts; err_m = p50 |position - truth|\n",
+              updates);
+  std::printf("baseline: autodiff factors, sparse_normal_cholesky, sparse LDLT covariance; "
+              "current: defaults (%s Jacobians, %s, %s covariance); target <= 2 ms for 20 poses\n",
+              current.analytic_jacobians ? "analytic" : "autodiff", current.linear_solver.c_str(),
+              current.covariance_method.c_str());
+  PrintHeader();
+  for (int window : {10, 20, 50}) {
+    for (int landmarks : {0, 20}) {
+      server::PoseGraphOptions b = baseline, c = current;
+      b.window_size = c.window_size = window;
+      const GraphRun rb = RunGraph(b, updates, landmarks);
+      const GraphRun rc = RunGraph(c, updates, landmarks);
+      PrintRun("baseline", window, landmarks, rb, nullptr);
+      PrintRun("current", window, landmarks, rc, &rb);
+    }
+  }
+  // What each ingredient does, and the linear solvers, at window 20 with 20 reprojections.
+  std::printf("\ningredients and linear solvers (window 20, 20 reprojections per frame):\n");
+  PrintHeader();
+  server::PoseGraphOptions b = baseline;
+  b.window_size = 20;
+  const GraphRun rb = RunGraph(b, updates, 20);
+  PrintRun("baseline", 20, 20, rb, nullptr);
+  {
+    server::PoseGraphOptions o = b;
+    o.covariance_method = "chain";
+    PrintRun("baseline + chain covariance", 20, 20, RunGraph(o, updates, 20), &rb);
+    o.analytic_jacobians = true;
+    PrintRun("  + analytic Jacobians", 20, 20, RunGraph(o, updates, 20), &rb);
+  }
+  for (const char* solver : {"sparse_normal_cholesky", "dense_normal_cholesky", "dense_qr",
+                             "dense_schur", "sparse_schur"}) {
+    server::PoseGraphOptions o = current;
+    o.window_size = 20;
+    o.linear_solver = solver;
+    const std::string label = std::string("current, ") + solver;
+    PrintRun(label.c_str(), 20, 20, RunGraph(o, updates, 20), &rb);
+  }
+  for (int iterations : {2, 5}) {
+    server::PoseGraphOptions o = current;
+    o.window_size = 20;
+    o.max_iterations = iterations;
+    const std::string label = "current, max_iterations " + std::to_string(iterations);
+    PrintRun(label.c_str(), 20, 20, RunGraph(o, updates, 20), &rb);
+  }
 }
 
 std::vector<std::string> Split(const std::string& s, char sep) {
@@ -127,7 +218,7 @@ std::vector<std::string> Split(const std::string& s, char sep) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int updates = 500;
+  int updates = 300;
   std::string map_path, session, mixes = "curbstones;visual_keypoints;curbstones,visual_keypoints";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -141,9 +232,7 @@ int main(int argc, char** argv) {
     }
   }
   spdlog::set_level(spdlog::level::warn);
-  for (int window : {10, 20, 50}) {
-    for (int landmarks : {0, 20}) BenchGraph(window, updates, landmarks);
-  }
+  BenchGraphs(updates);
   if (map_path.empty() || session.empty()) {
     std::printf("replay: skipped (give --map MAP --session DIR)\n");
     return 0;

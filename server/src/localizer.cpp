@@ -7,6 +7,7 @@
 #include <set>
 
 #include <spdlog/spdlog.h>
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include "mozard/core/config.h"
@@ -556,6 +557,71 @@ bool Localizer::Reconfigure(const LocalizerConfig& config, std::string* error) {
       }
     }
   }
+  return true;
+}
+
+namespace {
+
+bool ValidatePoseWithCovariance(const PoseWithCovariance& T_MB, std::string* error) {
+  auto fail = [error](const std::string& message) {
+    if (error) *error = message;
+    return false;
+  };
+  const Eigen::Vector3d& t = T_MB.pose.translation();
+  const Eigen::Quaterniond& q = T_MB.pose.rotation();
+  if (!t.allFinite()) return fail("pose: the position is not finite");
+  if (!q.coeffs().allFinite()) return fail("pose: the orientation is not finite");
+  if (std::abs(q.norm() - 1.0) > 1e-6) {
+    char why[96];
+    std::snprintf(why, sizeof(why), "pose: the orientation is not a unit quaternion (norm %.9g)",
+                  q.norm());
+    return fail(why);
+  }
+  const Covariance6d& c = T_MB.covariance;
+  if (!c.allFinite()) return fail("covariance: not finite");
+  const double scale = c.cwiseAbs().maxCoeff();
+  if ((c - c.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale) {
+    return fail("covariance: not symmetric");
+  }
+  const Eigen::SelfAdjointEigenSolver<Covariance6d> eigen(0.5 * (c + c.transpose()));
+  const double smallest = eigen.eigenvalues().minCoeff();
+  if (!(smallest > 0) || Eigen::LLT<Covariance6d>(c).info() != Eigen::Success) {
+    char why[128];
+    std::snprintf(why, sizeof(why),
+                  "covariance: not positive definite (smallest eigenvalue %.3g); every direction "
+                  "needs a variance > 0",
+                  smallest);
+    return fail(why);
+  }
+  return true;
+}
+
+}  // namespace
+
+bool Localizer::Initialize(Stamp stamp, const PoseWithCovariance& T_MB, std::string* error) {
+  std::string why;
+  if (!ValidatePoseWithCovariance(T_MB, &why)) {
+    if (error) *error = "cannot initialize from the pose: " + why;
+    return false;
+  }
+  Impl& m = *impl_;
+  PoseWithCovariance prior = T_MB;
+  prior.covariance = 0.5 * (T_MB.covariance + T_MB.covariance.transpose());
+  const bool reinit = m.graph.initialized();
+  m.graph.Initialize(stamp, prior);
+  m.odometry.DropBefore(stamp);
+  m.last_accepted = stamp;
+  m.last_data = stamp;  // the restart-on-gap clock starts here
+  m.gnss_disagreements = 0;
+  m.last_init_failure.clear();
+  if (reinit) ++m.summary.reinitializations;
+  char text[160];
+  std::snprintf(text, sizeof(text), "%s -> tracking: %s from a given pose (x=%.2f y=%.2f yaw=%.3f)",
+                ToString(m.state), reinit ? "re-initialized" : "initialized",
+                T_MB.pose.translation().x(), T_MB.pose.translation().y(), T_MB.pose.yaw());
+  spdlog::info("localizer {:.3f}: {}", stamp.ToSeconds(), text);
+  m.pending.event += (m.pending.event.empty() ? "" : "; ") + std::string(text);
+  m.state = EstimatorState::kTracking;
   return true;
 }
 

@@ -14,6 +14,26 @@
 #include "mozard/server/odometry.h"
 
 namespace mozard::server {
+namespace {
+
+bool LinearSolverFromName(const std::string& name, ceres::LinearSolverType* type) {
+  static const std::pair<const char*, ceres::LinearSolverType> kNames[] = {
+      {"sparse_normal_cholesky", ceres::SPARSE_NORMAL_CHOLESKY},
+      {"dense_normal_cholesky", ceres::DENSE_NORMAL_CHOLESKY},
+      {"dense_qr", ceres::DENSE_QR},
+      {"dense_schur", ceres::DENSE_SCHUR},
+      {"sparse_schur", ceres::SPARSE_SCHUR},
+  };
+  for (const auto& [n, t] : kNames) {
+    if (name == n) {
+      *type = t;
+      return true;
+    }
+  }
+  return false;
+}
+
+}  // namespace
 
 bool PoseGraphOptions::IsValid(std::string* error) const {
   auto fail = [error](const std::string& message) {
@@ -25,6 +45,14 @@ bool PoseGraphOptions::IsValid(std::string* error) const {
   if (max_iterations < 1) return fail("max_iterations: must be >= 1");
   if (!(pose_loss_scale >= 0)) return fail("pose_loss_scale: must be >= 0 (0: no robust loss)");
   if (!(position_loss_scale >= 0)) return fail("position_loss_scale: must be >= 0 (0: no robust loss)");
+  ceres::LinearSolverType type;
+  if (!LinearSolverFromName(linear_solver, &type)) {
+    return fail("linear_solver: must be one of sparse_normal_cholesky, dense_normal_cholesky, "
+                "dense_qr, dense_schur, sparse_schur (got '" + linear_solver + "')");
+  }
+  if (covariance_method != "chain" && covariance_method != "sparse") {
+    return fail("covariance_method: must be chain or sparse (got '" + covariance_method + "')");
+  }
   return true;
 }
 
@@ -34,6 +62,9 @@ void ReadOptions(config::Section& section, PoseGraphOptions* o) {
   section.Get("pose_loss_scale", &o->pose_loss_scale);
   section.Get("position_loss_scale", &o->position_loss_scale);
   section.Get("compute_covariance", &o->compute_covariance);
+  section.Get("linear_solver", &o->linear_solver);
+  section.Get("analytic_jacobians", &o->analytic_jacobians);
+  section.Get("covariance_method", &o->covariance_method);
   section.Validate([o](std::string* e) { return o->IsValid(e); });
 }
 
@@ -75,6 +106,36 @@ struct PoseGraph::Node {
   }
 };
 
+/// Buffers for evaluating residual blocks one by one (marginalization, covariance).
+struct PoseGraph::Workspace {
+  std::vector<double> residuals, j0, j1, j2, j3;
+  std::vector<Matrix6d> diagonal, upper;  ///< the Hessian's blocks: (k, k) and (k-1, k)
+
+  /// Evaluates `f` (robust loss applied) with the tangent Jacobian of each of its parameter
+  /// blocks in j0.. (row-major, num_residuals x 3). False when the cost function fails.
+  bool Evaluate(const ceres::Problem& problem, ceres::ResidualBlockId id, int num_residuals,
+                int num_blocks) {
+    const size_t m = static_cast<size_t>(num_residuals);
+    if (residuals.size() < m) residuals.resize(m);
+    std::vector<double>* js[4] = {&j0, &j1, &j2, &j3};
+    double* jacobians[4] = {nullptr, nullptr, nullptr, nullptr};
+    for (int b = 0; b < num_blocks; ++b) {
+      if (js[b]->size() < 3 * m) js[b]->resize(3 * m);
+      jacobians[b] = js[b]->data();
+    }
+    double cost = 0;
+    return problem.EvaluateResidualBlock(id, true, &cost, residuals.data(), jacobians);
+  }
+  using RowMajorX3 = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
+  Eigen::Map<const RowMajorX3> J(int block, int num_residuals) const {
+    const std::vector<double>* js[4] = {&j0, &j1, &j2, &j3};
+    return Eigen::Map<const RowMajorX3>(js[block]->data(), num_residuals, 3);
+  }
+  Eigen::Map<const Eigen::VectorXd> r(int num_residuals) const {
+    return Eigen::Map<const Eigen::VectorXd>(residuals.data(), num_residuals);
+  }
+};
+
 namespace {
 
 ceres::Problem::Options ProblemOptions() {
@@ -96,9 +157,26 @@ ceres::Manifold* QuaternionManifold() {
   return &manifold;
 }
 
+/// H += [Jp Jq]^T [Jp Jq] for a factor on one pose (Jq null: a position-only factor).
+template <typename M>
+void AddNormalEquations(const M& Jp, const M* Jq, Matrix6d* H) {
+  H->topLeftCorner<3, 3>() += Jp.transpose() * Jp;
+  if (!Jq) return;
+  const Eigen::Matrix3d pq = Jp.transpose() * *Jq;
+  H->topRightCorner<3, 3>() += pq;
+  H->bottomLeftCorner<3, 3>() += pq.transpose();
+  H->bottomRightCorner<3, 3>() += Jq->transpose() * *Jq;
+}
+
 std::shared_ptr<ceres::LossFunction> Huber(double scale) {
   if (scale <= 0) return nullptr;
   return std::make_shared<ceres::HuberLoss>(scale);
+}
+
+std::shared_ptr<ceres::CostFunction> MakePose(bool analytic, const Pose& measured,
+                                              const Matrix6d& information) {
+  if (analytic) return PoseFactor::Create(measured, information);
+  return PoseFactor::CreateAutoDiff(measured, information);
 }
 
 double Ms(std::chrono::steady_clock::time_point since) {
@@ -108,7 +186,9 @@ double Ms(std::chrono::steady_clock::time_point since) {
 }  // namespace
 
 PoseGraph::PoseGraph(const PoseGraphOptions& options)
-    : options_(options), problem_(std::make_unique<ceres::Problem>(ProblemOptions())) {}
+    : options_(options),
+      problem_(std::make_unique<ceres::Problem>(ProblemOptions())),
+      workspace_(std::make_unique<Workspace>()) {}
 
 PoseGraph::~PoseGraph() = default;
 
@@ -162,7 +242,7 @@ void PoseGraph::Initialize(Stamp stamp, const PoseWithCovariance& prior) {
   problem_->AddParameterBlock(node->q, 4, QuaternionManifold());
   Node* raw = node.get();
   nodes_.push_back(std::move(node));
-  AddFactor(raw, "prior", PoseFactor::Create(prior.pose, prior.covariance.inverse()), nullptr, false);
+  AddFactor(raw, "prior", MakePose(options_.analytic_jacobians, prior.pose, prior.covariance.inverse()), nullptr, false);
   newest_covariance_ = prior.covariance;
 }
 
@@ -177,7 +257,9 @@ bool PoseGraph::AddNode(Stamp stamp, const Pose& T_ij, const Covariance6d& covar
   problem_->AddParameterBlock(node->p, 3);
   problem_->AddParameterBlock(node->q, 4, QuaternionManifold());
   node->odometry.kind = "odometry";
-  node->odometry.cost = RelativePoseFactor::Create(T_ij, covariance);
+  node->odometry.cost = options_.analytic_jacobians
+                            ? RelativePoseFactor::Create(T_ij, covariance)
+                            : RelativePoseFactor::CreateAutoDiff(T_ij, covariance);
   node->odometry.id = problem_->AddResidualBlock(node->odometry.cost.get(), nullptr, prev->p,
                                                  prev->q, node->p, node->q);
   const Matrix6d ad = Adjoint(T_ij.inverse());
@@ -190,7 +272,7 @@ bool PoseGraph::AddNode(Stamp stamp, const Pose& T_ij, const Covariance6d& covar
 bool PoseGraph::AddPoseConstraint(const plugin::PoseConstraint& c) {
   Node* node = Find(c.stamp);
   if (!node) return false;
-  AddFactor(node, "pose", PoseFactor::Create(c.T_MB, c.information), Huber(options_.pose_loss_scale),
+  AddFactor(node, "pose", MakePose(options_.analytic_jacobians, c.T_MB, c.information), Huber(options_.pose_loss_scale),
             false);
   return true;
 }
@@ -198,8 +280,10 @@ bool PoseGraph::AddPoseConstraint(const plugin::PoseConstraint& c) {
 bool PoseGraph::AddPositionConstraint(const plugin::PositionConstraint& c) {
   Node* node = Find(c.stamp);
   if (!node) return false;
-  AddFactor(node, "position", PositionFactor::Create(c.position_M, c.information),
-            Huber(options_.position_loss_scale), true);
+  auto cost = options_.analytic_jacobians
+                  ? PositionFactor::Create(c.position_M, c.information)
+                  : PositionFactor::CreateAutoDiff(c.position_M, c.information);
+  AddFactor(node, "position", std::move(cost), Huber(options_.position_loss_scale), true);
   return true;
 }
 
@@ -216,29 +300,20 @@ void PoseGraph::MarginalizeOldest() {
   Node* old = nodes_[0].get();
   Node* next = nodes_[1].get();
 
-  // 1. The Gaussian the oldest node's unary factors put on it, linearized at the estimate.
-  ceres::Problem local(ProblemOptions());
-  local.AddParameterBlock(old->p, 3);
-  local.AddParameterBlock(old->q, 4, QuaternionManifold());
+  // 1. The Gaussian the oldest node's unary factors put on it, linearized at the estimate
+  //    (robust losses applied): information J^T J and gradient J^T r in Ceres' tangent space.
+  Workspace& w = *workspace_;
+  Matrix6d information = Matrix6d::Zero();
+  Vector6d gradient = Vector6d::Zero();
   for (const Factor& f : old->unary) {
-    if (f.position_only) {
-      local.AddResidualBlock(f.cost.get(), f.loss.get(), old->p);
-    } else {
-      local.AddResidualBlock(f.cost.get(), f.loss.get(), old->p, old->q);
-    }
+    const int m = f.cost->num_residuals();
+    if (!w.Evaluate(*problem_, f.id, m, f.position_only ? 1 : 2)) continue;
+    const auto Jp = w.J(0, m);
+    const auto Jq = w.J(1, m);  // not read for a position-only factor
+    AddNormalEquations(Jp, f.position_only ? nullptr : &Jq, &information);
+    gradient.head<3>() += Jp.transpose() * w.r(m);
+    if (!f.position_only) gradient.tail<3>() += Jq.transpose() * w.r(m);
   }
-  ceres::Problem::EvaluateOptions eval;
-  eval.parameter_blocks = {old->p, old->q};
-  std::vector<double> residuals;
-  ceres::CRSMatrix jacobian;
-  local.Evaluate(eval, nullptr, &residuals, nullptr, &jacobian);
-  Eigen::MatrixXd J = Eigen::MatrixXd::Zero(jacobian.num_rows, jacobian.num_cols);
-  for (int r = 0; r < jacobian.num_rows; ++r) {
-    for (int k = jacobian.rows[r]; k < jacobian.rows[r + 1]; ++k) J(r, jacobian.cols[k]) = jacobian.values[k];
-  }
-  const Eigen::Map<const Eigen::VectorXd> res(residuals.data(), static_cast<int>(residuals.size()));
-  const Matrix6d information = J.transpose() * J;
-  const Vector6d gradient = J.transpose() * res;
   const Eigen::LDLT<Matrix6d> ldlt(information);
   const Vector6d delta = -ldlt.solve(gradient);
   Node mean;
@@ -270,7 +345,9 @@ void PoseGraph::MarginalizeOldest() {
       ++it;
     }
   }
-  AddFactor(next, "prior", PoseFactor::Create(prior.pose, prior.covariance.inverse()), nullptr, false);
+  AddFactor(next, "prior",
+            MakePose(options_.analytic_jacobians, prior.pose, prior.covariance.inverse()), nullptr,
+            false);
   nodes_.erase(nodes_.begin());
   ++marginalized_;
 }
@@ -282,7 +359,7 @@ GraphUpdateSummary PoseGraph::Optimize() {
   if (nodes_.empty()) return s;
   const auto t0 = std::chrono::steady_clock::now();
   ceres::Solver::Options options;
-  options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  LinearSolverFromName(options_.linear_solver, &options.linear_solver_type);
   options.max_num_iterations = options_.max_iterations;
   options.num_threads = 1;
   options.minimizer_progress_to_stdout = false;
@@ -305,7 +382,9 @@ GraphUpdateSummary PoseGraph::Optimize() {
   if (options_.compute_covariance) {
     const auto t1 = std::chrono::steady_clock::now();
     Matrix6d tangent;
-    if (NewestTangentCovariance(&tangent)) {
+    const bool ok = options_.covariance_method == "sparse" ? NewestTangentCovarianceSparse(&tangent)
+                                                           : NewestTangentCovariance(&tangent);
+    if (ok) {
       newest_covariance_ = CeresTangentToBodyCovariance(nodes_.back()->pose().rotation(), tangent);
       s.covariance_ok = true;
     }
@@ -316,8 +395,50 @@ GraphUpdateSummary PoseGraph::Optimize() {
 
 bool PoseGraph::NewestTangentCovariance(Matrix6d* tangent) const {
   // The marginal covariance of the newest pose from the Gauss-Newton Hessian H = J^T J of the
-  // whole window at the solution (robust losses applied), in Ceres' tangent space: the last 6
-  // columns of H^-1, by a sparse LDLT of H (banded for the odometry chain).
+  // window at the solution (robust losses applied), in Ceres' tangent space. Unary factors touch
+  // one pose and odometry two consecutive ones, so H is block tridiagonal (6x6 blocks D_k on the
+  // diagonal, U_k between poses k-1 and k) and eliminating the poses oldest first,
+  //   S_0 = D_0,  S_k = D_k - U_k^T S_{k-1}^-1 U_k,
+  // leaves S_{n-1} = the inverse of the newest pose's marginal covariance (exactly H^-1's last
+  // block, in O(n) 6x6 operations).
+  Workspace& w = *workspace_;
+  const size_t n = nodes_.size();
+  w.diagonal.assign(n, Matrix6d::Zero());
+  w.upper.assign(n, Matrix6d::Zero());
+  for (size_t k = 0; k < n; ++k) {
+    const Node& node = *nodes_[k];
+    for (const Factor& f : node.unary) {
+      const int m = f.cost->num_residuals();
+      if (!w.Evaluate(*problem_, f.id, m, f.position_only ? 1 : 2)) return false;
+      const auto Jp = w.J(0, m);
+      const auto Jq = w.J(1, m);  // not read for a position-only factor
+      AddNormalEquations(Jp, f.position_only ? nullptr : &Jq, &w.diagonal[k]);
+    }
+    if (k == 0 || !node.odometry.cost) continue;
+    if (!w.Evaluate(*problem_, node.odometry.id, 6, 4)) return false;
+    Eigen::Matrix<double, 6, 6> Ai, Aj;
+    Ai << w.J(0, 6), w.J(1, 6);
+    Aj << w.J(2, 6), w.J(3, 6);
+    w.diagonal[k - 1] += Ai.transpose() * Ai;
+    w.diagonal[k] += Aj.transpose() * Aj;
+    w.upper[k] = Ai.transpose() * Aj;
+  }
+  Matrix6d S = w.diagonal[0];
+  for (size_t k = 1; k < n; ++k) {
+    const Eigen::LLT<Matrix6d> llt(S);
+    if (llt.info() != Eigen::Success) return false;
+    S = w.diagonal[k] - w.upper[k].transpose() * llt.solve(w.upper[k]);
+  }
+  const Eigen::LLT<Matrix6d> llt(S);
+  if (llt.info() != Eigen::Success) return false;
+  const Matrix6d c = llt.solve(Matrix6d::Identity());
+  if (!c.allFinite()) return false;
+  *tangent = 0.5 * (c + c.transpose());
+  return true;
+}
+
+bool PoseGraph::NewestTangentCovarianceSparse(Matrix6d* tangent) const {
+  // The same from the whole window's Jacobian: the last 6 columns of H^-1 by a sparse LDLT of H.
   ceres::Problem::EvaluateOptions eval;
   for (const auto& n : nodes_) {
     eval.parameter_blocks.push_back(n->p);

@@ -1,6 +1,9 @@
 // Numerical Jacobian checks (ceres::GradientChecker) and residual semantics of every graph factor.
 #include "mozard/server/factors.h"
 
+#include <cmath>
+#include <random>
+
 #include <ceres/ceres.h>
 #include <ceres/gradient_checker.h>
 #include <gtest/gtest.h>
@@ -16,12 +19,13 @@ Matrix6d RandomInformation(int seed, int rank = 6) {
 }
 
 void ExpectJacobiansCorrect(const ceres::CostFunction& cost, std::vector<double*> blocks,
-                            std::vector<const ceres::Manifold*> manifolds) {
+                            std::vector<const ceres::Manifold*> manifolds,
+                            double relative_precision = 1e-6) {
   ceres::NumericDiffOptions numeric;
   numeric.relative_step_size = 1e-7;
   ceres::GradientChecker checker(&cost, &manifolds, numeric);
   ceres::GradientChecker::ProbeResults results;
-  EXPECT_TRUE(checker.Probe(blocks.data(), 1e-6, &results)) << results.error_log;
+  EXPECT_TRUE(checker.Probe(blocks.data(), relative_precision, &results)) << results.error_log;
 }
 
 struct Block {
@@ -60,6 +64,110 @@ TEST(Factors, PositionFactorJacobiansMatchNumerical) {
   const auto cost = PositionFactor::Create(Eigen::Vector3d(1, 2, 3), info);
   double p[3] = {1.5, 1.0, 2.0};
   ExpectJacobiansCorrect(*cost, {p}, {nullptr});
+}
+
+/// Tangent-space Jacobians (ambient x PlusJacobian, as Ceres uses them) and residuals of two
+/// cost functions of the same residual agree.
+void ExpectSameTangentJacobians(const ceres::CostFunction& a, const ceres::CostFunction& b,
+                                std::vector<double*> blocks, std::vector<bool> is_quaternion) {
+  ceres::EigenQuaternionManifold qm;
+  const int m = a.num_residuals();
+  ASSERT_EQ(m, b.num_residuals());
+  const auto& sizes = a.parameter_block_sizes();
+  std::vector<std::vector<double>> ja(sizes.size()), jb(sizes.size());
+  std::vector<double*> pa, pb;
+  for (size_t i = 0; i < sizes.size(); ++i) {
+    ja[i].resize(m * sizes[i]);
+    jb[i].resize(m * sizes[i]);
+    pa.push_back(ja[i].data());
+    pb.push_back(jb[i].data());
+  }
+  Eigen::VectorXd ra(m), rb(m);
+  ASSERT_TRUE(a.Evaluate(blocks.data(), ra.data(), pa.data()));
+  ASSERT_TRUE(b.Evaluate(blocks.data(), rb.data(), pb.data()));
+  EXPECT_LT((ra - rb).norm(), 1e-9 * (1 + ra.norm()));
+  using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  for (size_t i = 0; i < sizes.size(); ++i) {
+    Eigen::Map<RowMajor> A(ja[i].data(), m, sizes[i]), B(jb[i].data(), m, sizes[i]);
+    RowMajor ta = A, tb = B;
+    if (is_quaternion[i]) {
+      Eigen::Matrix<double, 4, 3, Eigen::RowMajor> M;
+      qm.PlusJacobian(blocks[i], M.data());
+      ta = A * M;
+      tb = B * M;
+    }
+    EXPECT_LT((ta - tb).norm(), 1e-8 * (1 + tb.norm()))
+        << "block " << i << "\n" << ta << "\n\n" << tb;
+  }
+}
+
+TEST(Factors, AutoDiffReferencesMatchNumerical) {
+  ceres::EigenQuaternionManifold qm;
+  const Pose measured = Pose::FromXYZRPY(3, -2, 0.5, 0.1, -0.05, 2.0);
+  Block x(Pose::FromXYZRPY(3.4, -1.7, 0.3, 0.15, 0.02, 2.3));
+  ExpectJacobiansCorrect(*PoseFactor::CreateAutoDiff(measured, RandomInformation(5)), {x.p, x.q},
+                         {nullptr, &qm});
+  Block i(Pose::FromXYZRPY(1, 2, 0, 0.02, 0.01, 0.7));
+  Block j(Pose::FromXYZRPY(2.5, 3.1, 0.1, 0.03, -0.02, 0.9));
+  ExpectJacobiansCorrect(
+      *RelativePoseFactor::CreateAutoDiff(measured, RandomInformation(7).inverse()),
+      {i.p, i.q, j.p, j.q}, {nullptr, &qm, nullptr, &qm});
+  double p[3] = {1.5, 1.0, 2.0};
+  ExpectJacobiansCorrect(
+      *PositionFactor::CreateAutoDiff(Eigen::Vector3d(1, 2, 3), Eigen::Matrix3d::Identity()), {p},
+      {nullptr});
+}
+
+TEST(Factors, AnalyticJacobiansMatchAutoDiffOverManyPoses) {
+  // Random poses and errors from tiny (the small-angle branch of J_r^-1) to nearly pi.
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  ceres::EigenQuaternionManifold qm;
+  auto random_pose = [&](double angle) {
+    return Pose::FromXYZRPY(10 * u(rng), 10 * u(rng), u(rng), angle * u(rng), angle * u(rng),
+                            3.0 * u(rng));
+  };
+  for (int trial = 0; trial < 40; ++trial) {
+    const double spread = trial < 10 ? 1e-7 : (trial < 20 ? 0.1 : 1.5);
+    const Pose measured = random_pose(0.3);
+    const Pose estimate = measured * Pose::FromXYZRPY(u(rng), u(rng), u(rng), spread * u(rng),
+                                                      spread * u(rng), spread * u(rng));
+    const Matrix6d info = RandomInformation(100 + trial, trial % 3 == 0 ? 3 : 6);
+    Block x(estimate);
+    ExpectSameTangentJacobians(*PoseFactor::Create(measured, info),
+                               *PoseFactor::CreateAutoDiff(measured, info), {x.p, x.q},
+                               {false, true});
+    const Pose Ti = random_pose(0.3);
+    const Pose Tj = Ti * measured * Pose::FromXYZRPY(u(rng), u(rng), u(rng), spread * u(rng),
+                                                     spread * u(rng), spread * u(rng));
+    const Matrix6d cov = RandomInformation(200 + trial).inverse();
+    Block bi(Ti), bj(Tj);
+    ExpectSameTangentJacobians(*RelativePoseFactor::Create(measured, cov),
+                               *RelativePoseFactor::CreateAutoDiff(measured, cov),
+                               {bi.p, bi.q, bj.p, bj.q}, {false, true, false, true});
+    // Numerically too, at a looser tolerance: with lever arms of ~10 m the checker's central
+    // differences lose the 1e-6 relative accuracy (the autodiff reference fails it the same way);
+    // the exact comparison is the one against autodiff above.
+    if (trial % 5 == 0 && spread <= 0.1) {
+      ExpectJacobiansCorrect(*PoseFactor::Create(measured, info), {x.p, x.q}, {nullptr, &qm},
+                             1e-3);
+      ExpectJacobiansCorrect(*RelativePoseFactor::Create(measured, cov), {bi.p, bi.q, bj.p, bj.q},
+                             {nullptr, &qm, nullptr, &qm}, 1e-3);
+    }
+  }
+}
+
+TEST(Factors, RightJacobianInverseInvertsTheFirstOrderLog) {
+  for (const double angle : {0.0, 1e-6, 0.3, 2.0, 3.1}) {
+    const Eigen::Vector3d phi = angle * Eigen::Vector3d(0.48, -0.6, 0.64);
+    const Eigen::Vector3d d(1e-6, -2e-6, 1.5e-6);
+    const Eigen::Vector3d axis = angle > 0 ? phi.normalized() : Eigen::Vector3d::UnitX();
+    const Eigen::Quaterniond a(Eigen::AngleAxisd(phi.norm(), axis));
+    const Eigen::Quaterniond b(Eigen::AngleAxisd(d.norm(), d.normalized()));
+    const Eigen::Vector3d log_ab = internal::LogQuaternion<double>(a * b);
+    EXPECT_LT((log_ab - phi - RightJacobianInverse(phi) * d).norm(), 1e-10) << angle;
+  }
+  EXPECT_TRUE(RightJacobianInverse(Eigen::Vector3d(M_PI, 0, 0)).allFinite());
 }
 
 TEST(Factors, PoseFactorResidualIsWhitenedBodyFrameError) {

@@ -4,6 +4,7 @@
 #include "mozard/server/localizer.h"
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -310,6 +311,124 @@ TEST(Localizer, StaysInitializingWithoutGeoReferenceAndSaysWhy) {
     EXPECT_EQ(r.state, EstimatorState::kInitializing);
     EXPECT_FALSE(r.localized);
   }
+}
+
+PoseWithCovariance GivenPose(Stamp t, double lateral_error_m) {
+  PoseWithCovariance p;
+  p.pose = Truth(t) * Pose::FromXYZYaw(0.0, lateral_error_m, 0.0, 0.0);
+  Vector6d s;
+  s << 0.5, 0.5, 0.2, 0.01, 0.01, 0.02;
+  p.covariance = s.cwiseAbs2().asDiagonal();
+  p.covariance(0, 1) = p.covariance(1, 0) = 0.1 * 0.25;  // correlated, still SPD
+  return p;
+}
+
+TEST(Localizer, InitializesFromAGivenPoseWithoutGnssOrGeoReference) {
+  Drive d = MakeDrive(0.002, 6.0);
+  d.map.geo_reference.reset();  // GNSS cannot be used at all
+  std::string error;
+  auto localizer = Localizer::Create(Config("plugins: {truth_curbs: {}}\n"), d.map, &error);
+  ASSERT_TRUE(localizer) << error;
+  const Stamp t0 = Stamp::FromSeconds(1.0);
+  std::vector<FrameReport> reports;
+  bool initialized = false;
+  for (const auto& m : d.data) {
+    if (!initialized && m.stamp >= t0) {
+      for (auto& r : localizer->Flush()) reports.push_back(std::move(r));
+      ASSERT_TRUE(localizer->Initialize(t0, GivenPose(t0, 0.3), &error)) << error;
+      initialized = true;
+      EXPECT_EQ(localizer->state(), EstimatorState::kTracking);
+      PoseWithCovariance now;
+      ASSERT_TRUE(localizer->CurrentPose(&now));
+      EXPECT_TRUE(now.pose.isApprox(GivenPose(t0, 0.3).pose, 1e-9));
+      EXPECT_TRUE(now.covariance.isApprox(GivenPose(t0, 0.3).covariance, 1e-9));
+    }
+    for (auto& r : localizer->Add(m)) reports.push_back(std::move(r));
+  }
+  for (auto& r : localizer->Flush()) reports.push_back(std::move(r));
+  bool event_seen = false;
+  int tracked = 0;
+  for (const auto& r : reports) {
+    if (r.stamp < t0) {
+      EXPECT_FALSE(r.has_pose);
+      continue;
+    }
+    if (r.event.find("initializing -> tracking: initialized from a given pose") !=
+        std::string::npos) {
+      event_seen = true;
+    }
+    ASSERT_TRUE(r.has_pose);
+    if (r.type != MeasurementType::kCurbs || r.stamp.ToSeconds() < 3.0) continue;
+    ++tracked;
+    EXPECT_EQ(r.state, EstimatorState::kTracking);
+    EXPECT_LT(std::abs(r.T_MB.pose.translation().y() - Truth(r.stamp).translation().y()), 0.05);
+  }
+  EXPECT_TRUE(event_seen);
+  EXPECT_GT(tracked, 25);
+  EXPECT_EQ(localizer->summary().reinitializations, 0);
+}
+
+TEST(Localizer, ReinitializesFromAGivenPoseWhileTracking) {
+  const Drive d = MakeDrive(0.0, 4.0);
+  std::string error;
+  auto localizer = Localizer::Create(Config("plugins: {truth_curbs: {}}\n"), d.map, &error);
+  ASSERT_TRUE(localizer) << error;
+  const Stamp t1 = Stamp::FromSeconds(2.0);
+  std::vector<FrameReport> reports;
+  for (const auto& m : d.data) {
+    if (m.stamp == t1 && m.type == MeasurementType::kWheelOdometry) {
+      for (auto& r : localizer->Flush()) reports.push_back(std::move(r));
+      ASSERT_EQ(localizer->state(), EstimatorState::kTracking);
+      ASSERT_TRUE(localizer->Initialize(t1, GivenPose(t1, 0.0), &error)) << error;
+    }
+    for (auto& r : localizer->Add(m)) reports.push_back(std::move(r));
+  }
+  for (auto& r : localizer->Flush()) reports.push_back(std::move(r));
+  bool event_seen = false;
+  for (const auto& r : reports) {
+    if (r.event.find("tracking -> tracking: re-initialized from a given pose") != std::string::npos) {
+      event_seen = true;
+      EXPECT_GT(r.stamp, t1);
+    }
+  }
+  EXPECT_TRUE(event_seen);
+  EXPECT_EQ(localizer->summary().reinitializations, 1);
+  EXPECT_EQ(localizer->state(), EstimatorState::kTracking);
+}
+
+TEST(Localizer, InitializeRefusesBadPosesAndSaysWhy) {
+  const Drive d = MakeDrive(0.0, 1.0);
+  std::string error;
+  auto localizer = Localizer::Create(Config("plugins: {truth_curbs: {}}\n"), d.map, &error);
+  ASSERT_TRUE(localizer) << error;
+  const Stamp t(0);
+  auto expect_refused = [&](PoseWithCovariance p, const std::string& what) {
+    std::string why;
+    EXPECT_FALSE(localizer->Initialize(t, p, &why)) << what;
+    EXPECT_NE(why.find(what), std::string::npos) << why;
+    EXPECT_EQ(localizer->state(), EstimatorState::kInitializing);
+    PoseWithCovariance ignored;
+    EXPECT_FALSE(localizer->CurrentPose(&ignored));
+  };
+  PoseWithCovariance p = GivenPose(t, 0.0);
+  p.pose = Pose(p.pose.rotation(), Eigen::Vector3d(std::nan(""), 0, 0));
+  expect_refused(p, "pose: the position is not finite");
+  p = GivenPose(t, 0.0);
+  p.pose = Pose(Eigen::Quaterniond(0, 0, 0, 0), p.pose.translation());  // cannot be normalized
+  expect_refused(p, "pose: the orientation is not a unit quaternion (norm 0)");
+  p = GivenPose(t, 0.0);
+  p.covariance(3, 3) = std::numeric_limits<double>::infinity();
+  expect_refused(p, "covariance: not finite");
+  p = GivenPose(t, 0.0);
+  p.covariance(0, 2) = 0.01;
+  expect_refused(p, "covariance: not symmetric");
+  p = GivenPose(t, 0.0);
+  p.covariance(5, 5) = 0.0;  // yaw unknown: semidefinite
+  expect_refused(p, "covariance: not positive definite");
+  p = GivenPose(t, 0.0);
+  p.covariance(0, 1) = p.covariance(1, 0) = 1.0;  // |correlation| > 1: indefinite
+  expect_refused(p, "covariance: not positive definite (smallest eigenvalue -");
+  EXPECT_TRUE(localizer->Initialize(t, GivenPose(t, 0.0), &error)) << error;
 }
 
 TEST(Localizer, ReportsLateMeasurements) {

@@ -169,6 +169,87 @@ TEST(PoseGraph, SlidingWindowMarginalizationKeepsTheEstimate) {
   EXPECT_NEAR(std::sqrt(windowed.covariance(1, 1)), std::sqrt(batch.covariance(1, 1)), 0.01);
 }
 
+/// A window with everything a frame brings: odometry, curb-like rank-deficient pose constraints,
+/// GNSS positions and plugin costs with robust losses, some of them outliers.
+std::vector<PoseWithCovariance> RunMixedWindow(const PoseGraphOptions& o, int steps) {
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n(0.0, 1.0);
+  PoseGraph graph(o);
+  PoseWithCovariance prior;
+  prior.pose = Pose::FromXYZYaw(1, 2, 0, 0.3);
+  prior.covariance = Diagonal(1.0, 0.05);
+  graph.Initialize(Stamp(0), prior);
+  const Pose step = Pose::FromXYZYaw(1.0, 0.0, 0.0, 0.02);
+  Pose truth = prior.pose;
+  std::vector<PoseWithCovariance> out;
+  for (int k = 1; k <= steps; ++k) {
+    truth = truth * step;
+    EXPECT_TRUE(graph.AddNode(Stamp(k), step, Diagonal(0.03, 0.003)));
+    plugin::PoseConstraint c;
+    c.stamp = Stamp(k);
+    c.T_MB = truth * Pose::FromXYZYaw(0, 0.05 * n(rng) + (k % 7 == 0 ? 2.0 : 0.0), 0, 0.01 * n(rng));
+    c.information = Matrix6d::Zero();
+    c.information(1, 1) = 1 / (0.05 * 0.05);
+    c.information(5, 5) = 1 / (0.01 * 0.01);
+    EXPECT_TRUE(graph.AddPoseConstraint(c));
+    if (k % 3 == 0) {
+      plugin::PositionConstraint g;
+      g.stamp = Stamp(k);
+      g.position_M = truth.translation() + Eigen::Vector3d(n(rng), n(rng), n(rng));
+      g.information = Eigen::Matrix3d::Identity();
+      EXPECT_TRUE(graph.AddPositionConstraint(g));
+    }
+    plugin::CostConstraint pull;
+    pull.stamp = Stamp(k);
+    pull.kind = "reprojection";
+    pull.cost = std::make_shared<ceres::AutoDiffCostFunction<Pull, 3, 3, 4>>(new Pull);
+    pull.loss = std::make_shared<ceres::HuberLoss>(0.5);
+    EXPECT_TRUE(graph.AddCostConstraint(pull));
+    const auto summary = graph.Optimize();
+    EXPECT_TRUE(summary.covariance_ok);
+    out.push_back(graph.Newest());
+  }
+  return out;
+}
+
+TEST(PoseGraph, ChainCovarianceEqualsTheSparseFactorization) {
+  PoseGraphOptions chain;
+  chain.window_size = 6;
+  PoseGraphOptions sparse = chain;
+  sparse.covariance_method = "sparse";
+  const auto a = RunMixedWindow(chain, 15);
+  const auto b = RunMixedWindow(sparse, 15);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_TRUE(a[i].pose.isApprox(b[i].pose, 1e-12));
+    EXPECT_TRUE(a[i].covariance.isApprox(b[i].covariance, 1e-8)) << i << "\n"
+                                                                 << a[i].covariance << "\n\n"
+                                                                 << b[i].covariance;
+  }
+}
+
+TEST(PoseGraph, AnalyticAndAutoDiffFactorsAndAllLinearSolversAgree) {
+  PoseGraphOptions reference;
+  reference.window_size = 6;
+  reference.analytic_jacobians = false;
+  reference.linear_solver = "sparse_normal_cholesky";
+  reference.covariance_method = "sparse";
+  const auto expected = RunMixedWindow(reference, 15);
+  for (const char* solver : {"sparse_normal_cholesky", "dense_normal_cholesky", "dense_qr",
+                             "dense_schur", "sparse_schur"}) {
+    PoseGraphOptions o;
+    o.window_size = 6;
+    o.linear_solver = solver;
+    const auto got = RunMixedWindow(o, 15);
+    ASSERT_EQ(got.size(), expected.size());
+    for (size_t i = 0; i < got.size(); ++i) {
+      EXPECT_LT((got[i].pose.translation() - expected[i].pose.translation()).norm(), 1e-4)
+          << solver << " update " << i;
+      EXPECT_TRUE(got[i].covariance.isApprox(expected[i].covariance, 1e-3)) << solver << " " << i;
+    }
+  }
+}
+
 TEST(PoseGraph, NodesMustComeInStampOrder) {
   PoseGraph graph;
   EXPECT_FALSE(graph.AddNode(Stamp(1), Pose(), Diagonal(0.1, 0.1)));  // not initialized
@@ -186,6 +267,14 @@ TEST(PoseGraph, OptionsAreValidated) {
   o.window_size = 1;
   EXPECT_FALSE(o.IsValid(&error));
   EXPECT_EQ(error.rfind("window_size:", 0), 0u);
+  o = PoseGraphOptions();
+  o.linear_solver = "cholmod";
+  EXPECT_FALSE(o.IsValid(&error));
+  EXPECT_EQ(error.rfind("linear_solver:", 0), 0u);
+  o = PoseGraphOptions();
+  o.covariance_method = "ceres";
+  EXPECT_FALSE(o.IsValid(&error));
+  EXPECT_EQ(error.rfind("covariance_method:", 0), 0u);
 }
 
 }  // namespace

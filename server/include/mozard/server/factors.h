@@ -1,8 +1,16 @@
 #pragma once
-/// \file The cost functions of the shared pose graph. Each is a small functor with a static
-/// `Create()`; all act on the contract's parameter blocks p_MB (3: x y z) and q_MB (4: Eigen order
+/// \file The cost functions of the shared pose graph. Each is a small functor (templated, the
+/// reference definition of its residual) with a static `Create()` that returns an analytic-
+/// Jacobian cost function (the graph's hot path) and `CreateAutoDiff()` that returns the
+/// automatically differentiated functor (the reference the tests and the benchmark's baseline
+/// use). All act on the contract's parameter blocks p_MB (3: x y z) and q_MB (4: Eigen order
 /// x y z w, with ceres::EigenQuaternionManifold). Residuals are whitened errors in the body-frame
 /// `[rho; phi]` convention of mozard/pose.h.
+///
+/// The analytic Jacobians are derived in Ceres' tangent space (EigenQuaternionManifold: q' =
+/// Exp(2 d) q, a world-frame rotation by 2 d) and returned in ambient form as J_tangent * M^T,
+/// with M the manifold's PlusJacobian (orthonormal columns at a unit quaternion), so Ceres'
+/// J_ambient * M gives back J_tangent exactly.
 
 #include <memory>
 
@@ -58,8 +66,12 @@ struct PoseFactor {
     return true;
   }
 
-  /// `information` in the pose.h convention; may be rank deficient.
-  static std::unique_ptr<ceres::CostFunction> Create(const Pose& measured, const Matrix6d& information) {
+  /// `information` in the pose.h convention; may be rank deficient. Analytic Jacobians.
+  static std::unique_ptr<ceres::CostFunction> Create(const Pose& measured,
+                                                     const Matrix6d& information);
+  /// The same residual differentiated by ceres::AutoDiffCostFunction (reference).
+  static std::unique_ptr<ceres::CostFunction> CreateAutoDiff(const Pose& measured,
+                                                             const Matrix6d& information) {
     return std::make_unique<ceres::AutoDiffCostFunction<PoseFactor, 6, 3, 4>>(
         new PoseFactor(measured, SqrtInformation(information)));
   }
@@ -88,9 +100,12 @@ struct RelativePoseFactor {
     return true;
   }
 
-  /// `covariance` of the relative motion in the pose.h convention (full rank).
+  /// `covariance` of the relative motion in the pose.h convention (full rank). Analytic Jacobians.
   static std::unique_ptr<ceres::CostFunction> Create(const Pose& measured_ij,
-                                                     const Matrix6d& covariance) {
+                                                     const Matrix6d& covariance);
+  /// The same residual differentiated by ceres::AutoDiffCostFunction (reference).
+  static std::unique_ptr<ceres::CostFunction> CreateAutoDiff(const Pose& measured_ij,
+                                                             const Matrix6d& covariance) {
     return std::make_unique<ceres::AutoDiffCostFunction<RelativePoseFactor, 6, 3, 4, 3, 4>>(
         new RelativePoseFactor(measured_ij, SqrtInformation(covariance.inverse())));
   }
@@ -113,8 +128,12 @@ struct PositionFactor {
     return true;
   }
 
+  /// `information` may be rank deficient. Analytic Jacobian (the residual is linear).
   static std::unique_ptr<ceres::CostFunction> Create(const Eigen::Vector3d& measured,
-                                                     const Eigen::Matrix3d& information) {
+                                                     const Eigen::Matrix3d& information);
+  /// The same residual differentiated by ceres::AutoDiffCostFunction (reference).
+  static std::unique_ptr<ceres::CostFunction> CreateAutoDiff(const Eigen::Vector3d& measured,
+                                                             const Eigen::Matrix3d& information) {
     return std::make_unique<ceres::AutoDiffCostFunction<PositionFactor, 3, 3>>(
         new PositionFactor(measured, SqrtInformation3(information)));
   }
@@ -123,6 +142,9 @@ struct PositionFactor {
   Eigen::Vector3d measured_;
   Eigen::Matrix3d sqrt_information_;
 };
+
+/// The inverse of the right Jacobian of SO(3) at `phi`: Log(Exp(phi) Exp(d)) = phi + J_r^-1 d + O(d^2).
+Eigen::Matrix3d RightJacobianInverse(const Eigen::Vector3d& phi);
 
 /// Converts a 6x6 covariance of (p_MB, q_MB) in Ceres' tangent space (world-frame position and
 /// left rotation increment of EigenQuaternionManifold) to the body-frame pose.h convention.

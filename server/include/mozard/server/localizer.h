@@ -21,6 +21,8 @@
 ///   dead_reckoning-> tracking       a map constraint accepted again
 ///   dead_reckoning-> lost           the horizontal position sigma exceeds `lost_sigma_m`
 ///   lost          -> tracking       re-initialized from the next usable GNSS fix (also moving)
+///   any state     -> tracking       Initialize(stamp, T_MB): a pose given from outside (an
+///                                   operator, another localizer); needs no GNSS, no geo-reference
 /// A plugin is a *map-constraint plugin* when it requests map layers (map_layers() not empty);
 /// `localized` in a report is true when one of those accepted the frame.
 
@@ -175,6 +177,15 @@ class Localizer {
   bool Reconfigure(const LocalizerConfig& config, std::string* error);
   /// Back to initializing (keeps plugins and counters).
   void Reset();
+  /// Starts (or restarts) tracking from a given pose of B in M at `stamp`, with its covariance
+  /// (pose.h convention) as the graph's prior: the GNSS initialization is skipped, so a map
+  /// without geo-reference works too. The window restarts with this one pose; odometry samples
+  /// before `stamp` are dropped; measurements already held by the collator are processed as
+  /// usual (those older than `stamp` add no pose). The transition is logged and reported in the
+  /// next frame's `event`. False (nothing changed) with a message when the pose is not finite,
+  /// its quaternion not unit (a Pose made from a zero quaternion stays zero), or the covariance
+  /// not finite, symmetric and positive definite (every direction needs a variance > 0).
+  bool Initialize(Stamp stamp, const PoseWithCovariance& T_MB, std::string* error);
 
   EstimatorState state() const;
   /// The newest pose (has_pose false while initializing).

@@ -8,6 +8,10 @@
 /// the current estimate, give a Gaussian on it that is carried through the odometry edge into a
 /// prior on the next node (exact for the chain up to linearization; the robust losses are
 /// evaluated at the current estimate). See docs/plugins.md for what plugins may add.
+///
+/// The Ceres problem lives as long as the window: an update adds one pose and its factors and
+/// removes the marginalized one (enable_fast_removal), and the solver starts from the previous
+/// solution (warm start).
 
 #include <map>
 #include <memory>
@@ -34,6 +38,16 @@ struct PoseGraphOptions {
   double position_loss_scale = 3.0;    ///< Huber threshold on whitened position residuals; 0: none
   bool compute_covariance = true;      ///< covariance of the newest pose after each update
                                        ///< (from the window's Gauss-Newton Hessian)
+  /// Ceres' linear solver: sparse_normal_cholesky, dense_normal_cholesky, dense_qr, dense_schur
+  /// or sparse_schur (bench/host compares them; docs/benchmarks.md).
+  std::string linear_solver = "sparse_normal_cholesky";
+  /// Analytic Jacobians for the graph's own factors (odometry, pose, position); false: Ceres'
+  /// automatic differentiation of the same residuals (the reference; slower).
+  bool analytic_jacobians = true;
+  /// How the newest pose's covariance is computed: "chain" eliminates the window's block-
+  /// tridiagonal Hessian node by node (every factor touches one pose or two consecutive ones);
+  /// "sparse" factors the whole Hessian with a sparse LDLT (the reference; slower).
+  std::string covariance_method = "chain";
 
   bool IsValid(std::string* error) const;
 };
@@ -100,14 +114,17 @@ class PoseGraph {
  private:
   struct Factor;
   struct Node;
+  struct Workspace;
   void MarginalizeOldest();
   bool NewestTangentCovariance(Matrix6d* tangent) const;
+  bool NewestTangentCovarianceSparse(Matrix6d* tangent) const;
   void AddFactor(Node* node, const std::string& kind, std::shared_ptr<ceres::CostFunction> cost,
                  std::shared_ptr<ceres::LossFunction> loss, bool position_only);
   Node* Find(Stamp stamp) const;
 
   PoseGraphOptions options_;
   std::unique_ptr<ceres::Problem> problem_;
+  std::unique_ptr<Workspace> workspace_;  ///< buffers reused across updates (no allocation)
   std::vector<std::unique_ptr<Node>> nodes_;  ///< oldest first; Node addresses are stable
   Covariance6d newest_covariance_ = Covariance6d::Identity();
   std::int64_t marginalized_ = 0;
