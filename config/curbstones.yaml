@@ -87,3 +87,11 @@ tracking:
     innovation_gate: true         # the correction must agree with the prior (99.9 % chi-square, ours)
     gate_floor_sigma_m: 0.15      # [m] floor of the prior's x/y sigma in the gate
     gate_floor_sigma_yaw_deg: 1.0 # floor of the prior's yaw sigma in the gate
+  height:                         # z, roll, pitch from curb-top heights (ours; the paper's NDT is 3-D)
+    enabled: true
+    cell: 0.5                     # [m] grid cell of the map height field
+    max_deviation: 0.15           # [m] pairs this far from the median residual are outliers
+    sigma: 0.10                   # [m] std. dev. of one matched cell's height difference
+    min_pairs: 30
+    degeneracy_ratio: 0.01        # directions weaker than this (relative) get no information
+    degeneracy_length: 10.0       # [m] lever arm that makes roll/pitch comparable to metres

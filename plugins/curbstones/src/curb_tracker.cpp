@@ -18,6 +18,7 @@ struct CurbTracker::CacheEntry {
   NdtMap coarse_map;  ///< cells with the coarse sigma floor (first alignment)
   NdtMap map;         ///< cells for refinement, scores and information
   std::unique_ptr<PclNdt> pcl;  ///< only with NdtImplementation::kPcl
+  HeightField heights;          ///< curb-top heights for the height alignment
 };
 
 namespace {
@@ -73,6 +74,7 @@ bool CurbTrackerOptions::IsValid(std::string* error) const {
   if (!ndt.IsValid(&sub)) return (*error = "ndt." + sub, false);
   if (!retrieval.IsValid(&sub)) return (*error = "retrieval." + sub, false);
   if (!sanity.IsValid(&sub)) return (*error = "sanity." + sub, false);
+  if (!height.IsValid(&sub)) return (*error = "height." + sub, false);
   return true;
 }
 
@@ -103,12 +105,15 @@ void ReadOptions(config::Section& section, CurbTrackerOptions* options) {
   ReadOptions(retrieval, &options->retrieval);
   config::Section sanity = section.Child("sanity");
   ReadOptions(sanity, &options->sanity);
+  config::Section height = section.Child("height");
+  ReadOptions(height, &options->height);
   section.Validate([&](std::string* e) {
     // Sub-blocks validated above; here only this block's own keys.
     CurbTrackerOptions own = *options;
     own.ndt = NdtOptions();
     own.retrieval = ReferenceRetrievalOptions();
     own.sanity = SanityCheckOptions();
+    own.height = HeightAlignmentOptions();
     return own.IsValid(e);
   });
 }
@@ -185,6 +190,9 @@ const CurbTracker::CacheEntry* CurbTracker::Lookup(const Reference& reference,
     if (!entry->coarse_map.Build(entry->cloud.points_M, coarse, error)) return nullptr;
     if (options_.implementation == NdtImplementation::kPcl) {
       entry->pcl = std::make_unique<PclNdt>(options_.ndt, entry->cloud.points_M);
+    }
+    if (options_.height.enabled) {
+      entry->heights = HeightField(entry->cloud.points_M, options_.height.cell_m);
     }
   }
   cache_.push_front(std::move(entry));
@@ -310,6 +318,26 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   constraint.stamp = curbs.stamp;
   constraint.T_MB = T_MB_prior * c.ToPose();
   constraint.information = ci.information;
+
+  // 8. Height alignment: z, roll and pitch (block-diagonal to the planar information).
+  const HeightAlignment ha = AlignHeights(entry->heights, kept, constraint.T_MB, options_.height);
+  stats["height_pairs"] = ha.pairs;
+  stats["height_cells"] = ha.cells;
+  if (ha.observed) {
+    constraint.T_MB = constraint.T_MB.Boxplus(ha.Perturbation());
+    const int index[3] = {2, 3, 4};
+    for (int r = 0; r < 3; ++r) {
+      for (int k = 0; k < 3; ++k) constraint.information(index[r], index[k]) = ha.information(r, k);
+    }
+    stats["height_dz_m"] = ha.delta[0];
+    stats["height_rms_m"] = ha.rms_m;
+    auto hsigma = [&](int i) {
+      return ha.information(i, i) > 0.0 ? 1.0 / std::sqrt(ha.information(i, i)) : -1.0;
+    };
+    stats["sigma_z_m"] = hsigma(0);
+    stats["sigma_roll_deg"] = hsigma(1) > 0 ? hsigma(1) * kRadToDeg : -1.0;
+    stats["sigma_pitch_deg"] = hsigma(2) > 0 ? hsigma(2) * kRadToDeg : -1.0;
+  }
   result.constraints.poses.push_back(constraint);
   result.accepted = true;
   char buffer[200];

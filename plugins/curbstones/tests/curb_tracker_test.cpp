@@ -95,8 +95,13 @@ TEST(CurbTracker, StraightRoadRecoversLateralAndYawAndReportsAlongRoadDegenerate
   EXPECT_LT(I(0, 0), 1e-6 * I(1, 1)) << I;
   EXPECT_GT(I(1, 1), 0.0);
   EXPECT_GT(I(5, 5), 0.0);
-  // z, roll, pitch: never observed by the planar NDT.
-  for (int i : {2, 3, 4}) EXPECT_EQ(I.row(i).norm(), 0.0) << I;
+  // z, roll, pitch: from the height alignment, block-diagonal to the planar part.
+  for (int i : {2, 3, 4}) EXPECT_GT(I(i, i), 0.0) << I;
+  for (int i : {2, 3, 4}) {
+    for (int k : {0, 1, 5}) EXPECT_EQ(I(i, k), 0.0) << I;
+  }
+  EXPECT_GT(r.stats.at("height_pairs"), 100.0);
+  EXPECT_LT(std::abs(r.stats.at("height_dz_m")), 0.05) << "the prior's height was right";
   for (const char* key : {"input_points", "map_points", "score", "iterations", "inlier_ratio",
                           "weakest_eigen", "kept_points", "reference_vertex"}) {
     EXPECT_TRUE(r.stats.count(key)) << key;

@@ -9,14 +9,17 @@
 ///   6. sanity check, part 2: Magnusson's mean likelihood >= P_min, plausible correction;
 ///   7. the constraint T_est = T̂_MB * T_align with its information from the NDT Hessian in the
 ///      body-frame [rho; phi] convention of pose.h, with no information along directions the
-///      curbs do not observe (eigenvalues below degeneracy_ratio are zeroed; z, roll and pitch are
-///      never observed by the planar NDT).
+///      curbs do not observe (eigenvalues below degeneracy_ratio are zeroed);
+///   8. the height alignment (height_alignment.h): z, roll and pitch of T_align from the curb
+///      tops' heights, so the constraint is 6-DoF as the paper's 3-D NDT gives (where the points
+///      span those directions).
 
 #include <cstdint>
 #include <list>
 #include <memory>
 #include <string>
 
+#include "mozard/curbstones/height_alignment.h"
 #include "mozard/curbstones/ndt.h"
 #include "mozard/curbstones/reference_retrieval.h"
 #include "mozard/curbstones/sanity_check.h"
@@ -58,6 +61,8 @@ struct CurbTrackerOptions {
   double degeneracy_ratio = 0.002;
   double degeneracy_length_m = 10.0;  ///< lever arm that makes yaw comparable to metres
   int cache_size = 8;                 ///< reference map clouds kept (LRU)
+  /// z, roll and pitch from the curb heights (the `height:` sub-block).
+  HeightAlignmentOptions height;
 
   bool IsValid(std::string* error) const;
 };
@@ -65,7 +70,7 @@ struct CurbTrackerOptions {
 /// Reads the `tracking:` block of config/curbstones.yaml: outlier_ratio, coarse_min_sigma,
 /// information_scale,
 /// degeneracy_ratio, degeneracy_length, cache_size, and the sub-blocks `ndt:` (with
-/// `implementation: ours|pcl` and the NdtOptions keys), `retrieval:` and `sanity:`.
+/// `implementation: ours|pcl` and the NdtOptions keys), `retrieval:`, `sanity:` and `height:`.
 void ReadOptions(config::Section& section, CurbTrackerOptions* options);
 
 /// The planar information of an alignment as a constraint: `information` in the body-frame
