@@ -1,9 +1,10 @@
 // bench_curb_tracking: the same input and map curb clouds through our planar NDT and through
 // pcl::NormalDistributionsTransform, in one run. Prints, per input size, the time per alignment
 // (median, p90), the iterations, the final error against the known offset and the speed ratio.
-// Ours runs as in the tracker: a coarse pass (0.20 m cell sigma floor), then a fine one (0.10 m).
+// Ours runs as in the tracker: a coarse pass (0.20 m cell sigma floor; its correction only),
+// then a fine one (0.10 m) with the evaluation at its end (score, information).
 //
-//   bench_curb_tracking [--trials N]    (N alignments per scene and size; default 10)
+//   bench_curb_tracking [--trials N] [--no-pcl]   (N alignments per scene and size; default 10)
 //
 // Scenes: straight road, bend, intersection, roundabout (synthetic curbs, plugins/curbstones/
 // tests/synthetic_curbs.h); map cloud = curbs sampled every 0.30 m within 50 m (as the spline
@@ -42,8 +43,21 @@ double CpuMs() {
   return t.tv_sec * 1e3 + t.tv_nsec * 1e-6;
 }
 
+/// The load average (first three fields of /proc/loadavg), printed beside the numbers.
+std::string LoadAverage() {
+  std::FILE* f = std::fopen("/proc/loadavg", "r");
+  if (!f) return "unknown";
+  double a = 0, b = 0, c = 0;
+  const int n = std::fscanf(f, "%lf %lf %lf", &a, &b, &c);
+  std::fclose(f);
+  if (n != 3) return "unknown";
+  char buffer[64];
+  std::snprintf(buffer, sizeof(buffer), "%.2f %.2f %.2f", a, b, c);
+  return buffer;
+}
+
 struct Stats {
-  std::vector<double> ms, iterations, along, lateral, yaw_deg;
+  std::vector<double> ms, wall_ms, iterations, along, lateral, yaw_deg;
 };
 
 double Quantile(std::vector<double> v, double q) {
@@ -60,8 +74,10 @@ pcl::PointCloud<pcl::PointXYZ>::Ptr ToPcl(const std::vector<Eigen::Vector3f>& po
   return cloud;
 }
 
-void Record(Stats* s, double ms, int iterations, const Eigen::Vector3d& e, bool along_observable) {
+void Record(Stats* s, double ms, double wall_ms, int iterations, const Eigen::Vector3d& e,
+            bool along_observable) {
   s->ms.push_back(ms);
+  s->wall_ms.push_back(wall_ms);
   s->iterations.push_back(iterations);
   if (along_observable) s->along.push_back(std::abs(e.x()));
   s->lateral.push_back(std::abs(e.y()));
@@ -69,8 +85,9 @@ void Record(Stats* s, double ms, int iterations, const Eigen::Vector3d& e, bool 
 }
 
 void PrintRow(const char* name, int n, const Stats& s) {
-  std::printf("%-5s %6d %9.3f %9.3f %6.1f %10.4f %10.4f %10.4f %10.4f %9.3f\n", name, n,
-              Quantile(s.ms, 0.5), Quantile(s.ms, 0.9), Quantile(s.iterations, 0.5),
+  std::printf("%-5s %6d %9.3f %9.3f %9.3f %6.1f %10.4f %10.4f %10.4f %10.4f %9.3f\n", name, n,
+              Quantile(s.ms, 0.5), Quantile(s.ms, 0.9), Quantile(s.wall_ms, 0.5),
+              Quantile(s.iterations, 0.5),
               Quantile(s.lateral, 0.5), Quantile(s.lateral, 0.9), Quantile(s.along, 0.5),
               Quantile(s.along, 0.9), Quantile(s.yaw_deg, 0.9));
 }
@@ -79,11 +96,14 @@ void PrintRow(const char* name, int n, const Stats& s) {
 
 int main(int argc, char** argv) {
   int trials = 10;
+  bool with_pcl = true;
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--trials") == 0 && i + 1 < argc) {
       trials = std::atoi(argv[++i]);
+    } else if (std::strcmp(argv[i], "--no-pcl") == 0) {
+      with_pcl = false;  // profiling our NDT alone
     } else {
-      std::fprintf(stderr, "usage: bench_curb_tracking [--trials N]\n");
+      std::fprintf(stderr, "usage: bench_curb_tracking [--trials N] [--no-pcl]\n");
       return 2;
     }
   }
@@ -97,10 +117,12 @@ int main(int argc, char** argv) {
   const Ndt ndt(options);
 
   std::printf("curb tracking: our planar NDT vs pcl::NormalDistributionsTransform (same clouds)\n");
-  std::printf("%d scenes x %d trials per size; resolution %.2f m; thread CPU ms per alignment\n",
+  std::printf("%d scenes x %d trials per size; resolution %.2f m; thread CPU ms per alignment "
+              "(wall_med: wall clock)\n",
               static_cast<int>(scenes.size()), trials, options.resolution_m);
-  std::printf("%-5s %6s %9s %9s %6s %10s %10s %10s %10s %9s\n", "impl", "points", "med_ms",
-              "p90_ms", "iters", "lat_med_m", "lat_p90_m", "alg_med_m", "alg_p90_m", "yaw_p90");
+  std::printf("load average at start: %s (2 cores)\n", LoadAverage().c_str());
+  std::printf("%-5s %6s %9s %9s %9s %6s %10s %10s %10s %10s %9s\n", "impl", "points", "med_ms",
+              "p90_ms", "wall_med", "iters", "lat_med_m", "lat_p90_m", "alg_med_m", "alg_p90_m", "yaw_p90");
 
   double map_ours_ms = 0.0, map_pcl_ms = 0.0;
   for (int n : {500, 2000, 5000}) {
@@ -143,30 +165,37 @@ int main(int argc, char** argv) {
                                                   3.0 * M_PI / 180.0 * u(rng));
         // Ours.
         double c0 = CpuMs();
+        auto w0 = Clock::now();
         // As the tracker does: a coarse pass (wide cells) and a fine pass from its result.
-        const NdtSummary c = ndt.Align(coarse_map, input, prior);
+        const NdtSummary c = ndt.Align(coarse_map, input, prior, {}, /*evaluate_at_end=*/false);
         const NdtSummary s = ndt.Align(map, input, prior, c.correction);
         const double ms_ours = CpuMs() - c0;
-        Record(&ours, ms_ours, c.iterations + s.iterations,
+        const double wall_ours = std::chrono::duration<double, std::milli>(Clock::now() - w0).count();
+        Record(&ours, ms_ours, wall_ours, c.iterations + s.iterations,
                synthetic::PlanarError(scene.T_MB, prior * s.correction.ToPose()), along_observable);
+        if (!with_pcl) continue;
         // PCL: the same input cloud in the body frame, the prior as the initial guess.
         const auto source = ToPcl(input);
         pcl::PointCloud<pcl::PointXYZ> aligned;
         c0 = CpuMs();
+        w0 = Clock::now();
         pcl_ndt.setInputSource(source);
         pcl_ndt.align(aligned, prior.matrix().cast<float>());
         const double ms_pcl = CpuMs() - c0;
+        const double wall_pcl = std::chrono::duration<double, std::milli>(Clock::now() - w0).count();
         const Pose estimate(Eigen::Isometry3d(pcl_ndt.getFinalTransformation().cast<double>()));
-        Record(&theirs, ms_pcl, pcl_ndt.getFinalNumIteration(),
+        Record(&theirs, ms_pcl, wall_pcl, pcl_ndt.getFinalNumIteration(),
                synthetic::PlanarError(scene.T_MB, estimate), along_observable);
       }
     }
     PrintRow("ours", n, ours);
+    if (!with_pcl) continue;
     PrintRow("pcl", n, theirs);
     std::printf("speed ratio at %d points: %.1fx (median), %.1fx (p90)\n", n,
                 Quantile(theirs.ms, 0.5) / Quantile(ours.ms, 0.5),
                 Quantile(theirs.ms, 0.9) / Quantile(ours.ms, 0.9));
   }
+  std::printf("load average at end: %s\n", LoadAverage().c_str());
   std::printf("map build (once per region, mean over scenes and sizes): ours %.3f ms, pcl %.3f ms\n",
               map_ours_ms / 12.0, map_pcl_ms / 12.0);
   return 0;

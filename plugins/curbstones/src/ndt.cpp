@@ -49,53 +49,75 @@ struct Evaluation {
 /// information matrix as well when kInformation is set (only needed once, at the end).
 template <bool kDerivatives, bool kInformation = false>
 Evaluation EvaluateCost(const NdtMap& map, const Prepared& prep, const PlanarCorrection& c, double d1,
-                    double d2, std::vector<double>* point_scores = nullptr,
-                    std::vector<char>* cells = nullptr) {
+                        double d2, std::vector<double>* point_scores = nullptr,
+                        std::vector<char>* cells = nullptr) {
   Evaluation ev;
   const double cy = std::cos(c.yaw), sy = std::sin(c.yaw);
   Eigen::Matrix2d Rz;
   Rz << cy, -sy, sy, cy;
   const Eigen::Matrix2d AR = prep.A * Rz;
   const Eigen::Vector2d At = prep.A * Eigen::Vector2d(c.x, c.y);
-  const Eigen::Vector2d A_col0 = prep.A.col(0), A_col1 = prep.A.col(1);
+  // J = dq / d(x, y, yaw) = [A_col0, A_col1, j_yaw]; the first two columns are constant.
+  const double a00 = prep.A(0, 0), a10 = prep.A(1, 0), a01 = prep.A(0, 1), a11 = prep.A(1, 1);
+  const double half_d2 = 0.5 * d2;
+  // Sums (upper triangle of the symmetric matrices), in scalars: the compiler keeps them in
+  // registers across the loop.
+  double cost = 0.0, g0 = 0.0, g1 = 0.0, g2 = 0.0;
+  double h00 = 0.0, h01 = 0.0, h02 = 0.0, h11 = 0.0, h12 = 0.0, h22 = 0.0;
   if (point_scores) point_scores->assign(prep.points.size(), 0.0);
   for (std::size_t i = 0; i < prep.points.size(); ++i) {
     const PreparedPoint& pp = prep.points[i];
-    const Eigen::Vector2d q = AR * pp.xy + At + pp.offset;
-    Eigen::Vector2d j_yaw, h_yaw;
+    const Eigen::Vector2d arp = AR * pp.xy;
+    const Eigen::Vector2d q = arp + At + pp.offset;
+    double jx = 0.0, jy = 0.0;  // d q / d yaw = A * (d Rz / d yaw) p;  d^2 q / d yaw^2 = -A Rz p
     if constexpr (kDerivatives) {
       const Eigen::Vector2d r = Rz * pp.xy;
-      j_yaw = prep.A * Eigen::Vector2d(-r.y(), r.x());  // d q / d yaw
-      h_yaw = -(AR * pp.xy);                            // d^2 q / d yaw^2
+      jx = -a00 * r.y() + a01 * r.x();
+      jy = -a10 * r.y() + a11 * r.x();
     }
     bool any = false;
-    double point_score = 0.0;
+    double point_cost = 0.0;
     map.ForEachNeighbour(q, [&](int index, const NdtMap::Cell& cell) {
-      const Eigen::Vector2d e = q - cell.mean;
-      const Eigen::Vector2d Ce = cell.information * e;
-      const double m = e.dot(Ce);
-      const double E = std::exp(-0.5 * d2 * m);
-      ev.cost += d1 * E;
-      point_score -= d1 * E;
+      const double ex = q.x() - cell.mean.x(), ey = q.y() - cell.mean.y();
+      const double ia = cell.information(0, 0), ib = cell.information(0, 1),
+                   ic = cell.information(1, 1);
+      const double cex = ia * ex + ib * ey, cey = ib * ex + ic * ey;  // C e
+      const double E = std::exp(-half_d2 * (ex * cex + ey * cey));
+      point_cost += E;
       any = true;
       if (cells) (*cells)[index] = 1;
       if constexpr (kDerivatives) {
-        const Eigen::Vector3d a(Ce.dot(A_col0), Ce.dot(A_col1), Ce.dot(j_yaw));
-        Eigen::Matrix<double, 2, 3> J;
-        J << A_col0, A_col1, j_yaw;
-        const Eigen::Matrix3d JtCJ = J.transpose() * (cell.information * J);
-        const double w = -d1 * d2 * E;  // > 0
-        ev.gradient += w * a;
-        Eigen::Matrix3d h = JtCJ - d2 * a * a.transpose();
-        h(2, 2) += Ce.dot(h_yaw);
-        ev.hessian += w * h;
+        // Gradient factor a = J^T C e; Hessian factor J^T C J - d2 a a^T (+ e^T C d2q/dyaw2).
+        const double ga = cex * a00 + cey * a10, gb = cex * a01 + cey * a11,
+                     gc = cex * jx + cey * jy;
+        const double c0x = ia * a00 + ib * a10, c0y = ib * a00 + ic * a10;  // C A_col0
+        const double c1x = ia * a01 + ib * a11, c1y = ib * a01 + ic * a11;  // C A_col1
+        const double cjx = ia * jx + ib * jy, cjy = ib * jx + ic * jy;      // C j_yaw
+        const double w = E;  // times -d1 d2 below
+        g0 += w * ga, g1 += w * gb, g2 += w * gc;
+        h00 += w * (a00 * c0x + a10 * c0y - d2 * ga * ga);
+        h01 += w * (a00 * c1x + a10 * c1y - d2 * ga * gb);
+        h02 += w * (a00 * cjx + a10 * cjy - d2 * ga * gc);
+        h11 += w * (a01 * c1x + a11 * c1y - d2 * gb * gb);
+        h12 += w * (a01 * cjx + a11 * cjy - d2 * gb * gc);
+        h22 += w * (jx * cjx + jy * cjy - d2 * gc * gc - (cex * arp.x() + cey * arp.y()));
         if constexpr (kInformation) {
+          Eigen::Matrix<double, 2, 3> J;
+          J << a00, a01, jx, a10, a11, jy;
           ev.information += E * (J.transpose() * (cell.normal_information * J));
         }
       }
     });
+    cost += point_cost;
     if (any) ++ev.points_with_cells;
-    if (point_scores) (*point_scores)[i] = point_score;
+    if (point_scores) (*point_scores)[i] = -d1 * point_cost;
+  }
+  ev.cost = d1 * cost;
+  if constexpr (kDerivatives) {
+    const double w = -d1 * d2;  // > 0
+    ev.gradient = w * Eigen::Vector3d(g0, g1, g2);
+    ev.hessian << h00, h01, h02, h01, h11, h12, h02, h12, h22;
+    ev.hessian *= w;
   }
   return ev;
 }
@@ -197,7 +219,7 @@ bool NdtMap::Build(const std::vector<Eigen::Vector3f>& points_M, const NdtOption
   }
 
   // Distributions with Magnusson's covariance regularization.
-  grid_.assign(slot.size(), -1);
+  std::vector<std::int32_t> grid(slot.size(), -1);  // cell index per grid cell or -1
   const double min_var = options.min_sigma_m * options.min_sigma_m;
   for (std::size_t g = 0; g < slot.size(); ++g) {
     if (slot[g] < 0) continue;
@@ -219,7 +241,7 @@ bool NdtMap::Build(const std::vector<Eigen::Vector3f>& points_M, const NdtOption
       cell.normal_information = cell.information;
     }
     cell.count = a.count;
-    grid_[g] = static_cast<std::int32_t>(cells_.size());
+    grid[g] = static_cast<std::int32_t>(cells_.size());
     cells_.push_back(cell);
   }
   if (cells_.empty()) {
@@ -228,6 +250,35 @@ bool NdtMap::Build(const std::vector<Eigen::Vector3f>& points_M, const NdtOption
              std::to_string(num_points_) + " map points";
     return false;
   }
+  // Candidate lists of the padded grid: padded cell (px, py) is grid cell (px - 1, py - 1).
+  // A cell of the 3x3 block whose mean is farther than the gate (one resolution) from every
+  // point of the grid cell is left out: it can never pass the gate.
+  const int px_n = nx_ + 2, py_n = ny_ + 2;
+  const double gate2 = resolution_ * resolution_;
+  begin_.assign(static_cast<std::size_t>(px_n) * py_n + 1, 0);
+  candidates_.clear();
+  for (int py = 0; py < py_n; ++py) {
+    for (int px = 0; px < px_n; ++px) {
+      begin_[static_cast<std::size_t>(py) * px_n + px] = static_cast<std::int32_t>(candidates_.size());
+      for (int y = py - 2; y <= py; ++y) {
+        if (y < 0 || y >= ny_) continue;
+        for (int x = px - 2; x <= px; ++x) {
+          if (x < 0 || x >= nx_) continue;
+          const std::int32_t index = grid[static_cast<std::size_t>(y) * nx_ + x];
+          if (index < 0) continue;
+          // Distance of the mean to the rectangle of grid cell (px - 1, py - 1).
+          const Eigen::Vector2d lo_corner =
+              origin_ + resolution_ * Eigen::Vector2d(px - 1.0, py - 1.0);
+          const Eigen::Vector2d m = cells_[index].mean;
+          const Eigen::Vector2d gap =
+              (lo_corner - m).cwiseMax(m - (lo_corner + Eigen::Vector2d::Constant(resolution_)))
+                  .cwiseMax(0.0);
+          if (gap.squaredNorm() <= gate2) candidates_.push_back(index);
+        }
+      }
+    }
+  }
+  begin_.back() = static_cast<std::int32_t>(candidates_.size());
   return true;
 }
 
@@ -252,7 +303,8 @@ Ndt::Ndt(const NdtOptions& options) : options_(options) {
 }
 
 NdtSummary Ndt::Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
-                      const Pose& T_MS, const PlanarCorrection& initial) const {
+                      const Pose& T_MS, const PlanarCorrection& initial,
+                      bool evaluate_at_end) const {
   NdtSummary summary;
   summary.points = static_cast<int>(points_S.size());
   summary.correction = initial;
@@ -275,28 +327,43 @@ NdtSummary Ndt::Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& poi
       scale = options_.max_step_yaw_rad / std::abs(step.z());
     }
     step *= scale;
-    // Backtracking line search on the cost (sufficient decrease along the descent direction).
+    if (step.norm() < options_.transformation_epsilon) {
+      // Converged: the Newton step is below the tolerance; take it without another pass.
+      c = {c.x + step.x(), c.y + step.y(), c.yaw + step.z()};
+      summary.converged = true;
+      break;
+    }
+    // Backtracking line search (sufficient decrease along the descent direction). The full step
+    // is evaluated with derivatives: accepted (the common case), they serve the next iteration.
     const double slope = ev.gradient.dot(step);  // < 0
     double alpha = 1.0;
-    PlanarCorrection next;
-    double next_cost = 0.0;
-    for (int ls = 0; ls < 8; ++ls) {
-      next = {c.x + alpha * step.x(), c.y + alpha * step.y(), c.yaw + alpha * step.z()};
-      next_cost = EvaluateCost<false>(map, prep, next, d1_, d2_).cost;
-      if (next_cost <= ev.cost + 1e-4 * alpha * slope) break;
+    PlanarCorrection next = {c.x + step.x(), c.y + step.y(), c.yaw + step.z()};
+    Evaluation trial = EvaluateCost<true>(map, prep, next, d1_, d2_);
+    bool trial_has_derivatives = true;
+    for (int ls = 1; ls < 8 && trial.cost > ev.cost + 1e-4 * alpha * slope; ++ls) {
       alpha *= 0.5;
+      next = {c.x + alpha * step.x(), c.y + alpha * step.y(), c.yaw + alpha * step.z()};
+      trial = EvaluateCost<false>(map, prep, next, d1_, d2_);
+      trial_has_derivatives = false;
     }
-    if (next_cost > ev.cost) {  // no decrease at all: at the optimum within precision
+    if (trial.cost > ev.cost) {  // no decrease at all: at the optimum within precision
       summary.converged = true;
       break;
     }
     c = next;
-    ev = EvaluateCost<true>(map, prep, c, d1_, d2_);
-    const double moved = (alpha * step).norm();
-    if (moved < options_.transformation_epsilon) {
+    ev = trial_has_derivatives ? trial : EvaluateCost<true>(map, prep, c, d1_, d2_);
+    if (alpha * step.norm() < options_.transformation_epsilon) {
       summary.converged = true;
       break;
     }
+  }
+  if (!evaluate_at_end) {
+    summary.correction = c;
+    summary.correction.yaw = WrapAngle(c.yaw);
+    summary.score = -ev.cost / n;
+    summary.points_with_cells = ev.points_with_cells;
+    summary.hessian = ev.hessian;
+    return summary;
   }
   const NdtSummary at = Evaluate(map, points_S, T_MS, c);
   summary.correction = at.correction;

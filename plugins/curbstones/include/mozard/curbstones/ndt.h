@@ -9,10 +9,11 @@
 /// degenerate. z, roll and pitch are taken from the prior and are reported as unobserved.
 ///
 /// Speed: map cells are built once per map region (`NdtMap`, cached by the tracker), neighbour
-/// cells are found by index in a dense grid (the 3x3 block around a point, gated at one cell
-/// size from the cell mean — the same set PCL finds by radius search over cell centroids), and
-/// each iteration is one Newton step on the analytic gradient and Hessian with a backtracking
-/// line search.
+/// cells are found by index (each grid cell holds the list of occupied cells of its 3x3 block,
+/// gated at one cell size from the cell mean — the same set PCL finds by radius search over cell
+/// centroids), and each iteration is one Newton step on the analytic gradient and Hessian; the
+/// derivatives are evaluated at the trial point, so an accepted step costs one pass over the
+/// points (a backtracking line search only when the full step does not decrease the cost).
 
 #include <cstdint>
 #include <string>
@@ -97,7 +98,12 @@ class NdtMap {
   double inv_resolution_ = 1.0;
   Eigen::Vector2d origin_ = Eigen::Vector2d::Zero();  ///< corner of grid cell (0, 0)
   int nx_ = 0, ny_ = 0;
-  std::vector<std::int32_t> grid_;  ///< nx * ny; index into cells_ or -1
+  /// Candidates by index: for each cell of the grid padded by one cell on every side
+  /// ((nx + 2) x (ny + 2), row-major), the occupied cells of its 3x3 block whose mean can pass
+  /// the gate from somewhere in the cell, as a CSR list
+  /// (`candidates_[begin_[g] .. begin_[g + 1])`). A point's candidates are one lookup away.
+  std::vector<std::int32_t> begin_;
+  std::vector<std::int32_t> candidates_;
   std::vector<Cell> cells_;
   int num_points_ = 0;
 };
@@ -129,9 +135,14 @@ class Ndt {
   const NdtOptions& options() const { return options_; }
 
   /// Aligns `points_S` to `map`, starting from `initial`: minimizes the NDT cost of
-  /// T_MS * A * p over A. `T_MS` carries z, roll and pitch (kept fixed).
+  /// T_MS * A * p over A. `T_MS` carries z, roll and pitch (kept fixed). With `evaluate_at_end`
+  /// the summary's score, Hessian, information and cell counts are evaluated at the estimate
+  /// (one more pass over the points); without, score, Hessian and points_with_cells are those
+  /// of the last pass (at the estimate, or one step below transformation_epsilon before it),
+  /// information and cells_matched stay zero: for a pass whose correction alone is used.
   NdtSummary Align(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
-                   const Pose& T_MS, const PlanarCorrection& initial = PlanarCorrection()) const;
+                   const Pose& T_MS, const PlanarCorrection& initial = PlanarCorrection(),
+                   bool evaluate_at_end = true) const;
 
   /// The summary of `correction` without optimizing (iterations 0): score, Hessian, information.
   NdtSummary Evaluate(const NdtMap& map, const std::vector<Eigen::Vector3f>& points_S,
@@ -161,23 +172,18 @@ class Ndt {
 
 template <typename F>
 void NdtMap::ForEachNeighbour(const Eigen::Vector2d& q, F&& f) const {
-  const double gx = (q.x() - origin_.x()) * inv_resolution_;
-  const double gy = (q.y() - origin_.y()) * inv_resolution_;
-  if (!(gx > -1.0 && gy > -1.0 && gx < nx_ + 1.0 && gy < ny_ + 1.0)) return;
-  const int ix = static_cast<int>(gx + 1.0) - 1;  // floor for gx > -1
-  const int iy = static_cast<int>(gy + 1.0) - 1;
+  const double gx = (q.x() - origin_.x()) * inv_resolution_ + 1.0;  // padded grid coordinates
+  const double gy = (q.y() - origin_.y()) * inv_resolution_ + 1.0;
+  if (!(gx >= 0.0 && gy >= 0.0 && gx < nx_ + 2.0 && gy < ny_ + 2.0)) return;
+  const std::size_t g = static_cast<std::size_t>(static_cast<int>(gy)) * (nx_ + 2) +
+                        static_cast<std::size_t>(static_cast<int>(gx));
   const double gate2 = resolution_ * resolution_;
-  for (int y = iy - 1; y <= iy + 1; ++y) {
-    if (y < 0 || y >= ny_) continue;
-    const std::int32_t* row = grid_.data() + static_cast<std::size_t>(y) * nx_;
-    for (int x = ix - 1; x <= ix + 1; ++x) {
-      if (x < 0 || x >= nx_) continue;
-      const std::int32_t index = row[x];
-      if (index < 0) continue;
-      const Cell& cell = cells_[index];
-      if ((q - cell.mean).squaredNorm() > gate2) continue;
-      f(index, cell);
-    }
+  const std::int32_t* it = candidates_.data() + begin_[g];
+  const std::int32_t* end = candidates_.data() + begin_[g + 1];
+  for (; it != end; ++it) {
+    const Cell& cell = cells_[*it];
+    if ((q - cell.mean).squaredNorm() > gate2) continue;
+    f(*it, cell);
   }
 }
 
