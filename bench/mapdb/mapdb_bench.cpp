@@ -4,6 +4,11 @@
 // their tile instead of the R*Tree; inserts per second, file size and bytes per km per layer.
 //
 //   mapdb_bench [--km 100] [--sessions 10] [--out /tmp/mapdb_bench.mzmap] [--queries 2000]
+//               [--speed 10] [--time-scale 20] [--keep] [--reuse]
+//
+// The drive through the tile cache is paced: one query per metre at --speed m/s, run
+// --time-scale times faster than real time (0: as fast as the queries go, which outruns any
+// prefetcher). Queries that missed the cache (loaded a tile in the caller) are reported apart.
 #include <sqlite3.h>
 
 #include <CLI/CLI.hpp>
@@ -16,6 +21,7 @@
 #include <filesystem>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "mozard/mapdb/map_store.h"
@@ -45,6 +51,8 @@ struct Args {
   double vertex_spacing_m = 2.0;
   double tile_size_m = 100.0;
   int queries = 2000;
+  double speed_mps = 10.0;   ///< the simulated vehicle
+  double time_scale = 20.0;  ///< the drive runs this many times faster than real time; 0: no pacing
   std::string out = "/tmp/mapdb_bench.mzmap";
   bool keep = false;
   bool reuse = false;
@@ -76,13 +84,42 @@ Streets MakeStreets(double km) {
 }
 
 struct Percentiles {
-  double p50 = 0, p99 = 0, mean = 0;
+  double p50 = 0, p99 = 0, max = 0, mean = 0;
+  std::size_t n = 0;
 };
+
+std::string LoadAverage() {
+  std::FILE* f = std::fopen("/proc/loadavg", "r");
+  char buf[128] = "?";
+  if (f) {
+    if (!std::fgets(buf, sizeof(buf), f)) buf[0] = 0;
+    std::fclose(f);
+  }
+  std::string s(buf);
+  while (!s.empty() && (s.back() == '\n')) s.pop_back();
+  return s;
+}
+
+/// Zigzag varint (the map's payload format 2).
+bool ReadSigned(const std::uint8_t*& p, const std::uint8_t* end, std::int64_t* v) {
+  std::uint64_t u = 0;
+  for (int shift = 0; shift < 64 && p < end; shift += 7) {
+    const std::uint8_t b = *p++;
+    u |= static_cast<std::uint64_t>(b & 0x7f) << shift;
+    if (!(b & 0x80)) {
+      *v = static_cast<std::int64_t>(u >> 1) ^ -static_cast<std::int64_t>(u & 1);
+      return true;
+    }
+  }
+  return false;
+}
 
 Percentiles Summarize(std::vector<double> us) {
   Percentiles p;
   if (us.empty()) return p;
   std::sort(us.begin(), us.end());
+  p.n = us.size();
+  p.max = us.back();
   p.p50 = us[us.size() / 2];
   p.p99 =
       us[std::min(us.size() - 1, static_cast<std::size_t>(0.99 * static_cast<double>(us.size())))];
@@ -124,11 +161,23 @@ class TileIndexBaseline {
     while (sqlite3_step(st_) == SQLITE_ROW) {
       const auto* p = static_cast<const std::uint8_t*>(sqlite3_column_blob(st_, 2));
       const int size = sqlite3_column_bytes(st_, 2);
-      if (size < 28) continue;
-      double x, y;  // landmarks and splines both start with a double position after 4 or 12 bytes
-      const int off = sqlite3_column_int64(st_, 1) == 3 ? 4 : 12;
-      std::memcpy(&x, p + off, 8);
-      std::memcpy(&y, p + off + 8, 8);
+      double x = 0, y = 0;
+      if (size >= 4 && p[0] == 2) {  // format 2 spline: u8 x3 header, varint n, first point (mm)
+        const std::uint8_t* q = p + 3;
+        const std::uint8_t* end = p + size;
+        std::int64_t n = 0, qx = 0, qy = 0;
+        if (!ReadSigned(q, end, &n) || !ReadSigned(q, end, &qx) || !ReadSigned(q, end, &qy)) {
+          continue;
+        }
+        x = 1e-3 * static_cast<double>(qx);
+        y = 1e-3 * static_cast<double>(qy);
+      } else {
+        if (size < 28) continue;
+        // Format 1: a double position after 4 (landmark) or 12 (spline) bytes.
+        const int off = sqlite3_column_int64(st_, 1) == 3 ? 4 : 12;
+        std::memcpy(&x, p + off, 8);
+        std::memcpy(&y, p + off + 8, 8);
+      }
       if (std::hypot(x - d.x, y - d.y) <= d.radius + 25.0) ++n;
     }
     sqlite3_reset(st_);
@@ -304,6 +353,7 @@ int Run(const Args& a) {
     Percentiles cpu;
   };
   std::vector<Row> rows;
+  const std::string load_before = LoadAverage();
   for (double radius : {30.0, 100.0}) {
     for (const std::vector<std::string>& layer_set :
          {std::vector<std::string>{}, std::vector<std::string>{layers::kCurbSplines}}) {
@@ -325,38 +375,72 @@ int Run(const Args& a) {
       }
       rows.push_back({"uncached R*Tree, " + lname, radius, Summarize(us),
                       n / static_cast<double>(drive.size()), Summarize(cpu)});
-      // Through the tile cache, driving along with prefetching on the background thread.
-      TileCache cache;
-      TileCacheOptions o;
-      o.prefetch_radius_m = radius + a.tile_size_m;
-      if (!cache.Open(a.out, o, &error)) {
-        std::fprintf(stderr, "%s\n", error.c_str());
-        return 1;
+      // Through the tile cache, driving along with prefetching on the background thread; for
+      // all layers also as a zero-copy view.
+      for (bool view : {false, true}) {
+        if (view && !layer_set.empty()) continue;
+        TileCache cache;
+        TileCacheOptions o;
+        o.prefetch_radius_m = radius + a.tile_size_m;
+        if (!cache.Open(a.out, o, &error)) {
+          std::fprintf(stderr, "%s\n", error.c_str());
+          return 1;
+        }
+        std::vector<double> hit_us, hit_cpu, miss_us, miss_cpu;
+        us.clear();
+        cpu.clear();
+        n = 0;
+        const double step_s = 1.0 / a.speed_mps;  // the drive's queries are 1 m apart
+        Clock::time_point start;
+        for (std::size_t i = 0; i < drive.size(); ++i) {
+          cache.UpdateVehicle(drive[i].x, drive[i].y, yaw[i], a.speed_mps);
+          if (i == 0) {
+            cache.WaitForPrefetch();  // a warm start, as after the daemon's initialization
+            start = Clock::now();
+          } else if (a.time_scale > 0) {
+            std::this_thread::sleep_until(
+                start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+                            static_cast<double>(i) * step_s / a.time_scale)));
+          }
+          ElementQuery q;
+          q.disc = {drive[i].x, drive[i].y, radius};
+          q.layers = layer_set;
+          QueryResult r;
+          QueryView v;
+          const std::int64_t misses_before = cache.stats().misses;
+          const auto s = Clock::now();
+          const double c = ThreadCpuUs();
+          if (view) {
+            cache.View(q, &v, &error);
+          } else {
+            cache.Query(q, &r, &error);
+          }
+          const double cpu_us = ThreadCpuUs() - c;
+          const double wall_us = Seconds(s, Clock::now()) * 1e6;
+          const bool missed = cache.stats().misses != misses_before;
+          cpu.push_back(cpu_us);
+          us.push_back(wall_us);
+          (missed ? miss_cpu : hit_cpu).push_back(cpu_us);
+          (missed ? miss_us : hit_us).push_back(wall_us);
+          n += static_cast<double>(view ? v.size() : r.size());
+        }
+        const TileCacheStats cs = cache.stats();
+        const std::string kind = view ? "tile cache view (no copy), " : "tile cache, ";
+        char what[200];
+        std::snprintf(what, sizeof(what), "%s%s: all (%.1f%% tiles hit)", kind.c_str(),
+                      lname.c_str(),
+                      100.0 * static_cast<double>(cs.hits) /
+                          std::max<double>(1.0, static_cast<double>(cs.hits + cs.misses)));
+        const double mean_n = n / static_cast<double>(drive.size());
+        rows.push_back({what, radius, Summarize(us), mean_n, Summarize(cpu)});
+        std::snprintf(what, sizeof(what), "  ... %zu queries that hit", hit_us.size());
+        rows.push_back({what, radius, Summarize(hit_us), mean_n, Summarize(hit_cpu)});
+        std::snprintf(what, sizeof(what), "  ... %zu queries that missed (%lld waited)",
+                      miss_us.size(), static_cast<long long>(cs.waits));
+        rows.push_back({what, radius, Summarize(miss_us), mean_n, Summarize(miss_cpu)});
+        std::printf("  %s%s %.0f m: %s\n", kind.c_str(), lname.c_str(), radius,
+                    cs.BriefReport().c_str());
       }
-      us.clear();
-      cpu.clear();
-      n = 0;
-      for (std::size_t i = 0; i < drive.size(); ++i) {
-        if (i % 10 == 0) cache.UpdateVehicle(drive[i].x, drive[i].y, yaw[i], 10.0);
-        if (i == 0) cache.WaitForPrefetch();
-        ElementQuery q;
-        q.disc = {drive[i].x, drive[i].y, radius};
-        q.layers = layer_set;
-        QueryResult r;
-        const auto s = Clock::now();
-        const double c = ThreadCpuUs();
-        cache.Query(q, &r, &error);
-        cpu.push_back(ThreadCpuUs() - c);
-        us.push_back(Seconds(s, Clock::now()) * 1e6);
-        n += static_cast<double>(r.size());
-      }
-      const TileCacheStats cs = cache.stats();
-      char what[160];
-      std::snprintf(what, sizeof(what), "tile cache, %s (hit rate %.1f%%)", lname.c_str(),
-                    100.0 * static_cast<double>(cs.hits) /
-                        std::max<double>(1.0, static_cast<double>(cs.hits + cs.misses)));
-      rows.push_back(
-          {what, radius, Summarize(us), n / static_cast<double>(drive.size()), Summarize(cpu)});
     }
     // Baseline: tile B-tree index (all layers).
     std::vector<double> us, cpu;
@@ -389,25 +473,48 @@ int Run(const Args& a) {
                 static_cast<double>(elements + vertices) / gen_s,
                 static_cast<double>(stats.file_bytes) / (1 << 20));
   }
-  std::printf("\n%-52s %8s %9s %9s %9s %9s %9s %8s\n",
+  std::printf("\nload average before the queries: %s, after: %s\n", load_before.c_str(),
+              LoadAverage().c_str());
+  std::printf("drive through the cache: %.1f m/s, %gx real time%s\n", a.speed_mps, a.time_scale,
+              a.time_scale > 0 ? "" : " (0: unpaced)");
+  std::printf("\n%-56s %8s %9s %9s %9s %9s %9s %9s %8s\n",
               "radius query (wall = elapsed, cpu = thread)", "radius", "wall p50", "wall p99",
-              "wall mean", "cpu p50", "cpu p99", "results");
+              "wall max", "cpu p50", "cpu p99", "cpu max", "results");
   for (const auto& r : rows) {
-    std::printf("%-52s %6.0f m %9.1f %9.1f %9.1f %9.1f %9.1f %8.1f\n", r.what.c_str(), r.radius,
-                r.p.p50, r.p.p99, r.p.mean, r.cpu.p50, r.cpu.p99, r.results);
+    if (r.p.n == 0) {
+      std::printf("%-56s %6.0f m %9s\n", r.what.c_str(), r.radius, "-");
+      continue;
+    }
+    std::printf("%-56s %6.0f m %9.1f %9.1f %9.1f %9.1f %9.1f %9.1f %8.1f\n", r.what.c_str(),
+                r.radius, r.p.p50, r.p.p99, r.p.max, r.cpu.p50, r.cpu.p99, r.cpu.max, r.results);
   }
   std::printf("(times in microseconds)\n");
-  std::printf("\n%-16s %12s %14s %16s %18s\n", "layer", "elements", "bytes", "bytes/km road",
-              "bytes/km driven");
+  std::printf("\nbytes %s: payload plus each row's share of the file's pages\n",
+              stats.bytes_measured ? "measured" : "ESTIMATED (no dbstat)");
+  std::printf("%-16s %12s %14s %14s %14s %16s %18s\n", "layer", "elements", "payload", "bytes",
+              "bytes/element", "bytes/km road", "bytes/km driven");
   for (const auto& l : stats.layers) {
-    std::printf("%-16s %12lld %14lld %16.0f %18.0f\n", l.layer.c_str(),
-                static_cast<long long>(l.elements), static_cast<long long>(l.bytes),
+    std::printf("%-16s %12lld %14lld %14lld %14.1f %16.0f %18.0f\n", l.layer.c_str(),
+                static_cast<long long>(l.elements), static_cast<long long>(l.payload_bytes),
+                static_cast<long long>(l.bytes),
+                l.elements ? static_cast<double>(l.bytes) / static_cast<double>(l.elements) : 0.0,
                 static_cast<double>(l.bytes) / stats.road_km,
                 static_cast<double>(l.bytes) / stats.trajectory_km);
   }
+  std::int64_t vertex_bytes = 0;
+  for (const auto& ss : stats.sessions) {
+    std::int64_t layer_bytes = 0;
+    for (const auto& l : ss.layers) layer_bytes += l.bytes;
+    vertex_bytes += ss.bytes - layer_bytes;
+  }
+  std::printf("%-16s %12lld %14s %14lld %14.1f %16.0f %18.0f\n", "(vertices)",
+              static_cast<long long>(stats.vertices), "-", static_cast<long long>(vertex_bytes),
+              stats.vertices ? static_cast<double>(vertex_bytes) / stats.vertices : 0.0,
+              static_cast<double>(vertex_bytes) / stats.road_km,
+              static_cast<double>(vertex_bytes) / stats.trajectory_km);
   std::printf(
       "\ntargets: p99 <= 1000 us for 30 m through the cache, <= 5000 us uncached; "
-      "curb layer <= 20 KB per km of road (per session: bytes/km driven)\n");
+      "curb layer <= 20 KB per km of road (for one session's curbs: bytes/km driven)\n");
   if (!a.keep && !a.reuse) {
     std::filesystem::remove(a.out);
     std::filesystem::remove(a.out + "-wal");
@@ -434,6 +541,11 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   app.add_option("--tile-size", a.tile_size_m, "Tile size [m]")->check(CLI::PositiveNumber);
   app.add_option("--queries", a.queries, "Queries per variant")->check(CLI::PositiveNumber);
+  app.add_option("--speed", a.speed_mps, "Speed of the drive through the cache [m/s]")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--time-scale", a.time_scale,
+                 "The drive runs this many times faster than real time (0: unpaced)")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--out", a.out, "Map file to generate (removed afterwards unless --keep)");
   app.add_flag("--keep", a.keep, "Keep the generated map");
   app.add_flag("--reuse", a.reuse, "Use the map at --out when it exists (implies --keep)");
