@@ -71,7 +71,7 @@ int RoadType(const sim::World& w, const Eigen::Vector2d& c) {
 
 struct Tally {
   int segments = 0, splines = 0, fallbacks = 0, voxels = 0, fallback_voxels = 0;
-  std::int64_t bytes = 0, spline_bytes = 0, fallback_bytes = 0;
+  std::int64_t bytes = 0, spline_bytes = 0, fallback_bytes = 0, voxel_bytes = 0;
   std::map<std::string, std::pair<int, int>> reasons;  // reason -> segments, voxels
   std::vector<double> goodness;
   double sq = 0;
@@ -175,6 +175,7 @@ int main(int argc, char** argv) {
       ++t->segments;
       t->voxels += r.voxels;
       t->bytes += r.bytes;
+      t->voxel_bytes += r.voxel_bytes;
       if (r.spline) {
         ++t->splines;
         t->spline_bytes += r.bytes;
@@ -202,26 +203,30 @@ int main(int argc, char** argv) {
       }
     }
   }
-  std::printf("\n%-12s %5s %6s %6s %7s %8s %9s %8s %7s %7s  %s\n", "road type", "segs", "spline",
-              "raw", "voxels", "raw_vox", "stored_B", "vs_vox", "GS_med", "RMS_m", "fallbacks");
+  std::printf("\n%-12s %5s %6s %6s %7s %8s %9s %9s %8s %7s %7s  %s\n", "road type", "segs",
+              "spline", "raw", "voxels", "raw_vox", "voxel_B", "stored_B", "vs_vox", "GS_med",
+              "RMS_m", "fallbacks");
   auto row = [](const char* name, Tally& t) {
     std::sort(t.goodness.begin(), t.goodness.end());
     const double gs_med = t.goodness.empty() ? 0.0 : t.goodness[t.goodness.size() / 2];
-    const double vox_bytes = 8.0 + 12.0 * t.voxels;
     std::string reasons;
     for (const auto& [k, v] : t.reasons) {
       reasons += fmt::format("{}{}: {} ({} vox)", reasons.empty() ? "" : ", ", k, v.first, v.second);
     }
-    std::printf("%-12s %5d %6d %6d %7d %8d %9lld %7.1fx %7.2f %7.3f  %s\n", name, t.segments,
-                t.splines, t.fallbacks, t.voxels, t.fallback_voxels, static_cast<long long>(t.bytes),
-                t.bytes > 0 ? vox_bytes / double(t.bytes) : 0.0, gs_med,
+    std::printf("%-12s %5d %6d %6d %7d %8d %9lld %9lld %7.1fx %7.2f %7.3f  %s\n", name, t.segments,
+                t.splines, t.fallbacks, t.voxels, t.fallback_voxels,
+                static_cast<long long>(t.voxel_bytes), static_cast<long long>(t.bytes),
+                t.bytes > 0 ? double(t.voxel_bytes) / double(t.bytes) : 0.0, gs_med,
                 t.sq_n > 0 ? std::sqrt(t.sq / t.sq_n) : 0.0, reasons.c_str());
   };
   for (int k = 0; k < 4; ++k) row(kTypes[k], by_type[k]);
   row("all", all);
-  std::printf("overall: %lld B stored (splines %lld, raw %lld) for %d voxels (%lld B raw): %.1fx\n",
+  std::printf("overall: %lld B stored (splines %lld, raw %lld); the segments' voxel means raw: "
+              "%lld B: %.1fx; all %d input points raw: %lld B: %.0fx\n",
               static_cast<long long>(ps.spline_bytes + ps.fallback_bytes),
               static_cast<long long>(ps.spline_bytes), static_cast<long long>(ps.fallback_bytes),
-              ps.voxels, static_cast<long long>(ps.voxel_bytes), ps.CompressionVsVoxels());
+              static_cast<long long>(ps.voxel_bytes), ps.CompressionVsVoxels(), ps.input_points,
+              static_cast<long long>(ps.raw_bytes),
+              double(ps.raw_bytes) / double(std::max<std::int64_t>(1, ps.spline_bytes + ps.fallback_bytes)));
   return 0;
 }

@@ -22,7 +22,7 @@ target_include_directories(mozard_curbstones_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 target_include_directories(mozard_curbstones_core SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_compile_definitions(mozard_curbstones_core PRIVATE ${PCL_DEFINITIONS})
-target_link_libraries(mozard_curbstones_core PUBLIC mozard::api mozard::core PRIVATE ${PCL_LIBRARIES} fmt::fmt)
+target_link_libraries(mozard_curbstones_core PUBLIC mozard::api mozard::core PRIVATE mozard::mapdb_codec ${PCL_LIBRARIES} fmt::fmt)
 set_target_properties(mozard_curbstones_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 mozard_target_warnings(mozard_curbstones_core)
 
@@ -41,7 +41,7 @@ if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME curbstones_map_tests
     SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp tests/detector_test.cpp
       tests/map_building_test.cpp
-    LIBS mozard_curbstones_core)
+    LIBS mozard_curbstones_core mozard::mapdb_codec)
   # part B: tracking
   mozard_add_test(NAME curbstones_ndt_tests
     SOURCES tests/ndt_test.cpp

@@ -19,6 +19,7 @@
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
 #include "mozard/curbstones/bspline.h"
+#include "mozard/mapdb/codec.h"
 
 namespace mozard::curbstones {
 namespace {
@@ -502,12 +503,6 @@ std::string CurbMapSummary::BriefReport() const {
 
 // ---- measures ------------------------------------------------------------------------------------
 
-std::int64_t EncodedBytes(const CurbSpline& s) {
-  return 36 + 12 * std::int64_t(s.control_points.size()) + 4 * std::int64_t(s.knots.size());
-}
-
-std::int64_t EncodedBytes(const CurbPoints& p) { return 8 + 12 * std::int64_t(p.points.size()); }
-
 double GoodnessScore(const CurbSpline& spline, const std::vector<Eigen::Vector3d>& points,
                      double inlier_distance, double sample_spacing) {
   return GoodnessFactors(spline, points, inlier_distance, sample_spacing, nullptr);
@@ -562,7 +557,12 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
   if (!o.IsValid(error)) return false;
   ParameterizationSummary sum;
   sum.input_points = int(points.size());
-  sum.raw_bytes = 8 + 12 * std::int64_t(points.size());
+  {
+    CurbPoints all;
+    all.points.reserve(points.size());
+    for (const auto& p : points) all.points.push_back(p.p_M.cast<float>());
+    sum.raw_bytes = mapdb::EncodedSize(all);
+  }
 
   // 1. Voxel means; sparse voxels (isolated false detections) are dropped.
   std::vector<Voxel> voxels = VoxelMeans(points, o.voxel_leaf_m);
@@ -571,8 +571,6 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
                               [&](const Voxel& v) { return v.count < o.min_voxel_points; }),
                voxels.end());
   sum.sparse_voxels = sum.voxels - int(voxels.size());
-  // The baseline of the compression: the kept voxel means stored as raw points.
-  sum.voxel_bytes = 8 + 12 * std::int64_t(voxels.size());
   if (voxels.empty()) {
     if (summary) *summary = sum;
     return true;
@@ -719,6 +717,13 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
       }
     }
 
+    {
+      CurbPoints as_raw;  // the baseline: this segment's voxel means stored raw
+      as_raw.points.reserve(x.size());
+      for (const auto& p : x) as_raw.points.push_back(p.cast<float>());
+      report.voxel_bytes = mapdb::EncodedSize(as_raw);
+      sum.voxel_bytes += report.voxel_bytes;
+    }
     if (report.fallback_reason.empty()) {
       best.session = SessionId();
       best.source_vertex = source;
@@ -729,7 +734,7 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
       sq_sum += report.rms_m * report.rms_m * double(x.size());
       sq_count += int(x.size());
       goodness.push_back(best_score);
-      report.bytes = EncodedBytes(best);
+      report.bytes = mapdb::EncodedSize(best);
       sum.spline_bytes += report.bytes;
       ++sum.splines;
       layers->splines.push_back(std::move(best));
@@ -739,7 +744,7 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
       set.source_vertex = source;
       set.points.reserve(x.size());
       for (const auto& p : x) set.points.push_back(p.cast<float>());
-      report.bytes = EncodedBytes(set);
+      report.bytes = mapdb::EncodedSize(set);
       sum.fallback_bytes += report.bytes;
       sum.fallback_points += int(x.size());
       ++sum.fallbacks;

@@ -8,6 +8,7 @@
 
 #include "mozard/core/config.h"
 #include "mozard/curbstones/bspline.h"
+#include "mozard/mapdb/codec.h"
 
 namespace mozard::curbstones {
 namespace {
@@ -123,9 +124,15 @@ TEST(CurbParameterization, CompressionAgainstVoxelizedPoints) {
   std::cout << (getenv("CURB_VERBOSE") ? s.FullReport() : s.BriefReport()) << "\n";
   EXPECT_EQ(s.clusters, 2);
   EXPECT_EQ(s.fallbacks, 0);
-  // Measured 8.4x against the kept voxel means (13.7x against all voxels, the sparse ones
-  // included, before min_voxel_points); the paper's 20 m cap limits it.
-  EXPECT_GE(s.CompressionVsVoxels(), 8.0);
+  // Both sides in the map store's encoding (mapdb::EncodedSize: 1 mm grid, zigzag varint
+  // deltas, implicit knots): measured 12.6x; a 20 m sub-cluster (the paper's cap) with 5 control
+  // points takes ~31 B, its ~65 voxel means ~4.8 B each.
+  EXPECT_GE(s.CompressionVsVoxels(), 10.0);
+  std::int64_t spline_bytes = 0, voxel_bytes = 0;
+  for (const auto& spline : layers.splines) spline_bytes += mapdb::EncodedSize(spline);
+  for (const auto& r : s.segment_reports) voxel_bytes += r.voxel_bytes;
+  EXPECT_EQ(s.spline_bytes, spline_bytes);
+  EXPECT_EQ(s.voxel_bytes, voxel_bytes);
 }
 
 TEST(CurbParameterization, BlobsFallBackToRawPoints) {

@@ -98,6 +98,7 @@ struct SegmentReport {
   double goodness = 0.0;       ///< GS of the kept spline (0 when none)
   double rms_m = 0.0;          ///< RMS distance of the sub-cluster's voxel means to the spline
   std::int64_t bytes = 0;      ///< what is stored for it (spline or raw points), mapdb encoding
+  std::int64_t voxel_bytes = 0;  ///< its voxel means stored as raw points, mapdb encoding
 };
 
 /// Report of one parameterization run.
@@ -113,11 +114,12 @@ struct ParameterizationSummary {
   int fallback_points = 0;
   double rms_m = 0.0;      ///< RMS distance of all spline-covered voxel means to their spline
   double goodness_min = 0.0, goodness_median = 0.0, goodness_mean = 0.0;
-  /// Sizes as the map store encodes them (mapdb codec: spline 36 + 12 per control point + 4 per
-  /// knot bytes; point set 8 + 12 per point bytes).
+  /// Payload sizes as the map store encodes them (mapdb::EncodedSize, mozard/mapdb/codec.h).
   std::int64_t spline_bytes = 0;
   std::int64_t fallback_bytes = 0;
-  std::int64_t voxel_bytes = 0;  ///< the kept (not sparse) voxel means as one raw point set
+  /// The baseline: every segment's voxel means stored as raw points (the sum of the segments'
+  /// voxel_bytes; sparse voxels and small clusters, which are not stored, not counted).
+  std::int64_t voxel_bytes = 0;
   std::int64_t raw_bytes = 0;    ///< all input points stored as one raw point set
   std::vector<SegmentReport> segment_reports;
 
@@ -148,10 +150,6 @@ class CurbParameterization {
  private:
   ParameterizationOptions options_;
 };
-
-/// The byte sizes the map store uses (see ParameterizationSummary).
-std::int64_t EncodedBytes(const CurbSpline& spline);
-std::int64_t EncodedBytes(const CurbPoints& points);
 
 /// Goodness score of a spline against points: (#spline samples within `inlier_distance` of a
 /// point / #samples) * (#points within `inlier_distance` of a sample / #points), samples every
