@@ -245,7 +245,8 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
       stats["pcl_probability"] = r.probability;
       return ToPlanar(T_MB_prior.inverse() * r.T_MS);
     }
-    const NdtSummary s = ndt_.Align(ndt_map, points, T_MB_prior, start);
+    // Only the correction is used: scores and information are evaluated once, below.
+    const NdtSummary s = ndt_.Align(ndt_map, points, T_MB_prior, start, /*evaluate_at_end=*/false);
     *iterations += s.iterations;
     return s.correction;
   };
@@ -268,9 +269,8 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
     inliers += s >= inlier_threshold ? 1 : 0;
     score_all += s;
   }
-  for (double s : ndt_.PointScores(entry->map, kept, T_MB_prior, c)) score_kept += s;
   score_all /= std::max<std::size_t>(1, input.size());
-  score_kept /= std::max<std::size_t>(1, kept.size());
+  score_kept = final_eval.score;  // the mean per-point score of the kept points
   stats["kept_points"] = static_cast<double>(kept.size());
   stats["score"] = score_kept;
   stats["score_all_points"] = score_all;
