@@ -898,29 +898,43 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     float x, y, s;
     std::int64_t session;
   };
-  std::unordered_map<std::uint64_t, std::vector<Sample>> grid;
-  auto cell_key = [](std::int64_t cx, std::int64_t cy) {
-    return static_cast<std::uint64_t>(cx) * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint64_t>(cy);
-  };
-  std::int64_t road_samples = 0;
-  auto sample = [&](double px, double py, double s, std::int64_t sid) {
-    const auto cx = static_cast<std::int64_t>(std::floor(px / kRoadWidth));
-    const auto cy = static_cast<std::int64_t>(std::floor(py / kRoadWidth));
-    for (std::int64_t dx = -1; dx <= 1; ++dx) {
-      for (std::int64_t dy = -1; dy <= 1; ++dy) {
-        auto it = grid.find(cell_key(cx + dx, cy + dy));
-        if (it == grid.end()) continue;
-        for (const Sample& q : it->second) {
-          if (std::hypot(q.x - px, q.y - py) <= kRoadWidth &&
-              (q.session != sid || std::abs(q.s - s) > kRevisit)) {
-            return;  // road counted already
+  /// The samples counted as road so far, in a grid of kRoadWidth cells.
+  struct RoadCounter {
+    std::unordered_map<std::uint64_t, std::vector<Sample>> grid;
+    std::int64_t samples = 0;
+    static std::uint64_t Key(std::int64_t cx, std::int64_t cy) {
+      return static_cast<std::uint64_t>(cx) * 0x9E3779B97F4A7C15ull ^
+             static_cast<std::uint64_t>(cy);
+    }
+    void Add(double px, double py, double s, std::int64_t sid) {
+      const auto cx = static_cast<std::int64_t>(std::floor(px / kRoadWidth));
+      const auto cy = static_cast<std::int64_t>(std::floor(py / kRoadWidth));
+      for (std::int64_t dx = -1; dx <= 1; ++dx) {
+        for (std::int64_t dy = -1; dy <= 1; ++dy) {
+          auto it = grid.find(Key(cx + dx, cy + dy));
+          if (it == grid.end()) continue;
+          for (const Sample& q : it->second) {
+            if (std::hypot(q.x - px, q.y - py) <= kRoadWidth &&
+                (q.session != sid || std::abs(q.s - s) > kRevisit)) {
+              return;  // road counted already
+            }
           }
         }
       }
+      grid[Key(cx, cy)].push_back(
+          {static_cast<float>(px), static_cast<float>(py), static_cast<float>(s), sid});
+      ++samples;
     }
-    grid[cell_key(cx, cy)].push_back(
-        {static_cast<float>(px), static_cast<float>(py), static_cast<float>(s), sid});
-    ++road_samples;
+  };
+  RoadCounter all_roads, session_roads;  // the map's union; the current session's own
+  auto sample = [&](double px, double py, double s, std::int64_t sid) {
+    all_roads.Add(px, py, s, sid);
+    session_roads.Add(px, py, s, sid);
+  };
+  SessionStats* current = nullptr;
+  auto finish_session = [&] {
+    if (current) current->road_km = static_cast<double>(session_roads.samples) * kStep / 1000.0;
+    session_roads = RoadCounter();
   };
   std::int64_t last_session = -1;
   double lx = 0, ly = 0, driven = 0, next_sample = 0;
@@ -932,6 +946,8 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     SessionStats& ss = *session->second;
     ss.vertices++;
     if (sid != last_session) {
+      finish_session();
+      current = &ss;
       driven = 0;
       next_sample = kStep;
       sample(x, y, 0.0, sid);
@@ -948,12 +964,13 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
     lx = x, ly = y;
   }
   if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(db, "reading vertices"));
+  finish_session();
   for (auto& s : stats->sessions) {
     s.bytes += std::llround(vertex_row_bytes * static_cast<double>(s.vertices));
     stats->vertices += s.vertices;
     stats->trajectory_km += s.trajectory_km;
   }
-  stats->road_km = static_cast<double>(road_samples) * kStep / 1000.0;
+  stats->road_km = static_cast<double>(all_roads.samples) * kStep / 1000.0;
   Statement ts(db, "SELECT count(*) FROM tiles", error);
   if (!ts.ok()) return false;
   if (ts.Step() == SQLITE_ROW) stats->tiles = ts.Int(0);

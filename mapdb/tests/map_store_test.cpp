@@ -463,6 +463,8 @@ TEST(MapStore, StatsCountLayersBytesAndKilometres) {
   EXPECT_NEAR(stats.sessions[0].trajectory_km, 1.0, 1e-9);
   EXPECT_NEAR(stats.trajectory_km, 2.0, 1e-9);
   EXPECT_NEAR(stats.road_km, 1.0, 0.02);
+  EXPECT_NEAR(stats.sessions[0].road_km, 1.0, 0.02);
+  EXPECT_NEAR(stats.sessions[1].road_km, 1.0, 0.02);  // its own road, though another had it
   EXPECT_EQ(stats.vertices, 2002);
   EXPECT_TRUE(stats.bytes_measured);  // Debian's SQLite has dbstat
   for (const auto& l : stats.layers) {
@@ -485,6 +487,30 @@ TEST(MapStore, StatsCountLayersBytesAndKilometres) {
   }
   EXPECT_GT(stats.file_bytes, 0);
   EXPECT_GT(stats.tiles, 0);
+}
+
+TEST(MapStore, ASessionDrivingARoadThereAndBackCoversItOnce) {
+  TempDir dir;
+  MapStore s = NewMap(dir.File("m.mzmap"));
+  std::vector<MapVertex> path = Road(0, 0, 0, 501);      // 500 m east
+  std::vector<MapVertex> back = Road(500, 1.0, M_PI, 501);  // and back, a lane over
+  for (auto& v : back) v.stamp = Stamp(v.stamp.ns + 100000000000ll);
+  path.insert(path.end(), back.begin(), back.end());
+  std::vector<MapVertex> other = Road(0, 300, 0, 201);  // 200 m of another road
+  std::string error;
+  for (const auto& [name, vertices] : {std::pair{std::string("loop"), path},
+                                       std::pair{std::string("other"), other}}) {
+    SessionWriter w(&s);
+    ASSERT_TRUE(w.AddSession(test::Rec(name), vertices, nullptr, nullptr, &error)) << error;
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  MapStats stats;
+  ASSERT_TRUE(s.Stats(&stats, &error)) << error;
+  ASSERT_EQ(stats.sessions.size(), 2u);
+  EXPECT_NEAR(stats.sessions[0].trajectory_km, 1.001, 0.002);  // 500 + 1 + 500 m
+  EXPECT_NEAR(stats.sessions[0].road_km, 0.5, 0.01);
+  EXPECT_NEAR(stats.sessions[1].road_km, 0.2, 0.01);
+  EXPECT_NEAR(stats.road_km, 0.7, 0.015);
 }
 
 TEST(MapStore, CheckFindsBrokenIndexesAndIncompleteSessions) {

@@ -277,6 +277,7 @@ int RunStats(const Common& c) {
                           {"name", s.session.name},
                           {"vertices", s.vertices},
                           {"trajectory_km", s.trajectory_km},
+                          {"road_km", s.road_km},
                           {"bytes", s.bytes},
                           {"layers", LayersJson(s.layers, s.trajectory_km)}});
     }
@@ -312,8 +313,9 @@ int RunStats(const Common& c) {
                 km > 0 ? static_cast<double>(l.bytes) / km : 0.0);
   };
   for (const auto& s : st.sessions) {
-    std::printf("%-24s %-16s %10lld %12s %12s  (%.3f km)\n", s.session.name.c_str(), "vertices",
-                static_cast<long long>(s.vertices), "", "", s.trajectory_km);
+    std::printf("%-24s %-16s %10lld %12s %12s %12s  (%.3f km driven, %.3f km of road)\n",
+                s.session.name.c_str(), "vertices", static_cast<long long>(s.vertices), "", "",
+                "", s.trajectory_km, s.road_km);
     for (const auto& l : s.layers) row(s.session.name, l, s.trajectory_km);
   }
   for (const auto& l : st.layers) row("(all, per km of road)", l, st.road_km);

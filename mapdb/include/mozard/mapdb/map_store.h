@@ -137,6 +137,7 @@ struct SessionStats {
   SessionRecord session;
   std::int64_t vertices = 0;
   double trajectory_km = 0.0;  ///< length of the vertex path
+  double road_km = 0.0;        ///< road it covered: its path with its own revisits counted once
   std::vector<LayerStats> layers;
   std::int64_t bytes = 0;  ///< all layers plus vertices
 };
