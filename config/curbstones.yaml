@@ -56,6 +56,7 @@ detector:
 tracking:
   outlier_ratio: 0.10             # paper: "fixed ratio" of worst-fitting input points removed, then refine
   coarse_min_sigma: 0.20          # [m] cell std. dev. floor of the first, coarse alignment
+  coarse_epsilon: 0.01            # its step tolerance (it only starts the refinement; ours)
   information_scale: 0.1          # one measurement per matched NDT cell, 10x the cell variance
   degeneracy_ratio: 0.002         # eigen-directions weaker than this (relative) get no information
   degeneracy_length: 10.0         # lever arm [m] that makes yaw comparable to metres

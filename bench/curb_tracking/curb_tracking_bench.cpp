@@ -1,7 +1,8 @@
 // bench_curb_tracking: the same input and map curb clouds through our planar NDT and through
 // pcl::NormalDistributionsTransform, in one run. Prints, per input size, the time per alignment
 // (median, p90), the iterations, the final error against the known offset and the speed ratio.
-// Ours runs as in the tracker: a coarse pass (0.20 m cell sigma floor; its correction only),
+// Ours runs as in the tracker: a coarse pass (0.20 m cell sigma floor, step tolerance
+// coarse_epsilon 0.01; its correction only),
 // then a fine one (0.10 m) with the evaluation at its end (score, information).
 //
 //   bench_curb_tracking [--trials N] [--no-pcl]   (N alignments per scene and size; default 10)
@@ -26,6 +27,7 @@
 #include <pcl/point_types.h>
 #include <pcl/registration/ndt.h>
 
+#include "mozard/curbstones/curb_tracker.h"
 #include "mozard/curbstones/ndt.h"
 #include "synthetic_curbs.h"
 
@@ -115,6 +117,9 @@ int main(int argc, char** argv) {
                                                 synthetic::Intersection(), synthetic::Roundabout()};
   NdtOptions options;  // resolution 1 m, outlier ratio 0.55, epsilon 1e-3, 35 iterations
   const Ndt ndt(options);
+  NdtOptions coarse_options = options;
+  coarse_options.transformation_epsilon = CurbTrackerOptions().coarse_epsilon;
+  const Ndt coarse_ndt(coarse_options);  // the tracker's coarse pass
 
   std::printf("curb tracking: our planar NDT vs pcl::NormalDistributionsTransform (same clouds)\n");
   std::printf("%d scenes x %d trials per size; resolution %.2f m; thread CPU ms per alignment "
@@ -167,7 +172,7 @@ int main(int argc, char** argv) {
         double c0 = CpuMs();
         auto w0 = Clock::now();
         // As the tracker does: a coarse pass (wide cells) and a fine pass from its result.
-        const NdtSummary c = ndt.Align(coarse_map, input, prior, {}, /*evaluate_at_end=*/false);
+        const NdtSummary c = coarse_ndt.Align(coarse_map, input, prior, {}, /*evaluate_at_end=*/false);
         const NdtSummary s = ndt.Align(map, input, prior, c.correction);
         const double ms_ours = CpuMs() - c0;
         const double wall_ours = std::chrono::duration<double, std::milli>(Clock::now() - w0).count();

@@ -64,6 +64,7 @@ bool CurbTrackerOptions::IsValid(std::string* error) const {
   auto fail = [&](const char* message) { return (*error = message, false); };
   if (!(outlier_ratio >= 0.0 && outlier_ratio < 0.9)) return fail("outlier_ratio: must be in [0, 0.9)");
   if (!(coarse_min_sigma_m > 0.0)) return fail("coarse_min_sigma: must be > 0 m");
+  if (!(coarse_epsilon > 0.0)) return fail("coarse_epsilon: must be > 0");
   if (!(information_scale > 0.0)) return fail("information_scale: must be > 0");
   if (!(degeneracy_ratio >= 0.0 && degeneracy_ratio < 1.0)) {
     return fail("degeneracy_ratio: must be in [0, 1)");
@@ -81,6 +82,7 @@ bool CurbTrackerOptions::IsValid(std::string* error) const {
 void ReadOptions(config::Section& section, CurbTrackerOptions* options) {
   section.Get("outlier_ratio", &options->outlier_ratio);
   section.Get("coarse_min_sigma", &options->coarse_min_sigma_m);
+  section.Get("coarse_epsilon", &options->coarse_epsilon);
   section.Get("information_scale", &options->information_scale);
   section.Get("degeneracy_ratio", &options->degeneracy_ratio);
   section.Get("degeneracy_length", &options->degeneracy_length_m);
@@ -161,7 +163,11 @@ ConstraintInformation PlanarInformationToConstraint(const Eigen::Matrix3d& plana
 
 CurbTracker::CurbTracker(const CurbTrackerOptions& options)
     : options_(options), retrieval_(options.retrieval), sanity_(options.sanity),
-      ndt_(options.ndt) {}
+      ndt_(options.ndt), coarse_ndt_([&] {
+        NdtOptions coarse = options.ndt;
+        coarse.transformation_epsilon = options.coarse_epsilon;
+        return coarse;
+      }()) {}
 
 CurbTracker::~CurbTracker() = default;
 
@@ -237,7 +243,7 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   }
 
   // 4. Registration of all input points, starting at the prior.
-  auto align = [&](const NdtMap& ndt_map, const std::vector<Eigen::Vector3f>& points,
+  auto align = [&](const Ndt& ndt, const NdtMap& ndt_map, const std::vector<Eigen::Vector3f>& points,
                    const PlanarCorrection& start, int* iterations) {
     if (options_.implementation == NdtImplementation::kPcl) {
       const PclNdt::Result r = entry->pcl->Align(points, T_MB_prior * start.ToPose());
@@ -246,17 +252,18 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
       return ToPlanar(T_MB_prior.inverse() * r.T_MS);
     }
     // Only the correction is used: scores and information are evaluated once, below.
-    const NdtSummary s = ndt_.Align(ndt_map, points, T_MB_prior, start, /*evaluate_at_end=*/false);
+    const NdtSummary s = ndt.Align(ndt_map, points, T_MB_prior, start, /*evaluate_at_end=*/false);
     *iterations += s.iterations;
     return s.correction;
   };
   int iterations = 0;
-  const PlanarCorrection first = align(entry->coarse_map, input, PlanarCorrection(), &iterations);
+  const PlanarCorrection first =
+      align(coarse_ndt_, entry->coarse_map, input, PlanarCorrection(), &iterations);
 
   // 5. Fixed-ratio outlier removal and refinement.
   const std::vector<double> scores = ndt_.PointScores(entry->map, input, T_MB_prior, first);
   const std::vector<Eigen::Vector3f> kept = BestPoints(input, scores, options_.outlier_ratio);
-  const PlanarCorrection refined = align(entry->map, kept, first, &iterations);
+  const PlanarCorrection refined = align(ndt_, entry->map, kept, first, &iterations);
 
   // Scores and information at the refined alignment, with our NDT model for both backends.
   const NdtSummary final_eval = ndt_.Evaluate(entry->map, kept, T_MB_prior, refined);

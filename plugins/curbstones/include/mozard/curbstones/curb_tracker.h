@@ -45,6 +45,10 @@ struct CurbTrackerOptions {
   /// The first (coarse) alignment uses cells with this standard-deviation floor [m]: a wide
   /// basin of convergence (a 0.5 m / 3 deg prior error); the refinement then uses ndt.min_sigma.
   double coarse_min_sigma_m = 0.20;
+  /// The coarse alignment stops when its step is below this (ndt.transformation_epsilon for the
+  /// refinement): its result only starts the refinement, which converges to the fine tolerance
+  /// anyway (ours; bench_curb_tracking: 15 % less time, equal errors).
+  double coarse_epsilon = 0.01;
   ReferenceRetrievalOptions retrieval;
   SanityCheckOptions sanity;
   /// Fraction of the worst-fitting input points removed before the refinement (occlusion,
@@ -68,7 +72,7 @@ struct CurbTrackerOptions {
 };
 
 /// Reads the `tracking:` block of config/curbstones.yaml: outlier_ratio, coarse_min_sigma,
-/// information_scale,
+/// coarse_epsilon, information_scale,
 /// degeneracy_ratio, degeneracy_length, cache_size, and the sub-blocks `ndt:` (with
 /// `implementation: ours|pcl` and the NdtOptions keys), `retrieval:`, `sanity:` and `height:`.
 void ReadOptions(config::Section& section, CurbTrackerOptions* options);
@@ -123,6 +127,7 @@ class CurbTracker {
   ReferenceRetrieval retrieval_;
   SanityCheck sanity_;
   Ndt ndt_;
+  Ndt coarse_ndt_;  ///< ndt_ with transformation_epsilon = coarse_epsilon
   std::list<std::unique_ptr<CacheEntry>> cache_;  ///< most recently used first
   int cache_hits_ = 0, cache_misses_ = 0;
 };
