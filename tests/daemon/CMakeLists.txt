@@ -24,3 +24,15 @@ add_test(NAME daemon_integration_test COMMAND daemon_integration_test)
 set_tests_properties(daemon_integration_test PROPERTIES
   FIXTURES_REQUIRED daemon_world TIMEOUT 900 LABELS integration
   ENVIRONMENT "MOZARD_DAEMON_WORLD=${DAEMON_WORLD}")
+
+# The daemon's service in-process against the replay loop, bit for bit (no HTTP, no timing).
+add_executable(daemon_determinism_test daemon_determinism_test.cpp)
+target_link_libraries(daemon_determinism_test PRIVATE mozard_daemon mozard::server mozard::mapdb
+  mozard::core GTest::gtest_main Threads::Threads)
+target_compile_definitions(daemon_determinism_test PRIVATE DAEMON_TEST_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+mozard_link_builtin_plugins(daemon_determinism_test)
+mozard_target_warnings(daemon_determinism_test)
+add_test(NAME daemon_determinism_test COMMAND daemon_determinism_test)
+set_tests_properties(daemon_determinism_test PROPERTIES
+  FIXTURES_REQUIRED daemon_world TIMEOUT 900 LABELS integration
+  ENVIRONMENT "MOZARD_DAEMON_WORLD=${DAEMON_WORLD}")

@@ -18,6 +18,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <string>
 #include <thread>
 #include <vector>
@@ -50,7 +51,8 @@ std::string World() {
 /// A mozardd child process with its own config in a temp directory.
 class Daemon {
  public:
-  explicit Daemon(const std::string& extra_options = "") {
+  explicit Daemon(const std::string& extra_options = "",
+                  const std::string& localizer = std::string(DAEMON_TEST_DIR) + "/localizer.yaml") {
     dir_ = fs::temp_directory_path() / ("mozardd_test_" + std::to_string(getpid()) + "_" +
                                         std::to_string(counter_++));
     fs::create_directories(dir_);
@@ -58,7 +60,7 @@ class Daemon {
         << "daemon:\n"
         << "  port: 0\n"
         << "  map: " << World() << "/map.mzmap\n"
-        << "  localizer: " << DAEMON_TEST_DIR << "/localizer.yaml\n"
+        << "  localizer: " << localizer << "\n"
         << "  rig: " << World() << "/s2/session.yaml\n"
         << "  token: " << kToken << "\n"
         << "  max_json_bytes: 4096\n"
@@ -101,6 +103,15 @@ class Daemon {
   }
 
   bool running() const { return port_ > 0; }
+  void Signal(int signal) const { kill(pid_, signal); }
+  /// Waits (at most `timeout_s`) until the daemon's log contains `text`.
+  bool LogContains(const std::string& text, int timeout_s = 60) const {
+    for (int i = 0; i < timeout_s * 10; ++i) {
+      if (stderr_log().find(text) != std::string::npos) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return false;
+  }
   int port() const { return port_; }
   std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
   std::string stderr_log() const {
@@ -301,6 +312,38 @@ TEST_F(DaemonTest, WritesAreForbiddenWithoutAConfiguredToken) {
   fs::remove_all(dir);
 }
 
+/// The daemon's trajectory at full precision (GET /v1/trajectory, JSON numbers round-trip).
+std::vector<session::StampedPose> DaemonTrajectory(const Daemon& d) {
+  std::vector<session::StampedPose> out;
+  auto c = Client(d, false);
+  const json t = Body(c.Get("/v1/trajectory?format=json"));
+  if (!t.is_object() || !t["poses"].is_array()) return out;
+  for (const json& p : t["poses"]) {
+    const auto pos = p["position"].get<std::vector<double>>();
+    const auto q = p["orientation"].get<std::vector<double>>();
+    out.push_back({Stamp(p["stamp_ns"].get<std::int64_t>()),
+                   Pose(Eigen::Quaterniond(q[3], q[0], q[1], q[2]),
+                        Eigen::Vector3d(pos[0], pos[1], pos[2]))});
+  }
+  return out;
+}
+
+/// Bit for bit: same stamps, same doubles (the daemon runs replay's code on the same numbers in
+/// the same order; the wire format and the JSON read-back are exact).
+void ExpectSameTrajectory(const std::vector<session::StampedPose>& replayed,
+                          const std::vector<session::StampedPose>& fed, const char* what) {
+  ASSERT_GT(replayed.size(), 100u) << what;
+  ASSERT_EQ(fed.size(), replayed.size()) << what;
+  for (size_t i = 0; i < fed.size(); ++i) {
+    ASSERT_EQ(fed[i].stamp, replayed[i].stamp) << what << ": pose " << i;
+    const Eigen::Vector3d a = replayed[i].pose.translation(), b = fed[i].pose.translation();
+    const Eigen::Vector4d qa = replayed[i].pose.rotation().coeffs();
+    const Eigen::Vector4d qb = fed[i].pose.rotation().coeffs();
+    ASSERT_TRUE(a == b && qa == qb) << what << ": pose " << i << " differs by " << (a - b).norm()
+                                    << " m";
+  }
+}
+
 TEST_F(DaemonTest, FeedEqualsReplayAndStreamsPoses) {
   Daemon d;
   ASSERT_TRUE(d.running()) << d.stderr_log();
@@ -326,52 +369,71 @@ TEST_F(DaemonTest, FeedEqualsReplayAndStreamsPoses) {
   const int feed = RunCommand({MOZARD_EXE, "feed", "--session", World() + "/s2", "--url", d.url(),
                                "--speed", "max", "--token", kToken, "--out", out.string()});
   EXPECT_EQ(feed, 0);
-  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  // The keep-alive comment (every second) lets the reader see `stop`.
   stop = true;
-  auto c = Client(d);
-  // One more report wakes the stream reader so it sees `stop`.
   reader.join();
+  auto c = Client(d);
+  const auto fed = DaemonTrajectory(d);
+  std::vector<session::StampedPose> fed_tum;
+  std::string error;
+  ASSERT_TRUE(session::ReadTum(out.string(), &fed_tum, &error)) << error;
+  EXPECT_EQ(fed_tum.size(), fed.size());
 
-  // Replay on the same data: the library the `mozard replay` command runs.
-  // Exactly as `mozard replay` (server/cli/replay_command.cpp) sets up its map.
+  // The same session into a second daemon under other timing: a two-slot ingest queue (every
+  // request waits for the worker), three HTTP threads, and two threads of this process loading
+  // the CPU and the heap meanwhile.
+  std::vector<session::StampedPose> fed_loaded;
+  {
+    Daemon loaded("  ingest_queue: 2\n  http_threads: 3\n  max_streams: 1\n");
+    ASSERT_TRUE(loaded.running()) << loaded.stderr_log();
+    std::atomic<bool> hog_stop{false};
+    std::vector<std::thread> hogs;
+    for (int t = 0; t < 2; ++t) {
+      hogs.emplace_back([&hog_stop, t] {
+        std::vector<std::unique_ptr<char[]>> kept(97);
+        std::size_t k = 0, n = 8 + 13 * t;
+        volatile double sink = 0;
+        while (!hog_stop.load()) {
+          n = (n * 1103515245u + 12345u) % 4096;
+          kept[k++ % kept.size()].reset(new char[8 + n]);
+          for (int i = 0; i < 5000; ++i) sink = sink + i * 1e-9;
+        }
+      });
+    }
+    EXPECT_EQ(RunCommand({MOZARD_EXE, "feed", "--session", World() + "/s2", "--url",
+                          loaded.url(), "--speed", "max", "--token", kToken}),
+              0);
+    hog_stop = true;
+    for (auto& h : hogs) h.join();
+    fed_loaded = DaemonTrajectory(loaded);
+    std::string rest;
+    EXPECT_EQ(loaded.Terminate(&rest), 0);
+  }
+
+  // Replay on the same data: the library the `mozard replay` command runs, set up exactly as
+  // `mozard replay` (server/cli/replay_command.cpp) sets up its map; poses at full precision.
   mapdb::TileCache map;
   mapdb::TileCacheOptions cache_options;
   cache_options.background_thread = false;
-  std::string error;
   ASSERT_TRUE(map.Open(World() + "/map.mzmap", cache_options, &error)) << error;
-  const auto on_frame = [&map](const server::FrameReport& r) {
+  std::vector<session::StampedPose> replayed;
+  const auto on_frame = [&map, &replayed](const server::FrameReport& r) {
     if (r.has_pose) {
       const auto& t = r.T_MB.pose.translation();
       map.UpdateVehicle(t.x(), t.y(), r.T_MB.pose.yaw(), 0.0);
+      if (!replayed.empty() && replayed.back().stamp == r.stamp) replayed.pop_back();
+      replayed.push_back({r.stamp, r.T_MB.pose});
     }
   };
   server::ReplayOptions o;
   o.session_dir = World() + "/s2";
   o.config_path = std::string(DAEMON_TEST_DIR) + "/localizer.yaml";
-  const fs::path replay_tum = fs::temp_directory_path() / ("replay_" + std::to_string(getpid()) + ".tum");
-  o.tum_path = replay_tum.string();
   server::ReplaySummary summary;
   ASSERT_TRUE(server::RunReplay(o, map, &summary, &error, on_frame)) << error;
-
-  std::vector<session::StampedPose> fed, replayed;
-  ASSERT_TRUE(session::ReadTum(out.string(), &fed, &error)) << error;
-  ASSERT_TRUE(session::ReadTum(replay_tum.string(), &replayed, &error)) << error;
-  ASSERT_GT(replayed.size(), 100u);
-  ASSERT_EQ(fed.size(), replayed.size());
-  double worst = 0;
-  std::vector<double> diffs;
-  long first_diff = -1;
-  for (size_t i = 0; i < fed.size(); ++i) {
-    ASSERT_EQ(fed[i].stamp, replayed[i].stamp) << i;
-    diffs.push_back((fed[i].pose.translation() - replayed[i].pose.translation()).norm());
-    if (first_diff < 0 && diffs.back() > 1e-6) first_diff = static_cast<long>(i);
-    worst = std::max(worst, diffs.back());
-  }
-  std::sort(diffs.begin(), diffs.end());
-  const double median = diffs[diffs.size() / 2];
-  std::printf("feed vs replay: %zu poses, median difference %.3g m, worst %.3g m, first > 1e-6 at "
-              "pose %ld\n", fed.size(), median, worst, first_diff);
-  EXPECT_LT(median, 1e-6) << "median position difference feed vs replay [m]";
+  ExpectSameTrajectory(replayed, fed, "feed --speed max");
+  ExpectSameTrajectory(replayed, fed_loaded, "feed into a two-slot queue under CPU load");
+  std::printf("feed vs replay: %zu poses identical (twice: at full speed, and with a two-slot "
+              "queue under load)\n", fed.size());
 
   // The stream delivered frame reports in order, with state, pose, covariance, plugins.
   ASSERT_GT(events.size(), 10u);
@@ -403,7 +465,6 @@ TEST_F(DaemonTest, FeedEqualsReplayAndStreamsPoses) {
   EXPECT_EQ(d.Terminate(&rest), 0);
   EXPECT_NE(rest.find("stopped after"), std::string::npos);
   fs::remove(out);
-  fs::remove(replay_tum);
 }
 
 TEST_F(DaemonTest, InitializeFromGnssAndPose) {
@@ -423,6 +484,10 @@ TEST_F(DaemonTest, InitializeFromGnssAndPose) {
   auto r = c.Post("/v1/initialize", g.dump(), "application/json");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 202) << r->body;
+  auto f0 = c.Post("/v1/flush", "", "application/json");  // the fix makes a frame with a pose
+  ASSERT_TRUE(f0);
+  EXPECT_EQ(f0->status, 200);
+  EXPECT_NE(Body(c.Get("/v1/pose"))["state"], "initializing");
   const auto& p = s1.ground_truth().front().pose;
   json q{{"stamp_ns", fix.stamp.ns + 1000},
          {"pose", {{"position", {p.translation().x(), p.translation().y(), p.translation().z()}},
@@ -430,12 +495,97 @@ TEST_F(DaemonTest, InitializeFromGnssAndPose) {
   r = c.Post("/v1/initialize", q.dump(), "application/json");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 202) << r->body;
+  // From the pose itself (Localizer::Initialize), not through a GNSS fix: tracking at once.
+  EXPECT_NE(r->body.find("tracking from the given pose"), std::string::npos) << r->body;
+  EXPECT_EQ(Body(c.Get("/v1/pose"))["state"], "tracking");
   auto f = c.Post("/v1/flush", "", "application/json");
   ASSERT_TRUE(f);
   EXPECT_EQ(f->status, 200);
   const json pose = Body(c.Get("/v1/pose"));
   EXPECT_NE(pose["state"], "initializing") << pose.dump();
   EXPECT_TRUE(pose["report"].is_object() && pose["report"]["has_pose"].get<bool>()) << pose.dump();
+  std::string rest;
+  EXPECT_EQ(d.Terminate(&rest), 0);
+}
+
+TEST_F(DaemonTest, SighupAndReloadReconfigureOrKeepTheOldOptions) {
+  const fs::path dir = fs::temp_directory_path() / ("mozardd_reload_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const fs::path localizer = dir / "localizer.yaml";
+  std::ofstream(localizer) << "plugins:\n  curbstones: {}\n";
+  Daemon d("", localizer.string());
+  ASSERT_TRUE(d.running()) << d.stderr_log();
+  auto c = Client(d);
+  // SIGHUP with a good file: reloaded.
+  d.Signal(SIGHUP);
+  EXPECT_TRUE(d.LogContains("plugin options reloaded")) << d.stderr_log();
+  auto r = c.Post("/v1/reload", "", "application/json");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200) << r->body;
+  // A broken file: 400 naming the file, the old options stay, the daemon serves on.
+  std::ofstream(localizer) << "plugins:\n  curbstones: {no_such_option: 1}\n";
+  r = c.Post("/v1/reload", "", "application/json");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 400) << r->body;
+  EXPECT_NE(Body(r).value("message", "").find("localizer.yaml"), std::string::npos) << r->body;
+  d.Signal(SIGHUP);
+  EXPECT_TRUE(d.LogContains("reload refused")) << d.stderr_log();
+  EXPECT_EQ(Client(d, false).Get("/readyz")->status, 200);
+  EXPECT_EQ(Client(d, false).Post("/v1/reload", "", "application/json")->status, 401);
+  std::string rest;
+  EXPECT_EQ(d.Terminate(&rest), 0);
+  fs::remove_all(dir);
+}
+
+TEST_F(DaemonTest, EveryIngestTypeIsAccepted) {
+  Daemon d;
+  ASSERT_TRUE(d.running()) << d.stderr_log();
+  auto c = Client(d);
+  const std::int64_t t = 1000000000000;
+  auto post = [&](const std::string& path, const std::string& body, const char* type) {
+    auto r = c.Post(path.c_str(), body, type);
+    return r ? r->status : -1;
+  };
+  auto floats = [](std::initializer_list<float> v) {
+    std::string out(v.size() * 4, '\0');
+    std::memcpy(&out[0], v.begin(), out.size());
+    return out;
+  };
+  EXPECT_EQ(post("/v1/ingest/odometry", json{{"stamp_ns", t}, {"linear_velocity_B", {1, 0, 0}},
+                                            {"angular_velocity_B", {0, 0, 0}}}.dump(),
+                 "application/json"), 202);
+  EXPECT_EQ(post("/v1/ingest/gnss", json{{"stamp_ns", t + 1}, {"latitude_deg", 52.4},
+                                        {"longitude_deg", 10.8}, {"altitude_m", 60}}.dump(),
+                 "application/json"), 202);
+  EXPECT_EQ(post("/v1/ingest/curbs", json{{"stamp_ns", t + 2},
+                                         {"points_B", {{1, 2, 0}, {1, 3, 0}}}}.dump(),
+                 "application/json"), 202);
+  EXPECT_EQ(post("/v1/ingest/curbs?stamp_ns=" + std::to_string(t + 3), floats({1, 2, 0, 1, 3, 0}),
+                 "application/octet-stream"), 202);
+  EXPECT_EQ(post("/v1/ingest/lidar?stamp_ns=" + std::to_string(t + 4),
+                 floats({5, 1, 0, 0.5f, 5, 2, 0, 0.5f}), "application/octet-stream"), 202);
+  // One keypoint with a 32-byte descriptor (the .kpt layout), and a 4 x 2 grey image.
+  std::string kpt = "MZKP";
+  for (std::uint32_t v : {1u, 1u, 32u}) kpt.append(reinterpret_cast<const char*>(&v), 4);
+  kpt += floats({10, 20, 7, 0, 1});
+  const std::int32_t octave = 0;
+  kpt.append(reinterpret_cast<const char*>(&octave), 4);
+  kpt += std::string(32, '\x5a');
+  EXPECT_EQ(post("/v1/ingest/camera?stamp_ns=" + std::to_string(t + 5) + "&camera=front", kpt,
+                 "application/x-mozard-kpt"), 202);
+  EXPECT_EQ(post("/v1/ingest/camera?stamp_ns=" + std::to_string(t + 6) +
+                     "&camera=left&width=4&height=2", std::string(8, '\x80'),
+                 "application/octet-stream"), 202);
+  auto f = c.Post("/v1/flush", "", "application/json");
+  ASSERT_TRUE(f);
+  EXPECT_EQ(f->status, 200) << f->body;
+  const json status = Body(c.Get("/v1/status"));
+  EXPECT_EQ(status["collator"]["pushed"], 7) << status.dump();
+  const std::string metrics = c.Get("/metrics")->body;
+  for (const char* stream : {"odometry", "gnss", "curbs", "lidar", "camera"}) {
+    EXPECT_NE(metrics.find("mozard_ingest_requests_total{stream=\"" + std::string(stream) +
+                           "\",code=\"202\"}"), std::string::npos) << stream;
+  }
   std::string rest;
   EXPECT_EQ(d.Terminate(&rest), 0);
 }

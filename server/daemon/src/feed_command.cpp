@@ -32,6 +32,7 @@ struct FeedArgs {
   std::string speed = "1.0";
   std::string token;
   std::string out;
+  double time_offset_s = 0.0;  ///< added to every stamp sent (a second lap of the same session)
   std::vector<std::string> streams = {"odometry", "gnss", "curbs", "lidar", "keypoints"};
 };
 
@@ -76,19 +77,27 @@ class Feeder {
     std::string path, body, message;
     const char* type = "application/json";
     std::string error;
+    const Duration offset = Duration::FromSeconds(args_.time_offset_s);
+    const Stamp stamp = e.stamp + offset;
     switch (e.order) {
-      case 0:
+      case 0: {
+        WheelOdometry m = reader_.odometry()[e.index];
+        m.stamp = m.stamp + offset;
         path = "/v1/ingest/odometry";
-        body = EncodeOdometry(reader_.odometry()[e.index]).dump();
+        body = EncodeOdometry(m).dump();
         break;
-      case 1:
+      }
+      case 1: {
+        GnssFix m = reader_.gnss()[e.index];
+        m.stamp = m.stamp + offset;
         path = "/v1/ingest/gnss";
-        body = EncodeGnss(reader_.gnss()[e.index]).dump();
+        body = EncodeGnss(m).dump();
         break;
+      }
       case 2: {
         CurbObservation obs;
         if (!reader_.ReadCurbs(e.stamp, &obs, &error)) return *what = error, -1;
-        path = "/v1/ingest/curbs?stamp_ns=" + ToString(e.stamp);
+        path = "/v1/ingest/curbs?stamp_ns=" + ToString(stamp);
         body = EncodeCurbsBinary(obs);
         type = kOctetStream;
         break;
@@ -96,7 +105,7 @@ class Feeder {
       case 3: {
         LidarScan scan;
         if (!reader_.ReadLidar(e.stamp, &scan, &error)) return *what = error, -1;
-        path = "/v1/ingest/lidar?stamp_ns=" + ToString(e.stamp);
+        path = "/v1/ingest/lidar?stamp_ns=" + ToString(stamp);
         body = EncodeLidarBinary(scan);
         type = kOctetStream;
         break;
@@ -104,7 +113,7 @@ class Feeder {
       default: {
         CameraFrame frame;
         if (!reader_.ReadKeypoints(e.camera, e.stamp, &frame, &error)) return *what = error, -1;
-        path = "/v1/ingest/camera?stamp_ns=" + ToString(e.stamp) + "&camera=" +
+        path = "/v1/ingest/camera?stamp_ns=" + ToString(stamp) + "&camera=" +
                httplib::detail::encode_query_param(e.camera);
         body = EncodeKeypoints(frame);
         type = kKeypointsType;
@@ -135,6 +144,11 @@ int RunFeed(const FeedArgs& args) {
                    args.speed.c_str());
       return cli::kExitUsage;
     }
+  }
+  if (!(args.time_offset_s >= 0.0 && args.time_offset_s <= 1e6)) {
+    std::fprintf(stderr, "mozard feed: --time-offset: seconds in [0, 1e6], got %g\n",
+                 args.time_offset_s);
+    return cli::kExitUsage;
   }
   const std::set<std::string> streams(args.streams.begin(), args.streams.end());
   for (const auto& s : streams) {
@@ -254,6 +268,8 @@ MOZARD_COMMAND(feed, "Stream a recorded session into a running mozardd", [](CLI:
   app.add_option("--speed", args->speed, "Replay speed factor, or 'max' (default 1.0)");
   app.add_option("--token", args->token, "Bearer token (default: env MOZARD_TOKEN)");
   app.add_option("--out", args->out, "Write the daemon's trajectory (TUM) here after the feed");
+  app.add_option("--time-offset", args->time_offset_s,
+                 "Seconds added to every stamp (feed a session again as a second lap)");
   app.add_option("--streams", args->streams,
                  "Streams to send (default: odometry gnss curbs lidar keypoints)")
       ->delimiter(',');

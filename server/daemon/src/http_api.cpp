@@ -170,8 +170,9 @@ struct ApiServer::Impl {
 
   void Ingest(const std::string& stream, httplib::Response& res, server::SensorData data) {
     const Outcome out = service->Ingest(std::move(data));
-    service->metrics().RecordIngest(stream, out.status);
-    Reply(res, out.ok() ? Outcome{202, out.message} : out);
+    const Outcome reply = out.ok() ? Outcome{202, out.message} : out;
+    service->metrics().RecordIngest(stream, reply.status);  // the status the client gets
+    Reply(res, reply);
   }
 
   void IngestRejected(const std::string& stream, const httplib::Response& res) {
