@@ -195,24 +195,25 @@ Outcome LocalizationService::InitializeFromGnss(const GnssFix& fix) {
 }
 
 Outcome LocalizationService::InitializeFromPose(Stamp stamp, const PoseWithCovariance& T_MB) {
-  // The Localizer has no pose initializer yet: the pose's position becomes a GNSS fix (through
-  // the map's geo-reference) and the estimator takes orientation and height from the nearest map
-  // vertex, as it does for any fix.
-  GeoReference origin;
-  if (!map_.GetGeoReference(&origin)) {
-    return Outcome::Error(422, "the map has no geo-reference: initialize from a pose needs one "
-                               "(or initialize from a GNSS fix)");
+  // The queued measurements go first (the reset job waits for them), then the estimator starts
+  // tracking from the pose itself (server::Localizer::Initialize: no GNSS fix and no map
+  // geo-reference needed; the pose and covariance are validated there).
+  Job reset;
+  reset.kind = Job::Kind::kReset;
+  Outcome out = Enqueue(std::move(reset), true);
+  if (!out.ok()) return out;
+  std::string error;
+  server::EstimatorState state = server::EstimatorState::kTracking;
+  {
+    std::lock_guard<std::mutex> lock(localizer_mutex_);
+    if (!localizer_->Initialize(stamp, T_MB, &error)) return Outcome::Error(422, error);
+    state = localizer_->state();
   }
-  GnssFix fix;
-  fix.stamp = stamp;
-  EnuToGeodetic(origin, T_MB.pose.translation(), &fix.latitude_deg, &fix.longitude_deg,
-                &fix.altitude_m);
-  const double var_h = std::max(T_MB.covariance(0, 0), T_MB.covariance(1, 1));
-  fix.horizontal_sigma_m = std::max(0.05, std::sqrt(var_h));
-  fix.vertical_sigma_m = std::max(0.05, std::sqrt(T_MB.covariance(2, 2)));
-  Outcome out = InitializeFromGnss(fix);
-  if (out.ok()) out.message = "reset; initializing at the pose's position " + ToString(stamp);
-  return out;
+  {
+    std::lock_guard<std::mutex> lock(report_mutex_);
+    latest_.state = state;
+  }
+  return Outcome::Ok("reset; tracking from the given pose at " + ToString(stamp));
 }
 
 Outcome LocalizationService::Flush(std::int64_t* frames) {
