@@ -23,6 +23,19 @@ if(CCACHE_PROGRAM)
 endif()
 
 if(MOZARD_SANITIZE)
+  # Eigen (Memory.h) turns EIGEN_MALLOC_ALREADY_ALIGNED off when __SANITIZE_ADDRESS__ is defined
+  # and then frees through handmade_aligned_free (reads the pointer stored before the block).
+  # Debian's libceres.a and libpcl_*.so are built without ASan, so they allocate Eigen matrices
+  # with plain malloc; our inline destructors (ceres::GradientChecker::ProbeResults,
+  # pcl::VoxelGridCovariance::Leaf) then freed them the handmade way: a heap-buffer-overflow
+  # that is an allocator mismatch between us and the libraries, not a bug in MOZARD.
+  # Pin the value the libraries were compiled with (glibc x86-64, 16-byte Eigen alignment);
+  # ASan's malloc returns 16-byte aligned blocks too. See docs/benchmarks.md "Tests under sanitizers".
+  if(MOZARD_NATIVE)
+    message(FATAL_ERROR "MOZARD_SANITIZE and MOZARD_NATIVE together: -march=native raises Eigen's "
+      "alignment above the 16 bytes malloc guarantees, so EIGEN_MALLOC_ALREADY_ALIGNED=1 is unsafe")
+  endif()
+  add_compile_definitions(EIGEN_MALLOC_ALREADY_ALIGNED=1)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
