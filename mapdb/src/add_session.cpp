@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <unordered_map>
 
+#include "mozard/geodesy.h"
+
 namespace mozard::mapdb {
 namespace {
 
@@ -105,6 +107,25 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
   if (poses_in.empty()) {
     return SetError(error,
                     session.directory() + ": no poses (give a trajectory or ground_truth.tum)");
+  }
+  // The session's poses are in the ENU frame of its geo-reference: one that differs from the
+  // map's would put them in the wrong place (a map without one accepts any session).
+  const std::optional<GeoReference>& map_geo = store.info().geo_reference;
+  const std::optional<GeoReference>& session_geo = session.info().geo_reference;
+  if (map_geo && session_geo) {
+    const Eigen::Vector3d d = GeodeticToEnu(*map_geo, session_geo->latitude_deg,
+                                            session_geo->longitude_deg, session_geo->altitude_m);
+    if (d.norm() > 0.01) {
+      char text[400];
+      std::snprintf(text, sizeof(text),
+                    "/session.yaml: geo_reference (%.7f, %.7f, %.2f m) is %.2f m from the map's "
+                    "(%.7f, %.7f, %.2f m): the session's poses are in another frame; transform "
+                    "them into the map's frame first",
+                    session_geo->latitude_deg, session_geo->longitude_deg,
+                    session_geo->altitude_m, d.norm(), map_geo->latitude_deg,
+                    map_geo->longitude_deg, map_geo->altitude_m);
+      return SetError(error, session.directory() + text);
+    }
   }
   // Vertices: sorted by stamp, unique stamps, optionally thinned.
   std::vector<session::StampedPose> poses = poses_in;

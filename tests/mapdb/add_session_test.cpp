@@ -63,6 +63,32 @@ TEST(AddSessionToMap, StoresVerticesAndVoxelizedCurbPointsTiedToTheirVertex) {
   EXPECT_EQ(summary.vertices, 9);  // 0,5,...,35 and the last one
 }
 
+TEST(AddSessionToMap, RefusesASessionInAnotherGeoFrameAndKeepsTheMap) {
+  TempDir dir;
+  const GeoReference map_origin{52.4227, 10.7865, 60.0};
+  MapStore store;
+  std::string error;
+  MapCreateOptions o;
+  o.tile_size_m = 25;
+  o.geo_reference = map_origin;
+  ASSERT_TRUE(store.Create(dir.File("m.mzmap"), o, &error)) << error;
+  // Same origin: accepted. 1e-4 deg of latitude (11 m) away: refused, nothing stored.
+  test::WriteSession(dir.File("same"), "same", 10, true, map_origin);
+  test::WriteSession(dir.File("other"), "other", 10, true,
+                     GeoReference{52.4228, 10.7865, 60.0});
+  session::SessionReader same, other;
+  ASSERT_TRUE(same.Open(dir.File("same"), &error)) << error;
+  ASSERT_TRUE(other.Open(dir.File("other"), &error)) << error;
+  AddSessionSummary summary;
+  ASSERT_TRUE(AddSessionToMap(store, same, same.ground_truth(), {}, {}, &summary, &error)) << error;
+  EXPECT_FALSE(AddSessionToMap(store, other, other.ground_truth(), {}, {}, &summary, &error));
+  EXPECT_NE(error.find("session.yaml: geo_reference"), std::string::npos) << error;
+  EXPECT_NE(error.find("11.1"), std::string::npos) << error;
+  SessionRecord rec;
+  EXPECT_FALSE(store.FindSession("other", &rec, &error));
+  EXPECT_TRUE(store.FindSession("same", &rec, &error)) << error;
+}
+
 TEST(AddSessionToMap, SkipsCurbsFarFromAnyPoseAndRejectsBadPoses) {
   TempDir dir;
   const std::string sdir = dir.File("drive");

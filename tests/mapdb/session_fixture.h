@@ -1,4 +1,5 @@
 #pragma once
+#include <optional>
 // A small session directory on disk (session.yaml, ground_truth.tum, curbs/*.pcd) for the
 // integration tests: a straight drive along +x with curbs 3.5 m left and right.
 #include <gtest/gtest.h>
@@ -21,9 +22,11 @@ inline std::vector<session::StampedPose> StraightDrive(int n, double step_m, dou
 
 /// Writes the session; curb observations at every second pose (4 m of curb per side, 5 cm apart).
 inline void WriteSession(const std::string& dir, const std::string& name, int n,
-                         bool ground_truth = true) {
+                         bool ground_truth = true,
+                         std::optional<GeoReference> geo_reference = std::nullopt) {
   session::SessionInfo info;
   info.name = name;
+  info.geo_reference = geo_reference;
   info.date = "2019-08-21";
   info.conditions = {"sunny", "dry"};
   session::SessionWriter w;
