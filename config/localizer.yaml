@@ -20,6 +20,9 @@ localizer:
     pose_loss_scale: 3.0       # Huber threshold [sigma] on pose constraints (0: none)
     position_loss_scale: 3.0   # Huber threshold [sigma] on position constraints (0: none)
     compute_covariance: true
+    linear_solver: sparse_normal_cholesky  # or dense_normal_cholesky, dense_qr, dense_schur, sparse_schur
+    analytic_jacobians: true   # odometry/pose/position factors (false: Ceres automatic differentiation)
+    covariance_method: chain   # newest pose's covariance by block-tridiagonal elimination; or sparse
   estimator:
     init_vertex_radius_m: 30.0       # map vertices searched around the GNSS fix
     init_max_gnss_sigma_m: 20.0      # fixes less precise are not used to initialize
