@@ -57,7 +57,11 @@ class HeightField {
   bool empty() const { return cells_.empty(); }
 
  private:
-  std::int64_t Key(std::int64_t ix, std::int64_t iy) const { return (ix << 32) ^ (iy & 0xffffffffLL); }
+  /// Shifts as unsigned: a left shift of a negative cell index is undefined behaviour in C++17.
+  std::int64_t Key(std::int64_t ix, std::int64_t iy) const {
+    return static_cast<std::int64_t>((static_cast<std::uint64_t>(ix) << 32) ^
+                                     (static_cast<std::uint64_t>(iy) & 0xffffffffULL));
+  }
   double cell_m_ = 0.5;
   std::unordered_map<std::int64_t, Eigen::Vector3f> cells_;  ///< mean point per cell
 };
