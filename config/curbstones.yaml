@@ -83,6 +83,8 @@ tracking:
     min_input_points: 150         # paper: minimum points of the input cloud ...
     min_map_points: 150           # ... and of the map cloud
     min_score: 1.2                # paper: P_min, Magnusson's mean likelihood score
+    min_overlap: 0.4              # (ours) partial map: below P_min, accept when this fraction of the
+    min_score_partial: 1.6        #   input lies over map curbs and scores this much there
     max_correction: 2.0           # [m] larger corrections are rejected (ours)
     max_correction_yaw_deg: 10.0  # (ours)
     innovation_gate: true         # the correction must agree with the prior (99.9 % chi-square, ours)

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <numeric>
 
 #include <Eigen/Eigenvalues>
@@ -197,9 +198,7 @@ const CurbTracker::CacheEntry* CurbTracker::Lookup(const Reference& reference,
     if (options_.implementation == NdtImplementation::kPcl) {
       entry->pcl = std::make_unique<PclNdt>(options_.ndt, entry->cloud.points_M);
     }
-    if (options_.height.enabled) {
-      entry->heights = HeightField(entry->cloud.points_M, options_.height.cell_m);
-    }
+    entry->heights = HeightField(entry->cloud.points_M, options_.height.cell_m);
   }
   cache_.push_front(std::move(entry));
   while (static_cast<int>(cache_.size()) > options_.cache_size) cache_.pop_back();
@@ -278,6 +277,31 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   }
   score_all /= std::max<std::size_t>(1, input.size());
   score_kept = final_eval.score;  // the mean per-point score of the kept points
+  // The input points over map curbs and their score, without the worst outlier_ratio of them
+  // (the partial-map rule of SanityCheckOptions::min_overlap).
+  SanityCheck::Overlap overlap;
+  overlap.input = static_cast<int>(input.size());
+  {
+    std::vector<double> covered_scores;
+    covered_scores.reserve(input.size());
+    const Pose T_MB_aligned = T_MB_prior * c.ToPose();
+    for (std::size_t i = 0; i < input.size(); ++i) {
+      const Eigen::Vector3d p_M = T_MB_aligned * input[i].cast<double>();
+      double z = 0.0;
+      if (entry->heights.Lookup(p_M.x(), p_M.y(), &z)) covered_scores.push_back(final_scores[i]);
+    }
+    overlap.covered = static_cast<int>(covered_scores.size());
+    std::sort(covered_scores.begin(), covered_scores.end(), std::greater<double>());
+    const auto used = covered_scores.size() - static_cast<std::size_t>(std::floor(
+                                                  options_.outlier_ratio * covered_scores.size()));
+    if (used > 0) {
+      overlap.score = std::accumulate(covered_scores.begin(),
+                                      covered_scores.begin() + static_cast<std::ptrdiff_t>(used),
+                                      0.0) / static_cast<double>(used);
+    }
+  }
+  stats["overlap"] = static_cast<double>(overlap.covered) / std::max(1, overlap.input);
+  stats["score_overlap"] = overlap.score;
   stats["kept_points"] = static_cast<double>(kept.size());
   stats["score"] = score_kept;
   stats["score_all_points"] = score_all;
@@ -309,7 +333,8 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   stats["sigma_yaw_deg"] = sigma(2, 5) > 0 ? sigma(2, 5) * kRadToDeg : -1.0;
 
   // 6. Sanity check, part 2.
-  if (!sanity_.CheckAlignment(score_kept, c, &result.reason)) return result;
+  if (!sanity_.CheckAlignment(score_kept, c, &result.reason, &overlap)) return result;
+  const bool partial_map = score_kept < options_.sanity.min_score;
   if (ci.degenerate_directions >= 3) {
     result.reason = "no observable direction (information below degeneracy_ratio everywhere)";
     return result;
@@ -348,7 +373,13 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   result.constraints.poses.push_back(constraint);
   result.accepted = true;
   char buffer[200];
-  if (ci.degenerate_directions > 0) {
+  if (partial_map) {
+    std::snprintf(buffer, sizeof(buffer),
+                  "partial map: score %.2f over the %.0f %% of the points over map curbs "
+                  "(%.2f over all); weakest %s (eigen ratio %.3f)",
+                  overlap.score, 100.0 * stats["overlap"], score_kept,
+                  ci.weakest_direction.c_str(), ci.weakest_eigen_ratio);
+  } else if (ci.degenerate_directions > 0) {
     std::snprintf(buffer, sizeof(buffer), "score %.2f >= P_min; degenerate along %s (eigen ratio %.3f)",
                   score_kept, ci.weakest_direction.c_str(), ci.weakest_eigen_ratio);
   } else {

@@ -15,6 +15,8 @@ bool SanityCheckOptions::IsValid(std::string* error) const {
   if (min_input_points < 3) return fail("min_input_points: must be >= 3");
   if (min_map_points < 3) return fail("min_map_points: must be >= 3");
   if (!(min_score >= 0.0)) return fail("min_score: must be >= 0");
+  if (!(min_overlap >= 0.0 && min_overlap <= 1.0)) return fail("min_overlap: must be in [0, 1]");
+  if (!(min_score_partial >= 0.0)) return fail("min_score_partial: must be >= 0");
   if (!(max_correction_m > 0.0)) return fail("max_correction: must be > 0 m");
   if (!(gate_floor_sigma_m >= 0.0)) return fail("gate_floor_sigma_m: must be >= 0 m");
   if (!(gate_floor_sigma_yaw_rad >= 0.0)) return fail("gate_floor_sigma_yaw_deg: must be >= 0");
@@ -28,6 +30,8 @@ void ReadOptions(config::Section& section, SanityCheckOptions* options) {
   section.Get("min_input_points", &options->min_input_points);
   section.Get("min_map_points", &options->min_map_points);
   section.Get("min_score", &options->min_score);
+  section.Get("min_overlap", &options->min_overlap);
+  section.Get("min_score_partial", &options->min_score_partial);
   section.Get("max_correction", &options->max_correction_m);
   double yaw_deg = options->max_correction_yaw_rad * 180.0 / M_PI;
   section.Get("max_correction_yaw_deg", &yaw_deg);
@@ -56,14 +60,28 @@ bool SanityCheck::CheckCounts(int input_points, int map_points, std::string* rea
   return true;
 }
 
-bool SanityCheck::CheckAlignment(double score, const PlanarCorrection& c,
-                                 std::string* reason) const {
-  char buffer[160];
+bool SanityCheck::CheckAlignment(double score, const PlanarCorrection& c, std::string* reason,
+                                 const Overlap* overlap) const {
+  char buffer[320];
   if (!(score >= options_.min_score)) {
-    std::snprintf(buffer, sizeof(buffer), "NDT score %.3f below P_min %.3f", score,
-                  options_.min_score);
-    *reason = buffer;
-    return false;
+    const double fraction =
+        overlap && overlap->input > 0 ? static_cast<double>(overlap->covered) / overlap->input : 0;
+    const bool partial_ok = overlap && overlap->covered >= options_.min_input_points &&
+                            fraction >= options_.min_overlap &&
+                            overlap->score >= options_.min_score_partial;
+    if (!partial_ok) {
+      int n = std::snprintf(buffer, sizeof(buffer), "NDT score %.3f below P_min %.3f", score,
+                            options_.min_score);
+      if (overlap && n > 0 && n < static_cast<int>(sizeof(buffer))) {
+        std::snprintf(buffer + n, sizeof(buffer) - static_cast<std::size_t>(n),
+                      " (%.0f %% of the points lie over map curbs, scoring %.3f; a partial map "
+                      "needs %.0f %% and %.3f)",
+                      100.0 * fraction, overlap->score, 100.0 * options_.min_overlap,
+                      options_.min_score_partial);
+      }
+      *reason = buffer;
+      return false;
+    }
   }
   const double t = std::hypot(c.x, c.y);
   if (t > options_.max_correction_m) {

@@ -231,6 +231,47 @@ TEST(CurbTrackerFailure, ConstructionSiteMovedTheCurb) {
   PrintVerdict("construction site", r);
   EXPECT_FALSE(r.accepted) << Report(r);
   EXPECT_NE(r.reason.find("below P_min"), std::string::npos) << Report(r);
+  // The partial-map rule does not rescue it: what covers the map scores too low.
+  EXPECT_LT(r.stats.at("score_overlap"), 1.6) << Report(r);
+}
+
+TEST(CurbTracker, ScoresThePointsOverMappedCurbsWhenTheMapCoversPartOfTheView) {
+  // The mapping session saw the curbs only up to 5 m ahead of this pose (trees, the end of its
+  // drive); now the vehicle sees 30 m on both sides. The alignment is right, but half of the
+  // input has no map curb under it: Magnusson's mean over all points drops below P_min, the
+  // mean over the covered points does not.
+  const Scene s = synthetic::StraightRoad();
+  Scene mapped = s;
+  const double x_end = s.T_MB.translation().x() + 5.0;
+  for (auto& curb : mapped.curbs) {
+    synthetic::Polyline kept;
+    for (const auto& p : curb) {
+      if (p.x() < x_end) kept.push_back(p);
+    }
+    curb = kept;
+  }
+  const FakeMap map = MapOf(mapped);
+  const plugin::FrameResult r = TrackWithOffset(s, map, {0.0, 0.2, 1 * kDeg});
+  PrintVerdict("map covers part of the view", r);
+  ASSERT_TRUE(r.accepted) << Report(r);
+  EXPECT_GT(r.stats.at("overlap"), 0.4) << Report(r);
+  EXPECT_LT(r.stats.at("overlap"), 0.8) << Report(r);
+  EXPECT_GT(r.stats.at("score_overlap"), r.stats.at("score_all_points")) << Report(r);
+  const Eigen::Vector3d e = ErrorOf(s, r);
+  EXPECT_LT(std::abs(e.y()), 0.03) << Report(r);
+  // With P_min above its all-points score, the partial-map rule accepts it and says so...
+  CurbTrackerOptions high;
+  high.sanity.min_score = r.stats.at("score") + 0.01;
+  const plugin::FrameResult h = TrackWithOffset(s, map, {0.0, 0.2, 1 * kDeg}, high);
+  ASSERT_TRUE(h.accepted) << Report(h);
+  EXPECT_NE(h.reason.find("partial map: score"), std::string::npos) << h.reason;
+  // ...and requiring more overlap than there is rejects it.
+  CurbTrackerOptions strict;
+  strict.sanity.min_overlap = 0.9;
+  strict.sanity.min_score = r.stats.at("score") + 0.01;
+  const plugin::FrameResult q = TrackWithOffset(s, map, {0.0, 0.2, 1 * kDeg}, strict);
+  EXPECT_FALSE(q.accepted);
+  EXPECT_NE(q.reason.find("a partial map needs 90 %"), std::string::npos) << q.reason;
 }
 
 TEST(CurbTrackerFailure, WrongStreetPrior) {

@@ -24,6 +24,16 @@ struct SanityCheckOptions {
   /// at 1 m cells one cell gives at most 2.2 per point). Chosen on the synthetic suite:
   /// correct alignments score >= 2.3, the failure cases <= 0.6.
   double min_score = 1.2;
+  /// Partial map (ours): the mapping session does not see every curb a later drive sees (trees,
+  /// parked cars, the end of its route). Input points with no map curb under them (none within
+  /// 0.5 m at the alignment) pull Magnusson's mean down although the alignment is right: on the
+  /// demo city such frames covered 43-60 % of the input and scored 0.9-1.2 over all points but
+  /// 1.9-2.3 over the covered ones. A frame below min_score is still accepted when at least
+  /// min_overlap of its input points (and min_input_points) lie over map curbs and their score
+  /// reaches min_score_partial — stronger evidence than P_min, because a wrong alignment onto a
+  /// moved curb covers part of the input too (the synthetic construction site: 48 %, 1.17).
+  double min_overlap = 0.4;
+  double min_score_partial = 1.6;
   double max_correction_m = 2.0;               ///< |(x, y)| of T_align [m]
   double max_correction_yaw_rad = 0.17453292;  ///< |yaw| of T_align (10 deg)
   /// Innovation gate: the correction, in the directions the alignment observes, must lie within
@@ -38,7 +48,8 @@ struct SanityCheckOptions {
   bool IsValid(std::string* error) const;
 };
 
-/// Reads min_input_points, min_map_points, min_score, max_correction, max_correction_yaw_deg,
+/// Reads min_input_points, min_map_points, min_score, min_overlap, min_score_partial,
+/// max_correction, max_correction_yaw_deg,
 /// innovation_gate, gate_floor_sigma_m, gate_floor_sigma_yaw_deg.
 void ReadOptions(config::Section& section, SanityCheckOptions* options);
 
@@ -49,8 +60,16 @@ class SanityCheck {
 
   /// Before registration: both clouds are large enough. Otherwise false with the reason.
   bool CheckCounts(int input_points, int map_points, std::string* reason) const;
-  /// After registration: the score reaches P_min and the correction is plausible.
-  bool CheckAlignment(double score, const PlanarCorrection& correction, std::string* reason) const;
+  /// The input points that lie over map curbs at the alignment, and their score.
+  struct Overlap {
+    int covered = 0;
+    int input = 0;
+    double score = 0.0;
+  };
+  /// After registration: the score reaches P_min (or, with `overlap`, the partial-map rule of
+  /// SanityCheckOptions::min_overlap holds) and the correction is plausible.
+  bool CheckAlignment(double score, const PlanarCorrection& correction, std::string* reason,
+                      const Overlap* overlap = nullptr) const;
   /// The innovation gate (see SanityCheckOptions::innovation_gate). `prior_covariance` and
   /// `information` are 6x6 in the body-frame [rho; phi] convention; only (x, y, yaw) are used, and
   /// only the directions `information` observes. Writes the Mahalanobis distance squared.
