@@ -21,8 +21,11 @@ target_link_libraries(mozardd PRIVATE mozard_daemon CLI11::CLI11 spdlog::spdlog 
 mozard_link_builtin_plugins(mozardd)
 mozard_target_warnings(mozardd)
 
+# The feed client decodes a session's PNG images (cameras without keypoint files) with OpenCV.
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 mozard_add_command(NAME feed SOURCES src/feed_command.cpp
-  LIBS mozard_daemon_wire PkgConfig::HTTPLIB)
+  LIBS mozard_daemon_wire PkgConfig::HTTPLIB opencv_core opencv_imgcodecs)
+target_include_directories(mozard_command_feed SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME daemon_unit_tests

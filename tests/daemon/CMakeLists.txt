@@ -12,9 +12,12 @@ add_test(NAME daemon_world
           $<TARGET_FILE:mozard-map> ${DAEMON_WORLD})
 set_tests_properties(daemon_world PROPERTIES FIXTURES_SETUP daemon_world TIMEOUT 600)
 
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 add_executable(daemon_integration_test daemon_integration_test.cpp)
 target_link_libraries(daemon_integration_test PRIVATE mozard::server mozard::mapdb mozard::core
-  PkgConfig::HTTPLIB nlohmann_json::nlohmann_json GTest::gtest_main Threads::Threads)
+  PkgConfig::HTTPLIB nlohmann_json::nlohmann_json GTest::gtest_main Threads::Threads
+  opencv_core opencv_imgcodecs)
+target_include_directories(daemon_integration_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(daemon_integration_test PRIVATE
   MOZARDD_EXE="$<TARGET_FILE:mozardd>" MOZARD_EXE="$<TARGET_FILE:mozard>"
   DAEMON_TEST_DIR="${CMAKE_CURRENT_SOURCE_DIR}")

@@ -25,6 +25,8 @@
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "mozard/core/session.h"
 #include "mozard/mapdb/tile_cache.h"
@@ -588,6 +590,48 @@ TEST_F(DaemonTest, EveryIngestTypeIsAccepted) {
   }
   std::string rest;
   EXPECT_EQ(d.Terminate(&rest), 0);
+}
+
+TEST_F(DaemonTest, FeedSendsTheImagesOfCamerasWithoutKeypoints) {
+  // A session with three grey PNG images of the front camera and no keypoint files; the daemon
+  // runs the visual plugin, so it consumes camera frames and feed must send the images.
+  const fs::path dir = fs::temp_directory_path() / ("mozard_feed_images_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "images" / "front");
+  fs::copy_file(World() + "/s2/session.yaml", dir / "session.yaml");
+  cv::Mat image(400, 640, CV_8UC1);
+  cv::randu(image, 0, 255);
+  const std::int64_t t0 = 1000000000000;
+  for (int i = 0; i < 3; ++i) {
+    ASSERT_TRUE(cv::imwrite((dir / "images" / "front" / (std::to_string(t0 + i * 100000000) + ".png"))
+                                .string(), image));
+  }
+  const fs::path localizer = dir / "localizer.yaml";
+  std::ofstream(localizer) << "plugins:\n  visual_keypoints: {}\n";
+  Daemon d("", localizer.string());
+  ASSERT_TRUE(d.running()) << d.stderr_log();
+  EXPECT_EQ(RunCommand({MOZARD_EXE, "feed", "--session", dir.string(), "--url", d.url(),
+                        "--token", kToken, "--speed", "max", "--streams", "images"}),
+            0);
+  auto c = Client(d);
+  const std::string metrics = c.Get("/metrics")->body;
+  EXPECT_NE(metrics.find("mozard_ingest_requests_total{stream=\"camera\",code=\"202\"} 3"),
+            std::string::npos) << metrics;
+  // A session whose image is not a PNG: feed fails (and names the file on stderr); the daemon
+  // received nothing more.
+  const fs::path bad = dir / "bad";
+  fs::create_directories(bad / "images" / "front");
+  fs::copy_file(World() + "/s2/session.yaml", bad / "session.yaml");
+  std::ofstream(bad / "images" / "front" / (std::to_string(t0 + 900000000) + ".png")) << "not a png";
+  EXPECT_NE(RunCommand({MOZARD_EXE, "feed", "--session", bad.string(), "--url", d.url(),
+                        "--token", kToken, "--speed", "max", "--streams", "images"}),
+            0);
+  EXPECT_NE(c.Get("/metrics")->body.find(
+                "mozard_ingest_requests_total{stream=\"camera\",code=\"202\"} 3"),
+            std::string::npos);
+  std::string rest;
+  EXPECT_EQ(d.Terminate(&rest), 0);
+  fs::remove_all(dir);
 }
 
 TEST_F(DaemonTest, SigtermFinishesTheQueueAndExitsZero) {

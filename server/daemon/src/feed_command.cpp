@@ -14,6 +14,7 @@
 #include <thread>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "mozard/core/command.h"
 #include "mozard/core/session.h"
@@ -33,15 +34,16 @@ struct FeedArgs {
   std::string token;
   std::string out;
   double time_offset_s = 0.0;  ///< added to every stamp sent (a second lap of the same session)
-  std::vector<std::string> streams = {"odometry", "gnss", "curbs", "lidar", "keypoints"};
+  std::vector<std::string> streams = {"odometry", "gnss", "curbs", "lidar", "keypoints", "images"};
 };
 
 /// One measurement to send, by reference into the session.
 struct Event {
   Stamp stamp;
-  int order = 0;  ///< odometry 0, then gnss, curbs, lidar, keypoints
+  int order = 0;  ///< odometry 0, then gnss, curbs, lidar, camera frames
   std::size_t index = 0;
   std::string camera;
+  bool image = false;  ///< a camera frame from images/<camera>/ (grey PNG), not keypoints
 };
 
 class Feeder {
@@ -111,6 +113,21 @@ class Feeder {
         break;
       }
       default: {
+        if (e.image) {
+          const std::string file = reader_.ImagePath(e.camera, e.stamp);
+          const cv::Mat image = cv::imread(file, cv::IMREAD_GRAYSCALE);
+          if (image.empty()) return *what = file + ": cannot read the image (not a PNG)", -1;
+          body.resize(static_cast<std::size_t>(image.cols) * static_cast<std::size_t>(image.rows));
+          for (int r = 0; r < image.rows; ++r) {
+            std::copy(image.ptr<char>(r), image.ptr<char>(r) + image.cols,
+                      body.begin() + static_cast<std::ptrdiff_t>(r) * image.cols);
+          }
+          path = "/v1/ingest/camera?stamp_ns=" + ToString(stamp) + "&camera=" +
+                 httplib::detail::encode_query_param(e.camera) +
+                 "&width=" + std::to_string(image.cols) + "&height=" + std::to_string(image.rows);
+          type = kOctetStream;
+          break;
+        }
         CameraFrame frame;
         if (!reader_.ReadKeypoints(e.camera, e.stamp, &frame, &error)) return *what = error, -1;
         path = "/v1/ingest/camera?stamp_ns=" + ToString(stamp) + "&camera=" +
@@ -152,7 +169,7 @@ int RunFeed(const FeedArgs& args) {
   }
   const std::set<std::string> streams(args.streams.begin(), args.streams.end());
   for (const auto& s : streams) {
-    if (!std::set<std::string>{"odometry", "gnss", "curbs", "lidar", "keypoints"}.count(s)) {
+    if (!std::set<std::string>{"odometry", "gnss", "curbs", "lidar", "keypoints", "images"}.count(s)) {
       std::fprintf(stderr, "mozard feed: --streams: unknown stream '%s'\n", s.c_str());
       return cli::kExitUsage;
     }
@@ -200,6 +217,14 @@ int RunFeed(const FeedArgs& args) {
   if (wanted("keypoints", "camera_frames")) {
     for (const auto& [camera, stamps] : reader.keypoint_stamps()) {
       for (Stamp s : stamps) events.push_back({s, 4, 0, camera});
+    }
+  }
+  // Grey images of the cameras that have no keypoint files (keypoints win, as in replay); the
+  // daemon's visual plugin extracts the features.
+  if (wanted("images", "camera_frames")) {
+    for (const auto& [camera, stamps] : reader.image_stamps()) {
+      if (reader.keypoint_stamps().count(camera)) continue;
+      for (Stamp s : stamps) events.push_back({s, 4, 0, camera, true});
     }
   }
   std::stable_sort(events.begin(), events.end(), [](const Event& a, const Event& b) {
@@ -271,7 +296,7 @@ MOZARD_COMMAND(feed, "Stream a recorded session into a running mozardd", [](CLI:
   app.add_option("--time-offset", args->time_offset_s,
                  "Seconds added to every stamp (feed a session again as a second lap)");
   app.add_option("--streams", args->streams,
-                 "Streams to send (default: odometry gnss curbs lidar keypoints)")
+                 "Streams to send (default: odometry gnss curbs lidar keypoints images)")
       ->delimiter(',');
   return [args]() {
     if (args->token.empty()) {
