@@ -3,7 +3,7 @@
 //
 //   mozard sim --out /tmp/x --km 3 --sessions 1
 //   bench_curb_map --session /tmp/x/s1 --km 3 [--seed 1] [--config config/curbstones.yaml]
-//                  [--list]
+//                  [--list] [--dump CP.csv]   (CP.csv: spline index, x, y, z per control point)
 //
 // The vertices are the session's ground-truth poses (as the demo builds its base map). The city
 // is regenerated in-process from --km and --seed (sim::GenerateCity is deterministic) to tell
@@ -80,7 +80,7 @@ struct Tally {
 
 int Usage() {
   std::fprintf(stderr,
-               "usage: bench_curb_map --session DIR [--km 3] [--seed 1] [--config FILE] [--list]\n");
+               "usage: bench_curb_map --session DIR [--km 3] [--seed 1] [--config FILE] [--list] [--dump CP.csv]\n");
   return 2;
 }
 
@@ -91,6 +91,7 @@ int main(int argc, char** argv) {
   double km = 3.0;
   std::uint64_t seed = 1;
   bool list = false;
+  std::string dump_path;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> const char* { return i + 1 < argc ? argv[++i] : nullptr; };
@@ -103,6 +104,8 @@ int main(int argc, char** argv) {
       seed = std::strtoull(v, nullptr, 10);
     } else if (a == "--config" && (v = next())) {
       config_path = v;
+    } else if (a == "--dump" && (v = next())) {
+      dump_path = v;
     } else if (a == "--list") {
       list = true;
     } else {
@@ -166,6 +169,19 @@ int main(int argc, char** argv) {
     return 1;
   }
   const auto& ps = summary.parameterization;
+  if (!dump_path.empty()) {  // spline control points, one per line: spline index, x, y, z [m, M]
+    std::FILE* f = std::fopen(dump_path.c_str(), "w");
+    if (!f) {
+      std::fprintf(stderr, "%s: cannot write\n", dump_path.c_str());
+      return 3;
+    }
+    for (std::size_t i = 0; i < sink.splines.size(); ++i) {
+      for (const auto& c : sink.splines[i].control_points) {
+        std::fprintf(f, "%zu,%.6f,%.6f,%.6f\n", i, c.x(), c.y(), c.z());
+      }
+    }
+    std::fclose(f);
+  }
   std::printf("%s\n", summary.BriefReport().c_str());
 
   Tally by_type[4], all;
@@ -203,9 +219,11 @@ int main(int argc, char** argv) {
       }
     }
   }
-  std::printf("\n%-12s %5s %6s %6s %7s %8s %9s %9s %8s %7s %7s  %s\n", "road type", "segs",
-              "spline", "raw", "voxels", "raw_vox", "voxel_B", "stored_B", "vs_vox", "GS_med",
-              "RMS_m", "fallbacks");
+  // vs_f32: the voxel means as a float xyz cloud (12 B per point) / stored; vs_vox: the voxel
+  // means in the store's own encoding / stored (like for like).
+  std::printf("\n%-12s %5s %6s %6s %7s %8s %9s %9s %8s %8s %7s %7s  %s\n", "road type", "segs",
+              "spline", "raw", "voxels", "raw_vox", "voxel_B", "stored_B", "vs_f32", "vs_vox",
+              "GS_med", "RMS_m", "fallbacks");
   auto row = [](const char* name, Tally& t) {
     std::sort(t.goodness.begin(), t.goodness.end());
     const double gs_med = t.goodness.empty() ? 0.0 : t.goodness[t.goodness.size() / 2];
@@ -213,19 +231,22 @@ int main(int argc, char** argv) {
     for (const auto& [k, v] : t.reasons) {
       reasons += fmt::format("{}{}: {} ({} vox)", reasons.empty() ? "" : ", ", k, v.first, v.second);
     }
-    std::printf("%-12s %5d %6d %6d %7d %8d %9lld %9lld %7.1fx %7.2f %7.3f  %s\n", name, t.segments,
-                t.splines, t.fallbacks, t.voxels, t.fallback_voxels,
+    const double f32 = double(t.voxels) * curbstones::ParameterizationSummary::kFloatPointBytes;
+    std::printf("%-12s %5d %6d %6d %7d %8d %9lld %9lld %7.1fx %7.1fx %7.2f %7.3f  %s\n", name,
+                t.segments, t.splines, t.fallbacks, t.voxels, t.fallback_voxels,
                 static_cast<long long>(t.voxel_bytes), static_cast<long long>(t.bytes),
+                t.bytes > 0 ? f32 / double(t.bytes) : 0.0,
                 t.bytes > 0 ? double(t.voxel_bytes) / double(t.bytes) : 0.0, gs_med,
                 t.sq_n > 0 ? std::sqrt(t.sq / t.sq_n) : 0.0, reasons.c_str());
   };
   for (int k = 0; k < 4; ++k) row(kTypes[k], by_type[k]);
   row("all", all);
   std::printf("overall: %lld B stored (splines %lld, raw %lld); the segments' voxel means raw: "
-              "%lld B: %.1fx; all %d input points raw: %lld B: %.0fx\n",
+              "%lld B: %.1fx (as float xyz: %.1fx); all %d input points raw: %lld B: %.0fx\n",
               static_cast<long long>(ps.spline_bytes + ps.fallback_bytes),
               static_cast<long long>(ps.spline_bytes), static_cast<long long>(ps.fallback_bytes),
-              static_cast<long long>(ps.voxel_bytes), ps.CompressionVsVoxels(), ps.input_points,
+              static_cast<long long>(ps.voxel_bytes), ps.CompressionVsVoxels(),
+              ps.CompressionVsFloatVoxels(), ps.input_points,
               static_cast<long long>(ps.raw_bytes),
               double(ps.raw_bytes) / double(std::max<std::int64_t>(1, ps.spline_bytes + ps.fallback_bytes)));
   return 0;

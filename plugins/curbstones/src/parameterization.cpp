@@ -463,14 +463,22 @@ double ParameterizationSummary::CompressionVsVoxels() const {
   return stored > 0 ? double(voxel_bytes) / double(stored) : 0.0;
 }
 
+double ParameterizationSummary::CompressionVsFloatVoxels() const {
+  const std::int64_t stored = spline_bytes + fallback_bytes;
+  std::int64_t points = 0;
+  for (const auto& r : segment_reports) points += r.voxels;
+  return stored > 0 ? double(points * kFloatPointBytes) / double(stored) : 0.0;
+}
+
 std::string ParameterizationSummary::BriefReport() const {
   return fmt::format(
       "curb parameterization: {} points -> {} voxels ({} sparse dropped), {} clusters, {} "
       "segments: {} splines, {} fallbacks ({} points); RMS {:.3f} m; GS min/median/mean "
-      "{:.2f}/{:.2f}/{:.2f}; {} B stored ({:.1f}x vs voxels)",
+      "{:.2f}/{:.2f}/{:.2f}; {} B stored ({:.1f}x vs the voxel means as float xyz, {:.1f}x vs "
+      "them in the store's encoding)",
       input_points, voxels, sparse_voxels, clusters, segments, splines, fallbacks, fallback_points, rms_m,
       goodness_min, goodness_median, goodness_mean, spline_bytes + fallback_bytes,
-      CompressionVsVoxels());
+      CompressionVsFloatVoxels(), CompressionVsVoxels());
 }
 
 std::string ParameterizationSummary::FullReport() const {

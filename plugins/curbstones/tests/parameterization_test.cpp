@@ -128,11 +128,15 @@ TEST(CurbParameterization, CompressionAgainstVoxelizedPoints) {
   // deltas, implicit knots): measured 12.6x; a 20 m sub-cluster (the paper's cap) with 5 control
   // points takes ~31 B, its ~65 voxel means ~4.8 B each.
   EXPECT_GE(s.CompressionVsVoxels(), 10.0);
-  std::int64_t spline_bytes = 0, voxel_bytes = 0;
+  std::int64_t spline_bytes = 0, voxel_bytes = 0, voxels = 0;
   for (const auto& spline : layers.splines) spline_bytes += mapdb::EncodedSize(spline);
-  for (const auto& r : s.segment_reports) voxel_bytes += r.voxel_bytes;
+  for (const auto& r : s.segment_reports) voxel_bytes += r.voxel_bytes, voxels += r.voxels;
   EXPECT_EQ(s.spline_bytes, spline_bytes);
   EXPECT_EQ(s.voxel_bytes, voxel_bytes);
+  // Against the same voxel means as an uncompressed float xyz cloud (the issue's >= 20x target):
+  // measured 35.3x.
+  EXPECT_DOUBLE_EQ(s.CompressionVsFloatVoxels(), double(12 * voxels) / double(spline_bytes));
+  EXPECT_GE(s.CompressionVsFloatVoxels(), 20.0);
 }
 
 TEST(CurbParameterization, BlobsFallBackToRawPoints) {

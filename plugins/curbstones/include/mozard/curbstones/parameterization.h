@@ -123,8 +123,13 @@ struct ParameterizationSummary {
   std::int64_t raw_bytes = 0;    ///< all input points stored as one raw point set
   std::vector<SegmentReport> segment_reports;
 
-  /// voxel_bytes / (spline_bytes + fallback_bytes) (0 when nothing is stored).
+  /// voxel_bytes / (spline_bytes + fallback_bytes): both sides in the store's compact encoding,
+  /// like for like (0 when nothing is stored).
   double CompressionVsVoxels() const;
+  /// The segments' voxel means as an uncompressed cloud (float x, y, z: kFloatPointBytes per
+  /// point, the layout of a binary PCD) / what the store keeps (0 when nothing is stored).
+  double CompressionVsFloatVoxels() const;
+  static constexpr int kFloatPointBytes = 12;
   std::string BriefReport() const;
   std::string FullReport() const;
 };
