@@ -27,6 +27,11 @@ map:
   refit_below_goodness: 0.98      # GS below this: refit with wide_control_points (0: never) ...
   refit_min_gain: 0.03            # ... and keep the wide fit when its GS is this much higher
   seed: 1
+  merge:                          # ours: a session's curbs that the map already has are not stored
+    enabled: false                # (the paper keeps every session's; see docs/curbstones.md)
+    distance: 0.20                # a sample within this of an existing curb is along it [m]
+    min_coverage: 0.90            # an element with this fraction of its samples along: dropped
+    sample_spacing: 0.30          # samples checked along a new spline [m]
 
 
 # The geometric LiDAR curb detector (`mozard detect-curbs`; stands in for the paper's CNN + LiDAR
@@ -77,6 +82,7 @@ tracking:
   retrieval:
     r_lookup: 15.0                # paper: r_lookup around the prior [m]
     max_yaw_difference_deg: 45.0  # paper: maximum yaw between prior and reference vertex
+    either_direction: false       # ours: also vertices driven the other way (set with map.merge)
     map_radius: 45.0              # map cloud disc around the reference vertex [m]
     sample_spacing: 0.30          # spline samples, uniform in arc length [m]
   sanity:

@@ -9,6 +9,7 @@ add_library(mozard_curbstones_core STATIC
   # part A: map and detector
   src/bspline.cpp
   src/parameterization.cpp
+  src/session_merge.cpp
   src/detector.cpp
   # part B: tracking
   src/ndt.cpp
@@ -40,7 +41,7 @@ if(MOZARD_BUILD_TESTS)
   # part A
   mozard_add_test(NAME curbstones_map_tests
     SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp tests/detector_test.cpp
-      tests/map_building_test.cpp
+      tests/map_building_test.cpp tests/session_merge_test.cpp
     LIBS mozard_curbstones_core mozard::mapdb_codec)
   # part B: tracking
   mozard_add_test(NAME curbstones_ndt_tests

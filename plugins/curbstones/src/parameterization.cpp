@@ -447,13 +447,20 @@ bool AttachOptions::IsValid(std::string* error) const {
 }
 
 bool CurbMapOptions::IsValid(std::string* error) const {
-  return attach.IsValid(error) && parameterization.IsValid(error);
+  if (!attach.IsValid(error) || !parameterization.IsValid(error)) return false;
+  std::string why;
+  if (!merge.IsValid(&why)) return (*error = "merge." + why, false);
+  return true;
 }
 
 void ReadOptions(config::Section& s, CurbMapOptions* o) {
   s.Get("max_time_offset_s", &o->attach.max_time_offset_s);
   s.Validate([&](std::string* e) { return o->attach.IsValid(e); });
   ReadOptions(s, &o->parameterization);
+  if (s.Has("merge")) {
+    config::Section merge = s.Child("merge");
+    ReadOptions(merge, &o->merge);
+  }
 }
 
 // ---- summaries -----------------------------------------------------------------------------------
@@ -506,7 +513,8 @@ std::string CurbMapSummary::BriefReport() const {
   return fmt::format("{} curb observations, {} attached ({} too far in time), {} points; ",
                      attach.observations, attach.attached, attach.dropped_far_in_time,
                      attach.points) +
-         parameterization.BriefReport();
+         parameterization.BriefReport() +
+         (merge.splines_checked + merge.point_sets_checked > 0 ? "; " + merge.BriefReport() : "");
 }
 
 // ---- measures ------------------------------------------------------------------------------------
@@ -835,6 +843,9 @@ bool BuildCurbLayers(const plugin::MapBuildInput& input, const CurbMapOptions& o
   CurbLayers layers;
   if (!CurbParameterization(options.parameterization).Run(points, &layers, &s.parameterization, &why)) {
     return fail("curbstones map options: " + why);
+  }
+  if (options.merge.enabled && input.existing) {
+    MergeWithExisting(*input.existing, options.merge, &layers, &s.merge);
   }
   for (auto& spline : layers.splines) {
     spline.session = input.session_id;

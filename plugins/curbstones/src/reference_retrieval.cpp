@@ -1,5 +1,6 @@
 #include "mozard/curbstones/reference_retrieval.h"
 
+#include <algorithm>
 #include <cmath>
 #include <unordered_set>
 
@@ -27,6 +28,7 @@ void ReadOptions(config::Section& section, ReferenceRetrievalOptions* options) {
   double yaw_deg = options->max_yaw_difference_rad * 180.0 / M_PI;
   section.Get("max_yaw_difference_deg", &yaw_deg);
   options->max_yaw_difference_rad = yaw_deg * M_PI / 180.0;
+  section.Get("either_direction", &options->either_direction);
   section.Get("map_radius", &options->map_radius_m);
   section.Get("sample_spacing", &options->sampler.spacing_m);
   section.Validate([&](std::string* e) { return options->IsValid(e); });
@@ -58,7 +60,8 @@ Reference ReferenceRetrieval::Find(const Pose& T_MB_prior, const plugin::MapAcce
     const double d = (v.T_MB.translation() - p).head<2>().norm();
     if (d > options_.r_lookup_m) continue;
     ++ref.curb_vertices_in_radius;
-    const double dyaw = std::abs(WrapAngle(v.T_MB.yaw() - prior_yaw));
+    double dyaw = std::abs(WrapAngle(v.T_MB.yaw() - prior_yaw));
+    if (options_.either_direction) dyaw = std::min(dyaw, M_PI - dyaw);
     if (dyaw > options_.max_yaw_difference_rad) {
       ++ref.rejected_by_yaw;
       continue;

@@ -317,6 +317,23 @@ TEST(CurbTrackerFailure, NoReferenceNearThePriorOrAgainstTheYawLimit) {
   EXPECT_NE(r.reason.find("yaw limit"), std::string::npos) << Report(r);
 }
 
+TEST(ReferenceRetrieval, EitherDirectionAcceptsTheStreetDrivenTheOtherWay) {
+  const Scene s = synthetic::StraightRoad();
+  const FakeMap map = MapOf(s);
+  const Pose reverse = s.T_MB * Pose::FromXYZYaw(0.3, 0.0, 0.0, M_PI - 5 * kDeg);
+  const Pose crossing = s.T_MB * Pose::FromXYZYaw(0.3, 0.0, 0.0, 90 * kDeg);
+  ReferenceRetrievalOptions o;
+  const Reference paper = ReferenceRetrieval(o).Find(reverse, map);
+  EXPECT_FALSE(paper.found);  // the paper's limit: 175 deg off
+  EXPECT_GT(paper.rejected_by_yaw, 0);
+  o.either_direction = true;
+  const Reference both = ReferenceRetrieval(o).Find(reverse, map);
+  ASSERT_TRUE(both.found) << both.reason;
+  EXPECT_NEAR(both.yaw_difference_rad, 5 * kDeg, 1e-6);
+  // A crossing street stays out either way.
+  EXPECT_FALSE(ReferenceRetrieval(o).Find(crossing, map).found);
+}
+
 // ---- information ---------------------------------------------------------------------------------
 
 TEST(PlanarInformation, ZeroesWeakDirectionsAndRotatesIntoTheBodyFrame) {

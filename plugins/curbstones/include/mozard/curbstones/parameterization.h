@@ -23,6 +23,7 @@
 #include "mozard/map_elements.h"
 #include "mozard/measurements.h"
 #include "mozard/plugin.h"
+#include "mozard/curbstones/session_merge.h"
 
 namespace mozard::config {
 class Section;
@@ -195,21 +196,24 @@ void AttachObservations(const std::vector<MapVertex>& vertices,
 struct CurbMapOptions {
   AttachOptions attach;
   ParameterizationOptions parameterization;
+  CurbMergeOptions merge;  ///< session_merge.h (off by default)
   bool IsValid(std::string* error) const;
 };
 
-/// Reads the `map:` block: `max_time_offset_s` and the parameterization keys.
+/// Reads the `map:` block: `max_time_offset_s`, the parameterization keys and `merge:`.
 void ReadOptions(config::Section& section, CurbMapOptions* options);
 
 struct CurbMapSummary {
   AttachSummary attach;
   ParameterizationSummary parameterization;
+  CurbMergeSummary merge;  ///< elements not stored because the map had them
   std::string BriefReport() const;
 };
 
 /// Builds the curb layers of `input.session` (its curbs/ read through SessionReader) against the
 /// vertex poses of `input.vertices`, and writes splines (layers::kCurbSplines) and fallback point
-/// sets (layers::kCurbPoints) to `sink`, tagged with `input.session_id` and their source vertex.
+/// sets (layers::kCurbPoints) to `sink`, tagged with `input.session_id` and their source vertex;
+/// with options.merge.enabled and `input.existing`, minus the repeats of existing curbs.
 /// A session without curbs gives no elements and returns true. False (with a message naming the
 /// file) when a curb file cannot be read, or the input or options are invalid.
 bool BuildCurbLayers(const plugin::MapBuildInput& input, const CurbMapOptions& options,

@@ -29,6 +29,10 @@ struct ReferenceRetrievalOptions {
   double r_lookup_m = 15.0;
   /// Maximum yaw difference prior vs. vertex [rad]; 45 deg keeps vertices of crossing streets out.
   double max_yaw_difference_rad = 0.7853981633974483;
+  /// Also accept vertices driven the other way (yaw difference near 180 deg): the same street's
+  /// curbs. Ours, off by default (the paper's limit); needed with merged sessions
+  /// (session_merge.h), where a street driven both ways may keep the curbs of one direction only.
+  bool either_direction = false;
   /// Radius of the map cloud around the reference vertex [m]: the 30 m curb detection range plus
   /// r_lookup, so the cloud covers what the vehicle sees from anywhere the reference is chosen.
   double map_radius_m = 45.0;
@@ -37,7 +41,7 @@ struct ReferenceRetrievalOptions {
   bool IsValid(std::string* error) const;
 };
 
-/// Reads r_lookup, max_yaw_difference_deg, map_radius and sample_spacing.
+/// Reads r_lookup, max_yaw_difference_deg, either_direction, map_radius and sample_spacing.
 void ReadOptions(config::Section& section, ReferenceRetrievalOptions* options);
 
 /// The chosen reference vertex, or why there is none.
