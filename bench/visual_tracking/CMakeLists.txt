@@ -8,3 +8,13 @@ if(MOZARD_BUILD_BENCHMARKS AND TARGET mozard_visual)
   target_compile_definitions(visual_tracking_bench PRIVATE MOZARD_SHARED_DIR="${MOZARD_SHARED_DIR}")
   mozard_target_warnings(visual_tracking_bench)
 endif()
+
+# The reprojection cost: analytic Jacobians vs ceres::AutoDiff (the internal header of the plugin).
+if(MOZARD_BUILD_BENCHMARKS AND TARGET mozard_visual)
+  add_executable(reprojection_cost_bench reprojection_cost_bench.cpp)
+  target_link_libraries(reprojection_cost_bench PRIVATE mozard::visual)  # Ceres comes with it
+  target_include_directories(reprojection_cost_bench PRIVATE
+    ${PROJECT_SOURCE_DIR}/plugins/visual_keypoints/src
+    ${PROJECT_SOURCE_DIR}/plugins/visual_keypoints/tests)
+  mozard_target_warnings(reprojection_cost_bench)
+endif()

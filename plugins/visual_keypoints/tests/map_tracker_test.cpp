@@ -144,6 +144,68 @@ TEST(ReprojectionError, JacobiansMatchNumericalDifferences) {
   EXPECT_GT(std::hypot(residual[0], residual[1]), 50.0);
 }
 
+TEST(ReprojectionError, AnalyticJacobiansEqualAutoDiff) {
+  // Both camera models (the surround rig's fisheye, and a KITTI-like pinhole with radial-
+  // tangential distortion), random poses and points, a quaternion 1e-3 off unit length, and a
+  // point behind the camera (the clamped depth).
+  CameraModel pinhole;
+  pinhole.name = "pinhole";
+  pinhole.type = CameraModel::Type::kPinholeRadTan;
+  pinhole.width = 1242;
+  pinhole.height = 375;
+  pinhole.fx = pinhole.fy = 718.9;
+  pinhole.cx = 607.2;
+  pinhole.cy = 185.2;
+  pinhole.distortion = {-0.37, 0.2, 0.001, -0.0005, -0.07};
+  pinhole.T_BC = Pose::FromXYZRPY(1.2, -0.3, 1.6, -M_PI / 2, 0.0, -M_PI / 2);
+  std::vector<CameraModel> models = testing::SurroundRig().cameras;
+  models.push_back(pinhole);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> U(-1.0, 1.0);
+  int compared = 0;
+  for (const CameraModel& model : models) {
+    const Camera camera(model);
+    for (int trial = 0; trial < 20; ++trial) {
+      const Pose T_MB = Pose::FromXYZRPY(5 * U(rng), 5 * U(rng), U(rng), 0.1 * U(rng), 0.1 * U(rng),
+                                         M_PI * U(rng));
+      const double depth = trial == 19 ? -2.0 : 4.0 + 3.0 * (U(rng) + 1.0);
+      const Eigen::Vector3d p_C(0.4 * depth * U(rng), 0.2 * depth * U(rng), depth);
+      const Eigen::Vector3d p_M = T_MB * (camera.T_BC() * p_C);
+      const Eigen::Vector2d uv(model.cx + 50 * U(rng), model.cy + 30 * U(rng));
+      std::unique_ptr<ceres::CostFunction> analytic(
+          internal::ReprojectionError::Create(camera.intrinsics(), camera.T_BC(), p_M, uv, 0.7));
+      std::unique_ptr<ceres::CostFunction> autodiff(internal::ReprojectionError::CreateAutoDiff(
+          camera.intrinsics(), camera.T_BC(), p_M, uv, 0.7));
+      Eigen::Vector4d q(T_MB.rotation().x(), T_MB.rotation().y(), T_MB.rotation().z(),
+                        T_MB.rotation().w());
+      if (trial % 5 == 4) q *= 1.001;  // the solver's quaternion between two manifold steps
+      double p[3] = {T_MB.translation().x(), T_MB.translation().y(), T_MB.translation().z()};
+      const double* params[2] = {p, q.data()};
+      double r_a[2], r_d[2], Jp_a[6], Jq_a[8], Jp_d[6], Jq_d[8];
+      double* J_a[2] = {Jp_a, Jq_a};
+      double* J_d[2] = {Jp_d, Jq_d};
+      ASSERT_TRUE(analytic->Evaluate(params, r_a, J_a));
+      ASSERT_TRUE(autodiff->Evaluate(params, r_d, J_d));
+      double scale = 1.0;
+      for (double v : Jq_d) scale = std::max(scale, std::abs(v));
+      for (int i = 0; i < 2; ++i) EXPECT_NEAR(r_a[i], r_d[i], 1e-9 * (1 + std::abs(r_d[i])));
+      for (int i = 0; i < 6; ++i) EXPECT_NEAR(Jp_a[i], Jp_d[i], 1e-9 * scale) << model.name << " " << i;
+      for (int i = 0; i < 8; ++i) EXPECT_NEAR(Jq_a[i], Jq_d[i], 1e-9 * scale) << model.name << " " << i;
+      // Residual only (the plain-double path), and one Jacobian only, give the same numbers.
+      double r_only[2];
+      ASSERT_TRUE(analytic->Evaluate(params, r_only, nullptr));
+      EXPECT_NEAR(r_only[0], r_a[0], 1e-12 * (1 + std::abs(r_a[0])));
+      EXPECT_NEAR(r_only[1], r_a[1], 1e-12 * (1 + std::abs(r_a[1])));
+      double Jq_only[8];
+      double* J_q_only[2] = {nullptr, Jq_only};
+      ASSERT_TRUE(analytic->Evaluate(params, r_only, J_q_only));
+      for (int i = 0; i < 8; ++i) EXPECT_EQ(Jq_only[i], Jq_a[i]);
+      ++compared;
+    }
+  }
+  EXPECT_EQ(compared, 100);
+}
+
 TEST(ReprojectionError, CeresOnTheConstraintsAgreesWithTheTracker) {
   Scene scene(600, 0.5);
   const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
