@@ -3,7 +3,12 @@
 # reference poses.   make_world.sh MOZARD MOZARD_MAP DIR [KM]
 set -eu
 mozard=$1 mozard_map=$2 dir=$3 km=${4:-0.5}
-if [ -f "$dir/map.mzmap" ] && [ -d "$dir/s2" ]; then exit 0; fi
+# Reused only when newer than both tools: a world made by an older build (an older map schema,
+# another simulator) is made again.
+if [ -f "$dir/map.mzmap" ] && [ -d "$dir/s2" ] && [ "$dir/map.mzmap" -nt "$mozard" ] &&
+  [ "$dir/map.mzmap" -nt "$mozard_map" ]; then
+  exit 0
+fi
 rm -rf "$dir"
 mkdir -p "$dir"
 "$mozard" sim --out "$dir" --km "$km" --sessions 2 --seed 7 > "$dir/sim.log"
