@@ -27,11 +27,9 @@ map:
   refit_below_goodness: 0.98      # GS below this: refit with wide_control_points (0: never) ...
   refit_min_gain: 0.03            # ... and keep the wide fit when its GS is this much higher
   seed: 1
-  merge:                          # ours: a session's curbs that the map already has are not stored
-    enabled: false                # (the paper keeps every session's; see docs/curbstones.md)
-    distance: 0.20                # a sample within this of an existing curb is along it [m]
-    min_coverage: 0.90            # an element with this fraction of its samples along: dropped
-    sample_spacing: 0.30          # samples checked along a new spline [m]
+  merge:                          # ours: a session's curb points along curbs the map already has
+    enabled: false                # are left out (the paper keeps every session's; docs/curbstones.md)
+    distance: 0.20                # a point within this of an existing curb is along it [m]
 
 
 # The geometric LiDAR curb detector (`mozard detect-curbs`; stands in for the paper's CNN + LiDAR

@@ -514,7 +514,7 @@ std::string CurbMapSummary::BriefReport() const {
                      attach.observations, attach.attached, attach.dropped_far_in_time,
                      attach.points) +
          parameterization.BriefReport() +
-         (merge.splines_checked + merge.point_sets_checked > 0 ? "; " + merge.BriefReport() : "");
+         (merge.points_checked > 0 ? "; " + merge.BriefReport() : "");
 }
 
 // ---- measures ------------------------------------------------------------------------------------
@@ -840,12 +840,24 @@ bool BuildCurbLayers(const plugin::MapBuildInput& input, const CurbMapOptions& o
     s.attach.dropped_far_in_time += one.dropped_far_in_time;
     s.attach.points += one.points;
   }
+  if (options.merge.enabled && input.existing && !points.empty()) {
+    // Points along curbs the map already has are left out (session_merge.h).
+    std::vector<Eigen::Vector3d> p_M(points.size());
+    for (std::size_t i = 0; i < points.size(); ++i) p_M[i] = points[i].p_M;
+    const std::vector<bool> covered =
+        CoveredByExisting(p_M, *input.existing, options.merge.distance_m);
+    std::vector<TaggedPoint> kept;
+    kept.reserve(points.size());
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      if (!covered[i]) kept.push_back(points[i]);
+    }
+    s.merge.points_checked = static_cast<int>(points.size());
+    s.merge.points_covered = static_cast<int>(points.size() - kept.size());
+    points = std::move(kept);
+  }
   CurbLayers layers;
   if (!CurbParameterization(options.parameterization).Run(points, &layers, &s.parameterization, &why)) {
     return fail("curbstones map options: " + why);
-  }
-  if (options.merge.enabled && input.existing) {
-    MergeWithExisting(*input.existing, options.merge, &layers, &s.merge);
   }
   for (auto& spline : layers.splines) {
     spline.session = input.session_id;

@@ -8,35 +8,24 @@
 
 #include "mozard/core/config.h"
 #include "mozard/curbstones/bspline.h"
-#include "mozard/curbstones/parameterization.h"
-#include "mozard/mapdb/codec.h"
 
 namespace mozard::curbstones {
 
 bool CurbMergeOptions::IsValid(std::string* error) const {
   auto fail = [&](const char* message) { return (*error = message, false); };
   if (!(distance_m > 0.0 && distance_m <= 2.0)) return fail("distance: must be in (0, 2] m");
-  if (!(min_coverage > 0.0 && min_coverage <= 1.0)) {
-    return fail("min_coverage: must be in (0, 1]");
-  }
-  if (!(sample_spacing_m >= 0.01 && sample_spacing_m <= 5.0)) {
-    return fail("sample_spacing: must be in [0.01, 5] m");
-  }
   return true;
 }
 
 void ReadOptions(config::Section& section, CurbMergeOptions* options) {
   section.Get("enabled", &options->enabled);
   section.Get("distance", &options->distance_m);
-  section.Get("min_coverage", &options->min_coverage);
-  section.Get("sample_spacing", &options->sample_spacing_m);
   section.Validate([&](std::string* e) { return options->IsValid(e); });
 }
 
 std::string CurbMergeSummary::BriefReport() const {
-  return fmt::format("merged into existing curbs: {} of {} splines, {} of {} raw point sets ({} B)",
-                     splines_merged, splines_checked, point_sets_merged, point_sets_checked,
-                     bytes_merged);
+  return fmt::format("merged into existing curbs: {} of {} points along them left out",
+                     points_covered, points_checked);
 }
 
 namespace {
@@ -81,65 +70,42 @@ class PointGrid {
 
 }  // namespace
 
-double CoverageByExisting(const std::vector<Eigen::Vector3f>& samples,
-                          const plugin::MapAccess& existing, double distance_m) {
-  if (samples.empty()) return 0.0;
-  Eigen::Vector3f lo = samples.front(), hi = samples.front();
-  for (const auto& p : samples) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
-  const Eigen::Vector3f centre = 0.5f * (lo + hi);
-  const double radius = 0.5 * double((hi - lo).head<2>().norm()) + distance_m + 0.5;
-  const Disc disc{centre.x(), centre.y(), radius};
-  // Existing splines sampled densely (a quarter of the distance): the gap between two samples
-  // adds at most distance/8 to a sample's distance to the curve.
-  SplineSamplerOptions dense;
+std::vector<bool> CoveredByExisting(const std::vector<Eigen::Vector3d>& points_M,
+                                    const plugin::MapAccess& existing, double distance_m,
+                                    double chunk_m) {
+  std::vector<bool> covered(points_M.size(), false);
+  // The points by chunk (a square of chunk_m in xy), each chunk checked against the existing
+  // curbs in the disc around it.
+  std::unordered_map<std::uint64_t, std::vector<std::size_t>> chunks;
+  auto index = [&](double v) { return static_cast<std::int64_t>(std::floor(v / chunk_m)); };
+  for (std::size_t i = 0; i < points_M.size(); ++i) {
+    if (!points_M[i].allFinite()) continue;
+    const std::uint64_t key = (static_cast<std::uint64_t>(index(points_M[i].x())) << 32) ^
+                              (static_cast<std::uint64_t>(index(points_M[i].y())) & 0xffffffffu);
+    chunks[key].push_back(i);
+  }
+  SplineSamplerOptions dense;  // the gap between samples adds at most distance/32 to a distance
   dense.spacing_m = distance_m / 4.0;
   const SplineSampler sampler(dense);
-  std::vector<Eigen::Vector3f> near;
-  sampler.Sample(existing.CurbSplines(disc), disc, &near);
-  for (const CurbPoints& set : existing.CurbPointSets(disc)) {
-    near.insert(near.end(), set.points.begin(), set.points.end());
-  }
-  PointGrid grid(distance_m);
-  for (const auto& p : near) grid.Add(p);
-  if (grid.empty()) return 0.0;
-  int covered = 0;
-  for (const auto& q : samples) covered += grid.AnyWithin(q, distance_m) ? 1 : 0;
-  return double(covered) / double(samples.size());
-}
-
-void MergeWithExisting(const plugin::MapAccess& existing, const CurbMergeOptions& options,
-                       CurbLayers* layers, CurbMergeSummary* summary) {
-  CurbMergeSummary s;
-  if (options.enabled && layers) {
-    SplineSamplerOptions so;
-    so.spacing_m = options.sample_spacing_m;
-    const SplineSampler sampler(so);
-    std::vector<CurbSpline> kept_splines;
-    for (auto& spline : layers->splines) {
-      ++s.splines_checked;
-      std::vector<Eigen::Vector3f> samples;
-      sampler.Sample(spline, &samples);
-      if (CoverageByExisting(samples, existing, options.distance_m) >= options.min_coverage) {
-        ++s.splines_merged;
-        s.bytes_merged += mapdb::EncodedSize(spline);
-      } else {
-        kept_splines.push_back(std::move(spline));
-      }
+  for (const auto& [key, members] : chunks) {
+    Eigen::Vector2d lo = points_M[members.front()].head<2>(), hi = lo;
+    for (std::size_t i : members) {
+      lo = lo.cwiseMin(points_M[i].head<2>());
+      hi = hi.cwiseMax(points_M[i].head<2>());
     }
-    layers->splines = std::move(kept_splines);
-    std::vector<CurbPoints> kept_sets;
-    for (auto& set : layers->point_sets) {
-      ++s.point_sets_checked;
-      if (CoverageByExisting(set.points, existing, options.distance_m) >= options.min_coverage) {
-        ++s.point_sets_merged;
-        s.bytes_merged += mapdb::EncodedSize(set);
-      } else {
-        kept_sets.push_back(std::move(set));
-      }
+    const Eigen::Vector2d centre = 0.5 * (lo + hi);
+    const Disc disc{centre.x(), centre.y(), 0.5 * (hi - lo).norm() + distance_m + 0.01};
+    std::vector<Eigen::Vector3f> near;
+    sampler.Sample(existing.CurbSplines(disc), disc, &near);
+    for (const CurbPoints& set : existing.CurbPointSets(disc)) {
+      near.insert(near.end(), set.points.begin(), set.points.end());
     }
-    layers->point_sets = std::move(kept_sets);
+    if (near.empty()) continue;
+    PointGrid grid(distance_m);
+    for (const auto& p : near) grid.Add(p);
+    for (std::size_t i : members) covered[i] = grid.AnyWithin(points_M[i].cast<float>(), distance_m);
   }
-  if (summary) *summary = s;
+  return covered;
 }
 
 }  // namespace mozard::curbstones

@@ -1,5 +1,6 @@
-// Merging sessions' curbs: repeats of existing curbs are not stored again; moved, new and partly
-// new curbs are; and the map-building step does it when a session is added to a map.
+// Merging sessions' curbs: points along existing curbs are left out, those of moved, new and
+// longer curbs are kept; and the map-building step does it when a session is added to a map.
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <random>
@@ -63,79 +64,54 @@ CurbSpline Straight(double x0, double x1, double y, double z = 0.1) {
   return s;
 }
 
-std::vector<Eigen::Vector3f> Samples(const CurbSpline& s) {
-  std::vector<Eigen::Vector3f> out;
-  SplineSampler().Sample(s, &out);
+std::vector<Eigen::Vector3d> Samples(const CurbSpline& s) {
+  std::vector<Eigen::Vector3f> f;
+  SplineSampler().Sample(s, &f);
+  std::vector<Eigen::Vector3d> out;
+  for (const auto& p : f) out.push_back(p.cast<double>());
   return out;
 }
 
-TEST(CurbMerge, CoverageOfSamplesByExistingCurbs) {
+double Coverage(const std::vector<Eigen::Vector3d>& points, const plugin::MapAccess& map,
+                double distance, double chunk = 50.0) {
+  if (points.empty()) return 0.0;
+  const std::vector<bool> covered = CoveredByExisting(points, map, distance, chunk);
+  EXPECT_EQ(covered.size(), points.size());
+  return double(std::count(covered.begin(), covered.end(), true)) / double(points.size());
+}
+
+TEST(CurbMerge, PointsAlongExistingCurbsAreCovered) {
   CurbMap map;
   map.splines.push_back(Straight(0, 40, 4.0));
-  EXPECT_DOUBLE_EQ(CoverageByExisting(Samples(Straight(2, 38, 4.05)), map, 0.2), 1.0);
-  EXPECT_DOUBLE_EQ(CoverageByExisting(Samples(Straight(2, 38, 5.0)), map, 0.2), 0.0);
-  const double half = CoverageByExisting(Samples(Straight(20, 60, 4.0)), map, 0.2);
-  EXPECT_NEAR(half, 0.5, 0.03);
+  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(2, 38, 4.05)), map, 0.2), 1.0);
+  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(2, 38, 5.0)), map, 0.2), 0.0);  // moved 1 m
+  EXPECT_NEAR(Coverage(Samples(Straight(20, 60, 4.0)), map, 0.2), 0.5, 0.03);  // half beyond
   // Heights count too: a curb 0.5 m above (another level) is not the same curb.
-  EXPECT_DOUBLE_EQ(CoverageByExisting(Samples(Straight(2, 38, 4.0, 0.6)), map, 0.2), 0.0);
-  // Raw fallback points are existing curbs as well.
+  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(2, 38, 4.0, 0.6)), map, 0.2), 0.0);
+  // Chunking does not change the answer (chunks of 3 m: many small queries).
+  const auto along = Samples(Straight(-30, 70, 4.1));
+  EXPECT_EQ(CoveredByExisting(along, map, 0.2, 3.0), CoveredByExisting(along, map, 0.2, 50.0));
+  EXPECT_GT(map.queries, 20);
+  // Raw fallback points are existing curbs as well; an empty map covers nothing.
   CurbMap raw;
   CurbPoints set;
   for (double x = 0; x <= 10; x += 0.3) set.points.emplace_back(float(x), 4.f, 0.1f);
   raw.point_sets.push_back(set);
-  EXPECT_GT(CoverageByExisting(Samples(Straight(1, 9, 4.1)), raw, 0.2), 0.95);
-  EXPECT_DOUBLE_EQ(CoverageByExisting({}, raw, 0.2), 0.0);
-  EXPECT_DOUBLE_EQ(CoverageByExisting(Samples(Straight(1, 9, 4.1)), CurbMap(), 0.2), 0.0);
-}
-
-TEST(CurbMerge, DropsRepeatsKeepsMovedNewAndPartlyNewCurbs) {
-  CurbMap map;
-  map.splines.push_back(Straight(0, 40, 4.0));
-  CurbPoints old_raw;
-  for (double x = 100; x <= 106; x += 0.3) old_raw.points.emplace_back(float(x), -4.f, 0.1f);
-  map.point_sets.push_back(old_raw);
-
-  CurbLayers layers;
-  layers.splines.push_back(Straight(1, 19, 4.06));   // repeat (the other session's fit)
-  layers.splines.push_back(Straight(20, 38, 5.2));   // construction: the curb moved 1.2 m
-  layers.splines.push_back(Straight(30, 60, 3.95));  // one third along, two thirds new
-  layers.splines.push_back(Straight(0, 40, -4.0));   // the other side, not in the map
-  CurbPoints repeat_raw = old_raw;
-  for (auto& p : repeat_raw.points) p.y() += 0.05f;
-  layers.point_sets.push_back(repeat_raw);
-  CurbPoints new_raw;
-  for (double x = 200; x <= 205; x += 0.3) new_raw.points.emplace_back(float(x), 0.f, 0.1f);
-  layers.point_sets.push_back(new_raw);
-
-  CurbMergeOptions off;
-  CurbLayers untouched = layers;
-  CurbMergeSummary s;
-  MergeWithExisting(map, off, &untouched, &s);  // disabled: nothing happens
-  EXPECT_EQ(untouched.splines.size(), 4u);
-  EXPECT_EQ(s.splines_checked, 0);
-
-  CurbMergeOptions on;
-  on.enabled = true;
-  MergeWithExisting(map, on, &layers, &s);
-  EXPECT_EQ(s.splines_checked, 4);
-  EXPECT_EQ(s.splines_merged, 1);
-  EXPECT_EQ(s.point_sets_checked, 2);
-  EXPECT_EQ(s.point_sets_merged, 1);
-  EXPECT_GT(s.bytes_merged, 0);
-  ASSERT_EQ(layers.splines.size(), 3u);
-  EXPECT_NEAR(layers.splines[0].control_points[0].y(), 5.2, 1e-9);
-  EXPECT_NEAR(layers.splines[1].control_points[0].x(), 30.0, 1e-9);
-  EXPECT_NEAR(layers.splines[2].control_points[0].y(), -4.0, 1e-9);
-  ASSERT_EQ(layers.point_sets.size(), 1u);
-  EXPECT_FLOAT_EQ(layers.point_sets[0].points[0].x(), 200.f);
-  EXPECT_NE(s.BriefReport().find("1 of 4 splines"), std::string::npos) << s.BriefReport();
+  EXPECT_GT(Coverage(Samples(Straight(1, 9, 4.1)), raw, 0.2), 0.95);
+  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(1, 9, 4.1)), CurbMap(), 0.2), 0.0);
+  EXPECT_TRUE(CoveredByExisting({}, raw, 0.2).empty());
+  // A non-finite point is never covered (and breaks nothing).
+  const std::vector<bool> nan = CoveredByExisting(
+      {Eigen::Vector3d(std::nan(""), 4, 0.1), Eigen::Vector3d(5, 4, 0.1)}, raw, 0.2);
+  EXPECT_FALSE(nan[0]);
+  EXPECT_TRUE(nan[1]);
 }
 
 TEST(CurbMerge, OptionsFromTheMapBlock) {
   config::Section root;
   std::string error;
   ASSERT_TRUE(config::Section::LoadString(
-      "map:\n  merge:\n    enabled: true\n    distance: 0.3\n    min_coverage: 0.8\n", "c.yaml",
+      "map:\n  merge:\n    enabled: true\n    distance: 0.3\n", "c.yaml",
       &root, &error));
   CurbMapOptions o;
   config::Section m = root.Child("map");
@@ -143,9 +119,8 @@ TEST(CurbMerge, OptionsFromTheMapBlock) {
   ASSERT_TRUE(root.Finish(&error)) << error;
   EXPECT_TRUE(o.merge.enabled);
   EXPECT_DOUBLE_EQ(o.merge.distance_m, 0.3);
-  EXPECT_DOUBLE_EQ(o.merge.min_coverage, 0.8);
 
-  for (const char* bad : {"map:\n  merge:\n    min_coverage: 1.5\n",
+  for (const char* bad : {"map:\n  merge:\n    distance: 2.5\n",
                           "map:\n  merge:\n    distance: -1\n",
                           "map:\n  merge:\n    enabeld: true\n"}) {
     ASSERT_TRUE(config::Section::LoadString(bad, "c.yaml", &root, &error));
@@ -170,8 +145,10 @@ class RecordingSink : public plugin::MapLayerSink {
   std::vector<CurbPoints> points;
 };
 
-/// A session driving along x at 5 m/s past a curb at y = curb_y (seen within 15 m at 10 Hz).
-std::vector<MapVertex> WriteSession(const std::string& dir, double curb_y, unsigned seed) {
+/// A session driving along x at 5 m/s past a curb at y = curb_y (seen within 15 m at 10 Hz) that
+/// ends at x = curb_end.
+std::vector<MapVertex> WriteSession(const std::string& dir, double curb_y, unsigned seed,
+                                    double curb_end = 1e9) {
   session::SessionInfo info;
   info.name = "curbs";
   info.date = "2019-08-21";
@@ -192,6 +169,7 @@ std::vector<MapVertex> WriteSession(const std::string& dir, double curb_y, unsig
     CurbObservation obs;
     obs.stamp = v.stamp;
     for (double s = -15; s <= 15; s += 0.2) {
+      if (0.5 * k + s > curb_end) break;
       obs.points_B.emplace_back(float(s) + noise(rng), float(curb_y) + noise(rng), 0.1f + noise(rng));
     }
     EXPECT_TRUE(writer.WriteCurbs(obs, &error)) << error;
@@ -206,10 +184,10 @@ TEST(CurbMerge, SecondSessionOverTheSameStreetAddsNothing) {
   options.merge.enabled = true;
   std::string error;
   auto build = [&](const std::string& name, double curb_y, unsigned seed, const CurbMap* existing,
-                   RecordingSink* sink, CurbMapSummary* summary) {
+                   RecordingSink* sink, CurbMapSummary* summary, double curb_end = 1e9) {
     const std::string dir = (root / name).string();
     plugin::MapBuildInput input;
-    input.vertices = WriteSession(dir, curb_y, seed);
+    input.vertices = WriteSession(dir, curb_y, seed, curb_end);
     session::SessionReader reader;
     EXPECT_TRUE(reader.Open(dir, &error)) << error;
     input.session = &reader;
@@ -217,25 +195,32 @@ TEST(CurbMerge, SecondSessionOverTheSameStreetAddsNothing) {
     input.existing = existing;
     EXPECT_TRUE(BuildCurbLayers(input, options, sink, summary, &error)) << error;
   };
-  RecordingSink first, second, moved, no_map;
-  CurbMapSummary s1, s2, s3, s4;
-  build("s1", 4.0, 1, nullptr, &first, &s1);  // the first session: no map yet
+  RecordingSink first, second, moved, longer, no_map;
+  CurbMapSummary s1, s2, s3, s4, s5;
+  build("s1", 4.0, 1, nullptr, &first, &s1, 30.0);  // the first session saw the curb up to x = 30
   ASSERT_GE(first.splines.size(), 2u);
-  EXPECT_EQ(s1.merge.splines_checked, 0);
+  EXPECT_EQ(s1.merge.points_checked, 0);
   CurbMap map;
   map.splines = first.splines;
   map.point_sets = first.points;
-  build("s2", 4.0, 2, &map, &second, &s2);  // the same curb, other noise
+  build("s2", 4.0, 2, &map, &second, &s2, 30.0);  // the same curb, other noise: nothing new
   std::cout << s2.BriefReport() << "\n";
   EXPECT_TRUE(second.splines.empty());
-  EXPECT_EQ(s2.merge.splines_merged, s2.merge.splines_checked);
-  EXPECT_GT(s2.merge.splines_merged, 0);
-  build("s3", 5.0, 3, &map, &moved, &s3);  // the curb moved by 1 m: stored
+  EXPECT_TRUE(second.points.empty());
+  EXPECT_GT(s2.merge.points_covered, 0.95 * s2.merge.points_checked);
+  build("s3", 5.0, 3, &map, &moved, &s3, 30.0);  // the curb moved by 1 m: stored again
   EXPECT_EQ(moved.splines.size(), first.splines.size());
-  EXPECT_EQ(s3.merge.splines_merged, 0);
+  EXPECT_EQ(s3.merge.points_covered, 0);
+  build("s4", 4.0, 4, &map, &longer, &s4);  // sees the curb to x = 54: only the new part
+  std::cout << s4.BriefReport() << "\n";
+  ASSERT_FALSE(longer.splines.empty());
+  for (const auto& spline : longer.splines) {
+    for (const auto& q : Samples(spline)) EXPECT_GT(q.x(), 29.0);
+  }
   options.merge.enabled = false;  // the paper's behaviour: every session's curbs
-  build("s4", 4.0, 4, &map, &no_map, &s4);
+  build("s5", 4.0, 5, &map, &no_map, &s5, 30.0);
   EXPECT_EQ(no_map.splines.size(), first.splines.size());
+  EXPECT_EQ(s5.merge.points_checked, 0);
   fs::remove_all(root);
 }
 
