@@ -11,22 +11,14 @@
 #include "mozard/curbstones/bspline.h"
 #include "mozard/curbstones/detector.h"
 #include "mozard/curbstones/parameterization.h"
+#include "recording_sink.h"
 
 namespace mozard::curbstones {
 namespace {
 
 namespace fs = std::filesystem;
 
-class RecordingSink : public plugin::MapLayerSink {
- public:
-  void AddCurbSpline(const CurbSpline& s) override { splines.push_back(s); }
-  void AddCurbPoints(const CurbPoints& p) override { points.push_back(p); }
-  void AddLandmark(const VisualLandmark&) override {}
-  void UpdateLandmark(LandmarkId, int, const std::vector<std::uint8_t>&) override {}
-  void AddGeneric(const GenericElement&) override {}
-  std::vector<CurbSpline> splines;
-  std::vector<CurbPoints> points;
-};
+using testing::RecordingSink;
 
 std::string TempDir(const std::string& name) {
   const fs::path p = fs::temp_directory_path() / ("mozard_curbmap_" + name + "_" +

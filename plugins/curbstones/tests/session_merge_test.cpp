@@ -11,6 +11,7 @@
 #include "mozard/core/session.h"
 #include "mozard/curbstones/bspline.h"
 #include "mozard/curbstones/parameterization.h"
+#include "recording_sink.h"
 #include "mozard/curbstones/session_merge.h"
 
 namespace mozard::curbstones {
@@ -134,16 +135,7 @@ TEST(CurbMerge, OptionsFromTheMapBlock) {
 
 // ---- the map-building step: a second session over the same street --------------------------------
 
-class RecordingSink : public plugin::MapLayerSink {
- public:
-  void AddCurbSpline(const CurbSpline& s) override { splines.push_back(s); }
-  void AddCurbPoints(const CurbPoints& p) override { points.push_back(p); }
-  void AddLandmark(const VisualLandmark&) override {}
-  void UpdateLandmark(LandmarkId, int, const std::vector<std::uint8_t>&) override {}
-  void AddGeneric(const GenericElement&) override {}
-  std::vector<CurbSpline> splines;
-  std::vector<CurbPoints> points;
-};
+using testing::RecordingSink;
 
 /// A session driving along x at 5 m/s past a curb at y = curb_y (seen within 15 m at 10 Hz) that
 /// ends at x = curb_end.
