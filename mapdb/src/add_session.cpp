@@ -60,7 +60,11 @@ std::string AddSessionSummary::BriefReport() const {
                 static_cast<long long>(curb_observations_used),
                 static_cast<long long>(curb_observations_skipped),
                 static_cast<long long>(curb_points_stored), seconds);
-  return buf;
+  std::string text = buf;
+  for (size_t i = 0; i < builders.size() && i < builder_reports.size(); ++i) {
+    if (!builder_reports[i].empty()) text += "\n  " + builders[i] + ": " + builder_reports[i];
+  }
+  return text;
 }
 
 std::vector<Eigen::Vector3f> VoxelizePoints(const std::vector<Eigen::Vector3f>& points,
@@ -211,6 +215,7 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
                         "plugin '" + builder->name() + "' wrote a bad element: " + writer.error());
       }
       s.builders.push_back(builder->name());
+      s.builder_reports.push_back(builder->MapBuildReport());
     }
   }
   s.elements = writer.elements_written();

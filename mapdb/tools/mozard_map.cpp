@@ -232,6 +232,7 @@ int RunAddSession(const Common& c, const AddArgs& a) {
                                 {"curb_observations_skipped", summary.curb_observations_skipped},
                                 {"curb_points", summary.curb_points_stored},
                                 {"builders", summary.builders},
+                                {"builder_reports", summary.builder_reports},
                                 {"seconds", summary.seconds}}
                      .dump(2)
               << "\n";

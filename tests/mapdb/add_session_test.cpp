@@ -130,6 +130,9 @@ class TestBuilder : public plugin::ModalityPlugin {
                               const plugin::MapAccess&) override {
     return {};
   }
+  std::string MapBuildReport() const override {
+    return "re-observed " + std::to_string(existing_landmarks) + " landmarks";
+  }
   bool BuildMapLayers(const plugin::MapBuildInput& in, plugin::MapLayerSink* sink,
                       std::string* error) override {
     const auto lms = in.existing->Landmarks({10, 0, 100});
@@ -173,6 +176,11 @@ TEST(AddSessionToMap, PluginsBuildTheLayersInOneTransaction) {
   ASSERT_TRUE(AddSessionToMap(store, b, b.ground_truth(), {&builder}, {}, &summary, &error))
       << error;
   EXPECT_EQ(builder.existing_landmarks, 1u);
+  // The builder's own account comes with the summary.
+  EXPECT_EQ(summary.builder_reports, (std::vector<std::string>{"re-observed 1 landmarks"}));
+  EXPECT_NE(summary.BriefReport().find("\n  test_builder: re-observed 1 landmarks"),
+            std::string::npos)
+      << summary.BriefReport();
   QueryResult r;
   ElementQuery q;
   q.disc = {10, 2, 0.1};

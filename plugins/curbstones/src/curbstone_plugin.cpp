@@ -78,12 +78,16 @@ class CurbstonePlugin : public plugin::ModalityPlugin {
     CurbMapSummary summary;
     const bool ok = BuildCurbLayers(input, map_options_, sink, &summary, error);
     tracker_->ClearCache();  // the map changed
+    last_build_ = ok ? summary.BriefReport() : std::string();
     return ok;
   }
+
+  std::string MapBuildReport() const override { return last_build_; }
 
  private:
   CurbMapOptions map_options_;
   std::unique_ptr<CurbTracker> tracker_;
+  std::string last_build_;
 };
 
 }  // namespace mozard::curbstones

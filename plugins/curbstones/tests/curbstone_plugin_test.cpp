@@ -1,9 +1,12 @@
 // CurbstonePlugin through its exported descriptor, as the host sees it.
 
+#include <filesystem>
+
 #include <gtest/gtest.h>
 
 #include "fake_map.h"
 #include "mozard/core/config.h"
+#include "mozard/core/session.h"
 #include "mozard/plugin.h"
 #include "synthetic_curbs.h"
 
@@ -47,6 +50,51 @@ TEST(CurbstonePlugin, ConfiguresFromTheShippedFileAndRejectsBadValues) {
   EXPECT_FALSE(plugin.p->Configure(root, &error));
   EXPECT_NE(error.find("p.yaml:3:"), std::string::npos) << error;
   EXPECT_NE(error.find("min_score"), std::string::npos) << error;
+}
+
+TEST(CurbstonePlugin, ReportsWhatItsMapBuildingDid) {
+  PluginPtr plugin;
+  EXPECT_EQ(plugin.p->MapBuildReport(), "");  // nothing built yet
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("mozard_plugin_build_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  session::SessionInfo info;
+  info.name = "build";
+  info.date = "2019-08-21";
+  info.rig.has_lidar = true;
+  session::SessionWriter writer;
+  std::string error;
+  ASSERT_TRUE(writer.Create(dir.string(), info, &error)) << error;
+  plugin::MapBuildInput input;
+  for (int k = 0; k < 40; ++k) {  // 20 m along x, a curb 4 m to the left
+    MapVertex v;
+    v.id = VertexId(k + 1);
+    v.stamp = Stamp(100000000LL * k);
+    v.T_MB = Pose::FromXYZYaw(0.5 * k, 0, 0, 0);
+    input.vertices.push_back(v);
+    CurbObservation obs;
+    obs.stamp = v.stamp;
+    for (double x = -10; x <= 10; x += 0.1) obs.points_B.emplace_back(float(x), 4.f, 0.1f);
+    ASSERT_TRUE(writer.WriteCurbs(obs, &error)) << error;
+  }
+  session::SessionReader reader;
+  ASSERT_TRUE(reader.Open(dir.string(), &error)) << error;
+  input.session = &reader;
+  input.session_id = SessionId(1);
+  struct Sink : plugin::MapLayerSink {
+    int splines = 0;
+    void AddCurbSpline(const CurbSpline&) override { ++splines; }
+    void AddCurbPoints(const CurbPoints&) override {}
+    void AddLandmark(const VisualLandmark&) override {}
+    void UpdateLandmark(LandmarkId, int, const std::vector<std::uint8_t>&) override {}
+    void AddGeneric(const GenericElement&) override {}
+  } sink;
+  ASSERT_TRUE(plugin.p->BuildMapLayers(input, &sink, &error)) << error;
+  EXPECT_GT(sink.splines, 0);
+  const std::string report = plugin.p->MapBuildReport();
+  EXPECT_NE(report.find("40 curb observations, 40 attached"), std::string::npos) << report;
+  EXPECT_NE(report.find(std::to_string(sink.splines) + " splines"), std::string::npos) << report;
+  std::filesystem::remove_all(dir);
 }
 
 TEST(CurbstonePlugin, ProcessesCurbsIntoAPoseConstraint) {

@@ -42,7 +42,7 @@ class SessionReader;
 namespace plugin {
 
 /// Bumped when the layout of anything in this header changes (binary compatibility).
-inline constexpr int kAbiVersion = 1;
+inline constexpr int kAbiVersion = 2;  // 2: ModalityPlugin::MapBuildReport
 /// Bumped when the meaning of the contract changes (source compatibility).
 inline constexpr int kApiVersion = 1;
 
@@ -178,6 +178,10 @@ class ModalityPlugin {
     (void)input, (void)sink, (void)error;
     return true;
   }
+
+  /// One line on the last BuildMapLayers (what was built, merged or dropped, and why), for the
+  /// host's log and `mozard-map add-session`. Default: empty (nothing to say).
+  virtual std::string MapBuildReport() const { return {}; }
 };
 
 /// The exported descriptor of a plugin library.

@@ -36,6 +36,7 @@ struct AddSessionSummary {
   std::int64_t curb_observations_skipped = 0;  ///< no pose near in time
   std::int64_t curb_points_stored = 0;         ///< after voxelization
   std::vector<std::string> builders;           ///< plugin names that built layers
+  std::vector<std::string> builder_reports;    ///< their MapBuildReport(), in the same order
   double seconds = 0;
   std::string BriefReport() const;
 };

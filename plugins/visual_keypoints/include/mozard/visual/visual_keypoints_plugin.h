@@ -54,6 +54,7 @@ class VisualKeypointsPlugin : public plugin::ModalityPlugin {
   const TrackingSummary& last_summary() const { return last_summary_; }
   /// The summary of the last BuildMapLayers() call.
   const MapBuildSummary& last_build_summary() const { return last_build_; }
+  std::string MapBuildReport() const override { return last_build_.BriefReport(); }
 
  private:
   VisualKeypointsOptions options_;
