@@ -35,15 +35,17 @@ namespace {
 class PointGrid {
  public:
   explicit PointGrid(double cell) : cell_(cell) {}
-  void Add(const Eigen::Vector3f& p) { cells_[Key(Cell(p))].push_back(p); }
+  void Add(const Eigen::Vector3f& p) {
+    if (p.allFinite()) cells_[Key(Cell(p))].push_back(p);
+  }
   bool empty() const { return cells_.empty(); }
   bool AnyWithin(const Eigen::Vector3f& q, double distance) const {
-    const Eigen::Vector3i c = Cell(q);
+    const Cell3 c = Cell(q);
     const float d2 = static_cast<float>(distance * distance);
     for (int dx = -1; dx <= 1; ++dx) {
       for (int dy = -1; dy <= 1; ++dy) {
         for (int dz = -1; dz <= 1; ++dz) {
-          const auto it = cells_.find(Key(c + Eigen::Vector3i(dx, dy, dz)));
+          const auto it = cells_.find(Key(c + Cell3(dx, dy, dz)));
           if (it == cells_.end()) continue;
           for (const auto& p : it->second) {
             if ((p - q).squaredNorm() <= d2) return true;
@@ -55,13 +57,18 @@ class PointGrid {
   }
 
  private:
-  Eigen::Vector3i Cell(const Eigen::Vector3f& p) const {
-    return Eigen::Vector3i(static_cast<int>(std::floor(p.x() / cell_)),
-                           static_cast<int>(std::floor(p.y() / cell_)),
-                           static_cast<int>(std::floor(p.z() / cell_)));
+  // Cell indices as 64-bit integers (a float coordinate of any size over a small cell would
+  // overflow an int), keyed by their low 21 bits per axis: a collision only adds candidates.
+  using Cell3 = Eigen::Matrix<std::int64_t, 3, 1>;
+  Cell3 Cell(const Eigen::Vector3f& p) const {
+    auto c = [&](float v) {
+      const double q = std::floor(double(v) / cell_);
+      return static_cast<std::int64_t>(std::clamp(q, -1e15, 1e15));
+    };
+    return Cell3(c(p.x()), c(p.y()), c(p.z()));
   }
-  static std::uint64_t Key(const Eigen::Vector3i& c) {  // 21 bits per axis, as unsigned
-    auto part = [](int v) { return static_cast<std::uint64_t>(static_cast<std::uint32_t>(v)) & 0x1fffff; };
+  static std::uint64_t Key(const Cell3& c) {
+    auto part = [](std::int64_t v) { return static_cast<std::uint64_t>(v) & 0x1fffff; };
     return part(c.x()) | (part(c.y()) << 21) | (part(c.z()) << 42);
   }
   double cell_;
@@ -77,7 +84,9 @@ std::vector<bool> CoveredByExisting(const std::vector<Eigen::Vector3d>& points_M
   // The points by chunk (a square of chunk_m in xy), each chunk checked against the existing
   // curbs in the disc around it.
   std::unordered_map<std::uint64_t, std::vector<std::size_t>> chunks;
-  auto index = [&](double v) { return static_cast<std::int64_t>(std::floor(v / chunk_m)); };
+  auto index = [&](double v) {
+    return static_cast<std::int64_t>(std::clamp(std::floor(v / chunk_m), -1e15, 1e15));
+  };
   for (std::size_t i = 0; i < points_M.size(); ++i) {
     if (!points_M[i].allFinite()) continue;
     const std::uint64_t key = (static_cast<std::uint64_t>(index(points_M[i].x())) << 32) ^

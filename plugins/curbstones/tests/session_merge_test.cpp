@@ -106,6 +106,13 @@ TEST(CurbMerge, PointsAlongExistingCurbsAreCovered) {
       {Eigen::Vector3d(std::nan(""), 4, 0.1), Eigen::Vector3d(5, 4, 0.1)}, raw, 0.2);
   EXPECT_FALSE(nan[0]);
   EXPECT_TRUE(nan[1]);
+  // 150 km from the map's origin it works the same (float samples: ~1 cm steps there), and an
+  // absurd coordinate (cell indices beyond int) is simply not covered.
+  CurbMap far;
+  far.splines.push_back(Straight(1.5e5, 1.5e5 + 40, -1e5));
+  EXPECT_DOUBLE_EQ(Coverage({Eigen::Vector3d(1.5e5 + 20, -1e5 + 0.1, 0.1)}, far, 0.2), 1.0);
+  EXPECT_DOUBLE_EQ(Coverage({Eigen::Vector3d(1.5e5 + 20, -1e5 + 1, 0.1)}, far, 0.2), 0.0);
+  EXPECT_DOUBLE_EQ(Coverage({Eigen::Vector3d(1e12, -1e12, 0.1)}, far, 0.2), 0.0);
 }
 
 TEST(CurbMerge, OptionsFromTheMapBlock) {
