@@ -11,6 +11,7 @@
 #include "mozard/core/session.h"
 #include "mozard/curbstones/bspline.h"
 #include "mozard/curbstones/parameterization.h"
+#include "fake_map.h"
 #include "recording_sink.h"
 #include "mozard/curbstones/session_merge.h"
 
@@ -19,41 +20,14 @@ namespace {
 
 namespace fs = std::filesystem;
 
-/// An in-memory map of curb elements (what plugin::MapAccess gives a map builder).
-class CurbMap : public plugin::MapAccess {
+/// The tests' in-memory curb map (fake_map.h), counting the spline queries.
+class CurbMap : public synthetic::FakeMap {
  public:
-  std::vector<CurbSpline> splines;
-  std::vector<CurbPoints> point_sets;
   mutable int queries = 0;
-  std::vector<MapVertex> Vertices(const Disc&) const override { return {}; }
   std::vector<CurbSpline> CurbSplines(const Disc& disc) const override {
     ++queries;
-    std::vector<CurbSpline> out;
-    for (const auto& s : splines) {
-      for (const auto& c : s.control_points) {
-        if (std::hypot(c.x() - disc.x, c.y() - disc.y) <= disc.radius + 30.0) {
-          out.push_back(s);
-          break;
-        }
-      }
-    }
-    return out;
+    return FakeMap::CurbSplines(disc);
   }
-  std::vector<CurbPoints> CurbPointSets(const Disc& disc) const override {
-    std::vector<CurbPoints> out;
-    for (const auto& s : point_sets) {
-      for (const auto& p : s.points) {
-        if (std::hypot(p.x() - disc.x, p.y() - disc.y) <= disc.radius) {
-          out.push_back(s);
-          break;
-        }
-      }
-    }
-    return out;
-  }
-  std::vector<VisualLandmark> Landmarks(const Disc&) const override { return {}; }
-  std::vector<GenericElement> Generic(const std::string&, const Disc&) const override { return {}; }
-  bool GetGeoReference(GeoReference*) const override { return false; }
 };
 
 /// A straight curb spline along x from x0 to x1 at lateral offset y (a control point every 4 m).
