@@ -1,11 +1,12 @@
 # Curbstone modality (plugins/curbstones, docs/curbstones.md). Defaults are the paper's values
-# where it gives one (Schaupp et al., MOZARD, §III).
+# where it gives one (Schaupp et al., MOZARD, §III); every threshold is in physical units (metres,
+# degrees, frames), none counts points, which depend on the sensor.
 
 # Map building: attach curb observations to vertices, parameterize them as cubic B-splines.
 map:
   max_time_offset_s: 0.5          # observations farther in time from every vertex are dropped
   voxel_leaf_m: 0.30              # paper: voxel grid, 30 cm, voxel means
-  min_voxel_points: 3             # ours: sparser voxels are false detections, dropped
+  min_voxel_observations: 3       # ours: voxels seen in fewer frames are false detections, dropped
   cluster_tolerance_m: 2.0        # paper: Euclidean clustering, 2 m
   min_cluster_voxels: 3           # smaller clusters are noise
   max_subcluster_extent_m: 20.0   # paper: sub-clusters of at most 20 m
@@ -84,8 +85,13 @@ tracking:
     map_radius: 45.0              # map cloud disc around the reference vertex [m]
     sample_spacing: 0.30          # spline samples, uniform in arc length [m]
   sanity:
-    min_input_points: 150         # paper: minimum points of the input cloud ...
-    min_map_points: 150           # ... and of the map cloud
+    # The paper's "minimum point count" of both clouds, in metres of curb observed (ours; the
+    # same for a 16- and a 128-beam LiDAR): cell centroids, each adding the distance to its
+    # nearest neighbour up to length_max_gap_m (docs/curbstones.md "Thresholds in physical units").
+    min_input_curb_m: 10.0        # [m] curb observed in the frame ...
+    min_map_curb_m: 20.0          # [m] ... and in the reference's map cloud
+    length_cell_m: 0.5            # [m] cells of that length
+    length_max_gap_m: 4.0         # [m] largest gap along a curb it bridges
     min_score: 1.2                # paper: P_min, Magnusson's mean likelihood score
     min_overlap: 0.4              # (ours) partial map: below P_min, accept when this fraction of the
     min_score_partial: 1.6        #   input lies over map curbs and scores this much there
@@ -99,6 +105,6 @@ tracking:
     cell: 0.5                     # [m] grid cell of the map height field
     max_deviation: 0.15           # [m] pairs this far from the median residual are outliers
     sigma: 0.10                   # [m] std. dev. of one matched cell's height difference
-    min_pairs: 30
+    min_cells: 8                  # fewer distinct cells (4 m of curb) among the pairs: no height
     degeneracy_ratio: 0.01        # directions weaker than this (relative) get no information
     degeneracy_length: 10.0       # [m] lever arm that makes roll/pitch comparable to metres

@@ -49,6 +49,7 @@ if(MOZARD_BUILD_TESTS)
     LIBS mozard_curbstones_core)
   mozard_add_test(NAME curbstones_tracking_tests
     SOURCES tests/curb_tracker_test.cpp tests/sanity_gate_test.cpp tests/height_alignment_test.cpp
+      tests/density_test.cpp
     LIBS mozard_curbstones_core)
   mozard_add_test(NAME curbstones_plugin_tests
     SOURCES tests/curbstone_plugin_test.cpp

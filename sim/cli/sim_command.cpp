@@ -13,6 +13,7 @@ struct SimArgs {
   double km = 3.0;
   int sessions = 5;
   int threads = 2;
+  std::string sensors;
 };
 
 int RunSim(const SimArgs& args) {
@@ -21,6 +22,10 @@ int RunSim(const SimArgs& args) {
   options.km = args.km;
   options.sessions = args.sessions;
   std::string error;
+  if (!args.sensors.empty() && !mozard::sim::LoadNoiseOptions(args.sensors, &options.noise, &error)) {
+    std::cerr << "mozard sim: " << error << "\n";
+    return mozard::cli::kExitUsage;
+  }
   if (!options.IsValid(&error)) {
     std::cerr << "mozard sim: " << error << "\n";
     return mozard::cli::kExitUsage;
@@ -44,5 +49,8 @@ MOZARD_COMMAND(sim, "Generate the synthetic city (world.json) and its sessions s
   app.add_option("--km", args->km, "Length of the driven road [km], 0.3..20 (default 3)");
   app.add_option("--sessions", args->sessions, "Number of sessions, months apart (default 5)");
   app.add_option("--threads", args->threads, "Sessions generated in parallel (default 2; same output)");
+  app.add_option("--sensors", args->sensors,
+                 "Sensor settings (YAML, keys of docs/simulation.md \"Sensor settings\"; e.g. "
+                 "config/sim_sensors.yaml): curb density, range, dropout, noise, clutter, GNSS");
   return [args]() { return RunSim(*args); };
 });

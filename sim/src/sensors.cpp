@@ -361,19 +361,59 @@ class SessionSimulator {
     std::vector<int> near;
     curb_grid_.QueryUnique(sensor.head<2>() - Eigen::Vector2d(range, range),
                            sensor.head<2>() + Eigen::Vector2d(range, range), &near);
+    // A candidate at fraction u of a segment: detected, visible, then emitted.
+    auto candidate = [&](const Segment& seg, double u) {
+      if (!lidar_rng_.Chance(noise_.curb_detection_probability)) return;
+      Eigen::Vector3d p = seg.a + u * (seg.b - seg.a);
+      p.z() += lidar_rng_.Uniform(0, seg.height);
+      if (occluders_.BlockedByCar(sensor, p)) return;
+      // The roundabout island (planted, ~1 m high) hides the far side of its own curb.
+      double t0 = 0, t1 = 0;
+      if (internal::ClipSegmentCircle(sensor.head<2>(), p.head<2>(), rb.center, rb.island_radius - 0.3, &t0, &t1))
+        return;
+      emit(p);
+    };
+    std::vector<int> visible_segments;  // within range, for clutter near curbs
     for (int i : near) {
       const Segment& seg = segments_[i];
-      RayHits(sensor, yaw, seg.a.head<2>(), seg.b.head<2>(), [&](double u) {
-        if (!lidar_rng_.Chance(noise_.curb_detection_probability)) return;
-        Eigen::Vector3d p = seg.a + u * (seg.b - seg.a);
-        p.z() += lidar_rng_.Uniform(0, seg.height);
-        if (occluders_.BlockedByCar(sensor, p)) return;
-        // The roundabout island (planted, ~1 m high) hides the far side of its own curb.
-        double t0 = 0, t1 = 0;
-        if (internal::ClipSegmentCircle(sensor.head<2>(), p.head<2>(), rb.center, rb.island_radius - 0.3, &t0, &t1))
-          return;
-        emit(p);
-      });
+      if (noise_.curb_points_per_m > 0) {
+        // Evenly along the curb, phase drawn per frame and segment (no fixed sample positions).
+        const double length = (seg.b - seg.a).head<2>().norm();
+        if (length < 1e-9) continue;
+        const double step = 1.0 / (noise_.curb_points_per_m * length);
+        bool any = false;
+        for (double u = lidar_rng_.Uniform(0, step); u < 1; u += step) {
+          const Eigen::Vector2d q = seg.a.head<2>() + u * (seg.b - seg.a).head<2>();
+          const double r = (q - sensor.head<2>()).norm();
+          if (r < 1.0 || r > range) continue;
+          any = true;
+          candidate(seg, u);
+        }
+        if (any) visible_segments.push_back(i);
+      } else {
+        bool any = false;
+        RayHits(sensor, yaw, seg.a.head<2>(), seg.b.head<2>(), [&](double u) {
+          any = true;
+          candidate(seg, u);
+        });
+        if (any) visible_segments.push_back(i);
+      }
+    }
+    // False detections beside curbs (gutters, hedges, bins).
+    if (noise_.curb_clutter_near_curb > 0 && !visible_segments.empty()) {
+      const int n = lidar_rng_.Poisson(noise_.curb_clutter_near_curb);
+      for (int k = 0; k < n; ++k) {
+        const int pick = lidar_rng_.Index(static_cast<int>(visible_segments.size()));
+        const Segment& seg = segments_[visible_segments[static_cast<std::size_t>(pick)]];
+        const Eigen::Vector2d d = (seg.b - seg.a).head<2>();
+        if (d.norm() < 1e-9) continue;
+        const Eigen::Vector2d normal = Eigen::Vector2d(-d.y(), d.x()).normalized();
+        const double side = lidar_rng_.Chance(0.5) ? 1.0 : -1.0;
+        const Eigen::Vector2d q = seg.a.head<2>() + lidar_rng_.Uniform(0, 1) * d +
+                                  side * lidar_rng_.Uniform(0.3, 1.5) * normal;
+        if ((q - sensor.head<2>()).norm() > range) continue;
+        emit({q.x(), q.y(), world_.terrain.Height(q.x(), q.y()) + lidar_rng_.Uniform(0, 0.3)});
+      }
     }
     // False positives: parked cars whose sills look like curbs, and random clutter.
     occluders_.CarsNear(sensor.head<2>(), range + 3, &near);

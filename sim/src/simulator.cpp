@@ -7,12 +7,14 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <sstream>
 #include <thread>
 
 #include <fmt/format.h>
 
 #include "drive.h"
+#include "mozard/core/config.h"
 #include "internal.h"
 #include "random.h"
 
@@ -93,6 +95,10 @@ bool NoiseOptions::IsValid(std::string* error) const {
     return fail("curb_detection_probability: must be in (0, 1]");
   if (!(curb_sigma_m >= 0 && curb_sigma_m < 1)) return fail("curb_sigma_m: must be in [0, 1)");
   if (curb_false_positives < 0) return fail("curb_false_positives: must be >= 0");
+  if (!(curb_points_per_m >= 0 && curb_points_per_m <= 100))
+    return fail("curb_points_per_m: must be in [0, 100] (0 = per LiDAR azimuth step)");
+  if (!(curb_clutter_near_curb >= 0 && curb_clutter_near_curb <= 10000))
+    return fail("curb_clutter_near_curb: must be in [0, 10000]");
   if (!(curb_like_car_probability >= 0 && curb_like_car_probability <= 1))
     return fail("curb_like_car_probability: must be in [0, 1]");
   if (odometry_speed_sigma < 0 || odometry_scale_sigma < 0 || odometry_gyro_sigma < 0 ||
@@ -109,6 +115,68 @@ bool NoiseOptions::IsValid(std::string* error) const {
   if (rtk_position_sigma < 0 || rtk_height_sigma < 0 || rtk_yaw_sigma_deg < 0 ||
       rtk_roll_pitch_sigma_deg < 0)
     return fail("rtk_*: must be >= 0");
+  return true;
+}
+
+namespace internal {
+std::vector<std::pair<const char*, double*>> NoiseFields(NoiseOptions* o) {
+  return {
+          {"pixel_sigma", &o->pixel_sigma},
+           {"landmark_detection_probability", &o->landmark_detection_probability},
+           {"rain_detection_factor", &o->rain_detection_factor},
+           {"landmark_max_range_m", &o->landmark_max_range_m},
+           {"max_incidence_deg", &o->max_incidence_deg},
+           {"observation_bit_flips", &o->observation_bit_flips},
+           {"false_detections_city", &o->false_detections_city},
+           {"false_detections_park", &o->false_detections_park},
+           {"false_detections_open", &o->false_detections_open},
+           {"lidar_range_m", &o->lidar_range_m},
+           {"lidar_azimuth_resolution_deg", &o->lidar_azimuth_resolution_deg},
+           {"curb_detection_probability", &o->curb_detection_probability},
+           {"curb_points_per_m", &o->curb_points_per_m},
+           {"curb_sigma_m", &o->curb_sigma_m},
+           {"curb_false_positives", &o->curb_false_positives},
+           {"curb_clutter_near_curb", &o->curb_clutter_near_curb},
+           {"curb_like_car_probability", &o->curb_like_car_probability},
+           {"odometry_speed_sigma", &o->odometry_speed_sigma},
+           {"odometry_scale_sigma", &o->odometry_scale_sigma},
+           {"odometry_gyro_sigma", &o->odometry_gyro_sigma},
+           {"odometry_yaw_bias_sigma", &o->odometry_yaw_bias_sigma},
+           {"odometry_yaw_bias_walk", &o->odometry_yaw_bias_walk},
+           {"gnss_rate_hz", &o->gnss_rate_hz},
+           {"gnss_bias_sigma", &o->gnss_bias_sigma},
+           {"gnss_bias_tau_s", &o->gnss_bias_tau_s},
+           {"gnss_white_sigma", &o->gnss_white_sigma},
+           {"gnss_vertical_sigma", &o->gnss_vertical_sigma},
+           {"gnss_outlier_probability", &o->gnss_outlier_probability},
+           {"gnss_reported_sigma_h", &o->gnss_reported_sigma_h},
+           {"gnss_reported_sigma_v", &o->gnss_reported_sigma_v},
+           {"rtk_position_sigma", &o->rtk_position_sigma},
+           {"rtk_height_sigma", &o->rtk_height_sigma},
+           {"rtk_yaw_sigma_deg", &o->rtk_yaw_sigma_deg},
+           {"rtk_roll_pitch_sigma_deg", &o->rtk_roll_pitch_sigma_deg}};
+}
+}  // namespace internal
+
+void ReadOptions(config::Section& section, NoiseOptions* o) {
+  for (auto [key, value] : internal::NoiseFields(o)) section.Get(key, value);
+  section.Validate([&](std::string* e) { return o->IsValid(e); });
+}
+
+std::string NoiseOptionsYaml(const NoiseOptions& options) {
+  NoiseOptions copy = options;
+  std::string out = "# mozard sim sensor settings (docs/simulation.md, \"Sensor settings\")\n";
+  for (auto [key, value] : internal::NoiseFields(&copy)) out += fmt::format("{}: {}\n", key, *value);
+  return out;
+}
+
+bool LoadNoiseOptions(const std::string& path, NoiseOptions* options, std::string* error) {
+  config::Section root;
+  if (!config::Section::LoadFile(path, &root, error)) return false;
+  NoiseOptions read = *options;
+  ReadOptions(root, &read);
+  if (!root.Finish(error)) return false;
+  *options = read;
   return true;
 }
 
@@ -289,6 +357,16 @@ bool WriteCity(const City& city, const std::string& directory, SimSummary* summa
   }
   if (!WriteWorldJson(city, (std::filesystem::path(directory) / "world.json").string(), error))
     return false;
+  {
+    // The sensor settings the sessions were made with (readable by `mozard sim --sensors`).
+    const std::string path = (std::filesystem::path(directory) / "sensors.yaml").string();
+    std::ofstream file(path);
+    file << NoiseOptionsYaml(city.options.noise);
+    if (!file.good()) {
+      if (error) *error = fmt::format("{}: cannot write", path);
+      return false;
+    }
+  }
   // Sessions are independent (each has its own random streams): write them in parallel.
   const std::size_t n = city.sessions.size();
   std::vector<SessionSummary> summaries(n);

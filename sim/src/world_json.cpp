@@ -5,6 +5,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "internal.h"
 #include "mozard/sim/simulator.h"
 
 namespace mozard::sim {
@@ -27,24 +28,10 @@ std::string Hex(const std::uint8_t* d, std::size_t n) {
   return s;
 }
 
-// Every NoiseOptions field by name, for writing and reading back.
-#define MOZARD_NOISE_FIELDS(X)                                                                    \
-  X(pixel_sigma) X(landmark_detection_probability) X(rain_detection_factor)                       \
-  X(landmark_max_range_m) X(max_incidence_deg) X(observation_bit_flips) X(false_detections_city)  \
-  X(false_detections_park) X(false_detections_open) X(lidar_range_m)                              \
-  X(lidar_azimuth_resolution_deg) X(curb_detection_probability) X(curb_sigma_m)                   \
-  X(curb_false_positives) X(curb_like_car_probability) X(odometry_speed_sigma)                    \
-  X(odometry_scale_sigma) X(odometry_gyro_sigma) X(odometry_yaw_bias_sigma)                       \
-  X(odometry_yaw_bias_walk) X(gnss_rate_hz) X(gnss_bias_sigma) X(gnss_bias_tau_s)                 \
-  X(gnss_white_sigma) X(gnss_vertical_sigma) X(gnss_outlier_probability)                          \
-  X(gnss_reported_sigma_h) X(gnss_reported_sigma_v) X(rtk_position_sigma) X(rtk_height_sigma)     \
-  X(rtk_yaw_sigma_deg) X(rtk_roll_pitch_sigma_deg)
-
 json NoiseJson(const NoiseOptions& n) {
   json j;
-#define X(f) j[#f] = n.f;
-  MOZARD_NOISE_FIELDS(X)
-#undef X
+  NoiseOptions copy = n;
+  for (auto [key, value] : internal::NoiseFields(&copy)) j[key] = *value;
   return j;
 }
 
@@ -81,10 +68,14 @@ bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::s
     if (error) *error = fmt::format("{}: \"noise\" missing", world_json);
     return false;
   }
-#define X(f) \
-  if (!number(*noise, #f, &o.noise.f)) return false;
-  MOZARD_NOISE_FIELDS(X)
-#undef X
+  for (auto [key, value] : internal::NoiseFields(&o.noise)) {
+    // Knobs added after version 1 was first written: absent in older files, whose sessions
+    // were made with their default (the LiDAR azimuth model, no clutter beside curbs).
+    const bool added_later = std::string(key) == "curb_points_per_m" ||
+                             std::string(key) == "curb_clutter_near_curb";
+    if (added_later && noise->find(key) == noise->end()) continue;
+    if (!number(*noise, key, value)) return false;
+  }
   std::string why;
   if (!o.IsValid(&why)) {
     if (error) *error = fmt::format("{}: {}", world_json, why);

@@ -20,6 +20,7 @@
 #include "mozard/server/localizer.h"
 #include "mozard/server/replay.h"
 #include "mozard/sim/simulator.h"
+#include "pipeline.h"
 #include "report.h"
 
 namespace fs = std::filesystem;
@@ -57,41 +58,6 @@ bool PrepareOutput(const fs::path& dir, std::string* error) {
   fs::create_directories(dir / "runs", ec);
   if (ec) return Fail(error, dir.string() + ": cannot create: " + ec.message());
   std::ofstream(dir / kMarker) << "written by mozard demo; the next run replaces this folder's contents\n";
-  return true;
-}
-
-bool LoadConfig(const std::string& path, const std::vector<std::string>& plugins,
-                server::LocalizerConfig* config, std::string* error) {
-  if (path.empty()) return server::ParseLocalizerConfig("", "<defaults>", plugins, config, error);
-  return server::LoadLocalizerConfig(path, plugins, config, error);
-}
-
-// The modality plugins that build map layers, configured like the localizer's.
-bool MakeBuilders(const server::LocalizerConfig& config, const SensorRig& rig,
-                  std::vector<plugin::PluginHandle>* builders, std::string* error) {
-  builders->clear();
-  for (const auto& entry : config.plugins) {
-    plugin::PluginHandle p = plugin::CreatePlugin(entry.name, config.plugin_dir, error);
-    if (!p) return false;
-    config::Section empty;
-    config::Section& options = entry.options ? *entry.options : empty;
-    if (!p->Configure(options, error)) return false;
-    if (!p->SetRig(rig, error)) return false;
-    builders->push_back(std::move(p));
-  }
-  return true;
-}
-
-bool AddToMap(const std::string& map_path, const session::SessionReader& session,
-              const std::vector<session::StampedPose>& poses,
-              const std::vector<plugin::PluginHandle>& builders, std::string* error) {
-  mapdb::MapStore store;
-  if (!store.Open(map_path, mapdb::OpenMode::kReadWrite, error)) return false;
-  std::vector<plugin::ModalityPlugin*> raw;
-  for (const auto& b : builders) raw.push_back(b.get());
-  mapdb::AddSessionSummary summary;
-  if (!mapdb::AddSessionToMap(store, session, poses, raw, {}, &summary, error)) return false;
-  spdlog::info("demo: map += {}: {}", session.info().name, summary.BriefReport());
   return true;
 }
 

@@ -5,14 +5,35 @@
 
 #include "demo.h"
 #include "mozard/core/command.h"
+#include "sweep.h"
 
 namespace {
 
 struct Args {
   mozard::demo::DemoOptions options;
+  bool sweep = false;
+  bool out_given = false;
+  mozard::demo::SweepOptions sweep_options;
 };
 
+int RunSweep(const Args& args) {
+  mozard::demo::SweepOptions o = args.sweep_options;
+  if (args.out_given) o.out_dir = args.options.out_dir;
+  o.config_path = args.options.config_path;
+  o.seed = args.options.seed;
+  if (args.options.km > 0) o.km = args.options.km;
+  mozard::demo::SweepResult result;
+  std::string error;
+  if (!mozard::demo::RunSweep(o, &result, &error)) {
+    std::cerr << "mozard demo --sweep: " << error << "\n";
+    return mozard::cli::kExitFailed;
+  }
+  std::cout << "\n" << result.Table() << "report: " << result.report_path << "\n";
+  return mozard::cli::kExitOk;
+}
+
 int Run(const Args& args) {
+  if (args.sweep) return RunSweep(args);
   mozard::demo::DemoResult result;
   std::string error;
   if (!mozard::demo::RunDemo(args.options, &result, &error)) {
@@ -37,5 +58,16 @@ MOZARD_COMMAND(demo, "Run the multi-session experiment (Table I) on the syntheti
   app.add_option("--seed", args->options.seed, "City seed")->capture_default_str();
   app.add_option("--km", args->options.km, "Road length [km] (default 3, quick 0.8)");
   app.add_option("--sessions", args->options.sessions, "Sessions, 2..10 (default 5, quick 3)");
-  return [args]() { return Run(*args); };
+  app.add_flag("--sweep", args->sweep,
+               "Robustness sweep instead of Table I: MOZARD against each sensor knob of the "
+               "simulator (1 km cities; report in sweep-out/ unless --out)");
+  app.add_option("--knob", args->sweep_options.knobs,
+                 "With --sweep: only these knobs (repeatable; default all)");
+  app.add_option("--threads", args->sweep_options.threads,
+                 "With --sweep: settings run in parallel (default 2)");
+  CLI::Option* out = app.get_option("--out");
+  return [=]() {  // [=]: a capture list with a comma would split the macro's arguments
+    args->out_given = out->count() > 0;
+    return Run(*args);
+  };
 });

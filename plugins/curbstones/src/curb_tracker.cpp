@@ -20,6 +20,7 @@ struct CurbTracker::CacheEntry {
   NdtMap map;         ///< cells for refinement, scores and information
   std::unique_ptr<PclNdt> pcl;  ///< only with NdtImplementation::kPcl
   HeightField heights;          ///< curb-top heights for the height alignment
+  double curb_m = 0.0;          ///< ObservedCurbLength of the map cloud
 };
 
 namespace {
@@ -199,6 +200,8 @@ const CurbTracker::CacheEntry* CurbTracker::Lookup(const Reference& reference,
       entry->pcl = std::make_unique<PclNdt>(options_.ndt, entry->cloud.points_M);
     }
     entry->heights = HeightField(entry->cloud.points_M, options_.height.cell_m);
+    entry->curb_m = ObservedCurbLength(entry->cloud.points_M, options_.sanity.length_cell_m,
+                                       options_.sanity.length_max_gap_m);
   }
   cache_.push_front(std::move(entry));
   while (static_cast<int>(cache_.size()) > options_.cache_size) cache_.pop_back();
@@ -235,11 +238,13 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   stats["map_points"] = static_cast<double>(entry->cloud.points_M.size());
   stats["map_splines"] = entry->cloud.splines;
 
-  // 3. Sanity check, part 1: enough points on both sides.
-  if (!sanity_.CheckCounts(static_cast<int>(input.size()),
-                           static_cast<int>(entry->cloud.points_M.size()), &result.reason)) {
-    return result;
-  }
+  // 3. Sanity check, part 1: enough curb on both sides, in metres (not points: density belongs
+  //    to the sensor).
+  const double input_curb_m = ObservedCurbLength(input, options_.sanity.length_cell_m,
+                                                     options_.sanity.length_max_gap_m);
+  stats["input_curb_m"] = input_curb_m;
+  stats["map_curb_m"] = entry->curb_m;
+  if (!sanity_.CheckExtent(input_curb_m, entry->curb_m, &result.reason)) return result;
 
   // 4. Registration of all input points, starting at the prior.
   auto align = [&](const Ndt& ndt, const NdtMap& ndt_map, const std::vector<Eigen::Vector3f>& points,
@@ -283,14 +288,21 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   overlap.input = static_cast<int>(input.size());
   {
     std::vector<double> covered_scores;
+    std::vector<Eigen::Vector3f> covered_points;
     covered_scores.reserve(input.size());
+    covered_points.reserve(input.size());
     const Pose T_MB_aligned = T_MB_prior * c.ToPose();
     for (std::size_t i = 0; i < input.size(); ++i) {
       const Eigen::Vector3d p_M = T_MB_aligned * input[i].cast<double>();
       double z = 0.0;
-      if (entry->heights.Lookup(p_M.x(), p_M.y(), &z)) covered_scores.push_back(final_scores[i]);
+      if (entry->heights.Lookup(p_M.x(), p_M.y(), &z)) {
+        covered_scores.push_back(final_scores[i]);
+        covered_points.push_back(input[i]);
+      }
     }
     overlap.covered = static_cast<int>(covered_scores.size());
+    overlap.covered_m = ObservedCurbLength(covered_points, options_.sanity.length_cell_m,
+                                           options_.sanity.length_max_gap_m);
     std::sort(covered_scores.begin(), covered_scores.end(), std::greater<double>());
     const auto used = covered_scores.size() - static_cast<std::size_t>(std::floor(
                                                   options_.outlier_ratio * covered_scores.size()));
@@ -302,6 +314,7 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   }
   stats["overlap"] = static_cast<double>(overlap.covered) / std::max(1, overlap.input);
   stats["score_overlap"] = overlap.score;
+  stats["overlap_curb_m"] = overlap.covered_m;
   stats["kept_points"] = static_cast<double>(kept.size());
   stats["score"] = score_kept;
   stats["score_all_points"] = score_all;

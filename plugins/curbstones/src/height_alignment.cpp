@@ -15,7 +15,7 @@ bool HeightAlignmentOptions::IsValid(std::string* error) const {
   if (!(cell_m > 0.0 && cell_m <= 5.0)) return fail("cell: must be in (0, 5] m");
   if (!(max_deviation_m > 0.0)) return fail("max_deviation: must be > 0 m");
   if (!(sigma_m > 0.0)) return fail("sigma: must be > 0 m");
-  if (min_pairs < 3) return fail("min_pairs: must be >= 3");
+  if (min_cells < 3) return fail("min_cells: must be >= 3 (a plane needs three)");
   if (!(degeneracy_ratio >= 0.0 && degeneracy_ratio < 1.0)) {
     return fail("degeneracy_ratio: must be in [0, 1)");
   }
@@ -28,7 +28,7 @@ void ReadOptions(config::Section& section, HeightAlignmentOptions* options) {
   section.Get("cell", &options->cell_m);
   section.Get("max_deviation", &options->max_deviation_m);
   section.Get("sigma", &options->sigma_m);
-  section.Get("min_pairs", &options->min_pairs);
+  section.Get("min_cells", &options->min_cells);
   section.Get("degeneracy_ratio", &options->degeneracy_ratio);
   section.Get("degeneracy_length", &options->degeneracy_length_m);
   section.Validate([&](std::string* e) { return options->IsValid(e); });
@@ -114,7 +114,12 @@ HeightAlignment AlignHeights(const HeightField& field, const std::vector<Eigen::
     if (field.Lookup(p_M.x(), p_M.y(), &pair.z_map, &pair.cell)) pairs.push_back(pair);
   }
   out.pairs = static_cast<int>(pairs.size());
-  if (out.pairs < o.min_pairs) {
+  {
+    std::unordered_set<std::int64_t> cells;
+    for (const Pair& q : pairs) cells.insert(q.cell);
+    out.pair_cells = static_cast<int>(cells.size());
+  }
+  if (out.pair_cells < o.min_cells) {
     out.reason = "too few input points over map curbs for the height fit";
     return out;
   }
@@ -142,15 +147,14 @@ HeightAlignment AlignHeights(const HeightField& field, const std::vector<Eigen::
     if (std::abs(r0[i] - median) <= o.max_deviation_m) inliers.push_back(&pairs[i]);
   }
   out.inliers = static_cast<int>(inliers.size());
-  if (out.inliers < o.min_pairs) {
-    out.reason = "too few consistent height pairs";
-    return out;
-  }
-
   // One independent measurement per map cell: a point's weight is 1 / (points in its cell).
   std::unordered_map<std::int64_t, int> per_cell;
   for (const Pair* q : inliers) ++per_cell[q->cell];
   out.cells = static_cast<int>(per_cell.size());
+  if (out.cells < o.min_cells) {
+    out.reason = "too few consistent height cells";
+    return out;
+  }
   Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
   Eigen::Vector3d b = Eigen::Vector3d::Zero();
   const double w_sigma = 1.0 / (o.sigma_m * o.sigma_m);

@@ -31,6 +31,7 @@ constexpr int kDegree = 3;
 struct Voxel {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   int count = 0;  // raw points in the voxel
+  int observations = 0;  // distinct observations (frames) among them
   VertexId vertex;  // the vertex most of the voxel's points came from
 };
 
@@ -50,6 +51,7 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
     int count = 0;
     std::vector<std::pair<VertexId, int>> votes;
+    std::vector<std::int64_t> observations;  // distinct, few per voxel
   };
   std::unordered_map<Eigen::Vector3i, Acc, VoxelKeyHash, VoxelKeyEq> grid;
   std::vector<Eigen::Vector3i> order;  // first-seen order: deterministic output
@@ -61,6 +63,13 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     Acc& a = it->second;
     a.sum += p.p_M;
     ++a.count;
+    if (a.observations.empty() || a.observations.back() != p.observation) {
+      // A frame's points arrive together, so a repeat is nearly always the last entry.
+      if (std::find(a.observations.begin(), a.observations.end(), p.observation) ==
+          a.observations.end()) {
+        a.observations.push_back(p.observation);
+      }
+    }
     auto vote = std::find_if(a.votes.begin(), a.votes.end(),
                              [&](const auto& v) { return v.first == p.vertex; });
     if (vote == a.votes.end()) {
@@ -76,6 +85,7 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     Voxel v;
     v.mean = a.sum / a.count;
     v.count = a.count;
+    v.observations = static_cast<int>(a.observations.size());
     v.vertex = std::max_element(a.votes.begin(), a.votes.end(), [](const auto& x, const auto& y) {
                  return x.second < y.second;
                })->first;
@@ -378,7 +388,7 @@ bool ParameterizationOptions::IsValid(std::string* error) const {
   if (!(cluster_tolerance_m > 0 && cluster_tolerance_m <= 100)) {
     return fail("cluster_tolerance_m: must be in (0, 100]");
   }
-  if (min_voxel_points < 1) return fail("min_voxel_points: must be >= 1");
+  if (min_voxel_observations < 1) return fail("min_voxel_observations: must be >= 1");
   if (min_cluster_voxels < 1) return fail("min_cluster_voxels: must be >= 1");
   if (!(max_subcluster_extent_m > 1)) return fail("max_subcluster_extent_m: must be > 1");
   if (!(min_length_width_ratio >= 1)) return fail("min_length_width_ratio: must be >= 1");
@@ -412,7 +422,7 @@ bool ParameterizationOptions::IsValid(std::string* error) const {
 void ReadOptions(config::Section& s, ParameterizationOptions* o) {
   s.Get("voxel_leaf_m", &o->voxel_leaf_m);
   s.Get("cluster_tolerance_m", &o->cluster_tolerance_m);
-  s.Get("min_voxel_points", &o->min_voxel_points);
+  s.Get("min_voxel_observations", &o->min_voxel_observations);
   s.Get("min_cluster_voxels", &o->min_cluster_voxels);
   s.Get("max_subcluster_extent_m", &o->max_subcluster_extent_m);
   s.Get("min_length_width_ratio", &o->min_length_width_ratio);
@@ -491,7 +501,7 @@ std::string ParameterizationSummary::BriefReport() const {
 std::string ParameterizationSummary::FullReport() const {
   std::ostringstream out;
   out << BriefReport() << "\n";
-  out << fmt::format("  dropped voxels: {} sparse (< min_voxel_points), {} in small clusters\n",
+  out << fmt::format("  dropped voxels: {} sparse (< min_voxel_observations), {} in small clusters\n",
                      sparse_voxels, dropped_voxels);
   out << fmt::format("  bytes: splines {}, fallbacks {}, voxels {}, raw {}\n", spline_bytes,
                      fallback_bytes, voxel_bytes, raw_bytes);
@@ -584,7 +594,7 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
   std::vector<Voxel> voxels = VoxelMeans(points, o.voxel_leaf_m);
   sum.voxels = int(voxels.size());
   voxels.erase(std::remove_if(voxels.begin(), voxels.end(),
-                              [&](const Voxel& v) { return v.count < o.min_voxel_points; }),
+                              [&](const Voxel& v) { return v.observations < o.min_voxel_observations; }),
                voxels.end());
   sum.sparse_voxels = sum.voxels - int(voxels.size());
   if (voxels.empty()) {
@@ -804,7 +814,7 @@ void AttachObservations(const std::vector<MapVertex>& vertices,
     ++s.attached;
     for (const auto& p : obs.points_B) {
       if (!p.allFinite()) continue;
-      out->push_back({nearest->T_MB * p.cast<double>(), nearest->id});
+      out->push_back({nearest->T_MB * p.cast<double>(), nearest->id, obs.stamp.ns});
       ++s.points;
     }
   }

@@ -1,6 +1,8 @@
 #include "mozard/curbstones/sanity_check.h"
 
 #include <cmath>
+#include <cstdint>
+#include <unordered_map>
 #include <vector>
 
 #include <Eigen/Eigenvalues>
@@ -10,10 +12,101 @@
 
 namespace mozard::curbstones {
 
+namespace {
+
+/// A 2-D cell key; indices beyond +-2^31 wrap, which only merges far-apart cells.
+std::uint64_t CellKey(std::int64_t ix, std::int64_t iy) {
+  return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(ix)) << 32) |
+         static_cast<std::uint32_t>(iy);
+}
+
+}  // namespace
+
+double ObservedCurbLength(const std::vector<Eigen::Vector3f>& points, double cell_m,
+                          double max_gap_m) {
+  if (!(cell_m > 0.0) || !(max_gap_m > 0.0)) return 0.0;
+  // 1. Thinning (Poisson disc): keep a point only when no kept point lies within cell_m. A
+  //    dense cloud becomes one point every cell_m..2 cell_m along its curbs, a sparse one stays
+  //    as it is. A grid of cell_m / sqrt(2) holds at most one kept point per cell.
+  const double g = cell_m / std::sqrt(2.0);
+  const double r2 = cell_m * cell_m;
+  std::unordered_map<std::uint64_t, Eigen::Vector2d> grid;
+  grid.reserve(points.size());
+  std::vector<Eigen::Vector2d> kept;
+  kept.reserve(points.size());
+  for (const Eigen::Vector3f& p : points) {
+    if (!p.allFinite()) continue;
+    const Eigen::Vector2d q(p.x(), p.y());
+    const auto gx = static_cast<std::int64_t>(std::floor(q.x() / g));
+    const auto gy = static_cast<std::int64_t>(std::floor(q.y() / g));
+    bool near = false;
+    for (std::int64_t dx = -2; dx <= 2 && !near; ++dx) {
+      for (std::int64_t dy = -2; dy <= 2 && !near; ++dy) {
+        const auto it = grid.find(CellKey(gx + dx, gy + dy));
+        near = it != grid.end() && (it->second - q).squaredNorm() < r2;
+      }
+    }
+    if (near) continue;
+    grid.emplace(CellKey(gx, gy), q);
+    kept.push_back(q);
+  }
+  // 2. Each kept point stands for half the way to each of its two nearest neighbours within
+  //    max_gap_m: along a curb sampled at least every max_gap_m the sum is its length (an end
+  //    point has one neighbour); an isolated false detection adds nothing.
+  std::unordered_map<std::uint64_t, std::vector<int>> buckets;
+  buckets.reserve(kept.size());
+  auto bucket_of = [&](const Eigen::Vector2d& q) {
+    return std::make_pair(static_cast<std::int64_t>(std::floor(q.x() / max_gap_m)),
+                          static_cast<std::int64_t>(std::floor(q.y() / max_gap_m)));
+  };
+  for (int i = 0; i < static_cast<int>(kept.size()); ++i) {
+    const auto [bx, by] = bucket_of(kept[i]);
+    buckets[CellKey(bx, by)].push_back(i);
+  }
+  double length = 0.0;
+  const double max_gap2 = max_gap_m * max_gap_m;
+  for (int i = 0; i < static_cast<int>(kept.size()); ++i) {
+    const auto [bx, by] = bucket_of(kept[i]);
+    double first = max_gap2, second = max_gap2;  // squared distances
+    int first_j = -1, second_j = -1;
+    for (std::int64_t dx = -1; dx <= 1; ++dx) {
+      for (std::int64_t dy = -1; dy <= 1; ++dy) {
+        const auto it = buckets.find(CellKey(bx + dx, by + dy));
+        if (it == buckets.end()) continue;
+        for (int j : it->second) {
+          if (j == i) continue;
+          const double d2 = (kept[j] - kept[i]).squaredNorm();
+          if (d2 > max_gap2) continue;
+          if (d2 < first) {
+            second = first, second_j = first_j;
+            first = d2, first_j = j;
+          } else if (d2 < second) {
+            second = d2, second_j = j;
+          }
+        }
+      }
+    }
+    if (first_j < 0) continue;
+    length += 0.5 * std::sqrt(first);
+    // The second neighbour counts only on the other side (a point inside a chain). A false
+    // detection beside a curb has both nearest neighbours on the curb, on the same side.
+    if (second_j >= 0 && (kept[first_j] - kept[i]).dot(kept[second_j] - kept[i]) < 0.0) {
+      length += 0.5 * std::sqrt(second);
+    }
+  }
+  return length;
+}
+
 bool SanityCheckOptions::IsValid(std::string* error) const {
   auto fail = [&](const char* message) { return (*error = message, false); };
-  if (min_input_points < 3) return fail("min_input_points: must be >= 3");
-  if (min_map_points < 3) return fail("min_map_points: must be >= 3");
+  if (!(min_input_curb_m >= 0.0)) return fail("min_input_curb_m: must be >= 0 m");
+  if (!(min_map_curb_m >= 0.0)) return fail("min_map_curb_m: must be >= 0 m");
+  if (!(length_cell_m >= 0.05 && length_cell_m <= 10.0)) {
+    return fail("length_cell_m: must be in [0.05, 10] m");
+  }
+  if (!(length_max_gap_m >= length_cell_m && length_max_gap_m <= 50.0)) {
+    return fail("length_max_gap_m: must be in [length_cell_m, 50] m");
+  }
   if (!(min_score >= 0.0)) return fail("min_score: must be >= 0");
   if (!(min_overlap >= 0.0 && min_overlap <= 1.0)) return fail("min_overlap: must be in [0, 1]");
   if (!(min_score_partial >= 0.0)) return fail("min_score_partial: must be >= 0");
@@ -27,8 +120,10 @@ bool SanityCheckOptions::IsValid(std::string* error) const {
 }
 
 void ReadOptions(config::Section& section, SanityCheckOptions* options) {
-  section.Get("min_input_points", &options->min_input_points);
-  section.Get("min_map_points", &options->min_map_points);
+  section.Get("min_input_curb_m", &options->min_input_curb_m);
+  section.Get("min_map_curb_m", &options->min_map_curb_m);
+  section.Get("length_cell_m", &options->length_cell_m);
+  section.Get("length_max_gap_m", &options->length_max_gap_m);
   section.Get("min_score", &options->min_score);
   section.Get("min_overlap", &options->min_overlap);
   section.Get("min_score_partial", &options->min_score_partial);
@@ -46,15 +141,18 @@ void ReadOptions(config::Section& section, SanityCheckOptions* options) {
 
 SanityCheck::SanityCheck(const SanityCheckOptions& options) : options_(options) {}
 
-bool SanityCheck::CheckCounts(int input_points, int map_points, std::string* reason) const {
-  if (input_points < options_.min_input_points) {
-    *reason = "too few input curb points: " + std::to_string(input_points) + " < " +
-              std::to_string(options_.min_input_points);
+bool SanityCheck::CheckExtent(double input_curb_m, double map_curb_m, std::string* reason) const {
+  char buffer[160];
+  if (!(input_curb_m >= options_.min_input_curb_m)) {
+    std::snprintf(buffer, sizeof(buffer), "too little curb observed: %.1f m < %.1f m",
+                  input_curb_m, options_.min_input_curb_m);
+    *reason = buffer;
     return false;
   }
-  if (map_points < options_.min_map_points) {
-    *reason = "too few map curb points: " + std::to_string(map_points) + " < " +
-              std::to_string(options_.min_map_points);
+  if (!(map_curb_m >= options_.min_map_curb_m)) {
+    std::snprintf(buffer, sizeof(buffer), "too little curb in the map cloud: %.1f m < %.1f m",
+                  map_curb_m, options_.min_map_curb_m);
+    *reason = buffer;
     return false;
   }
   return true;
@@ -66,7 +164,7 @@ bool SanityCheck::CheckAlignment(double score, const PlanarCorrection& c, std::s
   if (!(score >= options_.min_score)) {
     const double fraction =
         overlap && overlap->input > 0 ? static_cast<double>(overlap->covered) / overlap->input : 0;
-    const bool partial_ok = overlap && overlap->covered >= options_.min_input_points &&
+    const bool partial_ok = overlap && overlap->covered_m >= options_.min_input_curb_m &&
                             fraction >= options_.min_overlap &&
                             overlap->score >= options_.min_score_partial;
     if (!partial_ok) {

@@ -173,28 +173,40 @@ TEST(CurbTracker, ReusesTheMapOfTheSameReference) {
 
 // ---- failure suite ------------------------------------------------------------------------------
 
-TEST(CurbTrackerFailure, TooFewPoints) {
+TEST(CurbTrackerFailure, TooLittleCurbObserved) {
+  // Parked cars hide everything but a 6 m piece of the left curb: however many points the
+  // sensor puts on it, 6 m of curb is below min_input_curb_m.
   const Scene s = synthetic::StraightRoad();
   const FakeMap map = MapOf(s);
-  const CurbObservation few = Observe(s, 60);
-  const plugin::FrameResult r = TrackWithOffset(s, map, {0, 0.2, 0}, {}, &few);
-  PrintVerdict("too few points", r);
-  EXPECT_FALSE(r.accepted);
-  EXPECT_TRUE(r.constraints.empty());
-  EXPECT_NE(r.reason.find("too few input curb points"), std::string::npos) << Report(r);
+  const std::vector<synthetic::Polyline> stub = {synthetic::Segment({2, 3.5}, {8, 3.5})};
+  for (int count : {60, 2000}) {
+    const CurbObservation few = Observe(s, count, 3, &stub);
+    const plugin::FrameResult r = TrackWithOffset(s, map, {0, 0.2, 0}, {}, &few);
+    PrintVerdict("too little curb observed", r);
+    EXPECT_FALSE(r.accepted);
+    EXPECT_TRUE(r.constraints.empty());
+    EXPECT_NE(r.reason.find("too little curb observed"), std::string::npos) << Report(r);
+    EXPECT_LT(r.stats.at("input_curb_m"), 10.0) << Report(r);
+  }
+  // 60 points spread over both curbs (a sparse sensor) are 60 m of curb: enough.
+  const CurbObservation sparse = Observe(s, 60, 3);
+  const plugin::FrameResult r = TrackWithOffset(s, map, {0, 0.2, 0}, {}, &sparse);
+  EXPECT_TRUE(r.accepted) << Report(r);
+  EXPECT_GT(r.stats.at("input_curb_m"), 40.0) << Report(r);
 }
 
-TEST(CurbTrackerFailure, TooFewMapPoints) {
+TEST(CurbTrackerFailure, TooLittleCurbInTheMap) {
   Scene s = synthetic::StraightRoad();
   FakeMap map;
   map.AddVertices(s.T_MB);
   Scene stub = s;
-  stub.curbs = {synthetic::Segment({-2, 3.5}, {10, 3.5})};  // 12 m of mapped curb: 40 samples
+  stub.curbs = {synthetic::Segment({-2, 3.5}, {10, 3.5})};  // 12 m of mapped curb
   map.AddSplines(stub);
   const plugin::FrameResult r = TrackWithOffset(s, map, {0, 0.2, 0});
-  PrintVerdict("too few map points", r);
+  PrintVerdict("too little curb in the map", r);
   EXPECT_FALSE(r.accepted);
-  EXPECT_NE(r.reason.find("too few map curb points"), std::string::npos) << Report(r);
+  EXPECT_NE(r.reason.find("too little curb in the map cloud"), std::string::npos) << Report(r);
+  EXPECT_NEAR(r.stats.at("map_curb_m"), 12.0, 2.0) << Report(r);
 }
 
 TEST(CurbTrackerFailure, CurbsHiddenByParkedCars) {

@@ -122,9 +122,9 @@ TEST(HeightAlignment, OptionsAreValidated) {
   EXPECT_FALSE(o.IsValid(&error));
   EXPECT_EQ(error.rfind("sigma:", 0), 0u) << error;
   o = HeightAlignmentOptions();
-  o.min_pairs = 1;
+  o.min_cells = 1;
   EXPECT_FALSE(o.IsValid(&error));
-  EXPECT_EQ(error.rfind("min_pairs:", 0), 0u) << error;
+  EXPECT_EQ(error.rfind("min_cells:", 0), 0u) << error;
 }
 
 }  // namespace

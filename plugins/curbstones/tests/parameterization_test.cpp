@@ -14,7 +14,8 @@ namespace mozard::curbstones {
 namespace {
 
 // A curb as a session's accumulated detections: points every 5 cm along a centre line c(s),
-// lateral noise (sigma), heights of a 12 cm curb face, each point tagged with a vertex every 5 m.
+// lateral noise (sigma), heights of a 12 cm curb face, each point tagged with a vertex every 5 m
+// and with an observation (frame) per pass and metre.
 using Curve = std::function<Eigen::Vector2d(double s)>;
 
 std::vector<TaggedPoint> MakeCurb(const Curve& c, double length, double sigma, std::mt19937* rng,
@@ -29,7 +30,7 @@ std::vector<TaggedPoint> MakeCurb(const Curve& c, double length, double sigma, s
       const Eigen::Vector2d n(-t.y(), t.x());
       const Eigen::Vector2d q = p + noise(*rng) * n + 0.3 * noise(*rng) * t;
       out.push_back({Eigen::Vector3d(q.x(), q.y(), height(*rng) + 0.3 * noise(*rng)),
-                     VertexId(int(s / 5.0))});
+                     VertexId(int(s / 5.0)), pass * 100000 + int(s)});
     }
   }
   return out;
@@ -144,7 +145,9 @@ TEST(CurbParameterization, BlobsFallBackToRawPoints) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(0.0, 3.0);
   std::vector<TaggedPoint> pts;
-  for (int i = 0; i < 400; ++i) pts.push_back({Eigen::Vector3d(u(rng), u(rng), 0.1), VertexId(4)});
+  for (int i = 0; i < 400; ++i) {
+    pts.push_back({Eigen::Vector3d(u(rng), u(rng), 0.1), VertexId(4), i % 20});  // 20 frames
+  }
   CurbLayers layers;
   const ParameterizationSummary s = Parameterize(pts, &layers);
   EXPECT_EQ(s.splines, 0);
@@ -157,20 +160,22 @@ TEST(CurbParameterization, BlobsFallBackToRawPoints) {
 
 TEST(CurbParameterization, SparseVoxelsAreDroppedAsFalseDetections) {
   // A curb seen on three passes, and false detections scattered around it (one point each, as
-  // the simulator's clutter and a detector's stray steps): with min_voxel_points = 1 (the
+  // the simulator's clutter and a detector's stray steps): with min_voxel_observations = 1 (the
   // paper's pipeline) they join the curb into wide clusters; the default drops them.
   std::mt19937 rng(21);
   auto pts = MakeCurb(Straight(0, 0, 0), 40.0, 0.03, &rng);
   std::uniform_real_distribution<double> ux(0.0, 40.0), uy(-6.0, 6.0), uz(0.0, 0.3);
-  for (int i = 0; i < 600; ++i) pts.push_back({Eigen::Vector3d(ux(rng), uy(rng), uz(rng)), VertexId(1)});
+  for (int i = 0; i < 600; ++i) {
+    pts.push_back({Eigen::Vector3d(ux(rng), uy(rng), uz(rng)), VertexId(1), 1000000 + i});
+  }
   CurbLayers with_clutter, cleaned;
   ParameterizationOptions paper;
-  paper.min_voxel_points = 1;
+  paper.min_voxel_observations = 1;
   ParameterizationSummary a, b;
   std::string error;
   ASSERT_TRUE(CurbParameterization(paper).Run(pts, &with_clutter, &a, &error)) << error;
   ASSERT_TRUE(CurbParameterization().Run(pts, &cleaned, &b, &error)) << error;
-  std::cout << "clutter, min_voxel_points 1: " << a.BriefReport() << "\n";
+  std::cout << "clutter, min_voxel_observations 1: " << a.BriefReport() << "\n";
   std::cout << "clutter, default:            " << b.BriefReport() << "\n";
   EXPECT_EQ(a.sparse_voxels, 0);
   EXPECT_GE(b.sparse_voxels, 550);  // nearly every clutter point is alone in its voxel
@@ -184,9 +189,14 @@ TEST(CurbParameterization, SmallClustersAreDroppedAndSourceVertexIsTheMajority) 
   std::mt19937 rng(9);
   auto pts = MakeCurb(Straight(0, 0, 0), 12.0, 0.03, &rng);
   for (auto& p : pts) p.vertex = VertexId(p.p_M.x() < 8.0 ? 11 : 12);
-  // An isolated detection (one voxel of 5 points, so not sparse): a cluster below 3 voxels.
-  for (int i = 0; i < 5; ++i) pts.push_back({Eigen::Vector3d(50, 50 + 0.01 * i, 0), VertexId(1)});
-  pts.push_back({Eigen::Vector3d(-50, 50, 0), VertexId(1)});  // a single point: sparse
+  // An isolated detection (one voxel seen in 5 frames, so not sparse): a cluster below 3 voxels.
+  for (int i = 0; i < 5; ++i) {
+    pts.push_back({Eigen::Vector3d(50, 50 + 0.01 * i, 0), VertexId(1), 7000000 + i});
+  }
+  // A stray detection: 5 points of one frame in one voxel (sparse: one observation).
+  for (int i = 0; i < 5; ++i) {
+    pts.push_back({Eigen::Vector3d(-50, 50 + 0.01 * i, 0), VertexId(1), 8000000});
+  }
   CurbLayers layers;
   const ParameterizationSummary s = Parameterize(pts, &layers);
   EXPECT_EQ(s.clusters, 2);

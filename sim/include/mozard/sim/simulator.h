@@ -21,6 +21,10 @@
 #include "mozard/sim/world.h"
 #include "mozard/stamp.h"
 
+namespace mozard::config {
+class Section;
+}
+
 namespace mozard::sim {
 
 inline constexpr const char* kWeathers[] = {"sunny", "cloudy", "rain"};
@@ -42,9 +46,18 @@ struct NoiseOptions {
   // LiDAR curb detections.
   double lidar_range_m = 20;
   double lidar_azimuth_resolution_deg = 0.4;
-  double curb_detection_probability = 0.9;  ///< per azimuth ray that hits a visible curb
+  double curb_detection_probability = 0.9;  ///< per azimuth ray (or curb sample) that hits a visible curb
+  /// Detection density along the curb [points per metre]: 0 = one candidate per LiDAR azimuth
+  /// step (dense near the sensor, sparse far away, as a spinning LiDAR's rings); > 0 = evenly
+  /// spaced candidates along every visible curb within range, whatever their distance (a
+  /// camera-based detector, another simulator). Each candidate is kept with
+  /// curb_detection_probability.
+  double curb_points_per_m = 0;
   double curb_sigma_m = 0.03;               ///< isotropic point noise [m]
   double curb_false_positives = 15;         ///< mean random clutter points per frame (Poisson)
+  /// Mean false detections per frame close to a curb (0.3-1.5 m beside a visible one, up to
+  /// 0.3 m high: gutters, hedges, bins), which are harder to tell from the curb than clutter.
+  double curb_clutter_near_curb = 0;
   double curb_like_car_probability = 0.25;  ///< parked car producing a curb-like edge
   // Wheel odometry.
   double odometry_speed_sigma = 0.02;       ///< white noise on forward speed [m/s]
@@ -69,6 +82,14 @@ struct NoiseOptions {
 
   bool IsValid(std::string* error) const;
 };
+
+/// Reads a sensor file (`mozard sim --sensors`): any of NoiseOptions' keys, by their field names;
+/// unknown keys are an error that names them. Returns false with "<path>:<line>: ..." messages.
+bool LoadNoiseOptions(const std::string& path, NoiseOptions* options, std::string* error);
+/// The same from a YAML section (validated; the error names the key).
+void ReadOptions(config::Section& section, NoiseOptions* options);
+/// All settings as a sensor file (LoadNoiseOptions reads it back to the same values).
+std::string NoiseOptionsYaml(const NoiseOptions& options);
 
 /// What `mozard sim` takes.
 struct CityOptions {

@@ -33,7 +33,10 @@ struct HeightAlignmentOptions {
   /// Standard deviation of one matched cell's height difference [m]: detection noise of both
   /// sessions plus curb-height variation within a cell.
   double sigma_m = 0.10;
-  int min_pairs = 30;            ///< fewer inlier pairs: no height information at all
+  /// Fewer distinct map cells among the inlier pairs: no height information at all. Counted in
+  /// cells (curb length / cell), not points, so that the rule means the same for a sparse and a
+  /// dense sensor: the default, 8 cells of 0.5 m, is 4 m of curb.
+  int min_cells = 8;
   /// Eigen-directions of the (dz, roll*L, pitch*L) information weaker than this fraction of
   /// the strongest get no information (L = degeneracy_length_m).
   double degeneracy_ratio = 0.01;
@@ -42,7 +45,7 @@ struct HeightAlignmentOptions {
 };
 
 /// Reads the `height:` block of config/curbstones.yaml (tracking): enabled, cell, max_deviation,
-/// sigma, min_pairs, degeneracy_ratio, degeneracy_length.
+/// sigma, min_cells, degeneracy_ratio, degeneracy_length.
 void ReadOptions(config::Section& section, HeightAlignmentOptions* options);
 
 /// Mean curb point per square cell of a map cloud (M frame), built once per map cloud.
@@ -73,6 +76,7 @@ struct HeightAlignment {
   Eigen::Matrix3d information = Eigen::Matrix3d::Zero();
   int pairs = 0;             ///< input points with a map cell
   int inliers = 0;           ///< pairs within max_deviation of the median
+  int pair_cells = 0;        ///< distinct map cells of the pairs
   int cells = 0;             ///< distinct map cells of the inliers
   double rms_m = 0.0;        ///< inlier residual RMS after the fit
   int degenerate_directions = 0;

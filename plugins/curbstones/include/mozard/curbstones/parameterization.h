@@ -35,11 +35,13 @@ namespace mozard::curbstones {
 struct ParameterizationOptions {
   // 1. subsampling
   double voxel_leaf_m = 0.30;  ///< voxel grid leaf; the mean of each voxel is kept [m]
-  /// Voxels holding fewer raw points are dropped as noise before clustering (ours: a curb is
-  /// detected in many frames of a drive, a false detection in one; isolated false detections
-  /// otherwise join curbs into wide clusters that fail the SVD test). 1 = keep every voxel, the
+  /// Voxels whose points come from fewer distinct observations (frames) are dropped as noise
+  /// before clustering (ours: a curb is detected in many frames of a drive, a false detection in
+  /// one; isolated false detections otherwise join curbs into wide clusters that fail the SVD
+  /// test). Counted in frames, not points: a sparse detector puts one point per frame into a
+  /// curb voxel, a dense one tens, a stray detection one either way. 1 = keep every voxel, the
   /// paper's pipeline.
-  int min_voxel_points = 3;
+  int min_voxel_observations = 3;
   // 2. clustering
   double cluster_tolerance_m = 2.0;  ///< Euclidean clustering distance [m]
   int min_cluster_voxels = 3;        ///< smaller clusters are dropped as noise
@@ -80,10 +82,12 @@ struct ParameterizationOptions {
 /// Reads the `map:` block of config/curbstones.yaml (keys as the field names above).
 void ReadOptions(config::Section& section, ParameterizationOptions* options);
 
-/// A curb point in M with the map vertex whose pose placed it there.
+/// A curb point in M with the map vertex whose pose placed it there and the observation
+/// (frame) it came from.
 struct TaggedPoint {
   Eigen::Vector3d p_M = Eigen::Vector3d::Zero();
   VertexId vertex;
+  std::int64_t observation = 0;  ///< the frame's stamp [ns] (AttachObservations); any frame id
 };
 
 /// What happened to one sub-cluster.
@@ -107,7 +111,7 @@ struct ParameterizationSummary {
   int input_points = 0;
   int voxels = 0;
   int clusters = 0;
-  int sparse_voxels = 0;   ///< voxels below min_voxel_points (dropped before clustering)
+  int sparse_voxels = 0;   ///< voxels below min_voxel_observations (dropped before clustering)
   int dropped_voxels = 0;  ///< in clusters below min_cluster_voxels
   int segments = 0;        ///< sub-clusters
   int splines = 0;

@@ -1,0 +1,53 @@
+#pragma once
+/// \file The robustness sweep (`mozard demo --sweep`): MOZARD with the default config on small
+/// simulated cities whose sensor settings are varied one knob at a time (curb detection density,
+/// range, dropout, position noise, clutter, clutter near curbs, GNSS noise). For each setting:
+/// a city with two sessions, the map from session 1 with its reference poses, session 2
+/// localized and evaluated. Writes sweep.md (a table and one SVG plot per knob) and sweep.json.
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace mozard::demo {
+
+struct SweepOptions {
+  std::string out_dir = "sweep-out";  ///< created; refused when it holds files not made by a sweep
+  std::string config_path;            ///< localizer config; "" = config/localizer.yaml if present
+  std::uint64_t seed = 1;
+  double km = 1.0;                    ///< road length of each city [km]
+  std::vector<std::string> knobs;     ///< empty = every knob (SweepKnobs())
+  int threads = 2;                    ///< settings run in parallel
+
+  bool IsValid(std::string* error) const;
+};
+
+/// The knobs and the values each takes (the first is the simulator's default).
+struct SweepKnob {
+  std::string name;    ///< a NoiseOptions key ("gnss_white_sigma", ...)
+  std::string label;   ///< for the plot's axis
+  std::vector<double> values;
+};
+const std::vector<SweepKnob>& SweepKnobs();
+
+struct SweepPoint {
+  std::string knob;
+  double value = 0;
+  bool is_default = false;
+  double curb_points_per_frame = 0;  ///< mean of the localized session
+  double recall = 0;                 ///< MOZARD, in [0, 1]
+  double curb_recall = 0;            ///< frames with an accepted curb alignment
+  double lateral_p50_m = 0, lateral_p90_m = 0, planar_p50_m = 0;
+  double seconds = 0;
+};
+
+struct SweepResult {
+  std::vector<SweepPoint> points;
+  std::string report_path;
+  double total_s = 0;
+  std::string Table() const;
+};
+
+bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* error);
+
+}  // namespace mozard::demo
