@@ -425,11 +425,23 @@ class SessionSimulator {
       const bool first = ((box[0] + box[1]) / 2 - sensor.head<2>()).norm() <
                          ((box[2] + box[3]) / 2 - sensor.head<2>()).norm();
       const Eigen::Vector2d a = first ? box[0] : box[2], b = first ? box[1] : box[3];
-      RayHits(sensor, yaw, a, b, [&](double u) {
+      auto sill = [&](double u) {
         if (!lidar_rng_.Chance(0.5)) return;
         const Eigen::Vector2d q = a + u * (b - a);
         emit({q.x(), q.y(), car.ground_z + lidar_rng_.Uniform(0.2, 0.45)});
-      });
+      };
+      if (noise_.curb_points_per_m > 0) {
+        // The same detector: a sill is sampled as densely as a curb.
+        const double length = (b - a).norm();
+        if (length < 1e-9) continue;
+        const double step = 1.0 / (noise_.curb_points_per_m * length);
+        for (double u = lidar_rng_.Uniform(0, step); u < 1; u += step) {
+          const double r = (a + u * (b - a) - sensor.head<2>()).norm();
+          if (r >= 1.0 && r <= range) sill(u);
+        }
+      } else {
+        RayHits(sensor, yaw, a, b, sill);
+      }
     }
     const int clutter = lidar_rng_.Poisson(noise_.curb_false_positives);
     for (int k = 0; k < clutter; ++k) {

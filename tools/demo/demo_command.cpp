@@ -63,6 +63,8 @@ MOZARD_COMMAND(demo, "Run the multi-session experiment (Table I) on the syntheti
                "simulator (1 km cities; report in sweep-out/ unless --out)");
   app.add_option("--knob", args->sweep_options.knobs,
                  "With --sweep: only these knobs (repeatable; default all)");
+  app.add_option("--sensors", args->sweep_options.sensors_path,
+                 "With --sweep: the sensor settings the knobs vary from (a mozard sim --sensors file)");
   app.add_option("--threads", args->sweep_options.threads,
                  "With --sweep: settings run in parallel (default 2)");
   CLI::Option* out = app.get_option("--out");

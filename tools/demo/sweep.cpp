@@ -47,6 +47,17 @@ bool SetKnob(const std::string& name, double value, sim::NoiseOptions* noise, st
   return section.Finish(error);
 }
 
+/// The value of the knob `name` in `noise`.
+double KnobValue(const std::string& name, const sim::NoiseOptions& noise) {
+  config::Section section;
+  std::string error;
+  double value = 0.0;
+  if (config::Section::LoadString(sim::NoiseOptionsYaml(noise), "sensors", &section, &error)) {
+    section.Get(name, &value);
+  }
+  return value;
+}
+
 std::string PointDir(const SweepPoint& p) {
   return p.is_default ? "default" : p.knob + "=" + Fmt("%g", p.value);
 }
@@ -161,7 +172,7 @@ bool KnobPlot(const SweepKnob& knob, const std::vector<SweepPoint>& points, cons
     svg.Dot(x, 100 * mine[i]->recall, 3.5, "#1a9850");
     svg.Dot(x, 100 * mine[i]->curb_recall, 3.0, "#f28e2b");
     svg.Dot(x, 100 * mine[i]->lateral_p50_m / worst_lateral, 3.0, "#4e79a7");
-    svg.Text(svg.X(x), 330, Fmt("%g", mine[i]->value) + (mine[i]->is_default ? " (default)" : ""),
+    svg.Text(svg.X(x), 330, Fmt("%g", mine[i]->value) + (mine[i]->is_default ? " (base)" : ""),
              "middle");
   }
   svg.Polyline(recall, "#1a9850", 1.5);
@@ -173,7 +184,7 @@ bool KnobPlot(const SweepKnob& knob, const std::vector<SweepPoint>& points, cons
 }
 
 std::string Row(const SweepPoint& p) {
-  return "| " + p.knob + " | " + Fmt("%g", p.value) + (p.is_default ? " (default)" : "") + " | " +
+  return "| " + p.knob + " | " + Fmt("%g", p.value) + (p.is_default ? " (base)" : "") + " | " +
          Fmt("%.0f", p.curb_points_per_frame) + " | " + Fmt("%.2f %%", 100 * p.recall) + " | " +
          Fmt("%.2f %%", 100 * p.curb_recall) + " | " + Fmt("%.3f", p.lateral_p50_m) + " | " +
          Fmt("%.3f", p.lateral_p90_m) + " | " + Fmt("%.3f", p.planar_p50_m) + " |\n";
@@ -230,13 +241,18 @@ bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* err
   if (config_path.empty() && fs::exists("config/localizer.yaml")) config_path = "config/localizer.yaml";
 
   // The settings: the default once, then every other value of every chosen knob.
+  sim::NoiseOptions base_noise;
+  if (!options.sensors_path.empty() &&
+      !sim::LoadNoiseOptions(options.sensors_path, &base_noise, error)) {
+    return false;
+  }
   std::vector<SweepPoint> points;
   std::vector<sim::NoiseOptions> settings;
   SweepPoint base;
   base.knob = "default";
   base.is_default = true;
   points.push_back(base);
-  settings.emplace_back();
+  settings.push_back(base_noise);
   std::vector<const SweepKnob*> chosen;
   for (const auto& knob : SweepKnobs()) {
     bool take = options.knobs.empty();
@@ -247,7 +263,7 @@ bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* err
       SweepPoint p;
       p.knob = knob.name;
       p.value = knob.values[i];
-      sim::NoiseOptions noise;
+      sim::NoiseOptions noise = base_noise;
       if (!SetKnob(knob.name, p.value, &noise, error)) return false;
       points.push_back(p);
       settings.push_back(noise);
@@ -285,7 +301,7 @@ bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* err
   for (const SweepKnob* knob : chosen) {
     SweepPoint d = points[0];
     d.knob = knob->name;
-    d.value = knob->values[0];
+    d.value = KnobValue(knob->name, base_noise);
     std::vector<SweepPoint> rows = {d};
     for (const auto& p : points) {
       if (p.knob == knob->name) rows.push_back(p);
@@ -300,8 +316,10 @@ bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* err
      << ") with two sessions; the map from s1 with its reference poses, s2 localized by MOZARD "
         "(visual keypoints + curbs) with the config "
      << (config_path.empty() ? std::string("built-in defaults") : config_path)
-     << "; one sensor setting changed at a time from the simulator's defaults "
-        "(docs/simulation.md). Curb accepted = share of the drive whose frames had an accepted "
+     << "; one sensor setting changed at a time from "
+     << (options.sensors_path.empty() ? std::string("the simulator's defaults (docs/simulation.md)")
+                                      : "the settings of " + options.sensors_path)
+     << " (the first row of each knob is that base, whatever its value of the knob). Curb accepted = share of the drive whose frames had an accepted "
         "curb alignment.\n\n"
      << result->Table() << "\n";
   for (const SweepKnob* knob : chosen) {

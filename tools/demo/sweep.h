@@ -17,6 +17,9 @@ struct SweepOptions {
   std::uint64_t seed = 1;
   double km = 1.0;                    ///< road length of each city [km]
   std::vector<std::string> knobs;     ///< empty = every knob (SweepKnobs())
+  /// Sensor settings the knobs vary from ("" = the simulator's documented levels): a
+  /// `mozard sim --sensors` file.
+  std::string sensors_path;
   int threads = 2;                    ///< settings run in parallel
 
   bool IsValid(std::string* error) const;

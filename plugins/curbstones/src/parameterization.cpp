@@ -31,7 +31,7 @@ constexpr int kDegree = 3;
 struct Voxel {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   int count = 0;  // raw points in the voxel
-  int observations = 0;  // distinct observations (frames) among them
+  int observations = 0;  // distinct observations (frames) in its column, up to the minimum
   VertexId vertex;  // the vertex most of the voxel's points came from
 };
 
@@ -46,14 +46,19 @@ struct VoxelKeyEq {
 
 // Our own voxel grid rather than pcl::VoxelGrid: each voxel must carry the vertex tag of its
 // points (pcl::VoxelGrid averages every field, labels included), and M coordinates need doubles.
-std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double leaf) {
+/// Voxel means; `observations` counts the distinct frames of each voxel's column, up to
+/// min_observations.
+std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double leaf,
+                              int min_observations) {
   struct Acc {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
     int count = 0;
     std::vector<std::pair<VertexId, int>> votes;
-    std::vector<std::int64_t> observations;  // distinct, few per voxel
   };
   std::unordered_map<Eigen::Vector3i, Acc, VoxelKeyHash, VoxelKeyEq> grid;
+  // Distinct observations (frames) per column of voxels (all heights): a curb is a line on the
+  // ground, its face and top fall into one or two voxel layers; counted up to min_observations.
+  std::unordered_map<Eigen::Vector3i, std::vector<std::int64_t>, VoxelKeyHash, VoxelKeyEq> columns;
   std::vector<Eigen::Vector3i> order;  // first-seen order: deterministic output
   for (const auto& p : points) {
     if (!p.p_M.allFinite()) continue;
@@ -63,11 +68,12 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     Acc& a = it->second;
     a.sum += p.p_M;
     ++a.count;
-    if (a.observations.empty() || a.observations.back() != p.observation) {
+    auto& seen = columns[Eigen::Vector3i(key.x(), key.y(), 0)];
+    if (static_cast<int>(seen.size()) < min_observations &&
+        (seen.empty() || seen.back() != p.observation)) {
       // A frame's points arrive together, so a repeat is nearly always the last entry.
-      if (std::find(a.observations.begin(), a.observations.end(), p.observation) ==
-          a.observations.end()) {
-        a.observations.push_back(p.observation);
+      if (std::find(seen.begin(), seen.end(), p.observation) == seen.end()) {
+        seen.push_back(p.observation);
       }
     }
     auto vote = std::find_if(a.votes.begin(), a.votes.end(),
@@ -85,7 +91,7 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     Voxel v;
     v.mean = a.sum / a.count;
     v.count = a.count;
-    v.observations = static_cast<int>(a.observations.size());
+    v.observations = static_cast<int>(columns.at(Eigen::Vector3i(key.x(), key.y(), 0)).size());
     v.vertex = std::max_element(a.votes.begin(), a.votes.end(), [](const auto& x, const auto& y) {
                  return x.second < y.second;
                })->first;
@@ -591,7 +597,7 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
   }
 
   // 1. Voxel means; sparse voxels (isolated false detections) are dropped.
-  std::vector<Voxel> voxels = VoxelMeans(points, o.voxel_leaf_m);
+  std::vector<Voxel> voxels = VoxelMeans(points, o.voxel_leaf_m, o.min_voxel_observations);
   sum.voxels = int(voxels.size());
   voxels.erase(std::remove_if(voxels.begin(), voxels.end(),
                               [&](const Voxel& v) { return v.observations < o.min_voxel_observations; }),

@@ -35,8 +35,8 @@ namespace mozard::curbstones {
 struct ParameterizationOptions {
   // 1. subsampling
   double voxel_leaf_m = 0.30;  ///< voxel grid leaf; the mean of each voxel is kept [m]
-  /// Voxels whose points come from fewer distinct observations (frames) are dropped as noise
-  /// before clustering (ours: a curb is detected in many frames of a drive, a false detection in
+  /// Voxels whose column (the voxels above each other: a curb's face and top) holds points of
+  /// fewer distinct observations (frames) are dropped as noise before clustering (ours: a curb is detected in many frames of a drive, a false detection in
   /// one; isolated false detections otherwise join curbs into wide clusters that fail the SVD
   /// test). Counted in frames, not points: a sparse detector puts one point per frame into a
   /// curb voxel, a dense one tens, a stray detection one either way. 1 = keep every voxel, the
