@@ -1,4 +1,5 @@
-// `mozard import kitti-raw DRIVE_DIR --out SESSION_DIR`: a KITTI raw drive -> a session directory.
+// `mozard import kitti-raw DRIVE_DIR --out SESSION_DIR`: a KITTI raw drive (images, Velodyne scans,
+// OXTS) -> a session directory.
 #include <iostream>
 #include <memory>
 
@@ -29,7 +30,7 @@ MOZARD_COMMAND(import, "Import recorded data into a session directory (kitti-raw
   app.require_subcommand(1);
   auto options = std::make_shared<mozard::visual::KittiImportOptions>();
   CLI::App* kitti = app.add_subcommand(
-      "kitti-raw", "A KITTI raw drive (image_00/01, oxts, calib) -> session with OXTS ground truth");
+      "kitti-raw", "A KITTI raw drive (image_00/01, velodyne_points, oxts, calib) -> session with OXTS ground truth");
   kitti->add_option("DRIVE_DIR", options->drive_dir, "The drive folder (image_00, oxts, calib)")
       ->required();
   kitti->add_option("--out", options->out_dir, "The session directory to create (empty or absent)")
@@ -37,7 +38,11 @@ MOZARD_COMMAND(import, "Import recorded data into a session directory (kitti-raw
   kitti->add_option("--name", options->name, "Session name (default: the drive folder's name)");
   kitti->add_option("--every", options->every, "Keep every N-th image frame (default 1)");
   kitti->add_option("--offset", options->offset, "... starting at frame OFFSET (0 <= OFFSET < N)");
-  return [options, kitti]() -> int {
+  auto no_lidar = std::make_shared<bool>(false);
+  kitti->add_flag("--no-lidar", *no_lidar,
+                  "Do not import velodyne_points/data (the scans of the kept frames are imported by default)");
+  return [options, kitti, no_lidar]() -> int {
+    options->lidar = !*no_lidar;
     if (kitti->parsed()) return RunImportKittiRaw(*options);
     return mozard::cli::kExitUsage;
   };

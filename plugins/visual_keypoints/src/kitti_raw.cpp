@@ -1,12 +1,18 @@
 #include "mozard/visual/kitti_raw.h"
 
+#include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <filesystem>
+#include <cstring>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <sstream>
 
 #include "mozard/core/session.h"
+
+#include <unistd.h>
 
 namespace mozard::visual {
 namespace fs = std::filesystem;
@@ -22,7 +28,8 @@ bool KittiImportOptions::IsValid(std::string* error) const {
 std::string KittiImportSummary::BriefReport() const {
   std::ostringstream s;
   s << frames << " frames, " << images << " images (" << missing_images << " missing in the source), "
-    << oxts_packets << " OXTS packets, " << std::round(length_m * 10) / 10 << " m";
+    << scans << " LiDAR scans (" << lidar_points << " points), " << oxts_packets << " OXTS packets, "
+    << std::round(length_m * 10) / 10 << " m";
   return s.str();
 }
 
@@ -144,6 +151,85 @@ bool ReadKittiTimestamps(const std::string& path, std::vector<Stamp>* stamps, st
   return true;
 }
 
+bool ReadKittiVelodyneText(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
+  points->clear();
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return (*error = path + ": cannot open", false);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) return (*error = path + ": read error", false);
+  auto is_space = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
+  const char* p = bytes.data();
+  const char* const end = p + bytes.size();
+  int line = 0;
+  while (p < end) {
+    ++line;
+    const char* eol = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+    if (!eol) eol = end;
+    double v[4];
+    int columns = 0;
+    const char* q = p;
+    while (true) {
+      while (q < eol && is_space(*q)) ++q;
+      if (q >= eol) break;
+      if (columns == 4)
+        return (*error = path + ":" + std::to_string(line) + ": more than 4 columns (expected 'x y z reflectance')",
+                false);
+      if (*q == '+') ++q;  // from_chars does not take a leading '+'
+      const auto [next, ec] = std::from_chars(q, eol, v[columns]);
+      if (ec == std::errc::result_out_of_range ||
+          (ec == std::errc() && std::isfinite(v[columns]) && !std::isfinite(static_cast<float>(v[columns])))) {
+        const char* token_end = q;
+        while (token_end < eol && !is_space(*token_end)) ++token_end;
+        return (*error = path + ":" + std::to_string(line) + ": column " + std::to_string(columns + 1) + ": '" +
+                         std::string(q, token_end) + "' is out of the range of a float",
+                false);
+      }
+      if (ec != std::errc() || (next < eol && !is_space(*next))) {
+        const char* token_end = q;
+        while (token_end < eol && !is_space(*token_end)) ++token_end;
+        return (*error = path + ":" + std::to_string(line) + ": column " + std::to_string(columns + 1) +
+                         ": '" + std::string(q, token_end) + "' is not a number",
+                false);
+      }
+      if (!std::isfinite(v[columns]))
+        return (*error = path + ":" + std::to_string(line) + ": column " + std::to_string(columns + 1) +
+                         " is not finite (NaN or Inf)",
+                false);
+      ++columns;
+      q = next;
+    }
+    if (columns != 0 && columns != 4)
+      return (*error = path + ":" + std::to_string(line) + ": " + std::to_string(columns) +
+                       " columns, expected 4 ('x y z reflectance')",
+              false);
+    if (columns == 4)
+      points->push_back({static_cast<float>(v[0]), static_cast<float>(v[1]), static_cast<float>(v[2]),
+                         static_cast<float>(v[3])});
+    p = eol + 1;
+  }
+  if (points->empty()) return (*error = path + ": no points (an empty scan file)", false);
+  return true;
+}
+
+bool ReadKittiScan(const std::string& velodyne_dir, size_t frame, std::vector<LidarPoint>* points,
+                   bool* found, std::string* error) {
+  char name[32];
+  std::snprintf(name, sizeof(name), "%010zu", frame);
+  const fs::path txt = fs::path(velodyne_dir) / (std::string(name) + ".txt");
+  const fs::path bin = fs::path(velodyne_dir) / (std::string(name) + ".bin");
+  std::error_code ec;
+  const bool has_txt = fs::exists(txt, ec), has_bin = fs::exists(bin, ec);
+  *found = has_txt || has_bin;
+  if (!*found) return false;
+  if (has_txt && has_bin)
+    return (*error = bin.string() + ": frame " + std::to_string(frame) + " has both a .txt and a .bin scan; keep one",
+            false);
+  if (has_txt) return ReadKittiVelodyneText(txt.string(), points, error);
+  if (!session::ReadKittiBin(bin.string(), points, error)) return false;
+  if (points->empty()) return (*error = bin.string() + ": no points (an empty scan file)", false);
+  return true;
+}
+
 bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* error) {
   const std::string cam_path = (fs::path(calib_dir) / "calib_cam_to_cam.txt").string();
   const std::string velo_path = (fs::path(calib_dir) / "calib_velo_to_cam.txt").string();
@@ -158,6 +244,8 @@ bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* err
   if (!Need(imu, imu_path, "R", 9, &R, error) || !Need(imu, imu_path, "T", 3, &T, error)) return false;
   const Pose T_VI = PoseFromRT(*R, *T);
   const Pose T_BC0 = (T_C0V * T_VI).inverse();
+  rig->has_lidar = true;
+  rig->T_BL = T_VI.inverse();
   rig->cameras.clear();
   for (const std::string id : {"00", "01"}) {
     const std::vector<double>*S, *K, *D, *Rx, *Tx;
@@ -262,8 +350,25 @@ bool ImportKittiRaw(const KittiImportOptions& o, KittiImportSummary* summary, st
   }
   summary->oxts_packets = static_cast<int>(packets.size());
 
+  // Everything goes into a staging directory beside out_dir, renamed into place at the end.
+  const fs::path out(o.out_dir);
+  std::error_code ec;
+  if (fs::exists(out, ec) && (!fs::is_directory(out, ec) || !fs::is_empty(out, ec)))
+    return (*error = o.out_dir + ": exists and is not an empty directory (refusing to overwrite)", false);
+  const fs::path stage = out.parent_path() / ("." + out.filename().string() + ".importing-" +
+                                              std::to_string(static_cast<long long>(::getpid())));
+  fs::remove_all(stage, ec);
+  struct StageGuard {
+    fs::path path;
+    bool keep = false;
+    ~StageGuard() {
+      std::error_code ignored;
+      if (!keep) fs::remove_all(path, ignored);
+    }
+  } guard{stage};
+
   session::SessionWriter writer;
-  if (!writer.Create(o.out_dir, info, error) || !writer.WriteGroundTruth(truth, error) ||
+  if (!writer.Create(stage.string(), info, error) || !writer.WriteGroundTruth(truth, error) ||
       !writer.WriteOdometry(odometry, error) || !writer.WriteGnss(gnss, error))
     return false;
 
@@ -279,12 +384,46 @@ bool ImportKittiRaw(const KittiImportOptions& o, KittiImportSummary* summary, st
         ++summary->missing_images;
         continue;
       }
-      std::error_code ec;
       fs::copy_file(src, fs::path(dir) / (ToString(stamps[k]) + ".png"), fs::copy_options::overwrite_existing, ec);
       if (ec) return (*error = src.string() + ": cannot copy into the session: " + ec.message(), false);
       ++summary->images;
     }
   }
+
+  // Velodyne scans: frame k's scan gets frame k's image_00 stamp (the README of the data set).
+  const fs::path velodyne = drive / "velodyne_points" / "data";
+  if (o.lidar && fs::is_directory(velodyne, ec)) {
+    for (const auto& entry : fs::directory_iterator(velodyne)) {
+      const std::string stem = entry.path().stem().string();
+      const std::string ext = entry.path().extension().string();
+      if (ext != ".txt" && ext != ".bin") continue;
+      if (stem.empty() || !std::all_of(stem.begin(), stem.end(), [](char c) { return c >= '0' && c <= '9'; }))
+        return (*error = entry.path().string() + ": file name is not a frame number (NNNNNNNNNN" + ext + ")", false);
+      if (std::stoull(stem) >= stamps.size())
+        return (*error = entry.path().string() + ": frame " + stem + " has no line in " +
+                         (drive / "image_00" / "timestamps.txt").string() + " (" + std::to_string(stamps.size()) +
+                         " frames)",
+                false);
+    }
+    for (size_t k = 0; k < stamps.size(); ++k) {
+      if (static_cast<int>(k % o.every) != o.offset) continue;
+      LidarScan scan;
+      bool found = false;
+      if (!ReadKittiScan(velodyne.string(), k, &scan.points_L, &found, error)) {
+        if (!found) continue;
+        return false;
+      }
+      scan.stamp = stamps[k];
+      if (!writer.WriteLidar(scan, error)) return false;
+      ++summary->scans;
+      summary->lidar_points += static_cast<long long>(scan.points_L.size());
+    }
+  }
+
+  if (fs::exists(out, ec)) fs::remove(out, ec);  // empty (checked above)
+  fs::rename(stage, out, ec);
+  if (ec) return (*error = o.out_dir + ": cannot move the imported session into place: " + ec.message(), false);
+  guard.keep = true;
   for (size_t k = 0; k < stamps.size(); ++k) summary->frames += static_cast<int>(k % o.every) == o.offset;
   return true;
 }

@@ -7,18 +7,27 @@
 ///   gnss.csv           the OXTS fixes (sigma from the packet's position accuracy)
 ///   odometry.csv       the OXTS body velocities and rates (vf vl vu, wf wl wu)
 ///   images/<cam>/<stamp>.png   the raw (distorted) images of image_00 and image_01
+///   lidar/<stamp>.bin  the Velodyne scans (velodyne_points/data/NNNNNNNNNN.txt of the raw
+///                      extract, ASCII "x y z reflectance" per line, or .bin of the synced
+///                      extract), in the Velodyne frame L
 ///   session.yaml       the rig: both cameras as pinhole-radtan with K, D and
-///                      T_BC = (T_cam0_velo * T_velo_imu)^-1 (* T_cam0_camX for camera X)
+///                      T_BC = (T_cam0_velo * T_velo_imu)^-1 (* T_cam0_camX for camera X), and the
+///                      LiDAR with T_BL = T_velo_imu^-1 (calib_imu_to_velo.txt)
 ///
 /// Time: each image frame k gets the stamp of image_00/timestamps.txt line k for all cameras
 /// (the stereo pair is grouped; the cameras of the unsynced drive differ by ~1 ms). OXTS packets
-/// carry no time: packet n is at t(frame 0) + 0.01 s * n (the data set's README).
+/// carry no time: packet n is at t(frame 0) + 0.01 s * n (the data set's README). Scan k belongs to
+/// image frame k (the cameras are triggered by the spinning Velodyne) and gets the same stamp.
+///
+/// The session is written into a staging directory beside `out_dir` and renamed into place at
+/// the end: a failed import leaves nothing behind.
 
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "mozard/geodesy.h"
+#include "mozard/measurements.h"
 #include "mozard/pose.h"
 #include "mozard/rig.h"
 #include "mozard/stamp.h"
@@ -31,6 +40,7 @@ struct KittiImportOptions {
   std::string name;       ///< session name; empty: the drive folder's name (+ frame selection)
   int every = 1;          ///< keep image frames k with k % every == offset
   int offset = 0;
+  bool lidar = true;      ///< import velodyne_points/data (when the drive has it)
 
   bool IsValid(std::string* error) const;
 };
@@ -40,6 +50,8 @@ struct KittiImportSummary {
   int images = 0;         ///< image files written
   int missing_images = 0; ///< frames of a camera without a file (as in the source)
   int oxts_packets = 0;
+  int scans = 0;          ///< LiDAR scans written (of the kept frames)
+  long long lidar_points = 0;
   double length_m = 0;    ///< path length of the OXTS trajectory
   std::string BriefReport() const;
 };
@@ -58,7 +70,15 @@ bool ReadOxtsPacket(const std::string& path, OxtsPacket* packet, std::string* er
 Pose OxtsPose(const GeoReference& origin, const OxtsPacket& packet);
 /// Reads image_0X/timestamps.txt ("YYYY-MM-DD hh:mm:ss.nnnnnnnnn" per line) as UTC nanoseconds.
 bool ReadKittiTimestamps(const std::string& path, std::vector<Stamp>* stamps, std::string* error);
-/// The rig of cameras image_00 and image_01 from calib/ (B = the IMU frame).
+/// A Velodyne scan of the raw extract: ASCII, one point per line "x y z reflectance" (metres,
+/// Velodyne frame). Errors name the file and line: not a number, not 4 columns, NaN/Inf, no points.
+bool ReadKittiVelodyneText(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
+/// The scan of image frame `frame` in `velodyne_dir` (NNNNNNNNNN.txt or .bin); false with
+/// `*found = false` and no error when the frame has no scan; an error when it has both.
+bool ReadKittiScan(const std::string& velodyne_dir, size_t frame, std::vector<LidarPoint>* points,
+                   bool* found, std::string* error);
+/// The rig of cameras image_00 and image_01 from calib/ (B = the IMU frame), and the Velodyne
+/// (T_BL = T_velo_imu^-1).
 bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* error);
 
 /// Imports a drive; false with a message naming the file when an input is missing or broken.
