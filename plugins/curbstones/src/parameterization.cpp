@@ -802,9 +802,24 @@ void AttachObservations(const std::vector<MapVertex>& vertices,
       continue;
     }
     ++s.attached;
+    // The pose at the observation's stamp: interpolated between the two vertices around it (linear
+    // in position, slerp in rotation) when they are at most 2 max_time_offset_s apart, else the
+    // nearest vertex's. A base map at 100 Hz hardly differs; a sparse one (KITTI's OXTS extract,
+    // 0.03-0.2 s between packets at 8 m/s) would otherwise put the curbs up to 0.8 m off.
+    Pose T_MB = nearest->T_MB;
+    if (it != vertices.begin() && it != vertices.end() && it->stamp != obs.stamp) {
+      const MapVertex& a = *(it - 1);
+      const MapVertex& b = *it;
+      const std::int64_t gap = (b.stamp - a.stamp).ns;
+      if (gap > 0 && gap <= 2 * max_dt) {
+        const double f = static_cast<double>((obs.stamp - a.stamp).ns) / static_cast<double>(gap);
+        T_MB = Pose(a.T_MB.rotation().slerp(f, b.T_MB.rotation()).normalized(),
+                    (1 - f) * a.T_MB.translation() + f * b.T_MB.translation());
+      }
+    }
     for (const auto& p : obs.points_B) {
       if (!p.allFinite()) continue;
-      out->push_back({nearest->T_MB * p.cast<double>(), nearest->id});
+      out->push_back({T_MB * p.cast<double>(), nearest->id});
       ++s.points;
     }
   }

@@ -239,7 +239,7 @@ TEST(GoodnessScore, PerfectAndPartialCoverage) {
   EXPECT_NEAR(RmsDistance(s, on), 0.02, 1e-6);
 }
 
-TEST(AttachObservations, NearestVertexInTimeAndItsPose) {
+TEST(AttachObservations, NearestVertexInTimeAndTheInterpolatedPose) {
   std::vector<MapVertex> vertices(3);
   for (int i = 0; i < 3; ++i) {
     vertices[i].id = VertexId(100 + i);
@@ -260,10 +260,29 @@ TEST(AttachObservations, NearestVertexInTimeAndItsPose) {
   EXPECT_EQ(s.attached, 2);
   EXPECT_EQ(s.dropped_far_in_time, 1);
   ASSERT_EQ(out.size(), 3u);
+  // Between vertices 101 (x = 10) and 102 (x = 20), both heading +y: the pose at 1.4 s is x = 14.
+  EXPECT_EQ(out[0].vertex, VertexId(101));
+  EXPECT_LT((out[0].p_M - Eigen::Vector3d(14, 1, 0)).norm(), 1e-9);
+  EXPECT_EQ(out[2].vertex, VertexId(102));
+  EXPECT_LT((out[2].p_M - Eigen::Vector3d(14, 0, 0)).norm(), 1e-9);
+
+  // Beyond the last vertex (within the offset): its pose, not extrapolated. Vertices further
+  // apart than 2 max_time_offset_s: the nearest one's pose, not interpolated.
+  out.clear();
+  obs.resize(1);
+  obs[0].stamp = Stamp(2300000000LL);
+  obs[0].points_B = {{1, 0, 0}};
+  AttachObservations(vertices, obs, AttachOptions(), &out, &s);
+  ASSERT_EQ(out.size(), 1u);
+  EXPECT_LT((out[0].p_M - Eigen::Vector3d(20, 1, 0)).norm(), 1e-9);
+  out.clear();
+  obs[0].stamp = Stamp(1300000000LL);
+  AttachOptions tight;
+  tight.max_time_offset_s = 0.4;
+  AttachObservations(vertices, obs, tight, &out, &s);
+  ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(out[0].vertex, VertexId(101));
   EXPECT_LT((out[0].p_M - Eigen::Vector3d(10, 1, 0)).norm(), 1e-9);
-  EXPECT_EQ(out[2].vertex, VertexId(102));
-  EXPECT_LT((out[2].p_M - Eigen::Vector3d(18, 0, 0)).norm(), 1e-9);
 }
 
 TEST(CurbMapOptions, ReadFromTheConfigFile) {

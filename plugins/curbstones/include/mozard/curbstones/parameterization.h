@@ -185,7 +185,9 @@ struct AttachSummary {
 };
 
 /// Attaches each observation to the vertex nearest in stamp (vertices sorted by stamp) and
-/// transforms its points into M with that vertex's T_MB. Appends to `out`.
+/// transforms its points into M with the pose at the observation's stamp: interpolated between
+/// the two vertices around it when they are at most 2 max_time_offset_s apart, else the nearest
+/// vertex's T_MB. Appends to `out`.
 void AttachObservations(const std::vector<MapVertex>& vertices,
                         const std::vector<CurbObservation>& observations,
                         const AttachOptions& options, std::vector<TaggedPoint>* out,
