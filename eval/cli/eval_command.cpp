@@ -59,6 +59,8 @@ MOZARD_COMMAND(eval, "Recall, planar/lateral/orientation error, ATE and RPE of a
   app.add_option("--frames", args->frames, "FRAMES.jsonl: per-frame {\"stamp\": ns, \"localized\": bool}");
   app.add_option("--json", args->json, "Write the result as JSON here");
   app.add_option("--tolerance", args->options.max_time_difference_s, "Stamp association tolerance [s] (0.01)");
+  app.add_option("--interpolate", args->options.interpolate_max_gap_s,
+                 "Interpolate the reference between poses at most this far apart [s] (0: off)");
   app.add_option("--hold", args->options.max_frame_hold_s, "How long a successful frame localizes at most [s] (0.15)");
   app.add_option("--rpe-distance", args->options.rpe_distance_m, "RPE distance [m] (10)");
   return [args]() { return RunEval(*args); };

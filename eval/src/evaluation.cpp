@@ -108,6 +108,8 @@ nlohmann::json StatsJson(const ErrorStats& s) {
 bool EvalOptions::IsValid(std::string* error) const {
   if (!(max_time_difference_s >= 0 && max_time_difference_s < 10))
     return Fail(error, "max_time_difference_s: must be in [0, 10)");
+  if (!(interpolate_max_gap_s >= 0 && interpolate_max_gap_s < 10))
+    return Fail(error, "interpolate_max_gap_s: must be in [0, 10)");
   if (!(max_frame_hold_s > 0 && max_frame_hold_s <= 60))
     return Fail(error, "max_frame_hold_s: must be in (0, 60]");
   if (!(max_reference_gap_s > 0)) return Fail(error, "max_reference_gap_s: must be > 0");
@@ -188,12 +190,31 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
   const std::int64_t tol = Duration::FromSeconds(options.max_time_difference_s).ns;
   std::vector<double> planar, lateral, orientation, full;
   struct Pair {
-    std::size_t est, ref;
+    std::size_t est, ref;  // ref: the nearest reference pose (for travel)
+    Pose T_ref;            // the reference at the estimate's stamp (interpolated or nearest)
   };
   std::vector<Pair> pairs;
   for (std::size_t i = 0; i < estimate.size(); ++i) {
-    const long j = Nearest(reference, estimate[i].stamp, [](const StampedPose& p) { return p.stamp; });
-    if (std::llabs((reference[j].stamp - estimate[i].stamp).ns) > tol) continue;
+    const Stamp t = estimate[i].stamp;
+    const long j = Nearest(reference, t, [](const StampedPose& p) { return p.stamp; });
+    Pose R = reference[j].pose;
+    bool associated = std::llabs((reference[j].stamp - t).ns) <= tol;
+    if (!associated && options.interpolate_max_gap_s > 0) {
+      // The reference step around t (a < t < b), when it is short enough.
+      const auto b = std::upper_bound(reference.begin(), reference.end(), t,
+                                      [](Stamp s, const StampedPose& p) { return s < p.stamp; });
+      if (b != reference.begin() && b != reference.end()) {
+        const StampedPose& a = *(b - 1);
+        const double gap = (b->stamp - a.stamp).ToSeconds();
+        if (gap <= options.interpolate_max_gap_s) {
+          const double f = static_cast<double>((t - a.stamp).ns) / static_cast<double>((b->stamp - a.stamp).ns);
+          R = Pose(a.pose.rotation().slerp(f, b->pose.rotation()).normalized(),
+                   (1 - f) * a.pose.translation() + f * b->pose.translation());
+          associated = true;
+        }
+      }
+    }
+    if (!associated) continue;
     ++r.associated;
     if (frames) {
       const long f = Nearest(status, estimate[i].stamp, [](const FrameStatus& s) { return s.stamp; });
@@ -201,13 +222,12 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
         continue;
     }
     const Pose& E = estimate[i].pose;
-    const Pose& R = reference[j].pose;
     const Eigen::Vector3d d = E.translation() - R.translation();
     planar.push_back(d.head<2>().norm());
     lateral.push_back(std::abs((R.rotation().conjugate() * d).y()));
     orientation.push_back(RotationAngleDeg(R.rotation().conjugate() * E.rotation()));
     full.push_back(d.norm());
-    pairs.push_back({i, static_cast<std::size_t>(j)});
+    pairs.push_back({i, static_cast<std::size_t>(j), R});
   }
   r.evaluated = static_cast<std::int64_t>(pairs.size());
   r.planar_m = ComputeStats(planar);
@@ -228,7 +248,7 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
     if (travel.segment(pairs[i].ref) != travel.segment(pairs[j].ref)) continue;
     if (dj - di > 1.5 * options.rpe_distance_m) continue;  // estimates missing in between
     const Pose dE = estimate[pairs[i].est].pose.inverse() * estimate[pairs[j].est].pose;
-    const Pose dR = reference[pairs[i].ref].pose.inverse() * reference[pairs[j].ref].pose;
+    const Pose dR = pairs[i].T_ref.inverse() * pairs[j].T_ref;
     const Pose err = dR.inverse() * dE;
     rpe_t.push_back(err.translation().norm());
     rpe_r.push_back(RotationAngleDeg(err.rotation()));
@@ -290,6 +310,7 @@ std::string EvalResult::ToJson() const {
   j["rpe_translation_m"] = StatsJson(rpe_translation_m);
   j["rpe_rotation_deg"] = StatsJson(rpe_rotation_deg);
   j["options"] = {{"max_time_difference_s", options.max_time_difference_s},
+                  {"interpolate_max_gap_s", options.interpolate_max_gap_s},
                   {"max_frame_hold_s", options.max_frame_hold_s},
                   {"max_reference_gap_s", options.max_reference_gap_s},
                   {"rpe_distance_m", options.rpe_distance_m},

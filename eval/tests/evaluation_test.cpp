@@ -129,6 +129,27 @@ TEST(Evaluate, AssociatesOnlyWithinTheTolerance) {
   EXPECT_EQ(r.associated, 4);
 }
 
+TEST(Evaluate, InterpolatesASparseReferenceWhenAsked) {
+  // An estimate at t = 2.5 s exactly on the reference's track (y = 2.5) and 0.1 m east of it.
+  std::vector<StampedPose> est{{S(2.5), Pose::FromXYZYaw(0.1, 2.5, 0, M_PI / 2)}};
+  EvalResult r;
+  std::string error;
+  EvalOptions o;
+  ASSERT_TRUE(Evaluate(est, NorthReference(), nullptr, o, &r, &error)) << error;
+  EXPECT_EQ(r.associated, 0);  // no reference pose within 0.01 s
+  o.interpolate_max_gap_s = 1.0;
+  ASSERT_TRUE(Evaluate(est, NorthReference(), nullptr, o, &r, &error)) << error;
+  EXPECT_EQ(r.associated, 1);
+  EXPECT_NEAR(r.planar_m.median, 0.1, 1e-9);  // against (0, 2.5), not the nearest pose (0, 2 or 3)
+  EXPECT_NEAR(r.lateral_m.median, 0.1, 1e-9);
+  o.interpolate_max_gap_s = 0.5;  // the 1 s step is too long to interpolate
+  ASSERT_TRUE(Evaluate(est, NorthReference(), nullptr, o, &r, &error)) << error;
+  EXPECT_EQ(r.associated, 0);
+  o.interpolate_max_gap_s = -1;
+  EXPECT_FALSE(Evaluate(est, NorthReference(), nullptr, o, &r, &error));
+  EXPECT_NE(error.find("interpolate_max_gap_s"), std::string::npos) << error;
+}
+
 TEST(Evaluate, ReferenceGapsAreNotTravel) {
   std::vector<StampedPose> ref;
   for (int i = 0; i <= 5; ++i) ref.push_back({S(i), Pose::FromXYZYaw(i, 0, 0, 0)});

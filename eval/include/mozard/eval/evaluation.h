@@ -32,6 +32,11 @@ struct FrameStatus {
 struct EvalOptions {
   /// An estimate is associated with the nearest reference pose within this time [s].
   double max_time_difference_s = 0.01;
+  /// > 0: an estimate between two reference poses at most this far apart [s] is compared with the
+  /// reference interpolated at its stamp (linear position, slerp rotation), for a reference that
+  /// is sparser than the sensors (KITTI's OXTS extract: 0.03-0.2 s between packets); estimates
+  /// outside such a step fall back to `max_time_difference_s`. 0 (default): no interpolation.
+  double interpolate_max_gap_s = 0.0;
   /// A successful frame localizes the travel until the next successful frame, but at most this
   /// long [s] (1.5 periods of the 10 Hz sensors); failed frames in between do not cut it short;
   /// reference
