@@ -200,10 +200,15 @@ int RunAddSession(const Common& c, const AddArgs& a) {
   } else if (!config::Section::LoadString("{}", "<no config>", &root, &error)) {
     return Fail(kFailed, error);
   }
+  // The plugins' blocks: under `plugins:` in the layout of config/localizer.yaml (so add-session
+  // and `mozard replay` can share one file; its `localizer:` block is not used here), else a block
+  // per plugin name at the top level.
+  const bool localizer_layout = root.Has("plugins");
+  config::Section blocks = localizer_layout ? root.Child("plugins") : root;
   for (const auto& n : names) {
     plugin::PluginHandle h = plugin::CreatePlugin(n, a.plugin_dir, &error);
     if (!h) return Fail(kUsage, "--plugins: " + error);
-    config::Section block = root.Child(n);
+    config::Section block = blocks.Child(n);
     if (!h->Configure(block, &error)) return Fail(kBadInput, "plugin '" + n + "': " + error);
     if (!h->SetRig(reader.info().rig, &error))
       return Fail(kBadInput, "plugin '" + n + "': " + error);
@@ -211,9 +216,10 @@ int RunAddSession(const Common& c, const AddArgs& a) {
     handles.push_back(std::move(h));
   }
   if (!a.config.empty()) {
-    for (const auto& k : root.Keys()) {
-      if (std::find(names.begin(), names.end(), k) == names.end()) root.Skip(k);
+    for (const auto& k : blocks.Keys()) {
+      if (std::find(names.begin(), names.end(), k) == names.end()) blocks.Skip(k);
     }
+    if (localizer_layout && root.Has("localizer")) root.Skip("localizer");
     if (!root.Finish(&error)) return Fail(kBadInput, error);
   }
 

@@ -154,6 +154,27 @@ TEST_F(Cli, AddSessionBadInput) {
   EXPECT_NE(r.err.find("already"), std::string::npos);
 }
 
+TEST_F(Cli, AddSessionReadsPluginBlocksInEitherConfigLayout) {
+  const std::string m = Map();
+  const std::string s = Session("s1");
+  // config/localizer.yaml's layout: the blocks under `plugins:` are read (a typo is an error
+  // naming the key; before, the whole file was skipped and the plugin ran with its defaults).
+  std::ofstream(F("localizer.yaml")) << "localizer:\n  graph: {window_size: 20}\nplugins:\n"
+                                        "  curbstones:\n    map: {frobnicate: 1}\n  visual_keypoints: {}\n";
+  Result r = Run("add-session " + m + " " + s + " --plugins curbstones --config " + F("localizer.yaml"));
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("frobnicate"), std::string::npos) << r.err;
+  // A block per plugin at the top level, as before.
+  std::ofstream(F("plugins.yaml")) << "curbstones:\n  map: {frobnicate: 1}\n";
+  r = Run("add-session " + m + " " + s + " --plugins curbstones --config " + F("plugins.yaml"));
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("frobnicate"), std::string::npos) << r.err;
+  std::ofstream(F("localizer.yaml")) << "localizer:\n  graph: {window_size: 20}\nplugins:\n"
+                                        "  curbstones:\n    map: {max_time_offset_s: 0.4}\n  visual_keypoints: {}\n";
+  r = Run("add-session " + m + " " + s + " --plugins curbstones --config " + F("localizer.yaml"));
+  EXPECT_EQ(r.code, 0) << r.err;
+}
+
 TEST_F(Cli, NotAMapNewerSchemaAndMissingFilesForEveryCommand) {
   const std::string m = Map();
   std::ofstream(F("junk.mzmap")) << std::string(5000, 'x');
