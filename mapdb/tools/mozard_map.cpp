@@ -554,7 +554,8 @@ int Main(int argc, char** argv) {
   c_add->add_option("--plugins", add.plugins,
                     "Comma-separated modality plugins that build the layers (default: raw curbs)");
   c_add->add_option("--plugin-dir", add.plugin_dir, "Where to look for shared plugins");
-  c_add->add_option("--config", add.config, "YAML with a block per plugin name");
+  c_add->add_option("--config", add.config,
+                    "YAML with a block per plugin name, at the top level or under plugins: (config/localizer.yaml)");
   c_add->add_option("--voxel", add.voxel, "Raw curb points: voxel size [m]")
       ->check(CLI::PositiveNumber);
   c_add->add_option("--max-pose-gap", add.max_gap, "Raw curb points: max time to a pose [s]")
