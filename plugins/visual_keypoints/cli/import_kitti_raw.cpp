@@ -41,8 +41,12 @@ MOZARD_COMMAND(import, "Import recorded data into a session directory (kitti-raw
   auto no_lidar = std::make_shared<bool>(false);
   kitti->add_flag("--no-lidar", *no_lidar,
                   "Do not import velodyne_points/data (the scans of the kept frames are imported by default)");
-  return [options, kitti, no_lidar]() -> int {
+  auto no_deskew = std::make_shared<bool>(false);
+  kitti->add_flag("--no-deskew", *no_deskew,
+                  "Keep the scans as recorded (default: each sweep is motion-compensated to its stamp with the OXTS twist)");
+  return [options, kitti, no_lidar, no_deskew]() -> int {
     options->lidar = !*no_lidar;
+    options->deskew = !*no_deskew;
     if (kitti->parsed()) return RunImportKittiRaw(*options);
     return mozard::cli::kExitUsage;
   };

@@ -28,7 +28,7 @@ bool KittiImportOptions::IsValid(std::string* error) const {
 std::string KittiImportSummary::BriefReport() const {
   std::ostringstream s;
   s << frames << " frames, " << images << " images (" << missing_images << " missing in the source), "
-    << scans << " LiDAR scans (" << lidar_points << " points), " << oxts_packets << " OXTS packets, "
+    << scans << " LiDAR scans (" << lidar_points << " points, " << deskewed << " motion-compensated), " << oxts_packets << " OXTS packets, "
     << std::round(length_m * 10) / 10 << " m";
   return s.str();
 }
@@ -230,6 +230,43 @@ bool ReadKittiScan(const std::string& velodyne_dir, size_t frame, std::vector<Li
   return true;
 }
 
+int DeskewKittiScan(std::vector<LidarPoint>* points, const Pose& T_BL, const Eigen::Vector3d& v_B,
+                    const Eigen::Vector3d& w_B, double period_s) {
+  if (points->size() < 2 || !(period_s > 0)) return 0;
+  // The body's forward direction in L, and the azimuth of each point from it.
+  const Pose T_LB = T_BL.inverse();
+  const Eigen::Vector3d x_L = T_LB.rotation() * Eigen::Vector3d::UnitX();
+  const double forward = std::atan2(x_L.y(), x_L.x());
+  auto wrap = [](double a) { return std::atan2(std::sin(a), std::cos(a)); };
+  std::vector<double> azimuth(points->size());
+  for (size_t i = 0; i < points->size(); ++i)
+    azimuth[i] = wrap(std::atan2((*points)[i].y, (*points)[i].x) - forward);
+  // Sweep direction: the sign of most small steps between consecutive points (a ring's end
+  // jumps by ~2 pi and is not counted).
+  long long up = 0, down = 0;
+  for (size_t i = 1; i < azimuth.size(); ++i) {
+    const double d = wrap(azimuth[i] - azimuth[i - 1]);
+    if (std::abs(d) > 0.05 || d == 0) continue;
+    (d > 0 ? up : down)++;
+  }
+  if (up == down) return 0;
+  const int dir = up > down ? 1 : -1;
+  for (size_t i = 0; i < points->size(); ++i) {
+    LidarPoint& p = (*points)[i];
+    const double dt = dir * azimuth[i] / (2 * M_PI) * period_s;
+    const Eigen::Vector3d rotation = w_B * dt;
+    const double angle = rotation.norm();
+    const Eigen::Quaterniond q =
+        angle > 1e-12 ? Eigen::Quaterniond(Eigen::AngleAxisd(angle, rotation / angle)) : Eigen::Quaterniond::Identity();
+    const Pose motion(q, v_B * dt);  // T_B(stamp)_B(stamp + dt)
+    const Eigen::Vector3d p_L = T_LB * (motion * (T_BL * Eigen::Vector3d(p.x, p.y, p.z)));
+    p.x = static_cast<float>(p_L.x());
+    p.y = static_cast<float>(p_L.y());
+    p.z = static_cast<float>(p_L.z());
+  }
+  return dir;
+}
+
 bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* error) {
   const std::string cam_path = (fs::path(calib_dir) / "calib_cam_to_cam.txt").string();
   const std::string velo_path = (fs::path(calib_dir) / "calib_velo_to_cam.txt").string();
@@ -393,6 +430,13 @@ bool ImportKittiRaw(const KittiImportOptions& o, KittiImportSummary* summary, st
   // Velodyne scans: frame k's scan gets frame k's image_00 stamp (the README of the data set).
   const fs::path velodyne = drive / "velodyne_points" / "data";
   if (o.lidar && fs::is_directory(velodyne, ec)) {
+    // One revolution per image frame (the cameras are triggered by the Velodyne).
+    std::vector<double> intervals;
+    for (size_t k = 1; k < stamps.size(); ++k) intervals.push_back((stamps[k] - stamps[k - 1]).ToSeconds());
+    if (!intervals.empty()) {
+      std::nth_element(intervals.begin(), intervals.begin() + intervals.size() / 2, intervals.end());
+      summary->sweep_period_s = intervals[intervals.size() / 2];
+    }
     for (const auto& entry : fs::directory_iterator(velodyne)) {
       const std::string stem = entry.path().stem().string();
       const std::string ext = entry.path().extension().string();
@@ -414,6 +458,15 @@ bool ImportKittiRaw(const KittiImportOptions& o, KittiImportSummary* summary, st
         return false;
       }
       scan.stamp = stamps[k];
+      if (o.deskew) {
+        // The body's twist at the stamp: the OXTS packet nearest in time.
+        const auto it = std::min_element(odometry.begin(), odometry.end(), [&](const WheelOdometry& a, const WheelOdometry& b) {
+          return std::llabs((a.stamp - scan.stamp).ns) < std::llabs((b.stamp - scan.stamp).ns);
+        });
+        if (DeskewKittiScan(&scan.points_L, info.rig.T_BL, it->linear_velocity_B, it->angular_velocity_B,
+                            summary->sweep_period_s) != 0)
+          ++summary->deskewed;
+      }
       if (!writer.WriteLidar(scan, error)) return false;
       ++summary->scans;
       summary->lidar_points += static_cast<long long>(scan.points_L.size());

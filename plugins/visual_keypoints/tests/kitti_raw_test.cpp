@@ -104,6 +104,42 @@ TEST(KittiRaw, VelodyneTextScansAndTheirErrors) {
   fs::remove_all(d);
 }
 
+TEST(KittiRaw, DeskewMovesEachPointToTheStampAlongTheSweep) {
+  // One ring of 360 points at 10 m, azimuth increasing from the back (-pi) to the back (+pi); the
+  // vehicle drives forward at 10 m/s; one revolution is 0.1 s, stamped when the laser faces forward.
+  std::vector<LidarPoint> ring;
+  for (int i = 0; i < 360; ++i) {
+    const double a = -M_PI + (i + 0.5) * 2 * M_PI / 360;
+    ring.push_back({static_cast<float>(10 * std::cos(a)), static_cast<float>(10 * std::sin(a)), -1.7f, 0.5f});
+  }
+  const Pose T_BL(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0.8, 0, 0.8));
+  std::vector<LidarPoint> p = ring;
+  EXPECT_EQ(DeskewKittiScan(&p, T_BL, {10, 0, 0}, {0, 0, 0}, 0.1), 1);
+  // The point on the left (azimuth +pi/2, index 269) was measured 0.025 s after the stamp, when the
+  // vehicle was 0.25 m further on: at the stamp it lies 0.25 m further ahead. The right one earlier.
+  EXPECT_NEAR(p[269].x - ring[269].x, 0.25 * (269.5 - 180) / 90, 1e-4);
+  EXPECT_NEAR(p[89].x - ring[89].x, -0.25 * (180 - 89.5) / 90, 1e-4);
+  EXPECT_NEAR(p[269].y, ring[269].y, 1e-5);
+  EXPECT_NEAR(p[180].x, ring[180].x, 0.02);  // straight ahead: nearly the stamp itself
+  // Reversed point order: the sweep runs the other way, so the shifts flip.
+  std::vector<LidarPoint> reversed(ring.rbegin(), ring.rend());
+  EXPECT_EQ(DeskewKittiScan(&reversed, T_BL, {10, 0, 0}, {0, 0, 0}, 0.1), -1);
+  EXPECT_NEAR(reversed[359 - 269].x - ring[269].x, -0.25 * (269.5 - 180) / 90, 1e-4);
+  // Turning left at 1 rad/s, standing (L = B): a point ahead stays, the others turn with their time.
+  p = ring;
+  DeskewKittiScan(&p, Pose(), {0, 0, 0}, {0, 0, 1}, 0.1);
+  EXPECT_NEAR(p[180].y, ring[180].y, 0.02);
+  // Index 300 (azimuth 120.5 deg) was measured 120.5 / 360 * 0.1 s after the stamp.
+  EXPECT_NEAR(std::atan2(p[300].y, p[300].x) - std::atan2(ring[300].y, ring[300].x), 120.5 / 360 * 0.1, 1e-4);
+  // No motion: unchanged; too few points or no period: nothing done.
+  p = ring;
+  DeskewKittiScan(&p, T_BL, {0, 0, 0}, {0, 0, 0}, 0.1);
+  EXPECT_NEAR(p[100].x, ring[100].x, 1e-5);
+  std::vector<LidarPoint> one{ring[0]};
+  EXPECT_EQ(DeskewKittiScan(&one, T_BL, {10, 0, 0}, {0, 0, 0}, 0.1), 0);
+  EXPECT_EQ(DeskewKittiScan(&p, T_BL, {10, 0, 0}, {0, 0, 0}, 0), 0);
+}
+
 // A tiny drive in the KITTI raw layout: 4 frames, 2 OXTS packets, scans of frames 1 (ASCII) and 2
 // (.bin); identity camera/IMU calibration except the Velodyne 0.8 m ahead and 0.8 m above the IMU.
 fs::path FakeDrive(const fs::path& root) {

@@ -41,6 +41,7 @@ struct KittiImportOptions {
   int every = 1;          ///< keep image frames k with k % every == offset
   int offset = 0;
   bool lidar = true;      ///< import velodyne_points/data (when the drive has it)
+  bool deskew = true;     ///< motion-compensate each sweep to its stamp (DeskewKittiScan)
 
   bool IsValid(std::string* error) const;
 };
@@ -51,6 +52,8 @@ struct KittiImportSummary {
   int missing_images = 0; ///< frames of a camera without a file (as in the source)
   int oxts_packets = 0;
   int scans = 0;          ///< LiDAR scans written (of the kept frames)
+  int deskewed = 0;       ///< of those, motion-compensated
+  double sweep_period_s = 0;  ///< median image_00 frame interval (one Velodyne revolution)
   long long lidar_points = 0;
   double length_m = 0;    ///< path length of the OXTS trajectory
   std::string BriefReport() const;
@@ -77,6 +80,15 @@ bool ReadKittiVelodyneText(const std::string& path, std::vector<LidarPoint>* poi
 /// `*found = false` and no error when the frame has no scan; an error when it has both.
 bool ReadKittiScan(const std::string& velodyne_dir, size_t frame, std::vector<LidarPoint>* points,
                    bool* found, std::string* error);
+/// Motion compensation of one Velodyne sweep to its stamp. KITTI stamps a sweep when the laser faces
+/// forward (it triggers the cameras there) and cuts it at the back, so a point at azimuth phi from
+/// the body's forward direction was measured dir * phi / (2 pi) * period later than the stamp
+/// (phi in (-pi, pi]); dir is the sweep direction, read from the point order (+1 when the azimuth
+/// increases from point to point, as in the raw extract). Each point is moved into B at the stamp
+/// with the body motion of constant twist (v_B, w_B) over that time. Returns dir (0: no order
+/// found, nothing changed).
+int DeskewKittiScan(std::vector<LidarPoint>* points, const Pose& T_BL, const Eigen::Vector3d& v_B,
+                    const Eigen::Vector3d& w_B, double period_s);
 /// The rig of cameras image_00 and image_01 from calib/ (B = the IMU frame), and the Velodyne
 /// (T_BL = T_velo_imu^-1).
 bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* error);
