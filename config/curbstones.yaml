@@ -6,7 +6,9 @@
 map:
   max_time_offset_s: 0.5          # observations farther in time from every vertex are dropped
   voxel_leaf_m: 0.30              # paper: voxel grid, 30 cm, voxel means
-  min_voxel_observations: 3       # ours: voxels seen in fewer frames are false detections, dropped
+  min_voxel_observations: 3       # ours: voxels seen in fewer frames are false detections, dropped ...
+  min_voxel_fraction: 0.1         # ... or in fewer than this share of the frames that passed within
+  visibility_range_m: 30.0        #   this range [m], when that is less (maps from sparse scans)
   cluster_tolerance_m: 2.0        # paper: Euclidean clustering, 2 m
   min_cluster_voxels: 3           # smaller clusters are noise
   max_subcluster_extent_m: 20.0   # paper: sub-clusters of at most 20 m

@@ -7,6 +7,7 @@
 #include <random>
 #include <sstream>
 #include <unordered_map>
+#include <unordered_set>
 
 #include <Eigen/Dense>
 #include <fmt/format.h>
@@ -31,7 +32,7 @@ constexpr int kDegree = 3;
 struct Voxel {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   int count = 0;  // raw points in the voxel
-  int observations = 0;  // distinct observations (frames) in its column, up to the minimum
+  int observations = 0;  // distinct observations (frames) of its points, up to the minimum
   VertexId vertex;  // the vertex most of the voxel's points came from
 };
 
@@ -46,19 +47,17 @@ struct VoxelKeyEq {
 
 // Our own voxel grid rather than pcl::VoxelGrid: each voxel must carry the vertex tag of its
 // points (pcl::VoxelGrid averages every field, labels included), and M coordinates need doubles.
-/// Voxel means; `observations` counts the distinct frames of each voxel's column, up to
-/// min_observations.
+/// Voxel means; `observations` counts the distinct frames of each voxel, up to min_observations
+/// (all that is needed).
 std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double leaf,
                               int min_observations) {
   struct Acc {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
     int count = 0;
     std::vector<std::pair<VertexId, int>> votes;
+    std::vector<std::int64_t> observations;  // distinct, at most min_observations
   };
   std::unordered_map<Eigen::Vector3i, Acc, VoxelKeyHash, VoxelKeyEq> grid;
-  // Distinct observations (frames) per column of voxels (all heights): a curb is a line on the
-  // ground, its face and top fall into one or two voxel layers; counted up to min_observations.
-  std::unordered_map<Eigen::Vector3i, std::vector<std::int64_t>, VoxelKeyHash, VoxelKeyEq> columns;
   std::vector<Eigen::Vector3i> order;  // first-seen order: deterministic output
   for (const auto& p : points) {
     if (!p.p_M.allFinite()) continue;
@@ -68,7 +67,7 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     Acc& a = it->second;
     a.sum += p.p_M;
     ++a.count;
-    auto& seen = columns[Eigen::Vector3i(key.x(), key.y(), 0)];
+    auto& seen = a.observations;
     if (static_cast<int>(seen.size()) < min_observations &&
         (seen.empty() || seen.back() != p.observation)) {
       // A frame's points arrive together, so a repeat is nearly always the last entry.
@@ -91,7 +90,7 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
     Voxel v;
     v.mean = a.sum / a.count;
     v.count = a.count;
-    v.observations = static_cast<int>(columns.at(Eigen::Vector3i(key.x(), key.y(), 0)).size());
+    v.observations = static_cast<int>(a.observations.size());
     v.vertex = std::max_element(a.votes.begin(), a.votes.end(), [](const auto& x, const auto& y) {
                  return x.second < y.second;
                })->first;
@@ -99,6 +98,71 @@ std::vector<Voxel> VoxelMeans(const std::vector<TaggedPoint>& points, double lea
   }
   return voxels;
 }
+
+/// How many frames a voxel needs: min_voxel_observations, or min_voxel_fraction of the frames
+/// whose vehicle was within visibility_range_m of it when that is fewer (at least 1).
+class RequiredObservations {
+ public:
+  /// The origin of each distinct frame among the points that carry one.
+  static std::vector<Eigen::Vector2d> FrameOrigins(const std::vector<TaggedPoint>& points) {
+    std::vector<Eigen::Vector2d> out;
+    std::unordered_set<std::int64_t> seen;
+    std::int64_t last = 0;
+    bool first = true;
+    for (const TaggedPoint& p : points) {
+      if (!p.has_origin) continue;
+      if (!first && p.observation == last) continue;  // a frame's points arrive together
+      first = false;
+      last = p.observation;
+      if (seen.insert(p.observation).second) out.push_back(p.origin_M);
+    }
+    return out;
+  }
+  RequiredObservations(const std::vector<Eigen::Vector2d>& origins, const ParameterizationOptions& o)
+      : o_(o), bucket_(o.visibility_range_m) {
+    for (const Eigen::Vector2d& q : origins) {
+      if (q.allFinite()) origins_[Key(q, bucket_)].push_back(q);
+    }
+  }
+  int operator()(const Eigen::Vector3d& voxel_mean) const {
+    if (origins_.empty()) return o_.min_voxel_observations;
+    // Voxels of one 2 m cell share the count (the range is tens of metres).
+    const std::uint64_t cell = Key(voxel_mean.head<2>(), 2.0);
+    auto cached = cache_.find(cell);
+    if (cached != cache_.end()) return cached->second;
+    const Eigen::Vector2d c = voxel_mean.head<2>();
+    const double r2 = o_.visibility_range_m * o_.visibility_range_m;
+    const auto bx = static_cast<std::int64_t>(std::floor(c.x() / bucket_));
+    const auto by = static_cast<std::int64_t>(std::floor(c.y() / bucket_));
+    int possible = 0;
+    for (std::int64_t dx = -1; dx <= 1; ++dx) {
+      for (std::int64_t dy = -1; dy <= 1; ++dy) {
+        const auto it = origins_.find(Pack(bx + dx, by + dy));
+        if (it == origins_.end()) continue;
+        for (const Eigen::Vector2d& q : it->second) possible += (q - c).squaredNorm() <= r2;
+      }
+    }
+    const int by_fraction =
+        std::max(1, static_cast<int>(std::ceil(o_.min_voxel_fraction * possible - 1e-9)));
+    const int required = std::min(o_.min_voxel_observations, by_fraction);
+    cache_.emplace(cell, required);
+    return required;
+  }
+
+ private:
+  static std::uint64_t Pack(std::int64_t x, std::int64_t y) {
+    return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(x)) << 32) |
+           static_cast<std::uint32_t>(y);
+  }
+  static std::uint64_t Key(const Eigen::Vector2d& q, double size) {
+    return Pack(static_cast<std::int64_t>(std::floor(q.x() / size)),
+                static_cast<std::int64_t>(std::floor(q.y() / size)));
+  }
+  const ParameterizationOptions& o_;
+  double bucket_;
+  std::unordered_map<std::uint64_t, std::vector<Eigen::Vector2d>> origins_;
+  mutable std::unordered_map<std::uint64_t, int> cache_;
+};
 
 // ---- 2./3. clustering, sub-clusters, SVD ------------------------------------------------------
 
@@ -395,6 +459,12 @@ bool ParameterizationOptions::IsValid(std::string* error) const {
     return fail("cluster_tolerance_m: must be in (0, 100]");
   }
   if (min_voxel_observations < 1) return fail("min_voxel_observations: must be >= 1");
+  if (!(min_voxel_fraction >= 0.0 && min_voxel_fraction <= 1.0)) {
+    return fail("min_voxel_fraction: must be in [0, 1]");
+  }
+  if (!(visibility_range_m > 0.0 && visibility_range_m <= 500.0)) {
+    return fail("visibility_range_m: must be in (0, 500] m");
+  }
   if (min_cluster_voxels < 1) return fail("min_cluster_voxels: must be >= 1");
   if (!(max_subcluster_extent_m > 1)) return fail("max_subcluster_extent_m: must be > 1");
   if (!(min_length_width_ratio >= 1)) return fail("min_length_width_ratio: must be >= 1");
@@ -429,6 +499,8 @@ void ReadOptions(config::Section& s, ParameterizationOptions* o) {
   s.Get("voxel_leaf_m", &o->voxel_leaf_m);
   s.Get("cluster_tolerance_m", &o->cluster_tolerance_m);
   s.Get("min_voxel_observations", &o->min_voxel_observations);
+  s.Get("min_voxel_fraction", &o->min_voxel_fraction);
+  s.Get("visibility_range_m", &o->visibility_range_m);
   s.Get("min_cluster_voxels", &o->min_cluster_voxels);
   s.Get("max_subcluster_extent_m", &o->max_subcluster_extent_m);
   s.Get("min_length_width_ratio", &o->min_length_width_ratio);
@@ -584,7 +656,8 @@ CurbParameterization::CurbParameterization(const ParameterizationOptions& option
     : options_(options) {}
 
 bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayers* layers,
-                               ParameterizationSummary* summary, std::string* error) const {
+                               ParameterizationSummary* summary, std::string* error,
+                               const std::vector<Eigen::Vector2d>* frame_origins) const {
   const ParameterizationOptions& o = options_;
   if (!o.IsValid(error)) return false;
   ParameterizationSummary sum;
@@ -599,8 +672,10 @@ bool CurbParameterization::Run(const std::vector<TaggedPoint>& points, CurbLayer
   // 1. Voxel means; sparse voxels (isolated false detections) are dropped.
   std::vector<Voxel> voxels = VoxelMeans(points, o.voxel_leaf_m, o.min_voxel_observations);
   sum.voxels = int(voxels.size());
+  const RequiredObservations required(
+      frame_origins ? *frame_origins : RequiredObservations::FrameOrigins(points), o);
   voxels.erase(std::remove_if(voxels.begin(), voxels.end(),
-                              [&](const Voxel& v) { return v.observations < o.min_voxel_observations; }),
+                              [&](const Voxel& v) { return v.observations < required(v.mean); }),
                voxels.end());
   sum.sparse_voxels = sum.voxels - int(voxels.size());
   if (voxels.empty()) {
@@ -835,7 +910,8 @@ void AttachObservations(const std::vector<MapVertex>& vertices,
     }
     for (const auto& p : obs.points_B) {
       if (!p.allFinite()) continue;
-      out->push_back({T_MB * p.cast<double>(), nearest->id, obs.stamp.ns});
+      out->push_back({T_MB * p.cast<double>(), nearest->id, obs.stamp.ns,
+                      T_MB.translation().head<2>(), true});
       ++s.points;
     }
   }
@@ -871,6 +947,8 @@ bool BuildCurbLayers(const plugin::MapBuildInput& input, const CurbMapOptions& o
     s.attach.dropped_far_in_time += one.dropped_far_in_time;
     s.attach.points += one.points;
   }
+  // Every attached frame's origin, before merging leaves points out (min_voxel_fraction).
+  const std::vector<Eigen::Vector2d> frame_origins = RequiredObservations::FrameOrigins(points);
   if (options.merge.enabled && input.existing && !points.empty()) {
     // Points along curbs the map already has are left out (session_merge.h).
     std::vector<Eigen::Vector3d> p_M(points.size());
@@ -887,7 +965,8 @@ bool BuildCurbLayers(const plugin::MapBuildInput& input, const CurbMapOptions& o
     points = std::move(kept);
   }
   CurbLayers layers;
-  if (!CurbParameterization(options.parameterization).Run(points, &layers, &s.parameterization, &why)) {
+  if (!CurbParameterization(options.parameterization)
+           .Run(points, &layers, &s.parameterization, &why, &frame_origins)) {
     return fail("curbstones map options: " + why);
   }
   for (auto& spline : layers.splines) {

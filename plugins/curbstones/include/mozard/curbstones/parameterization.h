@@ -35,13 +35,19 @@ namespace mozard::curbstones {
 struct ParameterizationOptions {
   // 1. subsampling
   double voxel_leaf_m = 0.30;  ///< voxel grid leaf; the mean of each voxel is kept [m]
-  /// Voxels whose column (the voxels above each other: a curb's face and top) holds points of
-  /// fewer distinct observations (frames) are dropped as noise before clustering (ours: a curb is detected in many frames of a drive, a false detection in
+  /// Voxels whose points come from fewer distinct observations (frames) are dropped as noise
+  /// before clustering (ours: a curb is detected in many frames of a drive, a false detection in
   /// one; isolated false detections otherwise join curbs into wide clusters that fail the SVD
   /// test). Counted in frames, not points: a sparse detector puts one point per frame into a
   /// curb voxel, a dense one tens, a stray detection one either way. 1 = keep every voxel, the
   /// paper's pipeline.
   int min_voxel_observations = 3;
+  /// ... or, where fewer frames could have seen the voxel (a map from scans far apart: KITTI's
+  /// 10 scans 10 m apart), this fraction of the frames whose vehicle was within
+  /// `visibility_range_m` of it (at least 1). A stray detection is 1 of the ~40 frames that pass
+  /// a spot of a simulated street, a curb seen by 1 of 3 scans is kept.
+  double min_voxel_fraction = 0.1;
+  double visibility_range_m = 30.0;  ///< frames farther from a voxel could not have seen it [m]
   // 2. clustering
   double cluster_tolerance_m = 2.0;  ///< Euclidean clustering distance [m]
   int min_cluster_voxels = 3;        ///< smaller clusters are dropped as noise
@@ -88,6 +94,10 @@ struct TaggedPoint {
   Eigen::Vector3d p_M = Eigen::Vector3d::Zero();
   VertexId vertex;
   std::int64_t observation = 0;  ///< the frame's stamp [ns] (AttachObservations); any frame id
+  /// Where the vehicle was for that frame (xy in M); without it (has_origin false) a voxel needs
+  /// min_voxel_observations frames.
+  Eigen::Vector2d origin_M = Eigen::Vector2d::Zero();
+  bool has_origin = false;
 };
 
 /// What happened to one sub-cluster.
@@ -152,8 +162,12 @@ class CurbParameterization {
 
   /// Parameterizes `points` into `layers` (appended). Each element's source_vertex is the vertex
   /// most of its points came from. Returns false only on invalid options (message in `error`).
+  /// `frame_origins`: where the vehicle was in every frame of the session (xy in M), for
+  /// min_voxel_fraction; null = the origins of the points' frames (the same unless points were
+  /// left out before, e.g. by map.merge).
   bool Run(const std::vector<TaggedPoint>& points, CurbLayers* layers,
-           ParameterizationSummary* summary, std::string* error) const;
+           ParameterizationSummary* summary, std::string* error,
+           const std::vector<Eigen::Vector2d>* frame_origins = nullptr) const;
 
   const ParameterizationOptions& options() const { return options_; }
 
