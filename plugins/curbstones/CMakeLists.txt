@@ -11,6 +11,7 @@ add_library(mozard_curbstones_core STATIC
   src/parameterization.cpp
   src/session_merge.cpp
   src/detector.cpp
+  src/curb_labels.cpp
   # part B: tracking
   src/ndt.cpp
   src/pcl_ndt.cpp

@@ -4,7 +4,11 @@
 #include <cmath>
 #include <filesystem>
 #include <numeric>
+#include <random>
+#include <limits>
 #include <unordered_map>
+
+#include <Eigen/Eigenvalues>
 
 #include <fmt/format.h>
 #include <pcl/ModelCoefficients.h>
@@ -145,6 +149,401 @@ struct Ring {
   bool Gapless(int a, int b) const { return a >= b || gap_count[b] - gap_count[a] == 0; }
 };
 
+
+// A dense square grid centred on the sensor (the region of interest is a disc of a few tens of
+// metres: a flat array is far faster than a hash map for 10^5 points).
+template <typename T>
+class DenseGrid {
+ public:
+  DenseGrid(double half_extent, double cell, T init)
+      : half_(half_extent), cell_(cell), n_(std::max(1, int(std::ceil(2 * half_extent / cell)))),
+        v_(size_t(n_) * n_, init) {}
+  int Index(double x, double y) const {
+    const double fx = (x + half_) / cell_, fy = (y + half_) / cell_;
+    if (!(fx >= 0 && fy >= 0 && fx < n_ && fy < n_)) return -1;
+    return int(fx) * n_ + int(fy);
+  }
+  int n() const { return n_; }
+  double cell() const { return cell_; }
+  double Centre(int i) const { return (i + 0.5) * cell_ - half_; }
+  T& at(int index) { return v_[size_t(index)]; }
+  const T& at(int index) const { return v_[size_t(index)]; }
+
+ private:
+  double half_, cell_;
+  int n_;
+  std::vector<T> v_;
+};
+
+// Ground for the lines method: the lowest point per cell; a plane z = a x + b y + c through the
+// cell minima (least squares, outliers rejected: cells without ground, e.g. under a car, have
+// high minima); per cell the lowest minimum of its 3x3 neighbourhood, clamped to the plane
+// +- ground_max_height_m (a cell with only a car or a wall in it takes the plane).
+class GridGround {
+ public:
+  GridGround(double half_extent, const CurbDetectorOptions& o)
+      : o_(o), min_(half_extent, o.ground_grid_cell_m, kEmpty),
+        ground_(half_extent, o.ground_grid_cell_m, 0.0f) {}
+
+  bool Fit(const std::vector<LidarPoint>& pts) {
+    for (const auto& p : pts) {
+      const int k = min_.Index(p.x, p.y);
+      if (k >= 0) min_.at(k) = std::min(min_.at(k), p.z);
+    }
+    const int n = min_.n();
+    struct Cell {
+      double x, y, z;
+    };
+    std::vector<Cell> cells;
+    for (int i = 0; i < n; ++i) {
+      for (int j = 0; j < n; ++j) {
+        const float z = min_.at(i * n + j);
+        const double x = min_.Centre(i), y = min_.Centre(j);
+        const double r = std::hypot(x, y);
+        if (z != kEmpty && r >= o_.min_range_m && r <= o_.max_range_m) cells.push_back({x, y, z});
+      }
+    }
+    if (cells.size() < 10) return false;
+    // Start from the lower half of the minima (the road is the lowest surface around), then
+    // reject by residual.
+    std::vector<double> zs;
+    for (const auto& c : cells) zs.push_back(c.z);
+    std::nth_element(zs.begin(), zs.begin() + zs.size() / 4, zs.end());
+    double a = 0, b = 0, c0 = zs[zs.size() / 4];
+    double tolerance = 0.5;
+    for (int iteration = 0; iteration < 4; ++iteration) {
+      Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+      Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
+      int used = 0;
+      for (const auto& c : cells) {
+        const double res = c.z - (a * c.x + b * c.y + c0);
+        if (std::abs(res) > tolerance) continue;
+        const Eigen::Vector3d row(c.x, c.y, 1.0);
+        A += row * row.transpose();
+        rhs += row * c.z;
+        ++used;
+      }
+      if (used < 10) return false;
+      const Eigen::Vector3d sol = A.ldlt().solve(rhs);
+      if (!sol.allFinite()) return false;
+      a = sol.x(), b = sol.y(), c0 = sol.z();
+      tolerance = std::max(0.5 * tolerance, o_.ground_max_height_m);
+    }
+    if (std::hypot(a, b) > std::tan(15.0 * M_PI / 180.0)) return false;  // no road is that steep
+    a_ = a, b_ = b, c_ = c0;
+    for (int i = 0; i < n; ++i) {
+      for (int j = 0; j < n; ++j) {
+        float m = kEmpty;
+        for (int di = -1; di <= 1; ++di) {
+          for (int dj = -1; dj <= 1; ++dj) {
+            const int ii = i + di, jj = j + dj;
+            if (ii >= 0 && jj >= 0 && ii < n && jj < n) m = std::min(m, min_.at(ii * n + jj));
+          }
+        }
+        const double plane = a_ * min_.Centre(i) + b_ * min_.Centre(j) + c_;
+        const double g = m == kEmpty ? plane
+                                     : std::clamp(double(m), plane - o_.ground_max_height_m,
+                                                  plane + o_.ground_max_height_m);
+        ground_.at(i * n + j) = float(g);
+      }
+    }
+    return true;
+  }
+
+  double Height(double x, double y, double z) const {
+    const int k = ground_.Index(x, y);
+    return z - (k >= 0 ? double(ground_.at(k)) : a_ * x + b_ * y + c_);
+  }
+
+ private:
+  static constexpr float kEmpty = std::numeric_limits<float>::max();
+  const CurbDetectorOptions& o_;
+  DenseGrid<float> min_;
+  DenseGrid<float> ground_;
+  double a_ = 0, b_ = 0, c_ = 0;
+};
+
+// The maximum height above ground per 0.25 m cell, dense (see HeightGrid).
+class DenseHeightGrid {
+ public:
+  explicit DenseHeightGrid(double half_extent) : grid_(half_extent, HeightGrid::kCell, -1e9f) {}
+  void Add(double x, double y, double h) {
+    const int k = grid_.Index(x, y);
+    if (k >= 0) grid_.at(k) = std::max(grid_.at(k), float(h));
+  }
+  double MaxAround(double x, double y) const {
+    const int k = grid_.Index(x, y);
+    if (k < 0) return -1e9;
+    const int n = grid_.n(), i = k / n, j = k % n;
+    double m = -1e9;
+    for (int ii = std::max(0, i - 1); ii <= std::min(n - 1, i + 1); ++ii) {
+      for (int jj = std::max(0, j - 1); jj <= std::min(n - 1, j + 1); ++jj) {
+        m = std::max(m, double(grid_.at(ii * n + jj)));
+      }
+    }
+    return m;
+  }
+
+ private:
+  DenseGrid<float> grid_;
+};
+
+// One ring's points in azimuth order with arc length and prefix sums (as Ring), and per point
+// the statistics of the flat window ending at it and of the one starting at it, computed once.
+struct RingProfile {
+  std::vector<int> idx;  // the ring's points used (thinned to ring_spacing_m)
+  std::vector<double> s, z, h;
+  std::vector<double> sum_z, sum_zz, sum_s, sum_ss, sum_sz;
+  std::vector<int> gap_count;
+
+  Ring::Stats Window(int a, int b) const {
+    Ring::Stats st;
+    st.n = b - a + 1;
+    if (st.n <= 0) return st;
+    const double sz = sum_z[b + 1] - sum_z[a], szz = sum_zz[b + 1] - sum_zz[a];
+    const double ss = sum_s[b + 1] - sum_s[a], sss = sum_ss[b + 1] - sum_ss[a];
+    const double ssz = sum_sz[b + 1] - sum_sz[a];
+    st.mean = sz / st.n;
+    st.sigma = std::sqrt(std::max(0.0, szz / st.n - st.mean * st.mean));
+    st.mean_s = ss / st.n;
+    const double var_s = sss / st.n - st.mean_s * st.mean_s;
+    st.slope = var_s > 1e-8 ? (ssz / st.n - st.mean_s * st.mean) / var_s : 0.0;
+    return st;
+  }
+  bool Gapless(int a, int b) const { return a >= b || gap_count[b] - gap_count[a] == 0; }
+};
+
+// One curb crossing of a ring: the middle of its face (LiDAR frame).
+struct StepCandidate {
+  Eigen::Vector3d p;                // the middle of the face
+  Eigen::Vector2d low, high;        // xy of the middle of the low and of the high side window
+};
+
+// Steps along one ring (method lines): the same rules as the step method's loop, with the flat
+// windows evaluated once per point instead of once per (i, j) pair.
+void FindRingSteps(const std::vector<LidarPoint>& pts, const std::vector<int>& ring_points,
+                   const std::vector<double>& h, const DenseHeightGrid& grid,
+                   const CurbDetectorOptions& o, RingProfile* ring,
+                   std::vector<StepCandidate>* out) {
+  // Points closer than ring_spacing_m to the previous kept one add nothing to a curb step (an
+  // HDL-64 samples the ground every few mm near the car): skip them.
+  std::vector<int>& m = ring->idx;
+  m.clear();
+  for (const int i : ring_points) {
+    if (!m.empty()) {
+      const LidarPoint &p = pts[i], &q = pts[m.back()];
+      const double dx = p.x - q.x, dy = p.y - q.y;
+      if (dx * dx + dy * dy < o.ring_spacing_m * o.ring_spacing_m) continue;
+    }
+    m.push_back(i);
+  }
+  const int n = int(m.size());
+  if (n < 2 * o.min_window_points) return;
+  RingProfile& r = *ring;
+  r.s.resize(n);
+  r.z.resize(n);
+  r.h.resize(n);
+  r.sum_z.assign(n + 1, 0.0);
+  r.sum_zz.assign(n + 1, 0.0);
+  r.sum_s.assign(n + 1, 0.0);
+  r.sum_ss.assign(n + 1, 0.0);
+  r.sum_sz.assign(n + 1, 0.0);
+  r.gap_count.assign(n, 0);
+  for (int k = 0; k < n; ++k) {
+    const LidarPoint& p = pts[m[k]];
+    const double step = k ? std::hypot(p.x - pts[m[k - 1]].x, p.y - pts[m[k - 1]].y) : 0.0;
+    r.s[k] = k ? r.s[k - 1] + step : 0.0;
+    r.gap_count[k] = (k ? r.gap_count[k - 1] : 0) + (step > o.max_gap_m ? 1 : 0);
+    r.z[k] = p.z;
+    r.h[k] = h[m[k]];
+    r.sum_z[k + 1] = r.sum_z[k] + p.z;
+    r.sum_zz[k + 1] = r.sum_zz[k] + double(p.z) * p.z;
+    r.sum_s[k + 1] = r.sum_s[k] + r.s[k];
+    r.sum_ss[k + 1] = r.sum_ss[k] + r.s[k] * r.s[k];
+    r.sum_sz[k + 1] = r.sum_sz[k] + r.s[k] * p.z;
+  }
+  auto flat = [&](const Ring::Stats& st) {
+    return st.sigma <= o.max_side_sigma_m && std::abs(st.slope) <= o.max_side_slope;
+  };
+  // Window ending at i: [before[i], i]; window starting at j: [j, after[j]]; -1 when not flat.
+  std::vector<int> before(n, -1), after(n, -1);
+  for (int i = 0, a = 0; i < n; ++i) {
+    while (r.s[i] - r.s[a] > o.window_m) ++a;
+    if (i - a + 1 >= o.min_window_points && r.Gapless(a, i) && flat(r.Window(a, i))) before[i] = a;
+  }
+  for (int j = n - 1, b = n - 1; j >= 0; --j) {
+    while (r.s[b] - r.s[j] > o.window_m) --b;
+    if (b - j + 1 >= o.min_window_points && r.Gapless(j, b) && flat(r.Window(j, b))) after[j] = b;
+  }
+  // The level and slope of each flat window at its inner end.
+  std::vector<double> level_a(n, 0.0), slope_a(n, 0.0), level_b(n, 0.0), slope_b(n, 0.0);
+  for (int k = 0; k < n; ++k) {
+    if (before[k] >= 0) {
+      const Ring::Stats A = r.Window(before[k], k);
+      level_a[k] = A.At(r.s[k]), slope_a[k] = A.slope;
+    }
+    if (after[k] >= 0) {
+      const Ring::Stats B = r.Window(k, after[k]);
+      level_b[k] = B.At(r.s[k]), slope_b[k] = B.slope;
+    }
+  }
+  for (int i = 0; i < n; ++i) {
+    if (before[i] < 0) continue;
+    const int a = before[i];
+    for (int j = i + 1;
+         j < n && r.s[j] - r.s[i] <= o.max_face_width_m && r.gap_count[j] == r.gap_count[i]; ++j) {
+      if (after[j] < 0) continue;
+      const int b = after[j];
+      const double face = r.s[j] - r.s[i];
+      const double step = level_b[j] - level_a[i] - 0.5 * (slope_a[i] + slope_b[j]) * face;
+      if (std::abs(step) < o.min_step_m || std::abs(step) > o.max_step_m) continue;
+      const Ring::Stats A = r.Window(a, i), B = r.Window(j, b);
+      const bool up = step > 0;
+      const int lo_a = up ? a : j, lo_b = up ? i : b, hi_a = up ? j : a, hi_b = up ? b : i;
+      const double h_low = r.Window(lo_a, lo_b).mean - r.z[lo_a] + r.h[lo_a];
+      const double h_high = r.Window(hi_a, hi_b).mean - r.z[hi_a] + r.h[hi_a];
+      if (h_low > o.max_low_side_height_m || h_high > o.max_high_side_height_m) continue;
+      const LidarPoint& hp = pts[m[(hi_a + hi_b) / 2]];
+      if (grid.MaxAround(hp.x, hp.y) > o.max_high_side_height_m) continue;
+      const LidarPoint &pi = pts[m[i]], &pj = pts[m[j]];
+      const LidarPoint &pl = pts[m[(lo_a + lo_b) / 2]], &ph = pts[m[(hi_a + hi_b) / 2]];
+      out->push_back({Eigen::Vector3d(0.5 * (pi.x + pj.x), 0.5 * (pi.y + pj.y),
+                                      0.5 * (A.At(r.s[i]) + B.At(r.s[j]))),
+                      Eigen::Vector2d(pl.x, pl.y), Eigen::Vector2d(ph.x, ph.y)});
+      i = j;  // continue behind this step (the loop's ++i moves past j)
+      break;
+    }
+  }
+}
+
+// A curb line in B: points c with |n . (c - origin)| small; t = d . c along it.
+struct CurbLine {
+  Eigen::Vector2d origin, d, n;  // d unit direction (x component >= 0), n = its normal
+  std::vector<int> inliers;
+  std::vector<std::pair<double, double>> extents;  // supported stretches [t0, t1]
+  double support_m = 0;
+};
+
+// The supported stretches of sorted positions t: consecutive inliers closer than max_gap join.
+double Support(std::vector<double>* t, double max_gap, std::vector<std::pair<double, double>>* ext) {
+  std::sort(t->begin(), t->end());
+  double total = 0;
+  if (ext) ext->clear();
+  size_t start = 0;
+  for (size_t k = 1; k <= t->size(); ++k) {
+    if (k == t->size() || (*t)[k] - (*t)[k - 1] > max_gap) {
+      const double len = (*t)[k - 1] - (*t)[start];
+      total += len;
+      if (ext && len > 0) ext->push_back({(*t)[start], (*t)[k - 1]});
+      start = k;
+    }
+  }
+  return total;
+}
+
+constexpr double kSupportBin = 0.5;  // [m] along a curb line
+
+// Sequential RANSAC on one side's candidates (body frame): the line whose inliers cover the
+// most metres, refined by least squares; its inliers are removed and the next one searched.
+std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c, const CurbDetectorOptions& o,
+                                   std::mt19937* rng) {
+  std::vector<CurbLine> lines;
+  std::vector<int> alive(c.size());
+  std::iota(alive.begin(), alive.end(), 0);
+  const double max_angle = o.line_max_angle_deg * M_PI / 180.0;
+  std::vector<double> t;
+  auto inliers_of = [&](const Eigen::Vector2d& origin, const Eigen::Vector2d& nrm, std::vector<int>* in) {
+    in->clear();
+    for (const int k : alive) {
+      if (std::abs(nrm.dot(c[k].head<2>() - origin)) <= o.line_inlier_m) in->push_back(k);
+    }
+  };
+  // Support: the metres along the line covered by inliers, in bins of kSupportBin, each bin
+  // weighted by its best inlier's closeness (1 - (r / line_inlier_m)^2): lines through a scatter
+  // of candidates score low, lines along a dense, straight chain high.
+  // Positions along a line relative to its origin lie within +-2 (max_range_m + max_lateral).
+  const int half_bins = int(std::ceil(2.0 * (o.max_range_m + o.line_max_lateral_m) / kSupportBin)) + 1;
+  std::vector<double> bins(size_t(2 * half_bins), 0.0);
+  std::vector<int> touched;
+  auto support_of = [&](const std::vector<int>& in, const Eigen::Vector2d& origin,
+                        const Eigen::Vector2d& d, const Eigen::Vector2d& nrm) {
+    touched.clear();
+    for (const int k : in) {
+      const Eigen::Vector2d q = c[k].head<2>() - origin;
+      const double r = nrm.dot(q) / o.line_inlier_m;
+      const int bin = std::clamp(int(std::floor(d.dot(q) / kSupportBin)) + half_bins, 0,
+                                 2 * half_bins - 1);
+      if (bins[bin] == 0.0) touched.push_back(bin);
+      bins[bin] = std::max(bins[bin], 1.0 - r * r + 1e-9);
+    }
+    double total = 0;
+    for (const int bin : touched) total += bins[bin], bins[bin] = 0.0;
+    return total * kSupportBin;
+  };
+  auto extents_of = [&](const std::vector<int>& in, const Eigen::Vector2d& d,
+                        std::vector<std::pair<double, double>>* ext) {
+    t.clear();
+    for (const int k : in) t.push_back(d.dot(c[k].head<2>()));
+    Support(&t, o.line_max_gap_m, ext);
+  };
+  std::vector<int> in;
+  for (int l = 0; l < o.line_max_per_side && alive.size() >= 3; ++l) {
+    CurbLine best;
+    std::uniform_int_distribution<size_t> pick(0, alive.size() - 1);
+    for (int it = 0; it < o.line_iterations; ++it) {
+      const int i = alive[pick(*rng)], j = alive[pick(*rng)];
+      Eigen::Vector2d d = c[j].head<2>() - c[i].head<2>();
+      const double len = d.norm();
+      if (len < 2 * o.line_inlier_m) continue;
+      d /= len;
+      if (d.x() < 0) d = -d;
+      if (std::atan2(std::abs(d.y()), d.x()) > max_angle) continue;
+      const Eigen::Vector2d nrm(-d.y(), d.x());
+      inliers_of(c[i].head<2>(), nrm, &in);
+      if (in.size() < 3) continue;
+      const double support = support_of(in, c[i].head<2>(), d, nrm);
+      if (support > best.support_m) {
+        best.origin = c[i].head<2>();
+        best.d = d;
+        best.n = nrm;
+        best.support_m = support;
+        best.inliers = in;
+      }
+    }
+    if (best.support_m < o.line_min_support_m) break;
+    // Least-squares refinement (total least squares on the inliers), twice.
+    for (int r = 0; r < 2; ++r) {
+      Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+      for (const int k : best.inliers) mean += c[k].head<2>();
+      mean /= double(best.inliers.size());
+      Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+      for (const int k : best.inliers) {
+        const Eigen::Vector2d q = c[k].head<2>() - mean;
+        cov += q * q.transpose();
+      }
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(cov);
+      Eigen::Vector2d d = eig.eigenvectors().col(1);
+      if (d.x() < 0) d = -d;
+      if (std::atan2(std::abs(d.y()), d.x()) > max_angle) break;
+      const Eigen::Vector2d nrm(-d.y(), d.x());
+      inliers_of(mean, nrm, &in);
+      if (in.size() < 3) break;
+      best.origin = mean;
+      best.d = d;
+      best.n = nrm;
+      best.inliers = in;
+    }
+    best.support_m = support_of(best.inliers, best.origin, best.d, best.n);
+    extents_of(best.inliers, best.d, &best.extents);
+    // Remove the inliers from the candidates of the next line.
+    std::vector<char> used(c.size(), 0);
+    for (const int k : best.inliers) used[k] = 1;
+    alive.erase(std::remove_if(alive.begin(), alive.end(), [&](int k) { return used[k] != 0; }),
+                alive.end());
+    if (best.support_m >= o.line_min_support_m) lines.push_back(std::move(best));
+  }
+  return lines;
+}
 }  // namespace
 
 bool CurbDetectorOptions::IsValid(std::string* error) const {
@@ -152,8 +551,13 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
     if (error) *error = message;
     return false;
   };
+  if (method != "lines" && method != "step") return fail("method: must be lines or step");
   if (ring_mode != "auto" && ring_mode != "order" && ring_mode != "elevation") {
     return fail("ring_mode: must be auto, order or elevation");
+  }
+  if (min_rings < 2) return fail("min_rings: must be >= 2");
+  if (max_rings < min_rings || max_rings > 4096) {
+    return fail("max_rings: must be in [min_rings, 4096]");
   }
   if (expected_rings < 2 || expected_rings > 512) return fail("expected_rings: must be in [2, 512]");
   if (!(max_elevation_deg > min_elevation_deg)) {
@@ -163,6 +567,10 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (!(max_range_m > min_range_m)) return fail("max_range_m: must be > min_range_m");
   if (!(ground_cell_m > 0.1)) return fail("ground_cell_m: must be > 0.1");
   if (!(ground_plane_distance_m > 0)) return fail("ground_plane_distance_m: must be > 0");
+  if (!(ground_grid_cell_m >= 0.2 && ground_grid_cell_m <= 10.0)) {
+    return fail("ground_grid_cell_m: must be in [0.2, 10]");
+  }
+  if (!(max_range_m <= 200.0)) return fail("max_range_m: must be <= 200");
   if (!(ground_max_height_m > 0)) return fail("ground_max_height_m: must be > 0");
   if (!(window_m > 0.05)) return fail("window_m: must be > 0.05");
   if (!(max_gap_m > 0)) return fail("max_gap_m: must be > 0");
@@ -176,11 +584,31 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (!(max_high_side_height_m > max_low_side_height_m)) {
     return fail("max_high_side_height_m: must be > max_low_side_height_m");
   }
+  if (!(line_inlier_m > 0)) return fail("line_inlier_m: must be > 0");
+  if (!(line_min_support_m > 0)) return fail("line_min_support_m: must be > 0");
+  if (!(line_max_gap_m > 0)) return fail("line_max_gap_m: must be > 0");
+  if (!(line_max_angle_deg > 0 && line_max_angle_deg <= 90)) {
+    return fail("line_max_angle_deg: must be in (0, 90]");
+  }
+  if (!(line_min_lateral_m >= 0)) return fail("line_min_lateral_m: must be >= 0");
+  if (!(line_max_lateral_m > line_min_lateral_m)) {
+    return fail("line_max_lateral_m: must be > line_min_lateral_m");
+  }
+  if (line_max_per_side < 1 || line_max_per_side > 10) {
+    return fail("line_max_per_side: must be in [1, 10]");
+  }
+  if (line_iterations < 1 || line_iterations > 100000) {
+    return fail("line_iterations: must be in [1, 100000]");
+  }
+  if (!(line_spacing_m >= 0.01)) return fail("line_spacing_m: must be >= 0.01");
   return true;
 }
 
 void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
+  s.Get("method", &o->method);
   s.Get("ring_mode", &o->ring_mode);
+  s.Get("min_rings", &o->min_rings);
+  s.Get("max_rings", &o->max_rings);
   s.Get("expected_rings", &o->expected_rings);
   s.Get("min_elevation_deg", &o->min_elevation_deg);
   s.Get("max_elevation_deg", &o->max_elevation_deg);
@@ -188,6 +616,7 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
   s.Get("max_range_m", &o->max_range_m);
   s.Get("ground_cell_m", &o->ground_cell_m);
   s.Get("ground_plane_distance_m", &o->ground_plane_distance_m);
+  s.Get("ground_grid_cell_m", &o->ground_grid_cell_m);
   s.Get("ground_max_height_m", &o->ground_max_height_m);
   s.Get("window_m", &o->window_m);
   s.Get("max_gap_m", &o->max_gap_m);
@@ -199,13 +628,25 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
   s.Get("max_side_slope", &o->max_side_slope);
   s.Get("max_low_side_height_m", &o->max_low_side_height_m);
   s.Get("max_high_side_height_m", &o->max_high_side_height_m);
+  s.Get("line_inlier_m", &o->line_inlier_m);
+  s.Get("line_min_support_m", &o->line_min_support_m);
+  s.Get("line_max_gap_m", &o->line_max_gap_m);
+  s.Get("line_max_angle_deg", &o->line_max_angle_deg);
+  s.Get("line_min_lateral_m", &o->line_min_lateral_m);
+  s.Get("line_max_lateral_m", &o->line_max_lateral_m);
+  s.Get("line_max_per_side", &o->line_max_per_side);
+  s.Get("line_iterations", &o->line_iterations);
+  s.Get("line_spacing_m", &o->line_spacing_m);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
 }
 
 std::string CurbDetectionSummary::BriefReport() const {
-  return fmt::format("{} points, {} rings ({}), ground {} ({} points), {} curb steps, {} curb points",
-                     input_points, rings, ring_mode, ground_found ? "found" : "NOT found",
-                     ground_points, steps, curb_points);
+  std::string text =
+      fmt::format("{}: {} points, {} rings ({}), ground {} ({} points), {} curb steps", method,
+                  input_points, rings, ring_mode, ground_found ? "found" : "NOT found",
+                  ground_points, steps);
+  if (method == "lines") text += fmt::format(", {} curb lines ({:.1f} m)", lines, line_length_m);
+  return text + fmt::format(", {} curb points", curb_points);
 }
 
 std::string SessionDetectionSummary::BriefReport() const {
@@ -215,17 +656,30 @@ std::string SessionDetectionSummary::BriefReport() const {
 int ReconstructRings(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& o,
                      std::vector<int>* ring, std::string* mode_used) {
   ring->assign(pts.size(), -1);
-  auto plausible = [&](int n) { return n >= o.expected_rings * 3 / 4 && n <= o.expected_rings * 5 / 4; };
+  auto plausible = [&](int n) { return n >= o.min_rings && n <= o.max_rings; };
   if (o.ring_mode != "elevation") {
-    // Point order: a ring ends where the azimuth wraps around (a jump of more than pi).
-    int r = 0, in_ring = 0;
-    double prev = 0.0;
+    // Point order: a ring ends where the azimuth wraps around, i.e. the trace crosses the -x
+    // axis (both points behind the sensor, y changes sign). A ring needs points over at least a
+    // quarter turn before it can end (noise around the -x axis).
+    int r = 0;
+    double turned = 0.0, prev_az = 0.0;
     for (size_t i = 0; i < pts.size(); ++i) {
-      const double az = std::atan2(double(pts[i].y), double(pts[i].x));
-      if (i > 0 && std::abs(az - prev) > M_PI && in_ring > 100) ++r, in_ring = 0;
+      const LidarPoint& p = pts[i];
+      if (i > 0) {
+        const LidarPoint& q = pts[i - 1];
+        if (p.x < 0 && q.x < 0 && (p.y >= 0) != (q.y >= 0) && turned > M_PI / 2) {
+          ++r, turned = 0.0;
+        }
+      }
+      // Azimuth travelled within the ring (cheap: only every 64th point).
+      if (i % 64 == 0) {
+        const double az = std::atan2(double(p.y), double(p.x));
+        double d = std::abs(az - prev_az);
+        if (d > M_PI) d = 2 * M_PI - d;
+        if (i > 0) turned += d;
+        prev_az = az;
+      }
       (*ring)[i] = r;
-      ++in_ring;
-      prev = az;
     }
     const int count = pts.empty() ? 0 : r + 1;
     if (o.ring_mode == "order" || plausible(count)) {
@@ -246,18 +700,11 @@ int ReconstructRings(const std::vector<LidarPoint>& pts, const CurbDetectorOptio
 
 CurbDetector::CurbDetector(const CurbDetectorOptions& options) : options_(options) {}
 
-bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
-                          std::vector<Eigen::Vector3f>* curbs_B, CurbDetectionSummary* summary,
-                          std::string* error) const {
-  const CurbDetectorOptions& o = options_;
-  if (!o.IsValid(error)) return false;
-  CurbDetectionSummary sum;
-  sum.input_points = int(scan.size());
-  std::vector<LidarPoint> pts;
-  pts.reserve(scan.size());
-  for (const auto& p : scan) {
-    if (std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z)) pts.push_back(p);
-  }
+namespace {
+
+// The previous detector (method step), unchanged: the baseline of bench_curb_detector.
+void DetectStep(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& o, const Pose& T_BL,
+                std::vector<Eigen::Vector3f>* curbs_B, CurbDetectionSummary& sum) {
 
   // 1. Rings.
   std::vector<int> ring_of;
@@ -266,10 +713,7 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
   // 2. Ground and heights above it.
   Ground ground;
   sum.ground_found = ground.Fit(pts, o);
-  if (!sum.ground_found) {
-    if (summary) *summary = sum;
-    return true;  // no road surface: no curbs
-  }
+  if (!sum.ground_found) return;  // no road surface: no curbs
   std::vector<double> h(pts.size());
   HeightGrid grid;
   for (size_t i = 0; i < pts.size(); ++i) {
@@ -377,6 +821,130 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
     if (!is_curb[i]) continue;
     curbs_B->push_back(R * Eigen::Vector3f(pts[i].x, pts[i].y, pts[i].z) + t);
     ++sum.curb_points;
+  }
+}
+
+// Method lines: rings, grid ground, ring steps as candidates, curb lines per side.
+void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& o, const Pose& T_BL,
+                 std::vector<Eigen::Vector3f>* curbs_B, CurbDetectionSummary& sum) {
+  // 1. Rings.
+  std::vector<int> ring_of;
+  sum.rings = ReconstructRings(pts, o, &ring_of, &sum.ring_mode);
+
+  // 2. Ground and heights above it (points within the region of interest only).
+  const double half = o.max_range_m + 2.0;
+  GridGround ground(half, o);
+  sum.ground_found = ground.Fit(pts);
+  if (!sum.ground_found) return;
+  std::vector<double> h(pts.size(), 0.0);
+  DenseHeightGrid obstacles(half);
+  std::vector<std::vector<int>> members(std::max(sum.rings, 0));
+  const double r2_min = o.min_range_m * o.min_range_m, r2_max = o.max_range_m * o.max_range_m;
+  const double r2_grid = (o.max_range_m + 1.0) * (o.max_range_m + 1.0);
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const LidarPoint& p = pts[i];
+    const double r2 = double(p.x) * p.x + double(p.y) * p.y;
+    if (r2 > r2_grid) continue;
+    h[i] = ground.Height(p.x, p.y, p.z);
+    if (h[i] < o.ground_max_height_m) ++sum.ground_points;
+    obstacles.Add(p.x, p.y, h[i]);
+    if (ring_of[i] >= 0 && ring_of[i] < sum.rings && r2 >= r2_min && r2 <= r2_max) {
+      members[ring_of[i]].push_back(int(i));
+    }
+  }
+
+  // 3. Steps along each ring. The point order is the azimuth order already; rings binned by
+  // elevation are sorted by azimuth first.
+  std::vector<StepCandidate> candidates;
+  RingProfile profile;
+  std::vector<std::pair<float, int>> by_azimuth;
+  for (auto& m : members) {
+    if (sum.ring_mode == "elevation") {
+      by_azimuth.clear();
+      for (const int i : m) by_azimuth.push_back({std::atan2(pts[i].y, pts[i].x), i});
+      std::sort(by_azimuth.begin(), by_azimuth.end());
+      for (size_t k = 0; k < m.size(); ++k) m[k] = by_azimuth[k].second;
+    }
+    FindRingSteps(pts, m, h, obstacles, o, &profile, &candidates);
+  }
+  sum.steps = int(candidates.size());
+
+  // 4. Curb lines per side in the body frame, sampled along their supported extent.
+  const Eigen::Matrix3d R = T_BL.rotationMatrix();
+  const Eigen::Vector3d t = T_BL.translation();
+  std::vector<Eigen::Vector3d> side[2];
+  for (const auto& c : candidates) {
+    const Eigen::Vector3d b = R * c.p + t;
+    const double lateral = std::abs(b.y());
+    if (lateral < o.line_min_lateral_m || lateral > o.line_max_lateral_m) continue;
+    // A curb along the road rises away from the vehicle: the low side (road) is nearer to the
+    // vehicle's x axis than the high side (pavement).
+    const double y_low = (R * Eigen::Vector3d(c.low.x(), c.low.y(), c.p.z()) + t).y();
+    const double y_high = (R * Eigen::Vector3d(c.high.x(), c.high.y(), c.p.z()) + t).y();
+    if (std::abs(y_low) >= std::abs(y_high)) continue;
+    side[b.y() > 0 ? 0 : 1].push_back(b);
+  }
+  std::mt19937 rng(13);  // deterministic: the same scan gives the same lines
+  for (const auto& cands : side) {
+    for (const CurbLine& line : FitCurbLines(cands, o, &rng)) {
+      ++sum.lines;
+      sum.line_length_m += line.support_m;
+      // Height along the line: least squares z = z0 + dz * t over the inliers.
+      double st = 0, stt = 0, sz = 0, stz = 0;
+      for (const int k : line.inliers) {
+        const double tk = line.d.dot(cands[k].head<2>());
+        st += tk, stt += tk * tk, sz += cands[k].z(), stz += tk * cands[k].z();
+      }
+      const double n = double(line.inliers.size());
+      const double var = stt / n - (st / n) * (st / n);
+      const double dz = var > 1e-6 ? (stz / n - (st / n) * (sz / n)) / var : 0.0;
+      const double z0 = sz / n - dz * st / n;
+      const double offset = line.n.dot(line.origin);  // n . p = offset on the line
+      for (const auto& [t0, t1] : line.extents) {
+        const int count = int(std::floor((t1 - t0) / o.line_spacing_m)) + 1;
+        for (int k = 0; k < count; ++k) {
+          const double tk = t0 + k * o.line_spacing_m;
+          const Eigen::Vector2d q = tk * line.d + offset * line.n;
+          curbs_B->emplace_back(float(q.x()), float(q.y()), float(z0 + dz * tk));
+          ++sum.curb_points;
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
+bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
+                          std::vector<Eigen::Vector3f>* curbs_B, CurbDetectionSummary* summary,
+                          std::string* error) const {
+  const CurbDetectorOptions& o = options_;
+  if (!o.IsValid(error)) return false;
+  if (curbs_B == nullptr) {
+    if (error) *error = "detect: no output vector for the curb points";
+    return false;
+  }
+  if (scan.empty()) {
+    if (error) *error = "empty scan: no points to detect curbs in";
+    return false;
+  }
+  for (size_t i = 0; i < scan.size(); ++i) {
+    const LidarPoint& p = scan[i];
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) {
+      if (error) {
+        *error = fmt::format("scan point {} of {} is not finite ({} {} {}): drop invalid returns "
+                             "before detection", i, scan.size(), p.x, p.y, p.z);
+      }
+      return false;
+    }
+  }
+  CurbDetectionSummary sum;
+  sum.method = o.method;
+  sum.input_points = int(scan.size());
+  if (o.method == "step") {
+    DetectStep(scan, o, T_BL, curbs_B, sum);
+  } else {
+    DetectLines(scan, o, T_BL, curbs_B, sum);
   }
   if (summary) *summary = sum;
   return true;
