@@ -93,6 +93,11 @@ int main(int argc, char** argv) {
   for (const std::string& method : methods) {
     CurbDetectorOptions options;
     options.method = method;
+    if (method == "step") {
+      // The previous detector as it was: its own step thresholds (method lines uses lower ones).
+      options.min_step_m = 0.06;
+      options.max_side_slope = 0.08;
+    }
     if (!options.IsValid(&error)) {
       std::fprintf(stderr, "method %s: %s\n", method.c_str(), error.c_str());
       return 2;

@@ -41,9 +41,12 @@ target_include_directories(mozard_command_detect_curbs SYSTEM PRIVATE ${OpenCV_I
 if(MOZARD_BUILD_TESTS)
   # part A
   mozard_add_test(NAME curbstones_map_tests
-    SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp tests/detector_test.cpp
+    SOURCES tests/bspline_test.cpp tests/parameterization_test.cpp
       tests/map_building_test.cpp tests/session_merge_test.cpp
     LIBS mozard_curbstones_core mozard::mapdb_codec)
+  mozard_add_test(NAME curbstones_detector_tests
+    SOURCES tests/detector_test.cpp tests/detector_kitti_test.cpp
+    LIBS mozard_curbstones_core)
   # part B: tracking
   mozard_add_test(NAME curbstones_ndt_tests
     SOURCES tests/ndt_test.cpp

@@ -1,6 +1,7 @@
 #include "mozard/curbstones/detector.h"
 
 #include <cmath>
+#include <limits>
 #include <filesystem>
 #include <random>
 
@@ -13,14 +14,27 @@ namespace {
 
 const std::string kKitti = std::string(MOZARD_SHARED_DIR) + "/data/kitti-00-first6/velodyne";
 
-// A synthetic 32-ring scan from a LiDAR 1.7 m above a flat road with curbs (12 cm) at y = +4 m
-// and y = -5 m, pavement beyond, in KITTI point order (ring after ring, azimuth sweeping).
-std::vector<LidarPoint> SyntheticStreet(std::mt19937* rng) {
+// Options of `method`; step with the previous detector's own thresholds (method lines uses
+// lower ones: config/curbstones.yaml).
+CurbDetectorOptions MethodOptions(const std::string& method) {
+  CurbDetectorOptions o;
+  o.method = method;
+  if (method == "step") {
+    o.min_step_m = 0.06;
+    o.max_side_slope = 0.08;
+  }
+  return o;
+}
+
+// A synthetic scan from a LiDAR 1.7 m above a flat road with curbs (12 cm) at y = +4 m and
+// y = -5 m, pavement beyond, in KITTI point order (ring after ring, azimuth sweeping): `rings`
+// beams spread evenly over -24 .. -2.3 degrees (32 beams: 0.7 degrees apart).
+std::vector<LidarPoint> SyntheticStreet(std::mt19937* rng, int rings = 32) {
   std::normal_distribution<double> noise(0.0, 0.005);
   std::vector<LidarPoint> scan;
   const double H = 1.7, curb = 0.12;
-  for (int r = 0; r < 32; ++r) {
-    const double el = (-24.0 + 0.7 * r) * M_PI / 180.0;
+  for (int r = 0; r < rings; ++r) {
+    const double el = (-24.0 + 21.7 * r / (rings - 1)) * M_PI / 180.0;
     if (el > -2.0 * M_PI / 180.0) break;
     for (int k = 0; k < 2000; ++k) {
       const double az = M_PI - 2 * M_PI * k / 2000.0;
@@ -51,17 +65,21 @@ std::vector<LidarPoint> SyntheticStreet(std::mt19937* rng) {
   return scan;
 }
 
-TEST(CurbDetector, FindsBothCurbsOfASyntheticStreet) {
+// Both methods; the lines method also at 16, 64 and 128 beams (rings from the point order).
+class SyntheticStreetTest : public ::testing::TestWithParam<std::pair<std::string, int>> {};
+
+TEST_P(SyntheticStreetTest, FindsBothCurbs) {
+  const auto [method, beams] = GetParam();
   std::mt19937 rng(2);
-  const auto scan = SyntheticStreet(&rng);
+  const auto scan = SyntheticStreet(&rng, beams);
   std::vector<Eigen::Vector3f> curbs;
   CurbDetectionSummary summary;
   std::string error;
-  CurbDetectorOptions options;
-  options.expected_rings = 32;
+  const CurbDetectorOptions options = MethodOptions(method);
   const Pose T_BL = Pose::FromXYZYaw(0.5, 0.0, 1.7, 0.0);
   ASSERT_TRUE(CurbDetector(options).Detect(scan, T_BL, &curbs, &summary, &error)) << error;
   EXPECT_EQ(summary.ring_mode, "order");
+  EXPECT_EQ(summary.rings, beams);
   EXPECT_TRUE(summary.ground_found);
   ASSERT_GT(summary.curb_points, 20) << summary.BriefReport();
   int left = 0, right = 0, wrong = 0;
@@ -78,6 +96,57 @@ TEST(CurbDetector, FindsBothCurbsOfASyntheticStreet) {
   EXPECT_GT(left, 10);
   EXPECT_GT(right, 10);
   EXPECT_LE(wrong, summary.curb_points / 20) << summary.BriefReport();
+  if (method == "lines") {
+    // One straight line per curb, on it (not a scatter) and several metres long.
+    EXPECT_EQ(summary.lines, 2) << summary.BriefReport();
+    EXPECT_EQ(wrong, 0);
+    float x_min_left = 1e9f, x_max_left = -1e9f;
+    for (const auto& c : curbs) {
+      if (c.y() > 0) {
+        EXPECT_NEAR(c.y(), 4.0f, 0.08f);
+        x_min_left = std::min(x_min_left, c.x()), x_max_left = std::max(x_max_left, c.x());
+      } else {
+        EXPECT_NEAR(c.y(), -5.0f, 0.08f);
+      }
+    }
+    EXPECT_GT(x_max_left - x_min_left, 10.0f) << summary.BriefReport();
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, SyntheticStreetTest,
+                         ::testing::Values(std::make_pair(std::string("step"), 32),
+                                           std::make_pair(std::string("lines"), 16),
+                                           std::make_pair(std::string("lines"), 32),
+                                           std::make_pair(std::string("lines"), 64),
+                                           std::make_pair(std::string("lines"), 128)),
+                         [](const auto& info) {
+                           return info.param.first + std::to_string(info.param.second);
+                         });
+
+TEST(CurbDetector, BadScansAreAClearError) {
+  const CurbDetector detector;
+  std::vector<Eigen::Vector3f> curbs;
+  std::string error;
+  EXPECT_FALSE(detector.Detect({}, Pose(), &curbs, nullptr, &error));
+  EXPECT_NE(error.find("empty scan"), std::string::npos) << error;
+  std::mt19937 rng(3);
+  auto scan = SyntheticStreet(&rng);
+  for (const float bad : {std::numeric_limits<float>::quiet_NaN(),
+                          std::numeric_limits<float>::infinity()}) {
+    auto broken = scan;
+    broken[1234].z = bad;
+    error.clear();
+    EXPECT_FALSE(detector.Detect(broken, Pose(), &curbs, nullptr, &error));
+    EXPECT_NE(error.find("scan point 1234 of"), std::string::npos) << error;
+    EXPECT_NE(error.find("not finite"), std::string::npos) << error;
+  }
+  EXPECT_TRUE(curbs.empty());
+  EXPECT_FALSE(detector.Detect(scan, Pose(), nullptr, nullptr, &error));
+  // A scan without any road surface (one point) gives no curbs, no error.
+  CurbDetectionSummary summary;
+  ASSERT_TRUE(detector.Detect({{10.f, 0.f, -1.7f, 0.f}}, Pose(), &curbs, &summary, &error)) << error;
+  EXPECT_FALSE(summary.ground_found);
+  EXPECT_TRUE(curbs.empty());
 }
 
 TEST(CurbDetector, FlatRoadHasNoCurbs) {
@@ -92,13 +161,14 @@ TEST(CurbDetector, FlatRoadHasNoCurbs) {
                       float(-1.7 + noise(rng)), 0.f});
     }
   }
-  CurbDetectorOptions options;
-  options.expected_rings = 20;
-  std::vector<Eigen::Vector3f> curbs;
-  CurbDetectionSummary summary;
-  ASSERT_TRUE(CurbDetector(options).Detect(scan, Pose(), &curbs, &summary, nullptr));
-  EXPECT_TRUE(summary.ground_found);
-  EXPECT_EQ(summary.curb_points, 0);
+  for (const std::string method : {"lines", "step"}) {
+    const CurbDetectorOptions options = MethodOptions(method);
+    std::vector<Eigen::Vector3f> curbs;
+    CurbDetectionSummary summary;
+    ASSERT_TRUE(CurbDetector(options).Detect(scan, Pose(), &curbs, &summary, nullptr));
+    EXPECT_TRUE(summary.ground_found) << method;
+    EXPECT_EQ(summary.curb_points, 0) << method;
+  }
 }
 
 TEST(CurbDetector, RingsFromElevationWhenTheOrderIsLost) {
@@ -130,12 +200,22 @@ TEST(CurbDetector, InvalidOptionsAreNamed) {
   options.ring_mode = "guess";
   EXPECT_FALSE(options.IsValid(&error));
   EXPECT_EQ(error.rfind("ring_mode:", 0), 0u);
+  options = CurbDetectorOptions();
+  options.method = "cnn";
+  EXPECT_FALSE(options.IsValid(&error));
+  EXPECT_EQ(error.rfind("method:", 0), 0u);
+  options = CurbDetectorOptions();
+  options.line_min_lateral_m = 20.0;
+  EXPECT_FALSE(options.IsValid(&error));
+  EXPECT_EQ(error.rfind("line_max_lateral_m:", 0), 0u);
 }
 
 // Real data: KITTI 00, scans 0-5 (the car drives straight on a street with curbs on both sides).
-TEST(CurbDetectorKitti, FindsCurbsLeftAndRightOfTheCar) {
+// The previous detector (method step with its own thresholds); the lines method is scored
+// against labelled curbs in detector_kitti_test.cpp.
+TEST(CurbDetectorKitti, StepFindsCurbsLeftAndRightOfTheCar) {
   if (!std::filesystem::exists(kKitti + "/000000.bin")) GTEST_SKIP() << "no " << kKitti;
-  const CurbDetector detector;
+  const CurbDetector detector(MethodOptions("step"));
   for (int i = 0; i < 6; ++i) {
     char name[32];
     std::snprintf(name, sizeof(name), "/%06d.bin", i);
