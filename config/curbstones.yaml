@@ -33,27 +33,49 @@ map:
 
 
 # The geometric LiDAR curb detector (`mozard detect-curbs`; stands in for the paper's CNN + LiDAR
-# detector). Tuned on KITTI 00 (Velodyne HDL-64E).
+# detector). Spinning multi-beam LiDARs, 16-128 beams; tuned on KITTI's HDL-64E against our
+# labelled curbs (docs/curbstones.md "Detector"). Unknown keys are an error.
 detector:
-  ring_mode: auto                 # order (KITTI point order) | elevation | auto
-  expected_rings: 64
-  min_elevation_deg: -24.9        # elevation binning (ring_mode elevation)
+  method: lines                   # lines (curb lines, ours) | step (the previous detector: raw step
+                                  #   points, PCL RANSAC ground; as it was with min_step_m 0.06 and
+                                  #   max_side_slope 0.08)
+  # rings
+  ring_mode: auto                 # order (point order, ring count from the data) | elevation | auto
+  min_rings: 8                    # auto: the point order is used when it gives [min_rings, max_rings]
+  max_rings: 256
+  expected_rings: 64              # elevation binning only (ring_mode elevation, or auto fallback)
+  min_elevation_deg: -24.9        # elevation binning range (HDL-64E)
   max_elevation_deg: 2.0
+  # region of interest, horizontal range from the LiDAR [m]
   min_range_m: 2.5
   max_range_m: 30.0
-  ground_cell_m: 2.0              # local ground height per cell
-  ground_plane_distance_m: 0.15   # RANSAC ground plane inlier distance
-  ground_max_height_m: 0.25
-  window_m: 0.40                  # flat side windows along the ring
-  max_gap_m: 0.30                 # larger gaps break a ring (occlusion shadows)
-  min_window_points: 3
-  min_step_m: 0.06                # curb height range
+  # ground
+  ground_cell_m: 2.0              # step: local ground offset per cell [m]
+  ground_plane_distance_m: 0.15   # step: RANSAC ground plane inlier distance [m]
+  ground_grid_cell_m: 1.0         # lines: cell of the lowest-point ground grid [m]
+  ground_max_height_m: 0.25       # higher above ground is not ground; lines: ground clamp to the plane
+  # the step along a ring (both methods)
+  window_m: 0.40                  # flat side windows along the ring [m]
+  max_gap_m: 0.30                 # larger gaps break a ring (occlusion shadows) [m]
+  ring_spacing_m: 0.015           # lines: ring points closer than this to the previous are skipped [m]
+  min_window_points: 3            # points in each side window
+  min_step_m: 0.04                # curb height range [m] (the 2011-09-26 drive's curbs rise 4-9 cm)
   max_step_m: 0.30
-  max_side_sigma_m: 0.02          # flatness of both sides
-  max_face_width_m: 0.6           # horizontal extent of the step along the ring
-  max_side_slope: 0.08            # tilted ground is not a flat side
-  max_low_side_height_m: 0.20     # low side is road
-  max_high_side_height_m: 0.45    # high side is pavement, not an obstacle
+  max_side_sigma_m: 0.02          # flatness of both sides (z std. dev.) [m]
+  max_face_width_m: 0.6           # horizontal extent of the step along the ring [m]
+  max_side_slope: 0.15            # dz/ds of each flat side (a gutter's flank is ~0.1)
+  max_low_side_height_m: 0.20     # low side is road [m above ground]
+  max_high_side_height_m: 0.45    # high side is pavement, not an obstacle [m above ground]
+  # curb lines (lines), in the body frame
+  line_inlier_m: 0.15             # candidate-to-line distance of an inlier [m]
+  line_min_support_m: 3.0         # metres along the line covered by inliers (0.5 m bins, weighted)
+  line_max_gap_m: 12.0            # a larger gap between inliers ends a line's output stretch [m]
+  line_max_angle_deg: 25.0        # angle to the vehicle's x axis (curbs along the road)
+  line_min_lateral_m: 1.0         # |y| range of the candidates [m]
+  line_max_lateral_m: 15.0
+  line_max_per_side: 2            # lines searched left and right
+  line_iterations: 300            # RANSAC hypotheses per line
+  line_spacing_m: 0.10            # output points along each line [m]
 
 # Map-tracking per LiDAR frame (CurbTracker, docs/curbstones.md "Tracking").
 tracking:

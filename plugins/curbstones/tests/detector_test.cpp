@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "mozard/core/config.h"
 #include "mozard/core/session.h"
 
 namespace mozard::curbstones {
@@ -208,6 +209,54 @@ TEST(CurbDetector, InvalidOptionsAreNamed) {
   options.line_min_lateral_m = 20.0;
   EXPECT_FALSE(options.IsValid(&error));
   EXPECT_EQ(error.rfind("line_max_lateral_m:", 0), 0u);
+}
+
+// config/curbstones.yaml's detector block holds every key with the defaults of the header;
+// an unknown key stays an error that names it.
+TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
+  config::Section root;
+  std::string error;
+  ASSERT_TRUE(config::Section::LoadFile(std::string(MOZARD_SOURCE_DIR) + "/config/curbstones.yaml",
+                                        &root, &error)) << error;
+  for (const auto& key : root.Keys()) {
+    if (key != "detector") root.Skip(key);
+  }
+  config::Section d = root.Child("detector");
+  CurbDetectorOptions o;
+  o.method = "step";
+  o.line_inlier_m = 9.0;
+  o.ring_spacing_m = 9.0;
+  ReadOptions(d, &o);
+  ASSERT_TRUE(root.Finish(&error)) << error;
+  const CurbDetectorOptions defaults;
+  EXPECT_EQ(o.method, defaults.method);
+  EXPECT_DOUBLE_EQ(o.min_step_m, defaults.min_step_m);
+  EXPECT_DOUBLE_EQ(o.max_side_slope, defaults.max_side_slope);
+  EXPECT_DOUBLE_EQ(o.ring_spacing_m, defaults.ring_spacing_m);
+  EXPECT_DOUBLE_EQ(o.ground_grid_cell_m, defaults.ground_grid_cell_m);
+  EXPECT_DOUBLE_EQ(o.line_inlier_m, defaults.line_inlier_m);
+  EXPECT_DOUBLE_EQ(o.line_min_support_m, defaults.line_min_support_m);
+  EXPECT_DOUBLE_EQ(o.line_max_gap_m, defaults.line_max_gap_m);
+  EXPECT_DOUBLE_EQ(o.line_max_angle_deg, defaults.line_max_angle_deg);
+  EXPECT_DOUBLE_EQ(o.line_max_lateral_m, defaults.line_max_lateral_m);
+  EXPECT_EQ(o.line_max_per_side, defaults.line_max_per_side);
+  EXPECT_EQ(o.line_iterations, defaults.line_iterations);
+  EXPECT_EQ(o.min_rings, defaults.min_rings);
+  EXPECT_EQ(o.max_rings, defaults.max_rings);
+
+  config::Section bad;
+  ASSERT_TRUE(config::Section::LoadString("detector:\n  method: lines\n  line_inliers_m: 0.2\n",
+                                          "test.yaml", &bad, &error));
+  config::Section bd = bad.Child("detector");
+  CurbDetectorOptions ignored;
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("line_inliers_m"), std::string::npos) << error;
+  ASSERT_TRUE(config::Section::LoadString("detector:\n  method: guess\n", "test.yaml", &bad, &error));
+  bd = bad.Child("detector");
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("method: must be lines or step"), std::string::npos) << error;
 }
 
 // Real data: KITTI 00, scans 0-5 (the car drives straight on a street with curbs on both sides).
