@@ -574,6 +574,9 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (!(ground_max_height_m > 0)) return fail("ground_max_height_m: must be > 0");
   if (!(window_m > 0.05)) return fail("window_m: must be > 0.05");
   if (!(max_gap_m > 0)) return fail("max_gap_m: must be > 0");
+  if (!(ring_spacing_m >= 0 && ring_spacing_m < window_m)) {
+    return fail("ring_spacing_m: must be in [0, window_m)");
+  }
   if (min_window_points < 2) return fail("min_window_points: must be >= 2");
   if (!(min_step_m > 0)) return fail("min_step_m: must be > 0");
   if (!(max_step_m > min_step_m)) return fail("max_step_m: must be > min_step_m");
@@ -620,6 +623,7 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
   s.Get("ground_max_height_m", &o->ground_max_height_m);
   s.Get("window_m", &o->window_m);
   s.Get("max_gap_m", &o->max_gap_m);
+  s.Get("ring_spacing_m", &o->ring_spacing_m);
   s.Get("min_window_points", &o->min_window_points);
   s.Get("min_step_m", &o->min_step_m);
   s.Get("max_step_m", &o->max_step_m);

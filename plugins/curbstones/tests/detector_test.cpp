@@ -256,7 +256,7 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   bd = bad.Child("detector");
   ReadOptions(bd, &ignored);
   EXPECT_FALSE(bad.Finish(&error));
-  EXPECT_NE(error.find("method: must be lines or step"), std::string::npos) << error;
+  EXPECT_NE(error.find("detector.method': must be lines or step"), std::string::npos) << error;
 }
 
 // Real data: KITTI 00, scans 0-5 (the car drives straight on a street with curbs on both sides).
