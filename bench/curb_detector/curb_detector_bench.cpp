@@ -4,14 +4,14 @@
 //
 //   bench_curb_detector [--labels FILE] [--data DIR] [--repeat N] [--methods lines,step]
 //                       [--rings K]   (keep every K-th ring: 64 / K beams)
+#include <fmt/format.h>
+
 #include <algorithm>
-#include <ctime>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <string>
 #include <vector>
-
-#include <fmt/format.h>
 
 #include "mozard/curbstones/curb_labels.h"
 #include "mozard/curbstones/detector.h"
@@ -77,8 +77,10 @@ int main(int argc, char** argv) {
         start = comma + 1;
       }
     } else {
-      std::fprintf(stderr, "usage: %s [--labels FILE] [--data DIR] [--repeat N] [--rings K] "
-                   "[--methods lines,step] [--dump DIR]\n", argv[0]);
+      std::fprintf(stderr,
+                   "usage: %s [--labels FILE] [--data DIR] [--repeat N] [--rings K] "
+                   "[--methods lines,step] [--dump DIR]\n",
+                   argv[0]);
       return 2;
     }
   }

@@ -15,11 +15,10 @@
 #include <filesystem>
 #include <iostream>
 #include <memory>
-#include <string>
-
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string>
 
 #include "mozard/core/command.h"
 #include "mozard/core/config.h"
@@ -96,18 +95,21 @@ bool RenderTopDown(const std::vector<LidarPoint>& scan, const Pose& T_BL,
   if (labels) {  // labelled polylines are in the LiDAR frame
     for (const auto& curb : labels->curbs) {
       for (size_t k = 0; k + 1 < curb.vertices.size(); ++k) {
-        const Eigen::Vector3d a = T_BL * Eigen::Vector3d(curb.vertices[k].x(), curb.vertices[k].y(), 0);
+        const Eigen::Vector3d a =
+            T_BL * Eigen::Vector3d(curb.vertices[k].x(), curb.vertices[k].y(), 0);
         const Eigen::Vector3d b =
             T_BL * Eigen::Vector3d(curb.vertices[k + 1].x(), curb.vertices[k + 1].y(), 0);
         cv::line(image, pixel(a.x(), a.y()), pixel(b.x(), b.y()), cv::Scalar(0, 255, 0), 3);
       }
     }
   }
-  for (const auto& c : curbs_B) cv::circle(image, pixel(c.x(), c.y()), 2, cv::Scalar(0, 0, 255), -1);
+  for (const auto& c : curbs_B)
+    cv::circle(image, pixel(c.x(), c.y()), 2, cv::Scalar(0, 0, 255), -1);
   cv::rectangle(image, pixel(2.0, 0.9), pixel(-2.0, -0.9), cv::Scalar(0, 200, 0), 2);
-  cv::putText(image, labels ? "x (forward) up, y (left) left, grid 10 m; red: curb points, green: labels"
-                           : "x (forward) up, y (left) left, grid 10 m; red: curb points", {10, 20},
-              cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255));
+  cv::putText(image,
+              labels ? "x (forward) up, y (left) left, grid 10 m; red: curb points, green: labels"
+                     : "x (forward) up, y (left) left, grid 10 m; red: curb points",
+              {10, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255));
   try {
     if (!cv::imwrite(path, image)) {
       *error = path + ": cannot write the PNG";
@@ -176,7 +178,8 @@ int Run(const DetectArgs& args) {
                                  : args.label_scan;
     bool found = false;
     for (const auto& l : all) {
-      if (l.scan.size() >= name.size() && l.scan.compare(l.scan.size() - name.size(), name.size(), name) == 0) {
+      if (l.scan.size() >= name.size() &&
+          l.scan.compare(l.scan.size() - name.size(), name.size(), name) == 0) {
         labels = l, found = true;
         break;
       }
@@ -198,7 +201,8 @@ int Run(const DetectArgs& args) {
     // The labels are in the LiDAR frame: score the detections there (p_L = T_BL^-1 p_B).
     const Pose T_LB = T_BL.inverse();
     std::vector<Eigen::Vector3f> curbs_L;
-    for (const auto& c : curbs) curbs_L.push_back((T_LB * Eigen::Vector3d(c.cast<double>())).cast<float>());
+    for (const auto& c : curbs)
+      curbs_L.push_back((T_LB * Eigen::Vector3d(c.cast<double>())).cast<float>());
     std::cout << "detect-curbs: against " << labels.scan << ": "
               << ScoreCurbDetections(labels, curbs_L).BriefReport() << "\n";
   }
@@ -218,9 +222,11 @@ const cli::CommandRegistration registration(
     "detect-curbs", "Detect curb points in LiDAR scans (KITTI .bin) with the geometric detector",
     [](CLI::App& app) -> cli::Runner {
       auto args = std::make_shared<DetectArgs>();
-      app.add_option("--scan", args->scan,
-                     "KITTI Velodyne scan (.bin, float32 x y z i, or the raw extract's ASCII .txt)");
-      app.add_option("--labels", args->labels, "labelled curbs (CSV): draw them, score against them");
+      app.add_option(
+          "--scan", args->scan,
+          "KITTI Velodyne scan (.bin, float32 x y z i, or the raw extract's ASCII .txt)");
+      app.add_option("--labels", args->labels,
+                     "labelled curbs (CSV): draw them, score against them");
       app.add_option("--label-scan", args->label_scan,
                      "the scan's name in the labels (default: the --scan file name)");
       app.add_option("--calib", args->calib, "YAML with T_BL (LiDAR in body); default identity");

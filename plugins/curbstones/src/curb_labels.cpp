@@ -1,5 +1,7 @@
 #include "mozard/curbstones/curb_labels.h"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -7,15 +9,14 @@
 #include <map>
 #include <sstream>
 
-#include <fmt/format.h>
-
 #include "mozard/core/session.h"
 
 namespace mozard::curbstones {
 namespace {
 
 // Distance from p to the segment [a, b].
-double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a,
+                       const Eigen::Vector2d& b) {
   const Eigen::Vector2d d = b - a;
   const double len2 = d.squaredNorm();
   const double t = len2 > 0 ? std::clamp((p - a).dot(d) / len2, 0.0, 1.0) : 0.0;
@@ -31,7 +32,8 @@ double PolylineDistance(const Eigen::Vector2d& p, const LabelledCurb& curb) {
 }
 
 bool EndsWith(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+  return s.size() >= suffix.size() &&
+         s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 }  // namespace
@@ -66,7 +68,8 @@ bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, s
     std::stringstream ss(line);
     std::string field;
     while (std::getline(ss, field, ',')) f.push_back(field);
-    if (f.size() != 5) return fail(number, "needs 5 comma-separated fields: scan,polyline,side,x_m,y_m");
+    if (f.size() != 5)
+      return fail(number, "needs 5 comma-separated fields: scan,polyline,side,x_m,y_m");
     int id = 0;
     double x = 0, y = 0;
     try {
@@ -92,7 +95,8 @@ bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, s
       while (s < out.size() && out[s].scan != f[0]) ++s;
       if (s == out.size()) out.push_back({f[0], {}});
       out[s].curbs.push_back({id, left, {}});
-      it = where.emplace(std::make_pair(f[0], id), std::make_pair(s, out[s].curbs.size() - 1)).first;
+      it =
+          where.emplace(std::make_pair(f[0], id), std::make_pair(s, out[s].curbs.size() - 1)).first;
     }
     LabelledCurb& curb = out[it->second.first].curbs[it->second.second];
     if (curb.left != left) return fail(number, "a polyline changes its side");
@@ -102,7 +106,8 @@ bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, s
   for (const auto& s : out) {
     for (const auto& c : s.curbs) {
       if (c.vertices.size() < 2) {
-        if (error) *error = fmt::format("{}: {} polyline {}: needs at least 2 vertices", path, s.scan, c.id);
+        if (error)
+          *error = fmt::format("{}: {} polyline {}: needs at least 2 vertices", path, s.scan, c.id);
         return false;
       }
     }
@@ -111,7 +116,8 @@ bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, s
   return true;
 }
 
-bool ReadKittiScanFile(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
+bool ReadKittiScanFile(const std::string& path, std::vector<LidarPoint>* points,
+                       std::string* error) {
   if (EndsWith(path, ".bin")) return session::ReadKittiBin(path, points, error);
   if (!EndsWith(path, ".txt")) {
     if (error) *error = path + ": unknown scan format (KITTI .bin or the raw extract's ASCII .txt)";

@@ -1,15 +1,5 @@
 #include "mozard/curbstones/detector.h"
 
-#include <algorithm>
-#include <cmath>
-#include <filesystem>
-#include <numeric>
-#include <random>
-#include <limits>
-#include <unordered_map>
-
-#include <Eigen/Eigenvalues>
-
 #include <fmt/format.h>
 #include <pcl/ModelCoefficients.h>
 #include <pcl/point_cloud.h>
@@ -17,6 +7,15 @@
 #include <pcl/sample_consensus/method_types.h>
 #include <pcl/sample_consensus/model_types.h>
 #include <pcl/segmentation/sac_segmentation.h>
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <numeric>
+#include <random>
+#include <unordered_map>
 
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
@@ -51,7 +50,8 @@ class Ground {
     pcl::ModelCoefficients coeff;
     sac.setInputCloud(cloud);
     sac.segment(inliers, coeff);
-    if (inliers.indices.size() < 50 || coeff.values.size() != 4 || std::abs(coeff.values[2]) < 0.5) {
+    if (inliers.indices.size() < 50 || coeff.values.size() != 4 ||
+        std::abs(coeff.values[2]) < 0.5) {
       return false;
     }
     // n . p + d = 0  ->  z = -(nx x + ny y + d) / nz
@@ -123,7 +123,7 @@ struct Ring {
   std::vector<int> idx;
   std::vector<double> s, z, h;
   std::vector<double> sum_z, sum_zz, sum_s, sum_ss, sum_sz;  // prefix sums (size + 1)
-  std::vector<int> gap_count;         // prefix count of gaps > max_gap (size)
+  std::vector<int> gap_count;  // prefix count of gaps > max_gap (size)
 
   struct Stats {
     int n = 0;
@@ -149,14 +149,15 @@ struct Ring {
   bool Gapless(int a, int b) const { return a >= b || gap_count[b] - gap_count[a] == 0; }
 };
 
-
 // A dense square grid centred on the sensor (the region of interest is a disc of a few tens of
 // metres: a flat array is far faster than a hash map for 10^5 points).
 template <typename T>
 class DenseGrid {
  public:
   DenseGrid(double half_extent, double cell, T init)
-      : half_(half_extent), cell_(cell), n_(std::max(1, int(std::ceil(2 * half_extent / cell)))),
+      : half_(half_extent),
+        cell_(cell),
+        n_(std::max(1, int(std::ceil(2 * half_extent / cell)))),
         v_(size_t(n_) * n_, init) {}
   int Index(double x, double y) const {
     const double fx = (x + half_) / cell_, fy = (y + half_) / cell_;
@@ -182,7 +183,8 @@ class DenseGrid {
 class GridGround {
  public:
   GridGround(double half_extent, const CurbDetectorOptions& o)
-      : o_(o), min_(half_extent, o.ground_grid_cell_m, kEmpty),
+      : o_(o),
+        min_(half_extent, o.ground_grid_cell_m, kEmpty),
         ground_(half_extent, o.ground_grid_cell_m, 0.0f) {}
 
   bool Fit(const std::vector<LidarPoint>& pts) {
@@ -315,8 +317,8 @@ struct RingProfile {
 
 // One curb crossing of a ring: the middle of its face (LiDAR frame).
 struct StepCandidate {
-  Eigen::Vector3d p;                // the middle of the face
-  Eigen::Vector2d low, high;        // xy of the middle of the low and of the high side window
+  Eigen::Vector3d p;          // the middle of the face
+  Eigen::Vector2d low, high;  // xy of the middle of the low and of the high side window
 };
 
 // Steps along one ring (method lines): the same rules as the step method's loop, with the flat
@@ -425,7 +427,8 @@ struct CurbLine {
 };
 
 // The supported stretches of sorted positions t: consecutive inliers closer than max_gap join.
-double Support(std::vector<double>* t, double max_gap, std::vector<std::pair<double, double>>* ext) {
+double Support(std::vector<double>* t, double max_gap,
+               std::vector<std::pair<double, double>>* ext) {
   std::sort(t->begin(), t->end());
   double total = 0;
   if (ext) ext->clear();
@@ -445,14 +448,15 @@ constexpr double kSupportBin = 0.5;  // [m] along a curb line
 
 // Sequential RANSAC on one side's candidates (body frame): the line whose inliers cover the
 // most metres, refined by least squares; its inliers are removed and the next one searched.
-std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c, const CurbDetectorOptions& o,
-                                   std::mt19937* rng) {
+std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c,
+                                   const CurbDetectorOptions& o, std::mt19937* rng) {
   std::vector<CurbLine> lines;
   std::vector<int> alive(c.size());
   std::iota(alive.begin(), alive.end(), 0);
   const double max_angle = o.line_max_angle_deg * M_PI / 180.0;
   std::vector<double> t;
-  auto inliers_of = [&](const Eigen::Vector2d& origin, const Eigen::Vector2d& nrm, std::vector<int>* in) {
+  auto inliers_of = [&](const Eigen::Vector2d& origin, const Eigen::Vector2d& nrm,
+                        std::vector<int>* in) {
     in->clear();
     for (const int k : alive) {
       if (std::abs(nrm.dot(c[k].head<2>() - origin)) <= o.line_inlier_m) in->push_back(k);
@@ -462,7 +466,8 @@ std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c, const 
   // weighted by its best inlier's closeness (1 - (r / line_inlier_m)^2): lines through a scatter
   // of candidates score low, lines along a dense, straight chain high.
   // Positions along a line relative to its origin lie within +-2 (max_range_m + max_lateral).
-  const int half_bins = int(std::ceil(2.0 * (o.max_range_m + o.line_max_lateral_m) / kSupportBin)) + 1;
+  const int half_bins =
+      int(std::ceil(2.0 * (o.max_range_m + o.line_max_lateral_m) / kSupportBin)) + 1;
   std::vector<double> bins(size_t(2 * half_bins), 0.0);
   std::vector<int> touched;
   auto support_of = [&](const std::vector<int>& in, const Eigen::Vector2d& origin,
@@ -471,8 +476,8 @@ std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c, const 
     for (const int k : in) {
       const Eigen::Vector2d q = c[k].head<2>() - origin;
       const double r = nrm.dot(q) / o.line_inlier_m;
-      const int bin = std::clamp(int(std::floor(d.dot(q) / kSupportBin)) + half_bins, 0,
-                                 2 * half_bins - 1);
+      const int bin =
+          std::clamp(int(std::floor(d.dot(q) / kSupportBin)) + half_bins, 0, 2 * half_bins - 1);
       if (bins[bin] == 0.0) touched.push_back(bin);
       bins[bin] = std::max(bins[bin], 1.0 - r * r + 1e-9);
     }
@@ -559,7 +564,8 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (max_rings < min_rings || max_rings > 4096) {
     return fail("max_rings: must be in [min_rings, 4096]");
   }
-  if (expected_rings < 2 || expected_rings > 512) return fail("expected_rings: must be in [2, 512]");
+  if (expected_rings < 2 || expected_rings > 512)
+    return fail("expected_rings: must be in [2, 512]");
   if (!(max_elevation_deg > min_elevation_deg)) {
     return fail("max_elevation_deg: must be > min_elevation_deg");
   }
@@ -645,16 +651,16 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
 }
 
 std::string CurbDetectionSummary::BriefReport() const {
-  std::string text =
-      fmt::format("{}: {} points, {} rings ({}), ground {} ({} points), {} curb steps", method,
-                  input_points, rings, ring_mode, ground_found ? "found" : "NOT found",
-                  ground_points, steps);
+  std::string text = fmt::format(
+      "{}: {} points, {} rings ({}), ground {} ({} points), {} curb steps", method, input_points,
+      rings, ring_mode, ground_found ? "found" : "NOT found", ground_points, steps);
   if (method == "lines") text += fmt::format(", {} curb lines ({:.1f} m)", lines, line_length_m);
   return text + fmt::format(", {} curb points", curb_points);
 }
 
 std::string SessionDetectionSummary::BriefReport() const {
-  return fmt::format("{} scans, {} curb files written, {} curb points", scans, written, curb_points);
+  return fmt::format("{} scans, {} curb files written, {} curb points", scans, written,
+                     curb_points);
 }
 
 int ReconstructRings(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& o,
@@ -709,7 +715,6 @@ namespace {
 // The previous detector (method step), unchanged: the baseline of bench_curb_detector.
 void DetectStep(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& o, const Pose& T_BL,
                 std::vector<Eigen::Vector3f>* curbs_B, CurbDetectionSummary& sum) {
-
   // 1. Rings.
   std::vector<int> ring_of;
   sum.rings = ReconstructRings(pts, o, &ring_of, &sum.ring_mode);
@@ -791,8 +796,7 @@ void DetectStep(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& o
         // The rise across the face, less what the sides' own slope explains (a tilted or
         // cambered road makes a ring rise smoothly: that is no curb).
         const double face = ring.s[j] - ring.s[i];
-        const double step =
-            B.At(ring.s[j]) - A.At(ring.s[i]) - 0.5 * (A.slope + B.slope) * face;
+        const double step = B.At(ring.s[j]) - A.At(ring.s[i]) - 0.5 * (A.slope + B.slope) * face;
         if (std::abs(step) < o.min_step_m || std::abs(step) > o.max_step_m) continue;
         // Low side on the road, high side a pavement (not an obstacle).
         const bool up = step > 0;
@@ -936,8 +940,10 @@ bool CurbDetector::Detect(const std::vector<LidarPoint>& scan, const Pose& T_BL,
     const LidarPoint& p = scan[i];
     if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) {
       if (error) {
-        *error = fmt::format("scan point {} of {} is not finite ({} {} {}): drop invalid returns "
-                             "before detection", i, scan.size(), p.x, p.y, p.z);
+        *error = fmt::format(
+            "scan point {} of {} is not finite ({} {} {}): drop invalid returns "
+            "before detection",
+            i, scan.size(), p.x, p.y, p.z);
       }
       return false;
     }
@@ -982,7 +988,11 @@ bool DetectSessionCurbs(const std::string& dir, const CurbDetectorOptions& optio
     LidarScan scan;
     if (!reader.ReadLidar(stamp, &scan, error)) return false;
     std::vector<Eigen::Vector3f> curbs_B;
-    if (!detector.Detect(scan.points_L, T_BL, &curbs_B, nullptr, error)) return false;
+    if (!detector.Detect(scan.points_L, T_BL, &curbs_B, nullptr, error)) {
+      const fs::path scan_file = fs::path(dir) / "lidar" / (ToString(stamp) + ".bin");
+      if (error) *error = scan_file.string() + ": " + *error;
+      return false;
+    }
     ++sum.scans;
     if (!session::WritePcd((curbs / (ToString(stamp) + ".pcd")).string(), curbs_B, error)) {
       return false;

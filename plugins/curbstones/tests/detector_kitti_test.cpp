@@ -1,10 +1,10 @@
 // The curb detector on real KITTI scans against our labelled curbs (tests/data/curb_labels.csv,
 // docs/curbstones.md "Labelled curbs"), on the same scans thinned to 32 and 16 rings, and the
 // label reader's errors. Skips when ../shared/data is absent.
+#include <gtest/gtest.h>
+
 #include <filesystem>
 #include <fstream>
-
-#include <gtest/gtest.h>
 
 #include "mozard/curbstones/curb_labels.h"
 #include "mozard/curbstones/detector.h"
@@ -13,7 +13,8 @@ namespace mozard::curbstones {
 namespace {
 
 const std::string kData = std::string(MOZARD_SHARED_DIR) + "/data";
-const std::string kLabels = std::string(MOZARD_SOURCE_DIR) + "/plugins/curbstones/tests/data/curb_labels.csv";
+const std::string kLabels =
+    std::string(MOZARD_SOURCE_DIR) + "/plugins/curbstones/tests/data/curb_labels.csv";
 
 // Every k-th ring of a scan in KITTI point order.
 std::vector<LidarPoint> KeepEveryKthRing(const std::vector<LidarPoint>& scan, int k, int* rings) {
@@ -64,7 +65,10 @@ SetScore ScoreLabelledSet(const CurbDetectorOptions& options, int keep_every) {
   return set;
 }
 
-bool HaveData() { return std::filesystem::exists(kData + "/kitti-raw-2011-09-26-part1/velodyne_points/data/0000000084.txt"); }
+bool HaveData() {
+  return std::filesystem::exists(kData +
+                                 "/kitti-raw-2011-09-26-part1/velodyne_points/data/0000000084.txt");
+}
 
 TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
   if (!HaveData()) GTEST_SKIP() << "no " << kData;
@@ -108,10 +112,11 @@ std::string WriteFile(const std::string& name, const std::string& text) {
 TEST(CurbLabels, ReadsPolylinesAndNamesBadLines) {
   std::vector<LabelledScan> scans;
   std::string error;
-  const std::string ok = WriteFile("mozard_labels_ok.csv",
-                                   "# comment\nscan,polyline,side,x_m,y_m\n"
-                                   "a.bin,1,left,0,3\na.bin,1,left,10,3.2\n"
-                                   "a.bin,2,right,0,-3\na.bin,2,right,5,-3\nb.txt,1,left,1,2\nb.txt,1,left,2,2\n");
+  const std::string ok =
+      WriteFile("mozard_labels_ok.csv",
+                "# comment\nscan,polyline,side,x_m,y_m\n"
+                "a.bin,1,left,0,3\na.bin,1,left,10,3.2\n"
+                "a.bin,2,right,0,-3\na.bin,2,right,5,-3\nb.txt,1,left,1,2\nb.txt,1,left,2,2\n");
   ASSERT_TRUE(ReadCurbLabels(ok, &scans, &error)) << error;
   ASSERT_EQ(scans.size(), 2u);
   ASSERT_EQ(scans[0].curbs.size(), 2u);
@@ -158,10 +163,13 @@ TEST(CurbLabels, ScoreCountsSamplesAndDetectionsWithinTheLabelledStretch) {
 TEST(KittiScanFile, ReadsAsciiAndNamesTheBadLine) {
   std::vector<LidarPoint> pts;
   std::string error;
-  ASSERT_TRUE(ReadKittiScanFile(WriteFile("mozard_scan.txt", "1 2 3 0.5\n4 5 6 0.1\n"), &pts, &error)) << error;
+  ASSERT_TRUE(
+      ReadKittiScanFile(WriteFile("mozard_scan.txt", "1 2 3 0.5\n4 5 6 0.1\n"), &pts, &error))
+      << error;
   ASSERT_EQ(pts.size(), 2u);
   EXPECT_FLOAT_EQ(pts[1].y, 5.0f);
-  EXPECT_FALSE(ReadKittiScanFile(WriteFile("mozard_scan_bad.txt", "1 2 3 0.5\n4 5\n"), &pts, &error));
+  EXPECT_FALSE(
+      ReadKittiScanFile(WriteFile("mozard_scan_bad.txt", "1 2 3 0.5\n4 5\n"), &pts, &error));
   EXPECT_NE(error.find(":2: expected 'x y z reflectance'"), std::string::npos) << error;
   EXPECT_FALSE(ReadKittiScanFile("scan.pcd", &pts, &error));
   EXPECT_NE(error.find("unknown scan format"), std::string::npos) << error;

@@ -1,11 +1,11 @@
 #include "mozard/curbstones/detector.h"
 
-#include <cmath>
-#include <limits>
-#include <filesystem>
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <random>
 
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
@@ -39,7 +39,8 @@ std::vector<LidarPoint> SyntheticStreet(std::mt19937* rng, int rings = 32) {
     if (el > -2.0 * M_PI / 180.0) break;
     for (int k = 0; k < 2000; ++k) {
       const double az = M_PI - 2 * M_PI * k / 2000.0;
-      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                                std::sin(el));
       // Ray against the road (z = -H) and the pavements (z = -H + curb beyond the curbs) and
       // the curb faces (y = 4, y = -5).
       double best = 1e9;
@@ -132,8 +133,8 @@ TEST(CurbDetector, BadScansAreAClearError) {
   EXPECT_NE(error.find("empty scan"), std::string::npos) << error;
   std::mt19937 rng(3);
   auto scan = SyntheticStreet(&rng);
-  for (const float bad : {std::numeric_limits<float>::quiet_NaN(),
-                          std::numeric_limits<float>::infinity()}) {
+  for (const float bad :
+       {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
     auto broken = scan;
     broken[1234].z = bad;
     error.clear();
@@ -145,7 +146,8 @@ TEST(CurbDetector, BadScansAreAClearError) {
   EXPECT_FALSE(detector.Detect(scan, Pose(), nullptr, nullptr, &error));
   // A scan without any road surface (one point) gives no curbs, no error.
   CurbDetectionSummary summary;
-  ASSERT_TRUE(detector.Detect({{10.f, 0.f, -1.7f, 0.f}}, Pose(), &curbs, &summary, &error)) << error;
+  ASSERT_TRUE(detector.Detect({{10.f, 0.f, -1.7f, 0.f}}, Pose(), &curbs, &summary, &error))
+      << error;
   EXPECT_FALSE(summary.ground_found);
   EXPECT_TRUE(curbs.empty());
 }
@@ -158,8 +160,8 @@ TEST(CurbDetector, FlatRoadHasNoCurbs) {
     const double el = (-24.0 + r) * M_PI / 180.0;
     for (int k = 0; k < 1500; ++k) {
       const double az = M_PI - 2 * M_PI * k / 1500.0, t = -1.7 / std::sin(el);
-      scan.push_back({float(t * std::cos(el) * std::cos(az)), float(t * std::cos(el) * std::sin(az)),
-                      float(-1.7 + noise(rng)), 0.f});
+      scan.push_back({float(t * std::cos(el) * std::cos(az)),
+                      float(t * std::cos(el) * std::sin(az)), float(-1.7 + noise(rng)), 0.f});
     }
   }
   for (const std::string method : {"lines", "step"}) {
@@ -217,7 +219,8 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   config::Section root;
   std::string error;
   ASSERT_TRUE(config::Section::LoadFile(std::string(MOZARD_SOURCE_DIR) + "/config/curbstones.yaml",
-                                        &root, &error)) << error;
+                                        &root, &error))
+      << error;
   for (const auto& key : root.Keys()) {
     if (key != "detector") root.Skip(key);
   }
@@ -252,7 +255,8 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   ReadOptions(bd, &ignored);
   EXPECT_FALSE(bad.Finish(&error));
   EXPECT_NE(error.find("line_inliers_m"), std::string::npos) << error;
-  ASSERT_TRUE(config::Section::LoadString("detector:\n  method: guess\n", "test.yaml", &bad, &error));
+  ASSERT_TRUE(
+      config::Section::LoadString("detector:\n  method: guess\n", "test.yaml", &bad, &error));
   bd = bad.Child("detector");
   ReadOptions(bd, &ignored);
   EXPECT_FALSE(bad.Finish(&error));

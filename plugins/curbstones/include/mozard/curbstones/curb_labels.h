@@ -16,10 +16,9 @@
 ///    `precision_distance_m` of a labelled polyline. Detections elsewhere (beyond the labelled
 ///    stretch, on an unlabelled side) are not evaluated.
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "mozard/measurements.h"
 
@@ -43,7 +42,8 @@ bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, s
 
 /// A KITTI scan: `.bin` (float32 x y z intensity) or the raw extract's ASCII `.txt`
 /// (`x y z reflectance` per line). False with a message naming the file and line.
-bool ReadKittiScanFile(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
+bool ReadKittiScanFile(const std::string& path, std::vector<LidarPoint>* points,
+                       std::string* error);
 
 struct CurbScoreOptions {
   double recall_distance_m = 0.20;     ///< a labelled sample is found within this of a detection
@@ -56,7 +56,9 @@ struct CurbScore {
   int label_samples_found = 0;
   int evaluated_detections = 0;
   int correct_detections = 0;
-  double Recall() const { return label_samples ? double(label_samples_found) / label_samples : 0.0; }
+  double Recall() const {
+    return label_samples ? double(label_samples_found) / label_samples : 0.0;
+  }
   double Precision() const {
     return evaluated_detections ? double(correct_detections) / evaluated_detections : 0.0;
   }

@@ -21,10 +21,9 @@
 ///
 /// Output points are in the body frame B (p_B = T_BL * p_L).
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "mozard/measurements.h"
 #include "mozard/pose.h"
@@ -38,45 +37,46 @@ namespace mozard::curbstones {
 struct CurbDetectorOptions {
   std::string method = "lines";  ///< "lines" (curb lines) or "step" (the previous detector)
   // rings
-  std::string ring_mode = "auto";  ///< "order", "elevation" or "auto" (order, else elevation)
-  int min_rings = 8;               ///< auto: the point order is used when it gives a ring count
-  int max_rings = 256;             ///<   in [min_rings, max_rings]
-  int expected_rings = 64;         ///< elevation binning only (the order gives the count itself)
+  std::string ring_mode = "auto";    ///< "order", "elevation" or "auto" (order, else elevation)
+  int min_rings = 8;                 ///< auto: the point order is used when it gives a ring count
+  int max_rings = 256;               ///<   in [min_rings, max_rings]
+  int expected_rings = 64;           ///< elevation binning only (the order gives the count itself)
   double min_elevation_deg = -24.9;  ///< elevation binning range (HDL-64E)
   double max_elevation_deg = 2.0;
   // region of interest (LiDAR frame, horizontal range)
   double min_range_m = 2.5;
   double max_range_m = 30.0;
   // ground
-  double ground_cell_m = 2.0;           ///< step: grid cell of the local ground height
+  double ground_cell_m = 2.0;             ///< step: grid cell of the local ground height
   double ground_plane_distance_m = 0.15;  ///< step: RANSAC inlier distance of the ground plane
-  double ground_grid_cell_m = 1.0;      ///< lines: cell of the lowest-point ground grid
-  double ground_max_height_m = 0.25;    ///< a point higher than this above ground is not ground
+  double ground_grid_cell_m = 1.0;        ///< lines: cell of the lowest-point ground grid
+  double ground_max_height_m = 0.25;      ///< a point higher than this above ground is not ground
   // the step along a ring
-  double window_m = 0.40;     ///< horizontal length of the flat side windows
-  double max_gap_m = 0.30;    ///< a larger gap between neighbours of a ring breaks the ring
-  double ring_spacing_m = 0.015; ///< lines: ring points closer than this to the previous are skipped
+  double window_m = 0.40;   ///< horizontal length of the flat side windows
+  double max_gap_m = 0.30;  ///< a larger gap between neighbours of a ring breaks the ring
+  double ring_spacing_m =
+      0.015;                  ///< lines: ring points closer than this to the previous are skipped
   int min_window_points = 3;  ///< points needed in each side window
   double min_step_m = 0.04;   ///< curb height range
   double max_step_m = 0.30;
-  double max_side_sigma_m = 0.02;   ///< flatness of each side (z standard deviation)
+  double max_side_sigma_m = 0.02;  ///< flatness of each side (z standard deviation)
   /// Horizontal extent of the step along the ring: a curb beside the car is crossed obliquely
   /// by the rings, so its face spans tens of cm of the ring's trace (up to ~1 m; longer faces
   /// also admit more false steps on KITTI, see docs/curbstones.md).
   double max_face_width_m = 0.6;
-  double max_side_slope = 0.15;     ///< dz/ds of each flat side (ramps are not flat sides)
+  double max_side_slope = 0.15;          ///< dz/ds of each flat side (ramps are not flat sides)
   double max_low_side_height_m = 0.20;   ///< low side above ground (it must be road)
   double max_high_side_height_m = 0.45;  ///< high side above ground (pavement, not an obstacle)
   // curb lines (method lines), in the body frame B
-  double line_inlier_m = 0.15;        ///< candidate-to-line distance of an inlier
-  double line_min_support_m = 3.0;    ///< metres along the line covered by inliers (gaps bridged)
-  double line_max_gap_m = 12.0;       ///< a larger gap between inliers ends a line's extent
-  double line_max_angle_deg = 25.0;   ///< angle to the vehicle's x axis (curbs along the road)
-  double line_min_lateral_m = 1.0;    ///< |y| range of the candidates (the car's own body inside)
+  double line_inlier_m = 0.15;       ///< candidate-to-line distance of an inlier
+  double line_min_support_m = 3.0;   ///< metres along the line covered by inliers (gaps bridged)
+  double line_max_gap_m = 12.0;      ///< a larger gap between inliers ends a line's extent
+  double line_max_angle_deg = 25.0;  ///< angle to the vehicle's x axis (curbs along the road)
+  double line_min_lateral_m = 1.0;   ///< |y| range of the candidates (the car's own body inside)
   double line_max_lateral_m = 15.0;
-  int line_max_per_side = 2;          ///< lines searched on each side of the vehicle
-  int line_iterations = 300;          ///< RANSAC hypotheses per line
-  double line_spacing_m = 0.10;       ///< output points along a line
+  int line_max_per_side = 2;     ///< lines searched on each side of the vehicle
+  int line_iterations = 300;     ///< RANSAC hypotheses per line
+  double line_spacing_m = 0.10;  ///< output points along a line
 
   bool IsValid(std::string* error) const;
 };
@@ -91,8 +91,8 @@ struct CurbDetectionSummary {
   std::string ring_mode;  ///< the mode that was used ("order" or "elevation")
   int ground_points = 0;
   int curb_points = 0;
-  int steps = 0;  ///< curb crossings found (one per ring and curb): the line candidates
-  int lines = 0;  ///< curb lines (method lines)
+  int steps = 0;             ///< curb crossings found (one per ring and curb): the line candidates
+  int lines = 0;             ///< curb lines (method lines)
   double line_length_m = 0;  ///< their total supported length
   bool ground_found = false;
   std::string BriefReport() const;
