@@ -4,6 +4,8 @@
 //
 //   bench_curb_detector [--labels FILE] [--data DIR] [--repeat N] [--methods lines,step]
 //                       [--rings K]   (keep every K-th ring: 64 / K beams)
+//                       [--set "key: value"]...  (detector options, as in config/curbstones.yaml)
+//                       [--dump DIR]  (the detections per scan and method, x,y,z CSV)
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -13,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "mozard/core/config.h"
 #include "mozard/curbstones/curb_labels.h"
 #include "mozard/curbstones/detector.h"
 
@@ -46,7 +49,8 @@ double ThreadCpuMs() {
 int main(int argc, char** argv) {
   std::string labels_path = MOZARD_CURB_LABELS, data = std::string(MOZARD_SHARED_DIR) + "/data";
   int repeat = 5, keep_every = 1;
-  std::string dump;  // folder: the detections per scan and method as x,y,z CSV
+  std::string dump;       // folder: the detections per scan and method as x,y,z CSV
+  std::string overrides;  // "key: value" lines of a detector block (--set, repeatable)
   std::vector<std::string> methods{"lines", "step"};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -63,6 +67,8 @@ int main(int argc, char** argv) {
       data = next();
     } else if (a == "--repeat") {
       repeat = std::max(1, std::atoi(next().c_str()));
+    } else if (a == "--set") {
+      overrides += "  " + next() + "\n";
     } else if (a == "--dump") {
       dump = next();
     } else if (a == "--rings") {
@@ -79,7 +85,7 @@ int main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: %s [--labels FILE] [--data DIR] [--repeat N] [--rings K] "
-                   "[--methods lines,step] [--dump DIR]\n",
+                   "[--methods lines,step] [--set \"key: value\"]... [--dump DIR]\n",
                    argv[0]);
       return 2;
     }
@@ -99,6 +105,20 @@ int main(int argc, char** argv) {
       // The previous detector as it was: its own step thresholds (method lines uses lower ones).
       options.min_step_m = 0.06;
       options.max_side_slope = 0.08;
+    }
+    if (!overrides.empty()) {
+      mozard::config::Section root;
+      if (!mozard::config::Section::LoadString("detector:\n" + overrides, "--set", &root,
+                                               &error)) {
+        std::fprintf(stderr, "%s\n", error.c_str());
+        return 2;
+      }
+      mozard::config::Section d = root.Child("detector");
+      ReadOptions(d, &options);
+      if (!root.Finish(&error)) {
+        std::fprintf(stderr, "%s\n", error.c_str());
+        return 2;
+      }
     }
     if (!options.IsValid(&error)) {
       std::fprintf(stderr, "method %s: %s\n", method.c_str(), error.c_str());
