@@ -423,25 +423,22 @@ struct CurbLine {
   Eigen::Vector2d origin, d, n;  // d unit direction (x component >= 0), n = its normal
   std::vector<int> inliers;
   std::vector<std::pair<double, double>> extents;  // supported stretches [t0, t1]
-  double support_m = 0;
+  double support_m = 0;  // metres covered (0.5 m bins weighted by closeness, FitCurbLines)
 };
 
-// The supported stretches of sorted positions t: consecutive inliers closer than max_gap join.
-double Support(std::vector<double>* t, double max_gap,
-               std::vector<std::pair<double, double>>* ext) {
+// The stretches of positions t along a line where consecutive inliers are at most max_gap
+// apart (t is sorted in place).
+void SupportedStretches(std::vector<double>* t, double max_gap,
+                        std::vector<std::pair<double, double>>* ext) {
   std::sort(t->begin(), t->end());
-  double total = 0;
-  if (ext) ext->clear();
+  ext->clear();
   size_t start = 0;
   for (size_t k = 1; k <= t->size(); ++k) {
     if (k == t->size() || (*t)[k] - (*t)[k - 1] > max_gap) {
-      const double len = (*t)[k - 1] - (*t)[start];
-      total += len;
-      if (ext && len > 0) ext->push_back({(*t)[start], (*t)[k - 1]});
+      if ((*t)[k - 1] > (*t)[start]) ext->push_back({(*t)[start], (*t)[k - 1]});
       start = k;
     }
   }
-  return total;
 }
 
 constexpr double kSupportBin = 0.5;  // [m] along a curb line
@@ -489,7 +486,7 @@ std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c,
                         std::vector<std::pair<double, double>>* ext) {
     t.clear();
     for (const int k : in) t.push_back(d.dot(c[k].head<2>()));
-    Support(&t, o.line_max_gap_m, ext);
+    SupportedStretches(&t, o.line_max_gap_m, ext);
   };
   std::vector<int> in;
   for (int l = 0; l < o.line_max_per_side && alive.size() >= 3; ++l) {
