@@ -1,6 +1,6 @@
 #pragma once
-/// \file Human-labelled curbs of real scans and the detector's score against them
-/// (docs/curbstones.md, "Labelled curbs" and "Scores").
+/// \file Labelled curbs of real scans and the detector's score against them (docs/curbstones.md,
+/// "Labelled curbs": how they were made, and "Scores").
 ///
 /// Labels: polylines in the scan's LiDAR frame (x forward, y left), one CSV line per vertex:
 /// `scan,polyline,side,x_m,y_m` (scan: a path relative to the shared data folder; side: left
