@@ -76,6 +76,8 @@ detector:
   line_max_per_side: 2            # lines searched left and right
   line_iterations: 300            # RANSAC hypotheses per line
   line_spacing_m: 0.10            # output points along each line [m]
+  line_extend_min_step_m: 0.025   # weak steps (>= this, or beside an obstacle) on a line extend its
+                                  #   output stretches; they start no line [m] (0: off)
 
 # Map-tracking per LiDAR frame (CurbTracker, docs/curbstones.md "Tracking").
 tracking:

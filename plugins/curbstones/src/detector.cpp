@@ -319,6 +319,7 @@ struct RingProfile {
 struct StepCandidate {
   Eigen::Vector3d p;          // the middle of the face
   Eigen::Vector2d low, high;  // xy of the middle of the low and of the high side window
+  bool strong = true;         // >= min_step_m and no obstacle (else: only extends a line)
 };
 
 // Steps along one ring (method lines): the same rules as the step method's loop, with the flat
@@ -389,16 +390,21 @@ void FindRingSteps(const std::vector<LidarPoint>& pts, const std::vector<int>& r
       level_b[k] = B.At(r.s[k]), slope_b[k] = B.slope;
     }
   }
+  const bool extend = o.line_extend_min_step_m > 0;
+  const double min_step = extend ? std::min(o.min_step_m, o.line_extend_min_step_m) : o.min_step_m;
   for (int i = 0; i < n; ++i) {
     if (before[i] < 0) continue;
     const int a = before[i];
+    // The first strong step across the face wins; else the first weak one (extend only).
+    StepCandidate weak;
+    int weak_j = -1;
     for (int j = i + 1;
          j < n && r.s[j] - r.s[i] <= o.max_face_width_m && r.gap_count[j] == r.gap_count[i]; ++j) {
       if (after[j] < 0) continue;
       const int b = after[j];
       const double face = r.s[j] - r.s[i];
       const double step = level_b[j] - level_a[i] - 0.5 * (slope_a[i] + slope_b[j]) * face;
-      if (std::abs(step) < o.min_step_m || std::abs(step) > o.max_step_m) continue;
+      if (std::abs(step) < min_step || std::abs(step) > o.max_step_m) continue;
       const Ring::Stats A = r.Window(a, i), B = r.Window(j, b);
       const bool up = step > 0;
       const int lo_a = up ? a : j, lo_b = up ? i : b, hi_a = up ? j : a, hi_b = up ? b : i;
@@ -406,15 +412,25 @@ void FindRingSteps(const std::vector<LidarPoint>& pts, const std::vector<int>& r
       const double h_high = r.Window(hi_a, hi_b).mean - r.z[hi_a] + r.h[hi_a];
       if (h_low > o.max_low_side_height_m || h_high > o.max_high_side_height_m) continue;
       const LidarPoint& hp = pts[m[(hi_a + hi_b) / 2]];
-      if (grid.MaxAround(hp.x, hp.y) > o.max_high_side_height_m) continue;
+      const bool strong =
+          std::abs(step) >= o.min_step_m && grid.MaxAround(hp.x, hp.y) <= o.max_high_side_height_m;
+      if (!strong && (!extend || weak_j >= 0)) continue;
       const LidarPoint &pi = pts[m[i]], &pj = pts[m[j]];
       const LidarPoint &pl = pts[m[(lo_a + lo_b) / 2]], &ph = pts[m[(hi_a + hi_b) / 2]];
-      out->push_back({Eigen::Vector3d(0.5 * (pi.x + pj.x), 0.5 * (pi.y + pj.y),
-                                      0.5 * (A.At(r.s[i]) + B.At(r.s[j]))),
-                      Eigen::Vector2d(pl.x, pl.y), Eigen::Vector2d(ph.x, ph.y)});
+      const StepCandidate c{Eigen::Vector3d(0.5 * (pi.x + pj.x), 0.5 * (pi.y + pj.y),
+                                            0.5 * (A.At(r.s[i]) + B.At(r.s[j]))),
+                            Eigen::Vector2d(pl.x, pl.y), Eigen::Vector2d(ph.x, ph.y), strong};
+      if (!strong) {
+        weak = c, weak_j = j;
+        continue;
+      }
+      out->push_back(c);
+      weak_j = -1;
       i = j;  // continue behind this step (the loop's ++i moves past j)
       break;
     }
+    // A weak step does not skip the ring ahead: a strong one may start within its face.
+    if (weak_j >= 0) out->push_back(weak);
   }
 }
 
@@ -607,6 +623,9 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
     return fail("line_iterations: must be in [1, 100000]");
   }
   if (!(line_spacing_m >= 0.01)) return fail("line_spacing_m: must be >= 0.01");
+  if (!(line_extend_min_step_m >= 0 && line_extend_min_step_m < max_step_m)) {
+    return fail("line_extend_min_step_m: must be in [0, max_step_m) (0: off)");
+  }
   return true;
 }
 
@@ -644,6 +663,7 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
   s.Get("line_max_per_side", &o->line_max_per_side);
   s.Get("line_iterations", &o->line_iterations);
   s.Get("line_spacing_m", &o->line_spacing_m);
+  s.Get("line_extend_min_step_m", &o->line_extend_min_step_m);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
 }
 
@@ -877,7 +897,7 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
   // 4. Curb lines per side in the body frame, sampled along their supported extent.
   const Eigen::Matrix3d R = T_BL.rotationMatrix();
   const Eigen::Vector3d t = T_BL.translation();
-  std::vector<Eigen::Vector3d> side[2];
+  std::vector<Eigen::Vector3d> side[2], weak[2];
   for (const auto& c : candidates) {
     const Eigen::Vector3d b = R * c.p + t;
     const double lateral = std::abs(b.y());
@@ -887,11 +907,42 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
     const double y_low = (R * Eigen::Vector3d(c.low.x(), c.low.y(), c.p.z()) + t).y();
     const double y_high = (R * Eigen::Vector3d(c.high.x(), c.high.y(), c.p.z()) + t).y();
     if (std::abs(y_low) >= std::abs(y_high)) continue;
-    side[b.y() > 0 ? 0 : 1].push_back(b);
+    (c.strong ? side : weak)[b.y() > 0 ? 0 : 1].push_back(b);
   }
   std::mt19937 rng(13);  // deterministic: the same scan gives the same lines
-  for (const auto& cands : side) {
-    for (const CurbLine& line : FitCurbLines(cands, o, &rng)) {
+  std::vector<double> along;
+  for (int s = 0; s < 2; ++s) {
+    const std::vector<Eigen::Vector3d>& cands = side[s];
+    for (CurbLine& line : FitCurbLines(cands, o, &rng)) {
+      // Weak steps (line_extend_min_step_m, or next to an obstacle) on the line extend its
+      // stretches: a curb found by its clear steps is followed where it is lower or beside cars.
+      // The line is refitted (total least squares) to its strong and weak inliers together.
+      if (!weak[s].empty()) {
+        std::vector<Eigen::Vector2d> members;
+        for (const int k : line.inliers) members.push_back(cands[k].head<2>());
+        for (const auto& w : weak[s]) {
+          if (std::abs(line.n.dot(w.head<2>() - line.origin)) <= o.line_inlier_m) {
+            members.push_back(w.head<2>());
+          }
+        }
+        Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+        for (const auto& q : members) mean += q;
+        mean /= double(members.size());
+        Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+        for (const auto& q : members) cov += (q - mean) * (q - mean).transpose();
+        Eigen::Vector2d d =
+            Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(cov).eigenvectors().col(1);
+        if (d.x() < 0) d = -d;
+        if (std::atan2(std::abs(d.y()), d.x()) <= o.line_max_angle_deg * M_PI / 180.0) {
+          line.origin = mean, line.d = d, line.n = Eigen::Vector2d(-d.y(), d.x());
+        }
+        along.clear();
+        for (const auto& q : members) {
+          if (std::abs(line.n.dot(q - line.origin)) <= o.line_inlier_m)
+            along.push_back(line.d.dot(q));
+        }
+        SupportedStretches(&along, o.line_max_gap_m, &line.extents);
+      }
       ++sum.lines;
       sum.line_length_m += line.support_m;
       // Height along the line: least squares z = z0 + dz * t over the inliers.

@@ -75,10 +75,10 @@ TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
   const SetScore lines = ScoreLabelledSet(CurbDetectorOptions(), 1);
   ASSERT_GE(lines.scans, 6);
   std::cout << "lines: " << lines.score.BriefReport() << "\n";
-  // Measured 2026-12-16 (docs/curbstones.md): recall 0.46, precision 0.85. The target
-  // (0.85 / 0.85) is not reached: these floors guard what the detector does today.
-  EXPECT_GE(lines.score.Precision(), 0.80);
-  EXPECT_GE(lines.score.Recall(), 0.42);
+  // Measured 2026-12-16 (docs/curbstones.md): recall 0.52, precision 0.85. The target
+  // (0.85 / 0.85) is not reached on recall: these floors guard what the detector does today.
+  EXPECT_GE(lines.score.Precision(), 0.83);
+  EXPECT_GE(lines.score.Recall(), 0.50);
   // ... and it beats the previous detector (method step, its own thresholds) on both.
   CurbDetectorOptions step;
   step.method = "step";
@@ -97,9 +97,9 @@ TEST(CurbDetectorLabelled, RingsFromTheDataAt32And16Beams) {
     const SetScore thinned = ScoreLabelledSet(CurbDetectorOptions(), k);
     ASSERT_GE(thinned.scans, 6);
     std::cout << "lines, " << 64 / k << " beams: " << thinned.score.BriefReport() << "\n";
-    // Measured: 32 beams recall 0.42 precision 0.90; 16 beams 0.32 / 0.93.
-    EXPECT_GE(thinned.score.Precision(), 0.80);
-    EXPECT_GE(thinned.score.Recall(), 0.25);
+    // Measured: 32 beams recall 0.52 precision 0.87; 16 beams 0.35 / 0.86.
+    EXPECT_GE(thinned.score.Precision(), 0.82);
+    EXPECT_GE(thinned.score.Recall(), 0.32);
   }
 }
 

@@ -229,6 +229,7 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   o.method = "step";
   o.line_inlier_m = 9.0;
   o.ring_spacing_m = 9.0;
+  o.line_extend_min_step_m = 0.0;
   ReadOptions(d, &o);
   ASSERT_TRUE(root.Finish(&error)) << error;
   const CurbDetectorOptions defaults;
@@ -244,6 +245,7 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   EXPECT_DOUBLE_EQ(o.line_max_lateral_m, defaults.line_max_lateral_m);
   EXPECT_EQ(o.line_max_per_side, defaults.line_max_per_side);
   EXPECT_EQ(o.line_iterations, defaults.line_iterations);
+  EXPECT_DOUBLE_EQ(o.line_extend_min_step_m, defaults.line_extend_min_step_m);
   EXPECT_EQ(o.min_rings, defaults.min_rings);
   EXPECT_EQ(o.max_rings, defaults.max_rings);
 

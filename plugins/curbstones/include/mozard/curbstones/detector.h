@@ -77,6 +77,9 @@ struct CurbDetectorOptions {
   int line_max_per_side = 2;     ///< lines searched on each side of the vehicle
   int line_iterations = 300;     ///< RANSAC hypotheses per line
   double line_spacing_m = 0.10;  ///< output points along a line
+  /// Weak steps (at least this high, or min_step_m high but next to an obstacle) do not start
+  /// lines but extend the stretches of a line they lie on (0: off).
+  double line_extend_min_step_m = 0.025;
 
   bool IsValid(std::string* error) const;
 };
