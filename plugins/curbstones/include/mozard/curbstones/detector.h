@@ -94,7 +94,7 @@ struct CurbDetectionSummary {
   std::string ring_mode;  ///< the mode that was used ("order" or "elevation")
   int ground_points = 0;
   int curb_points = 0;
-  int steps = 0;             ///< curb crossings found (one per ring and curb): the line candidates
+  int steps = 0;             ///< ring steps found (lines: the candidates, weak ones included)
   int lines = 0;             ///< curb lines (method lines)
   double line_length_m = 0;  ///< their total supported length
   bool ground_found = false;
