@@ -1,11 +1,13 @@
 #include "mozard/curbstones/detector.h"
 
-#include <cmath>
-#include <filesystem>
-#include <random>
-
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <random>
+
+#include "mozard/core/config.h"
 #include "mozard/core/session.h"
 
 namespace mozard::curbstones {
@@ -13,18 +15,32 @@ namespace {
 
 const std::string kKitti = std::string(MOZARD_SHARED_DIR) + "/data/kitti-00-first6/velodyne";
 
-// A synthetic 32-ring scan from a LiDAR 1.7 m above a flat road with curbs (12 cm) at y = +4 m
-// and y = -5 m, pavement beyond, in KITTI point order (ring after ring, azimuth sweeping).
-std::vector<LidarPoint> SyntheticStreet(std::mt19937* rng) {
+// Options of `method`; step with the previous detector's own thresholds (method lines uses
+// lower ones: config/curbstones.yaml).
+CurbDetectorOptions MethodOptions(const std::string& method) {
+  CurbDetectorOptions o;
+  o.method = method;
+  if (method == "step") {
+    o.min_step_m = 0.06;
+    o.max_side_slope = 0.08;
+  }
+  return o;
+}
+
+// A synthetic scan from a LiDAR 1.7 m above a flat road with curbs (12 cm) at y = +4 m and
+// y = -5 m, pavement beyond, in KITTI point order (ring after ring, azimuth sweeping): `rings`
+// beams spread evenly over -24 .. -2.3 degrees (32 beams: 0.7 degrees apart).
+std::vector<LidarPoint> SyntheticStreet(std::mt19937* rng, int rings = 32) {
   std::normal_distribution<double> noise(0.0, 0.005);
   std::vector<LidarPoint> scan;
   const double H = 1.7, curb = 0.12;
-  for (int r = 0; r < 32; ++r) {
-    const double el = (-24.0 + 0.7 * r) * M_PI / 180.0;
+  for (int r = 0; r < rings; ++r) {
+    const double el = (-24.0 + 21.7 * r / (rings - 1)) * M_PI / 180.0;
     if (el > -2.0 * M_PI / 180.0) break;
     for (int k = 0; k < 2000; ++k) {
       const double az = M_PI - 2 * M_PI * k / 2000.0;
-      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                                std::sin(el));
       // Ray against the road (z = -H) and the pavements (z = -H + curb beyond the curbs) and
       // the curb faces (y = 4, y = -5).
       double best = 1e9;
@@ -51,17 +67,21 @@ std::vector<LidarPoint> SyntheticStreet(std::mt19937* rng) {
   return scan;
 }
 
-TEST(CurbDetector, FindsBothCurbsOfASyntheticStreet) {
+// Both methods; the lines method also at 16, 64 and 128 beams (rings from the point order).
+class SyntheticStreetTest : public ::testing::TestWithParam<std::pair<std::string, int>> {};
+
+TEST_P(SyntheticStreetTest, FindsBothCurbs) {
+  const auto [method, beams] = GetParam();
   std::mt19937 rng(2);
-  const auto scan = SyntheticStreet(&rng);
+  const auto scan = SyntheticStreet(&rng, beams);
   std::vector<Eigen::Vector3f> curbs;
   CurbDetectionSummary summary;
   std::string error;
-  CurbDetectorOptions options;
-  options.expected_rings = 32;
+  const CurbDetectorOptions options = MethodOptions(method);
   const Pose T_BL = Pose::FromXYZYaw(0.5, 0.0, 1.7, 0.0);
   ASSERT_TRUE(CurbDetector(options).Detect(scan, T_BL, &curbs, &summary, &error)) << error;
   EXPECT_EQ(summary.ring_mode, "order");
+  EXPECT_EQ(summary.rings, beams);
   EXPECT_TRUE(summary.ground_found);
   ASSERT_GT(summary.curb_points, 20) << summary.BriefReport();
   int left = 0, right = 0, wrong = 0;
@@ -78,6 +98,58 @@ TEST(CurbDetector, FindsBothCurbsOfASyntheticStreet) {
   EXPECT_GT(left, 10);
   EXPECT_GT(right, 10);
   EXPECT_LE(wrong, summary.curb_points / 20) << summary.BriefReport();
+  if (method == "lines") {
+    // One straight line per curb, on it (not a scatter) and several metres long.
+    EXPECT_EQ(summary.lines, 2) << summary.BriefReport();
+    EXPECT_EQ(wrong, 0);
+    float x_min_left = 1e9f, x_max_left = -1e9f;
+    for (const auto& c : curbs) {
+      if (c.y() > 0) {
+        EXPECT_NEAR(c.y(), 4.0f, 0.08f);
+        x_min_left = std::min(x_min_left, c.x()), x_max_left = std::max(x_max_left, c.x());
+      } else {
+        EXPECT_NEAR(c.y(), -5.0f, 0.08f);
+      }
+    }
+    EXPECT_GT(x_max_left - x_min_left, 10.0f) << summary.BriefReport();
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, SyntheticStreetTest,
+                         ::testing::Values(std::make_pair(std::string("step"), 32),
+                                           std::make_pair(std::string("lines"), 16),
+                                           std::make_pair(std::string("lines"), 32),
+                                           std::make_pair(std::string("lines"), 64),
+                                           std::make_pair(std::string("lines"), 128)),
+                         [](const auto& info) {
+                           return info.param.first + std::to_string(info.param.second);
+                         });
+
+TEST(CurbDetector, BadScansAreAClearError) {
+  const CurbDetector detector;
+  std::vector<Eigen::Vector3f> curbs;
+  std::string error;
+  EXPECT_FALSE(detector.Detect({}, Pose(), &curbs, nullptr, &error));
+  EXPECT_NE(error.find("empty scan"), std::string::npos) << error;
+  std::mt19937 rng(3);
+  auto scan = SyntheticStreet(&rng);
+  for (const float bad :
+       {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
+    auto broken = scan;
+    broken[1234].z = bad;
+    error.clear();
+    EXPECT_FALSE(detector.Detect(broken, Pose(), &curbs, nullptr, &error));
+    EXPECT_NE(error.find("scan point 1234 of"), std::string::npos) << error;
+    EXPECT_NE(error.find("not finite"), std::string::npos) << error;
+  }
+  EXPECT_TRUE(curbs.empty());
+  EXPECT_FALSE(detector.Detect(scan, Pose(), nullptr, nullptr, &error));
+  // A scan without any road surface (one point) gives no curbs, no error.
+  CurbDetectionSummary summary;
+  ASSERT_TRUE(detector.Detect({{10.f, 0.f, -1.7f, 0.f}}, Pose(), &curbs, &summary, &error))
+      << error;
+  EXPECT_FALSE(summary.ground_found);
+  EXPECT_TRUE(curbs.empty());
 }
 
 TEST(CurbDetector, FlatRoadHasNoCurbs) {
@@ -88,17 +160,18 @@ TEST(CurbDetector, FlatRoadHasNoCurbs) {
     const double el = (-24.0 + r) * M_PI / 180.0;
     for (int k = 0; k < 1500; ++k) {
       const double az = M_PI - 2 * M_PI * k / 1500.0, t = -1.7 / std::sin(el);
-      scan.push_back({float(t * std::cos(el) * std::cos(az)), float(t * std::cos(el) * std::sin(az)),
-                      float(-1.7 + noise(rng)), 0.f});
+      scan.push_back({float(t * std::cos(el) * std::cos(az)),
+                      float(t * std::cos(el) * std::sin(az)), float(-1.7 + noise(rng)), 0.f});
     }
   }
-  CurbDetectorOptions options;
-  options.expected_rings = 20;
-  std::vector<Eigen::Vector3f> curbs;
-  CurbDetectionSummary summary;
-  ASSERT_TRUE(CurbDetector(options).Detect(scan, Pose(), &curbs, &summary, nullptr));
-  EXPECT_TRUE(summary.ground_found);
-  EXPECT_EQ(summary.curb_points, 0);
+  for (const std::string method : {"lines", "step"}) {
+    const CurbDetectorOptions options = MethodOptions(method);
+    std::vector<Eigen::Vector3f> curbs;
+    CurbDetectionSummary summary;
+    ASSERT_TRUE(CurbDetector(options).Detect(scan, Pose(), &curbs, &summary, nullptr));
+    EXPECT_TRUE(summary.ground_found) << method;
+    EXPECT_EQ(summary.curb_points, 0) << method;
+  }
 }
 
 TEST(CurbDetector, RingsFromElevationWhenTheOrderIsLost) {
@@ -130,12 +203,74 @@ TEST(CurbDetector, InvalidOptionsAreNamed) {
   options.ring_mode = "guess";
   EXPECT_FALSE(options.IsValid(&error));
   EXPECT_EQ(error.rfind("ring_mode:", 0), 0u);
+  options = CurbDetectorOptions();
+  options.method = "cnn";
+  EXPECT_FALSE(options.IsValid(&error));
+  EXPECT_EQ(error.rfind("method:", 0), 0u);
+  options = CurbDetectorOptions();
+  options.line_min_lateral_m = 20.0;
+  EXPECT_FALSE(options.IsValid(&error));
+  EXPECT_EQ(error.rfind("line_max_lateral_m:", 0), 0u);
+}
+
+// config/curbstones.yaml's detector block holds every key with the defaults of the header;
+// an unknown key stays an error that names it.
+TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
+  config::Section root;
+  std::string error;
+  ASSERT_TRUE(config::Section::LoadFile(std::string(MOZARD_SOURCE_DIR) + "/config/curbstones.yaml",
+                                        &root, &error))
+      << error;
+  for (const auto& key : root.Keys()) {
+    if (key != "detector") root.Skip(key);
+  }
+  config::Section d = root.Child("detector");
+  CurbDetectorOptions o;
+  o.method = "step";
+  o.line_inlier_m = 9.0;
+  o.ring_spacing_m = 9.0;
+  o.line_extend_min_step_m = 0.0;
+  ReadOptions(d, &o);
+  ASSERT_TRUE(root.Finish(&error)) << error;
+  const CurbDetectorOptions defaults;
+  EXPECT_EQ(o.method, defaults.method);
+  EXPECT_DOUBLE_EQ(o.min_step_m, defaults.min_step_m);
+  EXPECT_DOUBLE_EQ(o.max_side_slope, defaults.max_side_slope);
+  EXPECT_DOUBLE_EQ(o.ring_spacing_m, defaults.ring_spacing_m);
+  EXPECT_DOUBLE_EQ(o.ground_grid_cell_m, defaults.ground_grid_cell_m);
+  EXPECT_DOUBLE_EQ(o.line_inlier_m, defaults.line_inlier_m);
+  EXPECT_DOUBLE_EQ(o.line_min_support_m, defaults.line_min_support_m);
+  EXPECT_DOUBLE_EQ(o.line_max_gap_m, defaults.line_max_gap_m);
+  EXPECT_DOUBLE_EQ(o.line_max_angle_deg, defaults.line_max_angle_deg);
+  EXPECT_DOUBLE_EQ(o.line_max_lateral_m, defaults.line_max_lateral_m);
+  EXPECT_EQ(o.line_max_per_side, defaults.line_max_per_side);
+  EXPECT_EQ(o.line_iterations, defaults.line_iterations);
+  EXPECT_DOUBLE_EQ(o.line_extend_min_step_m, defaults.line_extend_min_step_m);
+  EXPECT_EQ(o.min_rings, defaults.min_rings);
+  EXPECT_EQ(o.max_rings, defaults.max_rings);
+
+  config::Section bad;
+  ASSERT_TRUE(config::Section::LoadString("detector:\n  method: lines\n  line_inliers_m: 0.2\n",
+                                          "test.yaml", &bad, &error));
+  config::Section bd = bad.Child("detector");
+  CurbDetectorOptions ignored;
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("line_inliers_m"), std::string::npos) << error;
+  ASSERT_TRUE(
+      config::Section::LoadString("detector:\n  method: guess\n", "test.yaml", &bad, &error));
+  bd = bad.Child("detector");
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("detector.method': must be lines or step"), std::string::npos) << error;
 }
 
 // Real data: KITTI 00, scans 0-5 (the car drives straight on a street with curbs on both sides).
-TEST(CurbDetectorKitti, FindsCurbsLeftAndRightOfTheCar) {
+// The previous detector (method step with its own thresholds); the lines method is scored
+// against labelled curbs in detector_kitti_test.cpp.
+TEST(CurbDetectorKitti, StepFindsCurbsLeftAndRightOfTheCar) {
   if (!std::filesystem::exists(kKitti + "/000000.bin")) GTEST_SKIP() << "no " << kKitti;
-  const CurbDetector detector;
+  const CurbDetector detector(MethodOptions("step"));
   for (int i = 0; i < 6; ++i) {
     char name[32];
     std::snprintf(name, sizeof(name), "/%06d.bin", i);
