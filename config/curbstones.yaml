@@ -80,7 +80,7 @@ tracking:
   retrieval:
     r_lookup: 15.0                # paper: r_lookup around the prior [m]
     max_yaw_difference_deg: 45.0  # paper: maximum yaw between prior and reference vertex
-    either_direction: false       # ours: also vertices driven the other way (set with map.merge)
+    either_direction: true        # ours: also vertices driven the other way (false: the paper)
     map_radius: 45.0              # map cloud disc around the reference vertex [m]
     sample_spacing: 0.30          # spline samples, uniform in arc length [m]
   sanity:

@@ -8,6 +8,7 @@ add_library(mozard_server
   src/pose_graph.cpp
   src/collator.cpp
   src/localizer.cpp
+  src/motion_heading.cpp
   src/replay.cpp)
 add_library(mozard::server ALIAS mozard_server)
 target_include_directories(mozard_server PUBLIC
@@ -28,7 +29,7 @@ endif()
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME server_tests
     SOURCES tests/factors_test.cpp tests/odometry_test.cpp tests/pose_graph_test.cpp
-            tests/collator_test.cpp tests/localizer_test.cpp tests/plugin_loader_test.cpp
+            tests/collator_test.cpp tests/localizer_test.cpp tests/motion_heading_test.cpp tests/plugin_loader_test.cpp
             tests/replay_test.cpp
     LIBS mozard::server Ceres::ceres nlohmann_json::nlohmann_json)
   mozard_link_builtin_plugins(server_tests)

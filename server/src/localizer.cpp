@@ -46,10 +46,36 @@ bool EstimatorOptions::IsValid(std::string* error) const {
   if (!(gnss_divergence_sigmas > 0)) return fail("gnss_divergence_sigmas: must be > 0");
   if (gnss_divergence_fixes < 0) return fail("gnss_divergence_fixes: must be >= 0 (0 disables)");
   if (!(reinit_heading_gate_rad > 0)) return fail("reinit_heading_gate_rad: must be > 0");
-  return true;
+  if (!(heading_watchdog_rad >= 0 && heading_watchdog_rad <= M_PI)) {
+    return fail("heading_watchdog_deg: must be in [0, 180] (0 disables)");
+  }
+  return motion.IsValid(error);
 }
 
 void ReadOptions(config::Section& section, EstimatorOptions* o) {
+  std::string heading = o->init_heading == InitHeading::kMotion ? "motion" : "map_vertex";
+  section.Get("init_heading", &heading);
+  section.Validate([o, heading](std::string* e) {
+    if (heading == "motion") {
+      o->init_heading = InitHeading::kMotion;
+    } else if (heading == "map_vertex") {
+      o->init_heading = InitHeading::kMapVertex;
+    } else {
+      *e = "init_heading: must be 'motion' or 'map_vertex', is '" + heading + "'";
+      return false;
+    }
+    return true;
+  });
+  section.Get("motion_min_fixes", &o->motion.min_fixes);
+  double motion_yaw_deg = o->motion.max_yaw_sigma_rad * 180.0 / M_PI;
+  section.Get("motion_max_yaw_sigma_deg", &motion_yaw_deg);
+  o->motion.max_yaw_sigma_rad = motion_yaw_deg * M_PI / 180.0;
+  section.Get("motion_window_m", &o->motion.window_m);
+  section.Get("motion_max_fixes", &o->motion.max_fixes);
+  section.Get("motion_outlier_sigmas", &o->motion.outlier_sigmas);
+  double watchdog_deg = o->heading_watchdog_rad * 180.0 / M_PI;
+  section.Get("heading_watchdog_deg", &watchdog_deg);
+  o->heading_watchdog_rad = watchdog_deg * M_PI / 180.0;
   section.Get("init_vertex_radius_m", &o->init_vertex_radius_m);
   section.Get("init_max_gnss_sigma_m", &o->init_max_gnss_sigma_m);
   section.Get("init_yaw_sigma_rad", &o->init_yaw_sigma_rad);
@@ -221,7 +247,12 @@ struct Localizer::Impl {
   };
 
   Impl(const LocalizerConfig& c, const plugin::MapAccess& m)
-      : config(c), map(m), collator(c.collator), odometry(c.odometry), graph(c.graph) {}
+      : config(c), map(m), collator(c.collator), odometry(c.odometry), graph(c.graph),
+        motion_odometry(c.odometry), motion([&] {
+          MotionHeadingOptions o = c.estimator.motion;
+          o.odometry_yaw_sigma_per_sqrt_m = c.odometry.rotation_sigma_per_sqrt_m;
+          return o;
+        }()) {}
 
   LocalizerConfig config;
   const plugin::MapAccess& map;
@@ -236,6 +267,13 @@ struct Localizer::Impl {
   FrameReport pending;             ///< events of measurements without a report (odometry)
   std::string last_init_failure;
   LocalizerSummary summary;
+  // The heading from motion: every usable GNSS fix with the odometry pose at its stamp, in an
+  // odometry frame of its own (independent of the graph, which drops samples per frame).
+  OdometryIntegrator motion_odometry;
+  MotionHeading motion;
+  std::optional<Stamp> motion_last;  ///< stamp of the newest fix in `motion`
+  Pose motion_T_OB;
+  double motion_distance_m = 0.0;
 
   void Transition(EstimatorState to, Stamp stamp, const std::string& reason, FrameReport* r) {
     if (to == state) return;
@@ -246,9 +284,114 @@ struct Localizer::Impl {
     state = to;
   }
 
+  /// Adds a usable GNSS fix to the motion fit, with the odometry pose at its stamp.
+  void AddMotionFix(const GnssFix& fix) {
+    GeoReference origin;
+    if (fix.horizontal_sigma_m > config.estimator.init_max_gnss_sigma_m ||
+        !map.GetGeoReference(&origin)) {
+      return;
+    }
+    if (motion_last && fix.stamp <= *motion_last) return;
+    if (motion_last) {
+      const RelativeMotion m = motion_odometry.Integrate(*motion_last, fix.stamp);
+      if (m.extrapolated) {  // no odometry for a while: the path is broken, start a new one
+        motion.Reset();
+        motion_T_OB = Pose();
+        motion_distance_m = 0.0;
+      } else {
+        motion_T_OB = motion_T_OB * m.T_ij;
+        motion_distance_m += m.distance_m;
+      }
+    }
+    motion_last = fix.stamp;
+    motion_odometry.DropBefore(fix.stamp);
+    const Eigen::Vector3d enu =
+        GeodeticToEnu(origin, fix.latitude_deg, fix.longitude_deg, fix.altitude_m);
+    motion.Add(fix.stamp, enu.head<2>(), fix.horizontal_sigma_m, motion_T_OB, motion_distance_m);
+  }
+
+  void ResetMotion() {
+    motion.Reset();
+    motion_odometry.Reset();
+    motion_last.reset();
+    motion_T_OB = Pose();
+    motion_distance_m = 0.0;
+  }
+
+  /// The nearest map vertex to `xy` within init_vertex_radius_m (any heading), or null.
+  const MapVertex* NearestVertex(const std::vector<MapVertex>& vertices,
+                                 const Eigen::Vector2d& xy) const {
+    const MapVertex* best = nullptr;
+    double best_d = 0;
+    for (const MapVertex& v : vertices) {
+      const double d = (v.T_MB.translation().head<2>() - xy).norm();
+      if (!best || d < best_d) best = &v, best_d = d;
+    }
+    return best;
+  }
+
+  /// From the motion fit: position and heading from it, height and tilt (the terrain's up
+  /// direction, whatever way the vertex was driven) from the nearest map vertex.
+  bool InitializeFromMotion(const GnssFix& fix, std::string* kind, std::string* reason) {
+    const EstimatorOptions& o = config.estimator;
+    const MotionFit fit = motion.Fit();
+    if (!fit.decided || fit.newest != fix.stamp) {
+      *kind = fit.decided ? "the fix was not usable" : fit.kind;
+      *reason = fit.decided ? "the GNSS fix is not usable for the motion fit" : fit.reason;
+      return false;
+    }
+    const Eigen::Vector2d xy = fit.NewestPosition();
+    const std::vector<MapVertex> vertices = map.Vertices(Disc{xy.x(), xy.y(), o.init_vertex_radius_m});
+    const MapVertex* v = NearestVertex(vertices, xy);
+    if (!v) {
+      *kind = "no map vertex near the fix";
+      *reason = "no map vertex within " + std::to_string(o.init_vertex_radius_m) + " m of the fix";
+      return false;
+    }
+    const Eigen::Vector3d up = v->T_MB.rotation() * Eigen::Vector3d::UnitZ();
+    const Eigen::Quaterniond tilt = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), up);
+    const Eigen::Quaterniond q =
+        (tilt * Eigen::Quaterniond(Eigen::AngleAxisd(fit.NewestYaw(), Eigen::Vector3d::UnitZ())))
+            .normalized();
+    PoseWithCovariance prior;
+    prior.pose = Pose(q, Eigen::Vector3d(xy.x(), xy.y(), v->T_MB.translation().z()));
+    Vector6d sigma;
+    const double s_h = std::max(fix.horizontal_sigma_m, 0.01);
+    sigma << s_h, s_h, o.init_height_sigma_m, o.init_roll_pitch_sigma_rad,
+        o.init_roll_pitch_sigma_rad, std::max(fit.yaw_sigma_rad, 1e-3);
+    prior.covariance = sigma.cwiseAbs2().asDiagonal();
+    graph.Initialize(fix.stamp, prior);
+    odometry.DropBefore(fix.stamp);
+    *reason = "from the heading of the motion (" + fit.reason + ")";
+    return true;
+  }
+
   /// Position from the fix, orientation and height from the nearest map vertex. On a
   /// re-initialization the vertex should agree with the dead-reckoned heading.
-  bool Initialize(const GnssFix& fix, std::string* reason) {
+  bool Initialize(const GnssFix& fix, std::string* kind, std::string* reason) {
+    *kind = "";
+    if (config.estimator.init_heading == InitHeading::kMotion) {
+      const EstimatorOptions& o = config.estimator;
+      if (fix.horizontal_sigma_m > o.init_max_gnss_sigma_m) {
+        *kind = "GNSS fix too imprecise";
+        *reason = "GNSS fix too imprecise (sigma " + std::to_string(fix.horizontal_sigma_m) +
+                  " m > " + std::to_string(o.init_max_gnss_sigma_m) + " m)";
+        return false;
+      }
+      GeoReference origin;
+      if (!map.GetGeoReference(&origin)) {
+        *kind = *reason = "the map has no geo-reference: GNSS fixes cannot be placed in it";
+        return false;
+      }
+      return InitializeFromMotion(fix, kind, reason);
+    }
+    const bool ok = InitializeFromVertex(fix, reason);
+    if (ok) *reason = "from a GNSS fix and the orientation of the nearest map vertex";
+    *kind = *reason;
+    return ok;
+  }
+
+  bool InitializeFromVertex(const GnssFix& fix, std::string* reason) {
     const EstimatorOptions& o = config.estimator;
     if (fix.horizontal_sigma_m > o.init_max_gnss_sigma_m) {
       *reason = "GNSS fix too imprecise (sigma " + std::to_string(fix.horizontal_sigma_m) + " m > " +
@@ -301,10 +444,31 @@ struct Localizer::Impl {
   void Restart(Stamp stamp, double gap_s, FrameReport* r) {
     graph.Reset();
     odometry.Reset();
+    ResetMotion();
     gnss_disagreements = 0;
     char why[96];
     std::snprintf(why, sizeof(why), "no measurement for %.1f s: restarting", gap_s);
     Transition(EstimatorState::kInitializing, stamp, why, r);
+  }
+
+  /// The heading watchdog (EstimatorOptions::heading_watchdog_rad): true with the reason when a
+  /// decided heading from motion at `stamp` contradicts the estimate.
+  bool HeadingDisagrees(Stamp stamp, std::string* why) {
+    const EstimatorOptions& o = config.estimator;
+    if (o.heading_watchdog_rad <= 0 || !motion_last || *motion_last != stamp) return false;
+    const MotionFit fit = motion.Fit();
+    if (!fit.decided) return false;
+    const PoseWithCovariance estimate = graph.Newest();
+    const double d = std::abs(WrapAngle(fit.NewestYaw() - estimate.pose.yaw()));
+    const double joint = std::sqrt(fit.yaw_sigma_rad * fit.yaw_sigma_rad +
+                                   std::max(0.0, estimate.covariance(5, 5)));
+    if (d <= std::max(o.heading_watchdog_rad, 5.0 * joint)) return false;
+    char text[256];
+    std::snprintf(text, sizeof(text),
+                  "the heading from motion (%s) differs from the estimate by %.1f deg", fit.reason.c_str(),
+                  d * 180.0 / M_PI);
+    *why = text;
+    return true;
   }
 
   /// The GNSS watchdog (EstimatorOptions::gnss_divergence_*). True when the estimate diverged.
@@ -336,8 +500,11 @@ struct Localizer::Impl {
     if (!last_data || data.stamp > *last_data) last_data = data.stamp;
     if (data.type == MeasurementType::kWheelOdometry) {
       odometry.Add(data.odometry);
+      motion_odometry.Add(data.odometry);
+      if (!motion_last) motion_odometry.DropBefore(data.stamp);
       ++summary.odometry_samples;
     }
+    if (data.type == MeasurementType::kGnss) AddMotionFix(data.gnss);
     std::vector<Slot*> consumers;
     for (Slot& s : slots) {
       if (std::find(s.consumes.begin(), s.consumes.end(), data.type) != s.consumes.end()) {
@@ -353,6 +520,14 @@ struct Localizer::Impl {
                     gnss_disagreements);
       gnss_disagreements = 0;
       Transition(EstimatorState::kLost, data.stamp, why, &restart_report);
+    }
+    // The heading watchdog: a decided heading from motion against the estimate's.
+    if (data.type == MeasurementType::kGnss && graph.initialized() &&
+        (state == EstimatorState::kTracking || state == EstimatorState::kDeadReckoning)) {
+      std::string why;
+      if (HeadingDisagrees(data.stamp, &why)) {
+        Transition(EstimatorState::kLost, data.stamp, why, &restart_report);
+      }
     }
     const bool wants_gnss = data.type == MeasurementType::kGnss &&
                             (state == EstimatorState::kInitializing || state == EstimatorState::kLost);
@@ -370,19 +545,19 @@ struct Localizer::Impl {
 
     // 1. (Re-)initialize from a GNSS fix.
     if (wants_gnss) {
-      std::string reason;
+      std::string kind, reason;
       const bool reinit = state == EstimatorState::kLost;
-      if (Initialize(data.gnss, &reason)) {
+      if (Initialize(data.gnss, &kind, &reason)) {
         last_accepted = data.stamp;
         last_init_failure.clear();
+        gnss_disagreements = 0;
         if (reinit) ++summary.reinitializations;
         Transition(EstimatorState::kTracking, data.stamp,
-                   std::string(reinit ? "re-initialized" : "initialized") +
-                       " from a GNSS fix and the orientation of the nearest map vertex",
-                   &r);
-      } else if (reason != last_init_failure) {
+                   std::string(reinit ? "re-initialized " : "initialized ") + reason, &r);
+      } else if (kind != last_init_failure) {
+        // Once per kind of failure (the numbers change with every fix).
         spdlog::warn("localizer {:.3f}: cannot initialize: {}", data.stamp.ToSeconds(), reason);
-        last_init_failure = reason;
+        last_init_failure = kind;
         r.event += (r.event.empty() ? "" : "; ") + std::string("cannot initialize: ") + reason;
       }
     }
@@ -631,6 +806,7 @@ void Localizer::Reset() {
   impl_->collator.Reset();
   impl_->state = EstimatorState::kInitializing;
   impl_->last_init_failure.clear();
+  impl_->ResetMotion();
 }
 
 EstimatorState Localizer::state() const { return impl_->state; }

@@ -75,11 +75,56 @@ class TruthCurbs : public plugin::ModalityPlugin {
 double TruthCurbs::blind_from = 1e9;
 double TruthCurbs::blind_to = 1e9;
 
+/// The curbs of a symmetric street (along x, centred on y = 0, lanes at y = +-2) aligned from the
+/// prior, as a curb registration would: the heading snaps to the street axis nearest to the
+/// prior's, the lateral position to the lane that looks right from that heading — y = 2 when
+/// driving +x (the truth), the mirrored y = -2 when the prior is reversed. Nothing along x.
+/// Rejects priors more than 10 deg off the axis (the tracker's correction limit).
+class MirrorCurbs : public plugin::ModalityPlugin {
+ public:
+  std::string name() const override { return "mirror_curbs"; }
+  std::vector<MeasurementType> consumes() const override { return {MeasurementType::kCurbs}; }
+  std::vector<plugin::LayerRequest> map_layers() const override {
+    return {{layers::kCurbSplines, 30.0}};
+  }
+  bool Configure(config::Section& s, std::string*) override { return s.ok(); }
+  bool SetRig(const SensorRig&, std::string*) override { return true; }
+  plugin::FrameResult Process(const plugin::Measurement& m, const plugin::Prior& prior,
+                              const plugin::MapAccess&) override {
+    plugin::FrameResult r;
+    if (!prior.valid) {
+      r.reason = "no prior";
+      return r;
+    }
+    const double yaw = prior.T_MB.pose.yaw();
+    const bool reversed = std::cos(yaw) < 0;
+    const double axis = reversed ? M_PI : 0.0;
+    if (std::abs(WrapAngle(yaw - axis)) > 10.0 * M_PI / 180.0) {
+      r.reason = "correction beyond the limit";
+      return r;
+    }
+    plugin::PoseConstraint c;
+    c.stamp = m.stamp;
+    const Eigen::Vector3d p = prior.T_MB.pose.translation();
+    c.T_MB = Pose::FromXYZYaw(p.x(), reversed ? -2.0 : 2.0, 0.0, axis);
+    c.information = Matrix6d::Zero();
+    c.information(1, 1) = 1.0 / (0.05 * 0.05);
+    c.information(5, 5) = 1.0 / (0.01 * 0.01);
+    c.information(2, 2) = c.information(3, 3) = c.information(4, 4) = 1e4;
+    r.constraints.poses.push_back(c);
+    r.accepted = true;
+    r.reason = "aligned";
+    return r;
+  }
+};
+
 }  // namespace
 }  // namespace mozard::server
 
 MOZARD_PLUGIN(mozard::server::TruthCurbs, truth_curbs)
 static const mozard::plugin::BuiltinRegistration register_truth_curbs(&mozard_plugin_descriptor_truth_curbs);
+MOZARD_PLUGIN(mozard::server::MirrorCurbs, mirror_curbs)
+static const mozard::plugin::BuiltinRegistration register_mirror_curbs(&mozard_plugin_descriptor_mirror_curbs);
 
 namespace mozard::server {
 namespace {
@@ -144,11 +189,14 @@ std::vector<FrameReport> RunDrive(Localizer& localizer, const Drive& d) {
   return out;
 }
 
+// The paper's initialization (init_heading: map_vertex): at the first fix, from the vertex.
 TEST(Localizer, InitializesFromGnssAndTracksWithCurbs) {
   const Drive d = MakeDrive(0.002);
   std::string error;
-  auto localizer = Localizer::Create(Config("plugins:\n  truth_curbs: {lateral_sigma_m: 0.05}\n"),
-                                     d.map, &error);
+  auto localizer = Localizer::Create(
+      Config("localizer: {estimator: {init_heading: map_vertex}}\n"
+             "plugins:\n  truth_curbs: {lateral_sigma_m: 0.05}\n"),
+      d.map, &error);
   ASSERT_TRUE(localizer) << error;
   const auto reports = RunDrive(*localizer, d);
   ASSERT_FALSE(reports.empty());
@@ -181,6 +229,138 @@ TEST(Localizer, InitializesFromGnssAndTracksWithCurbs) {
   EXPECT_GT(std::sqrt(last(0, 0)), std::sqrt(last(1, 1)));
 }
 
+PoseWithCovariance GivenPose(Stamp t, double lateral_error_m);
+
+/// The lateral error of a report's pose against the truth (the mirrored lane is 4 m off; the
+/// curbs say nothing along the road, so x keeps the GNSS-grade error of the initialization).
+double LateralError(const FrameReport& r) {
+  return std::abs(r.T_MB.pose.translation().y() - Truth(r.stamp).translation().y());
+}
+
+/// The map's vertices carry the heading `yaw` (the map was driven the other way, or they belong
+/// to a crossing street): the default initialization does not use it.
+void TurnVertices(Drive* d, double yaw) {
+  for (MapVertex& v : d->map.vertices) {
+    const Eigen::Vector3d p = v.T_MB.translation();
+    v.T_MB = Pose::FromXYZYaw(p.x(), p.y(), p.z(), yaw);
+  }
+}
+
+TEST(Localizer, InitializesFromMotionNotFromTheMapsHeading) {
+  for (double vertex_yaw : {M_PI, M_PI / 2}) {
+    Drive d = MakeDrive(0.002);
+    TurnVertices(&d, vertex_yaw);
+    std::string error;
+    auto localizer = Localizer::Create(Config("plugins: {mirror_curbs: {}}\n"), d.map, &error);
+    ASSERT_TRUE(localizer) << error;
+    const auto reports = RunDrive(*localizer, d);
+    ASSERT_FALSE(reports.empty());
+    EXPECT_EQ(reports.front().state, EstimatorState::kInitializing);
+    EXPECT_NE(reports.front().event.find("cannot initialize: heading from motion: 1 of 4 GNSS fixes"),
+              std::string::npos)
+        << reports.front().event;
+    int localized = 0, wrong = 0;
+    Stamp initialized;
+    for (const auto& r : reports) {
+      if (r.event.find("initializing -> tracking: initialized from the heading of the motion") !=
+          std::string::npos) {
+        initialized = r.stamp;
+        EXPECT_LT(std::abs(WrapAngle(r.T_MB.pose.yaw())), 3 * std::sqrt(r.T_MB.covariance(5, 5)));
+      }
+      if (!r.has_pose) {
+        EXPECT_EQ(r.state, EstimatorState::kInitializing);
+        continue;
+      }
+      localized += r.localized;
+      wrong += r.localized && LateralError(r) > 0.5 && r.stamp.ToSeconds() > initialized.ToSeconds() + 2;
+      EXPECT_LT(std::abs(WrapAngle(r.T_MB.pose.yaw())), 0.1) << r.stamp.ToSeconds();
+    }
+    // 4 fixes at 1 Hz over 30 m with 1 m sigma decide the heading to < 3 deg.
+    EXPECT_NEAR(initialized.ToSeconds(), 3.0, 1e-6);
+    EXPECT_EQ(localized, 170);  // every curb frame after 3 s
+    EXPECT_EQ(wrong, 0);
+    EXPECT_EQ(localizer->state(), EstimatorState::kTracking);
+  }
+}
+
+TEST(Localizer, TheMapVertexHeadingIsThePapersOption) {
+  Drive d = MakeDrive(0.0, 3.0);
+  TurnVertices(&d, M_PI);
+  std::string error;
+  auto localizer = Localizer::Create(
+      Config("localizer: {estimator: {init_heading: map_vertex}}\nplugins: {mirror_curbs: {}}\n"),
+      d.map, &error);
+  ASSERT_TRUE(localizer) << error;
+  const auto reports = RunDrive(*localizer, d);
+  ASSERT_FALSE(reports.empty());
+  EXPECT_NE(reports.front().event.find("orientation of the nearest map vertex"), std::string::npos);
+  EXPECT_NEAR(std::abs(WrapAngle(reports.front().T_MB.pose.yaw())), M_PI, 1e-6);  // the issue
+  const char* bad = "localizer: {estimator: {init_heading: vertex}}\n";
+  LocalizerConfig c;
+  EXPECT_FALSE(ParseLocalizerConfig(bad, "test.yaml", {}, &c, &error));
+  EXPECT_NE(error.find("init_heading': must be 'motion' or 'map_vertex'"), std::string::npos) << error;
+  EXPECT_NE(error.find("test.yaml:1"), std::string::npos) << error;
+}
+
+TEST(Localizer, StaysInitializingWhileStandingStill) {
+  Drive d = MakeDrive(0.0, 10.0);
+  for (auto& m : d.data) {  // parked: no motion, GNSS noise only
+    if (m.type == MeasurementType::kWheelOdometry) m.odometry.linear_velocity_B.setZero();
+    if (m.type == MeasurementType::kGnss) {
+      Eigen::Vector3d p = GeodeticToEnu(*d.map.geo_reference, m.gnss.latitude_deg,
+                                        m.gnss.longitude_deg, m.gnss.altitude_m);
+      p.x() -= kSpeed * m.stamp.ToSeconds();
+      EnuToGeodetic(*d.map.geo_reference, p, &m.gnss.latitude_deg, &m.gnss.longitude_deg,
+                    &m.gnss.altitude_m);
+    }
+  }
+  std::string error;
+  auto localizer = Localizer::Create(Config("plugins: {mirror_curbs: {}}\n"), d.map, &error);
+  ASSERT_TRUE(localizer) << error;
+  const auto reports = RunDrive(*localizer, d);
+  bool said_why = false;
+  for (const auto& r : reports) {
+    EXPECT_FALSE(r.has_pose);
+    EXPECT_FALSE(r.localized);
+    if (r.event.find("keep driving") != std::string::npos) said_why = true;
+  }
+  EXPECT_TRUE(said_why);
+  EXPECT_EQ(localizer->state(), EstimatorState::kInitializing);
+}
+
+TEST(Localizer, AWrongGivenHeadingIsCaughtByTheMotionAndRecovered) {
+  for (double error_yaw : {M_PI, M_PI / 2}) {
+    const Drive d = MakeDrive(0.002);
+    std::string error;
+    auto localizer = Localizer::Create(Config("plugins: {mirror_curbs: {}}\n"), d.map, &error);
+    ASSERT_TRUE(localizer) << error;
+    PoseWithCovariance given = GivenPose(Stamp(), 0.0);
+    given.pose = given.pose * Pose::FromXYZYaw(0, 0, 0, error_yaw);
+    ASSERT_TRUE(localizer->Initialize(Stamp(), given, &error)) << error;
+    const auto reports = RunDrive(*localizer, d);
+    Stamp caught;
+    bool recovered = false;
+    int wrong_after = 0, right_after = 0;
+    for (const auto& r : reports) {
+      if (!recovered && r.event.find("-> lost: the heading from motion") != std::string::npos) {
+        caught = r.stamp;
+        EXPECT_NE(r.event.find("lost -> tracking: re-initialized from the heading of the motion"),
+                  std::string::npos)
+            << r.event;
+        recovered = true;
+      }
+      if (!recovered || !r.has_pose) continue;
+      if (r.localized) ++(LateralError(r) > 0.5 && r.stamp > caught + Duration::FromSeconds(2.0) ? wrong_after : right_after);
+      EXPECT_LT(std::abs(WrapAngle(r.T_MB.pose.yaw())), 0.1) << r.stamp.ToSeconds();
+    }
+    ASSERT_TRUE(recovered) << error_yaw;
+    EXPECT_LE(caught.ToSeconds(), 3.0 + 1e-6);  // the 4th fix decides the heading
+    EXPECT_EQ(wrong_after, 0);
+    EXPECT_GT(right_after, 150);
+    EXPECT_EQ(localizer->summary().reinitializations, 1);
+  }
+}
+
 TEST(Localizer, DeadReckonsWithoutMapConstraintsAndRecovers) {
   const Drive d = MakeDrive(0.002);
   TruthCurbs::blind_from = 5.0;
@@ -206,20 +386,26 @@ TEST(Localizer, DeadReckonsWithoutMapConstraintsAndRecovers) {
     }
   }
   EXPECT_GT(sigma_at_9, 2.0 * sigma_at_5);  // covariance grows while dead reckoning
-  ASSERT_EQ(events.size(), 3u);
-  EXPECT_NE(events[1].find("tracking -> dead_reckoning: no map constraint accepted for"), std::string::npos);
-  EXPECT_NE(events[2].find("dead_reckoning -> tracking: map constraint accepted (truth_curbs)"),
+  // Collecting fixes for the heading, initialized (at 3 s), dead reckoning, tracking again.
+  ASSERT_EQ(events.size(), 4u);
+  EXPECT_NE(events[0].find("cannot initialize: heading from motion"), std::string::npos);
+  EXPECT_NE(events[1].find("initializing -> tracking: initialized from the heading of the motion"),
+            std::string::npos);
+  EXPECT_NE(events[2].find("tracking -> dead_reckoning: no map constraint accepted for"), std::string::npos);
+  EXPECT_NE(events[3].find("dead_reckoning -> tracking: map constraint accepted (truth_curbs)"),
             std::string::npos);
 }
 
+// With a yaw-rate bias this bad (3 deg/s) the odometry path is too bent for the heading from
+// motion (it stays initializing, MotionHeading says so); the paper's vertex heading is used here.
 TEST(Localizer, GetsLostAndReinitializesFromGnssWhileMoving) {
   const Drive d = MakeDrive(0.05);  // a bad yaw-rate bias: drifts quickly without curbs
   TruthCurbs::blind_from = 3.0;
   TruthCurbs::blind_to = 100.0;
   std::string error;
   auto localizer = Localizer::Create(
-      Config("localizer:\n  estimator: {lost_sigma_m: 1.5}\n  odometry: {rotation_sigma_per_sqrt_m: "
-             "0.01}\nplugins: {truth_curbs: {}}\n"),
+      Config("localizer:\n  estimator: {lost_sigma_m: 1.5, init_heading: map_vertex}\n"
+             "  odometry: {rotation_sigma_per_sqrt_m: 0.01}\nplugins: {truth_curbs: {}}\n"),
       d.map, &error);
   ASSERT_TRUE(localizer) << error;
   const auto reports = RunDrive(*localizer, d);
@@ -256,15 +442,16 @@ TEST(Localizer, RestartsAfterAGapInTheData) {
     if (r.event.find("no measurement for 4.0 s: restarting") != std::string::npos) restarted = true;
     if (restarted && r.event.find("initializing -> tracking: initialized") != std::string::npos) {
       reinitialized = true;
-      EXPECT_GE(r.stamp.ToSeconds(), 12.0);
+      // A new odometry path: four fixes (12..15 s) for the heading.
+      EXPECT_NEAR(r.stamp.ToSeconds(), 15.0, 1e-6);
     }
-    if (r.type == MeasurementType::kCurbs && r.stamp.ToSeconds() > 13.0) {
+    if (r.type == MeasurementType::kCurbs && r.stamp.ToSeconds() > 16.0) {
       EXPECT_EQ(r.state, EstimatorState::kTracking);
       EXPECT_LT(std::abs(r.T_MB.pose.translation().y() - Truth(r.stamp).translation().y()), 0.2);
     }
   }
   // The restart happens on the first measurement after the gap (odometry, which makes no
-  // report); its event travels with the next report, the re-initialization from GNSS at 12 s.
+  // report); its event travels with the next report, the first GNSS fix after it (12 s).
   EXPECT_TRUE(restarted);
   EXPECT_TRUE(reinitialized);
   EXPECT_EQ(localizer->state(), EstimatorState::kTracking);
@@ -369,11 +556,11 @@ TEST(Localizer, InitializesFromAGivenPoseWithoutGnssOrGeoReference) {
 }
 
 TEST(Localizer, ReinitializesFromAGivenPoseWhileTracking) {
-  const Drive d = MakeDrive(0.0, 4.0);
+  const Drive d = MakeDrive(0.0, 6.0);
   std::string error;
   auto localizer = Localizer::Create(Config("plugins: {truth_curbs: {}}\n"), d.map, &error);
   ASSERT_TRUE(localizer) << error;
-  const Stamp t1 = Stamp::FromSeconds(2.0);
+  const Stamp t1 = Stamp::FromSeconds(4.0);  // tracking since 3 s
   std::vector<FrameReport> reports;
   for (const auto& m : d.data) {
     if (m.stamp == t1 && m.type == MeasurementType::kWheelOdometry) {

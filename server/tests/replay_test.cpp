@@ -85,7 +85,9 @@ TEST(Replay, WritesTumAndOneJsonLinePerFrame) {
   EXPECT_EQ(summary.localizer.localized_frames, 0);  // gnss_position is no map constraint
   std::vector<session::StampedPose> est;
   ASSERT_TRUE(session::ReadTum(o.tum_path, &est, &error)) << error;
-  EXPECT_EQ(est.size(), 11u);
+  // The heading from motion needs 6 fixes 5 m apart (1 m sigma) before the first pose.
+  constexpr int kInitializing = 5;
+  EXPECT_EQ(est.size(), 11u - kInitializing);
   EXPECT_NEAR(est.back().pose.translation().x(), 50.0, 1.0);
   std::ifstream in(o.frames_path);
   std::string line;
@@ -95,12 +97,20 @@ TEST(Replay, WritesTumAndOneJsonLinePerFrame) {
     EXPECT_TRUE(j["stamp"].is_number_integer());
     EXPECT_TRUE(j["localized"].is_boolean());
     EXPECT_EQ(j["type"], "gnss");
-    EXPECT_EQ(j["T_MB"]["q"].size(), 4u);
-    EXPECT_EQ(j["covariance"].size(), 36u);
     EXPECT_TRUE(j["plugins"]["gnss_position"]["accepted"].is_boolean());
     if (lines == 0) {
-      EXPECT_EQ(j["event"].get<std::string>().rfind("initializing -> tracking", 0), 0u);
+      EXPECT_EQ(j["event"].get<std::string>().rfind("cannot initialize: heading from motion", 0), 0u)
+          << j["event"];
+    }
+    if (lines < kInitializing) {
+      EXPECT_EQ(j["state"], "initializing");
     } else {
+      EXPECT_EQ(j["T_MB"]["q"].size(), 4u);
+      EXPECT_EQ(j["covariance"].size(), 36u);
+    }
+    if (lines == kInitializing) {
+      EXPECT_EQ(j["event"].get<std::string>().rfind("initializing -> tracking", 0), 0u);
+    } else if (lines > kInitializing) {
       EXPECT_EQ(j["plugins"]["gnss_position"]["added"], 1);
     }
     ++lines;

@@ -15,12 +15,21 @@
 /// gets the plugins' constraints, is solved, and yields one FrameReport.
 ///
 /// Estimator states (transitions are logged with spdlog, with their reason):
-///   initializing  -> tracking       a GNSS fix and a nearby map vertex (position from the fix,
-///                                   orientation and height from the vertex, as in the paper)
+///   initializing  -> tracking       the heading from the motion (motion_heading.h: consecutive
+///                                   GNSS fixes fitted to the odometry path), once decided; the
+///                                   position from that fit, the height and tilt from the nearest
+///                                   map vertex. Until it is decided the estimator stays
+///                                   initializing and keeps collecting fixes (the report's event
+///                                   says what is missing). `init_heading: map_vertex` instead
+///                                   takes the orientation of the nearest map vertex (the paper;
+///                                   wrong by 180 deg on a street the map drove the other way)
 ///   tracking      -> dead_reckoning no map constraint accepted for `dead_reckoning_after_s`
 ///   dead_reckoning-> tracking       a map constraint accepted again
 ///   dead_reckoning-> lost           the horizontal position sigma exceeds `lost_sigma_m`
-///   lost          -> tracking       re-initialized from the next usable GNSS fix (also moving)
+///   lost          -> tracking       re-initialized as from initializing (the motion fit keeps
+///                                   its fixes, so this is immediate once it is decided)
+///   tracking, dead_reckoning -> lost  the GNSS watchdog (position) or the heading watchdog: the
+///                                   decided heading from motion differs from the estimate
 ///   any state     -> tracking       Initialize(stamp, T_MB): a pose given from outside (an
 ///                                   operator, another localizer); needs no GNSS, no geo-reference
 /// A plugin is a *map-constraint plugin* when it requests map layers (map_layers() not empty);
@@ -36,6 +45,7 @@
 #include "mozard/pose.h"
 #include "mozard/rig.h"
 #include "mozard/server/collator.h"
+#include "mozard/server/motion_heading.h"
 #include "mozard/server/odometry.h"
 #include "mozard/server/pose_graph.h"
 
@@ -48,10 +58,25 @@ namespace mozard::server {
 enum class EstimatorState { kInitializing, kTracking, kDeadReckoning, kLost };
 const char* ToString(EstimatorState state);
 
+/// Where the initial heading comes from.
+enum class InitHeading {
+  kMotion,     ///< GNSS fixes against the odometry path (MotionHeading); the default
+  kMapVertex,  ///< the nearest map vertex's orientation (the paper; needs the map's direction)
+};
+
 struct EstimatorOptions {
+  InitHeading init_heading = InitHeading::kMotion;
+  /// The motion fit (keys motion_min_fixes, motion_max_yaw_sigma_deg, motion_window_m,
+  /// motion_max_fixes, motion_outlier_sigmas; the path's heading drift is the odometry's
+  /// rotation_sigma_per_sqrt_m).
+  MotionHeadingOptions motion;
+  /// [rad] heading watchdog while tracking or dead reckoning: a decided heading from motion that
+  /// differs from the estimate by more than max(this, 5 x the joint 1-sigma) means a wrong
+  /// heading (a mirrored lock): state lost, re-initialized from the motion. 0 disables.
+  double heading_watchdog_rad = 0.5;
   double init_vertex_radius_m = 30.0;    ///< [m] search radius for map vertices around a fix
   double init_max_gnss_sigma_m = 20.0;   ///< [m] fixes less precise than this are not used
-  double init_yaw_sigma_rad = 0.15;      ///< [rad] orientation from a map vertex
+  double init_yaw_sigma_rad = 0.15;      ///< [rad] orientation from a map vertex (map_vertex)
   double init_roll_pitch_sigma_rad = 0.03;
   double init_height_sigma_m = 0.5;      ///< [m] height from the map vertex
   double dead_reckoning_after_s = 1.0;   ///< [s] without accepted map constraint -> dead reckoning
