@@ -102,3 +102,11 @@ tracking:
     min_pairs: 30
     degeneracy_ratio: 0.01        # directions weaker than this (relative) get no information
     degeneracy_length: 10.0       # [m] lever arm that makes roll/pitch comparable to metres
+  ambiguity:                      # ours (issue 20): rival alignments that score nearly as well
+    enabled: true
+    lateral_offsets: [3.5, 7.0]   # [m] rival starts shifted by a lane and by a street, both sides
+    reversed: true                # also the prior turned by 180 deg (alone and with the shifts)
+    score_ratio: 0.8              # a rival at this fraction of the solution's score: ambiguous
+    same_solution: 0.5            # [m] rivals closer than this are the solution itself
+    same_solution_yaw_deg: 5.0
+    prior_gate_chi2: 16.27        # rival starts the prior excludes (99.9 %, 3 dof) are not tried

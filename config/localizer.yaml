@@ -24,9 +24,17 @@ localizer:
     analytic_jacobians: true   # odometry/pose/position factors (false: Ceres automatic differentiation)
     covariance_method: chain   # newest pose's covariance by block-tridiagonal elimination; or sparse
   estimator:
-    init_vertex_radius_m: 30.0       # map vertices searched around the GNSS fix
+    init_heading: motion             # heading from GNSS fixes against the odometry path (stays
+                                     #   initializing until decided); map_vertex: the paper's
+    motion_min_fixes: 4              # fixes the motion fit needs at least
+    motion_max_yaw_sigma_deg: 2.865  # the fitted heading's 1-sigma must be below this [deg]
+    motion_window_m: 150.0           # odometry path length of the fixes kept
+    motion_max_fixes: 60
+    motion_outlier_sigmas: 3.5       # a fix this many sigmas off the fitted path is an outlier
+    heading_watchdog_deg: 28.65      # decided motion heading this far (or 5 sigma) off -> lost (0: off)
+    init_vertex_radius_m: 30.0       # map vertices searched around the GNSS fix (height, tilt)
     init_max_gnss_sigma_m: 20.0      # fixes less precise are not used to initialize
-    init_yaw_sigma_rad: 0.15         # orientation taken from the nearest map vertex
+    init_yaw_sigma_rad: 0.15         # orientation taken from the nearest map vertex (map_vertex)
     init_roll_pitch_sigma_rad: 0.03
     init_height_sigma_m: 0.5
     dead_reckoning_after_s: 1.0      # no accepted map constraint this long -> dead_reckoning

@@ -18,6 +18,7 @@ add_library(mozard_curbstones_core STATIC
   src/sanity_check.cpp
   src/curb_tracker.cpp
   src/height_alignment.cpp
+  src/ambiguity.cpp
 )
 target_include_directories(mozard_curbstones_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
@@ -49,6 +50,7 @@ if(MOZARD_BUILD_TESTS)
     LIBS mozard_curbstones_core)
   mozard_add_test(NAME curbstones_tracking_tests
     SOURCES tests/curb_tracker_test.cpp tests/sanity_gate_test.cpp tests/height_alignment_test.cpp
+      tests/ambiguity_test.cpp
     LIBS mozard_curbstones_core)
   mozard_add_test(NAME curbstones_plugin_tests
     SOURCES tests/curbstone_plugin_test.cpp

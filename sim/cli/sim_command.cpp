@@ -12,6 +12,8 @@ struct SimArgs {
   std::uint64_t seed = 1;
   double km = 3.0;
   int sessions = 5;
+  int reversed = 0;
+  int turnaround = 0;
   int threads = 2;
 };
 
@@ -20,6 +22,8 @@ int RunSim(const SimArgs& args) {
   options.seed = args.seed;
   options.km = args.km;
   options.sessions = args.sessions;
+  options.reversed_sessions = args.reversed;
+  options.turnaround_sessions = args.turnaround;
   std::string error;
   if (!options.IsValid(&error)) {
     std::cerr << "mozard sim: " << error << "\n";
@@ -43,6 +47,10 @@ MOZARD_COMMAND(sim, "Generate the synthetic city (world.json) and its sessions s
   app.add_option("--seed", args->seed, "Random seed (the city and every session are deterministic)");
   app.add_option("--km", args->km, "Length of the driven road [km], 0.3..20 (default 3)");
   app.add_option("--sessions", args->sessions, "Number of sessions, months apart (default 5)");
+  app.add_option("--reversed", args->reversed,
+                 "The last N sessions drive the routes the other way (default 0)");
+  app.add_option("--turnaround", args->turnaround,
+                 "The N sessions before those turn around at the roundabout (default 0)");
   app.add_option("--threads", args->threads, "Sessions generated in parallel (default 2; same output)");
   return [args]() { return RunSim(*args); };
 });

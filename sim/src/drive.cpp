@@ -31,20 +31,31 @@ struct Path {
 Eigen::Vector2d LeftNormal(const Eigen::Vector2d& t) { return {-t.y(), t.x()}; }
 
 std::vector<PathPoint> RawPath(const World& world, const SessionPlan& plan, const SegmentPlan& seg) {
-  const double dir = seg.s_to >= seg.s_from ? 1.0 : -1.0;
   const Roundabout& rb = world.roundabout;
+  // A turnaround drives to the roundabout, once around its ring, and back: the trunk part is
+  // s_from -> rb.s -> s_to, the direction flips at the ring.
+  double dir = seg.turn_around ? (rb.s >= seg.s_from ? 1.0 : -1.0)
+                               : (seg.s_to >= seg.s_from ? 1.0 : -1.0);
   const double skip = 22.0;
   std::vector<PathPoint> raw;
   bool arc_done = false;
   const int n = static_cast<int>(std::abs(seg.s_to - seg.s_from) / kStep);
-  for (int i = 0; i <= n; ++i) {
-    const double s = seg.s_from + dir * kStep * i;
+  double base = seg.s_from;  // s = base + dir * kStep * (i - i0)
+  int i0 = 0;
+  bool turned = false;
+  for (int i = 0;; ++i) {
+    const double s = base + dir * kStep * (i - i0);
+    if (!seg.turn_around && i > n) break;
+    if (turned && dir * (s - seg.s_to) > 0) break;
     if (std::abs(s - rb.s) < skip) {
       if (!arc_done) {
         arc_done = true;
         const double delta = std::asin(kLaneOffset / rb.lane_radius);
         const double from = dir > 0 ? M_PI + delta : delta;
-        const double to = dir > 0 ? 2 * M_PI - delta : M_PI - delta;
+        // Counter-clockwise (driving on the right): half the ring to cross, all of it but the
+        // entry's gap to turn around.
+        const double to = seg.turn_around ? from + 2 * M_PI - 2 * delta
+                                          : (dir > 0 ? 2 * M_PI - delta : M_PI - delta);
         const Eigen::Vector2d ax = rb.axis, ay = LeftNormal(rb.axis);
         const int m = static_cast<int>((to - from) * rb.lane_radius / kStep);
         for (int k = 0; k <= m; ++k) {
@@ -52,6 +63,12 @@ std::vector<PathPoint> RawPath(const World& world, const SessionPlan& plan, cons
           const Eigen::Vector2d q =
               rb.center + rb.lane_radius * (std::cos(phi) * ax + std::sin(phi) * ay);
           raw.push_back({q, rb.s + rb.lane_radius * std::cos(phi)});
+        }
+        if (seg.turn_around) {  // back out of the ring on the side it came from
+          dir = -dir;
+          base = rb.s + dir * skip;
+          i0 = i + 1;
+          turned = true;
         }
       }
       continue;

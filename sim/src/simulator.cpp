@@ -121,7 +121,26 @@ bool CityOptions::IsValid(std::string* error) const {
     if (error) *error = fmt::format("sessions: {} is outside [1, 20]", sessions);
     return false;
   }
+  if (reversed_sessions < 0 || turnaround_sessions < 0 ||
+      reversed_sessions + turnaround_sessions > sessions - 1) {
+    if (error) {
+      *error = fmt::format(
+          "reversed_sessions: {} reversed + {} turnaround sessions must be >= 0 and leave session "
+          "1 (the base map) standard: at most {} of {} sessions",
+          reversed_sessions, turnaround_sessions, sessions - 1, sessions);
+    }
+    return false;
+  }
   return noise.IsValid(error);
+}
+
+const char* ToString(Route route) {
+  switch (route) {
+    case Route::kStandard: return "standard";
+    case Route::kReversed: return "reversed";
+    case Route::kTurnaround: return "turnaround";
+  }
+  return "unknown";
 }
 
 const SessionPlan* City::FindSession(int number) const {
@@ -147,7 +166,12 @@ City GenerateCity(const CityOptions& options) {
   (void)error;
   City city;
   city.options = options;
-  city.world = internal::BuildWorld(options.seed, options.km, options.sessions);
+  // The world (its construction changes) depends on the standard sessions only, so adding
+  // reversed or turnaround sessions leaves the city of the others as it was; they see every
+  // change.
+  city.world = internal::BuildWorld(
+      options.seed, options.km,
+      options.sessions - options.reversed_sessions - options.turnaround_sessions);
   city.rig = MakeRig();
   const World& world = city.world;
   const double length = world.trunk.length();
@@ -187,12 +211,23 @@ City GenerateCity(const CityOptions& options) {
     plan.odometry_scale_error = rng.Normal(options.noise.odometry_scale_sigma);
     plan.odometry_yaw_bias = rng.Normal(options.noise.odometry_yaw_bias_sigma);
     // Two routes in opposite directions overlapping on the middle 30 % of the trunk.
+    // Reversed sessions drive both routes the other way; a turnaround session's first route
+    // goes to the roundabout (mid-trunk), around it, and back to 20 % of the trunk.
     const Stamp start(days * 86400LL * 1'000'000'000LL + 9LL * 3600 * 1'000'000'000LL);
+    if (number > options.sessions - options.reversed_sessions) {
+      plan.route = Route::kReversed;
+    } else if (number > options.sessions - options.reversed_sessions - options.turnaround_sessions) {
+      plan.route = Route::kTurnaround;
+    }
     SegmentPlan a{10.0, 0.65 * length, start};
+    if (plan.route == Route::kReversed) a = {0.65 * length, 10.0, start};
+    if (plan.route == Route::kTurnaround) a = {10.0, 0.2 * length, start, /*turn_around=*/true};
     const double dur_a = internal::SegmentDuration(world, plan, a);
     const std::int64_t ticks_a = static_cast<std::int64_t>(std::floor(dur_a / (kTickNs * 1e-9))) + 1;
     const std::int64_t gap_ticks = static_cast<std::int64_t>(kSegmentGapSeconds / (kTickNs * 1e-9));
-    SegmentPlan b{length - 10.0, 0.35 * length, start + Duration((ticks_a + gap_ticks) * kTickNs)};
+    const Stamp start_b = start + Duration((ticks_a + gap_ticks) * kTickNs);
+    SegmentPlan b{length - 10.0, 0.35 * length, start_b};
+    if (plan.route == Route::kReversed) b = {0.35 * length, length - 10.0, start_b};
     plan.segments = {a, b};
 
     // Parked cars along the trunk curbs.

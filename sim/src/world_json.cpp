@@ -76,6 +76,14 @@ bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::s
     return false;
   o.seed = j["seed"].get<std::uint64_t>();
   o.sessions = static_cast<int>(sessions);
+  // Absent in files written before the reversed and turnaround sessions: none.
+  for (auto [key, out] : {std::pair<const char*, int*>{"reversed_sessions", &o.reversed_sessions},
+                          {"turnaround_sessions", &o.turnaround_sessions}}) {
+    if (!j.contains(key)) continue;
+    double value = 0;
+    if (!number(j, key, &value)) return false;
+    *out = static_cast<int>(value);
+  }
   auto noise = j.find("noise");
   if (noise == j.end() || !noise->is_object()) {
     if (error) *error = fmt::format("{}: \"noise\" missing", world_json);
@@ -102,6 +110,8 @@ bool WriteWorldJson(const City& city, const std::string& path, std::string* erro
   j["seed"] = w.seed;
   j["km"] = city.options.km;
   j["session_count"] = city.options.sessions;
+  j["reversed_sessions"] = city.options.reversed_sessions;
+  j["turnaround_sessions"] = city.options.turnaround_sessions;
   j["noise"] = NoiseJson(city.options.noise);
   j["frame"] = "M: local ENU [m] at geo_reference";
   j["geo_reference"] = {{"latitude_deg", w.geo_reference.latitude_deg},
@@ -184,13 +194,15 @@ bool WriteWorldJson(const City& city, const std::string& path, std::string* erro
   for (const SessionPlan& s : city.sessions) {
     json segs = json::array();
     for (const SegmentPlan& g : s.segments)
-      segs.push_back({{"s_from", R4(g.s_from)}, {"s_to", R4(g.s_to)}, {"start_ns", g.start.ns}});
+      segs.push_back({{"s_from", R4(g.s_from)}, {"s_to", R4(g.s_to)}, {"start_ns", g.start.ns},
+                      {"turn_around", g.turn_around}});
     json cars = json::array();
     for (const ParkedCar& c : s.parked_cars)
       cars.push_back({{"center", P2(c.center)}, {"yaw", R4(c.yaw)}, {"length", R4(c.length)},
                       {"width", R4(c.width)}, {"height", R4(c.height)}, {"ground_z", R4(c.ground_z)},
                       {"curb_like_edge", c.curb_like_edge}});
     sessions.push_back({{"number", s.number}, {"name", s.name}, {"date", s.date},
+                        {"route", ToString(s.route)},
                         {"weather", kWeathers[s.weather]}, {"season", kSeasons[s.season]},
                         {"segments", segs}, {"cruise_speed", R4(s.cruise_speed)},
                         {"odometry_scale_error", s.odometry_scale_error},

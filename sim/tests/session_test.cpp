@@ -282,6 +282,75 @@ TEST(Occlusion, ParkedCarsHideCurbs) {
   EXPECT_LT(a.landmark_observations, b.landmark_observations);
 }
 
+TEST(Directions, ReversedAndTurnaroundSessionsDriveTheOtherWay) {
+  CityOptions o;
+  o.seed = 3;
+  o.km = 1.0;
+  o.sessions = 3;
+  o.reversed_sessions = 1;
+  o.turnaround_sessions = 1;
+  std::string error;
+  ASSERT_TRUE(o.IsValid(&error)) << error;
+  const City city = GenerateCity(o);
+  ASSERT_EQ(city.sessions.size(), 3u);
+  EXPECT_EQ(city.sessions[0].route, Route::kStandard);
+  EXPECT_EQ(city.sessions[1].route, Route::kTurnaround);
+  EXPECT_EQ(city.sessions[2].route, Route::kReversed);
+  // The world is the one of the standard sessions alone.
+  CityOptions standard = o;
+  standard.sessions = 1;
+  standard.reversed_sessions = standard.turnaround_sessions = 0;
+  const City one = GenerateCity(standard);
+  EXPECT_EQ(one.world.changes.size(), city.world.changes.size());
+  EXPECT_EQ(one.world.curbs.size(), city.world.curbs.size());
+  const auto s1 = ExactTrajectory(one, 1);
+  const auto s1_again = ExactTrajectory(city, 1);
+  ASSERT_EQ(s1.size(), s1_again.size());
+  EXPECT_TRUE(s1.back().pose.isApprox(s1_again.back().pose));
+
+  // Where the reversed session passes a point of session 1's route A, it heads the other way
+  // and is one lane (2 x 1.75 m) to the side.
+  const auto reversed = ExactTrajectory(city, 3);
+  ASSERT_FALSE(reversed.empty());
+  int compared = 0;
+  for (std::size_t i = 0; i < s1.size(); i += 500) {
+    const Eigen::Vector3d p = s1[i].pose.translation();
+    double best = 1e9;
+    const session::StampedPose* q = nullptr;
+    for (const auto& r : reversed) {
+      const double d = (r.pose.translation() - p).head<2>().norm();
+      if (d < best) best = d, q = &r;
+    }
+    if (best > 6.0 || s1[i].pose.translation().head<2>().norm() < 1e-9) continue;
+    const double dyaw = std::abs(WrapAngle(q->pose.yaw() - s1[i].pose.yaw()));
+    if (dyaw < M_PI / 2) continue;  // the middle stretch both drove the same way
+    EXPECT_GT(dyaw, M_PI - 0.3) << i;
+    EXPECT_NEAR(best, 3.5, 0.8) << i;
+    ++compared;
+  }
+  EXPECT_GT(compared, 5);
+
+  // The turnaround: route A goes out and comes back, turning by 180 deg, ending near its start
+  // side of the roundabout in the other lane.
+  const SessionPlan& turn = city.sessions[1];
+  ASSERT_TRUE(turn.segments[0].turn_around);
+  std::vector<session::StampedPose> a;
+  for (const auto& t : ExactTrajectory(city, 2)) {
+    if (t.stamp < turn.segments[1].start) a.push_back(t);
+  }
+  ASSERT_GT(a.size(), 100u);
+  EXPECT_GT(std::abs(WrapAngle(a.back().pose.yaw() - a.front().pose.yaw())), M_PI - 0.5);
+  double farthest = 0;
+  for (const auto& t : a) {
+    farthest = std::max(farthest, (t.pose.translation() - a.front().pose.translation()).norm());
+  }
+  EXPECT_GT(farthest, (a.back().pose.translation() - a.front().pose.translation()).norm() + 100);
+
+  o.reversed_sessions = 2;
+  EXPECT_FALSE(o.IsValid(&error));
+  EXPECT_NE(error.find("session 1"), std::string::npos) << error;
+}
+
 TEST_F(SmallCity, RefusesToOverwriteASession) {
   ASSERT_TRUE(ok_);
   std::string error;

@@ -486,10 +486,14 @@ TEST_F(DaemonTest, InitializeFromGnssAndPose) {
   auto r = c.Post("/v1/initialize", g.dump(), "application/json");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 202) << r->body;
-  auto f0 = c.Post("/v1/flush", "", "application/json");  // the fix makes a frame with a pose
+  auto f0 = c.Post("/v1/flush", "", "application/json");
   ASSERT_TRUE(f0);
   EXPECT_EQ(f0->status, 200);
-  EXPECT_NE(Body(c.Get("/v1/pose"))["state"], "initializing");
+  // One fix does not give the heading (init_heading: motion needs several while moving): the
+  // estimator stays initializing and says why.
+  const json after_fix = Body(c.Get("/v1/pose"));
+  EXPECT_EQ(after_fix["state"], "initializing") << after_fix.dump();
+  EXPECT_NE(after_fix.dump().find("heading from motion"), std::string::npos) << after_fix.dump();
   const auto& p = s1.ground_truth().front().pose;
   json q{{"stamp_ns", fix.stamp.ns + 1000},
          {"pose", {{"position", {p.translation().x(), p.translation().y(), p.translation().z()}},
@@ -505,7 +509,9 @@ TEST_F(DaemonTest, InitializeFromGnssAndPose) {
   EXPECT_EQ(f->status, 200);
   const json pose = Body(c.Get("/v1/pose"));
   EXPECT_NE(pose["state"], "initializing") << pose.dump();
-  EXPECT_TRUE(pose["report"].is_object() && pose["report"]["has_pose"].get<bool>()) << pose.dump();
+  // No frame followed the given pose; the only report is the fix's, which had none (above).
+  EXPECT_EQ(pose["state"], "tracking") << pose.dump();
+  EXPECT_TRUE(pose["report"].is_object() && !pose["report"]["has_pose"].get<bool>()) << pose.dump();
   std::string rest;
   EXPECT_EQ(d.Terminate(&rest), 0);
 }

@@ -22,7 +22,11 @@ namespace {
 
 namespace fs = std::filesystem;
 const std::string kDrive = std::string(MOZARD_SHARED_DIR) + "/data/kitti-raw-2011-09-26-part1";
+// The drive starts creeping (0.4 m over the first four fixes), so the default heading from motion
+// initializes ~1 s in (91.7 % of the camera frames from the first one); this test is about the
+// visual tracking, so it initializes from the map vertex (the map is the same drive's).
 const char* kPluginYaml =
+    "localizer: {estimator: {init_heading: map_vertex}}\n"
     "plugins:\n  visual_keypoints:\n    features:\n      max_features: 2000\n";
 
 TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {

@@ -198,7 +198,10 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
   sim::CityOptions co;
   co.seed = options.seed;
   co.km = options.km > 0 ? options.km : (options.quick ? 0.8 : 3.0);
-  co.sessions = options.sessions > 0 ? options.sessions : (options.quick ? 3 : 5);
+  const int standard_sessions = options.sessions > 0 ? options.sessions : (options.quick ? 3 : 5);
+  co.reversed_sessions = 1;    // the routes driven the other way
+  co.turnaround_sessions = 1;  // turns around at the roundabout
+  co.sessions = standard_sessions + co.reversed_sessions + co.turnaround_sessions;
   std::string why;
   if (!co.IsValid(&why)) return Fail(error, "city options: " + why);
   const sim::City city = sim::GenerateCity(co);
@@ -237,7 +240,8 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
 
   // 4. Table I: each map against every later session, then the next session joins the map.
   std::vector<RunTrace> traces;
-  for (int m = 1; m < co.sessions; ++m) {
+  //    The direction sessions (numbers above standard_sessions) run against the base map only.
+  for (int m = 1; m < standard_sessions; ++m) {
     // The two systems run side by side (one thread each, 2 cores), each with its own tile cache.
     // Tiles load on demand in the replay's thread: a background prefetcher would make the order
     // of query results (and so the runs) depend on timing.
@@ -247,7 +251,8 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
     for (auto& cache : caches)
       if (!cache.Open(map_path, cache_options, error)) return false;
     std::vector<session::StampedPose> next_poses;
-    for (int k = m + 1; k <= co.sessions; ++k) {
+    const int last = m == 1 ? co.sessions : standard_sessions;
+    for (int k = m + 1; k <= last; ++k) {
       const fs::path run_dir = out / "runs" / ("map" + std::to_string(m)) / ("s" + std::to_string(k));
       fs::create_directories(run_dir);
       const auto tl = std::chrono::steady_clock::now();
@@ -266,6 +271,7 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
       result->localization_s += Seconds(tl);
       for (size_t i = 0; i < systems.size(); ++i) {
         if (systems[i].name == "MOZARD" && k == m + 1) next_poses = run_traces[i].localized;
+        runs[i].route = sim::ToString(city.sessions[k - 1].route);
         run_traces[i].map_sessions = m;
         run_traces[i].session = k;
         // Keep the traces the plots need: every run on the base map.
@@ -274,7 +280,7 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
       }
     }
     for (auto& cache : caches) cache.Close();
-    if (m + 1 < co.sessions) {
+    if (m + 1 < standard_sessions) {
       const auto ta = std::chrono::steady_clock::now();
       if (!AddToMap(map_path, sessions[m], next_poses, builders, error)) return false;
       result->mapping_s += Seconds(ta);

@@ -8,6 +8,9 @@
 ///      (replay, the daemon's code), evaluate against the RTK reference, then add the next session
 ///      to the map with the poses MOZARD estimated for it;
 ///   4. print the table in the paper's layout and write report.md with plots and report.json.
+/// Two more sessions, localized against the base map only and never joining it, get their own
+/// Table I columns: one driving the routes the other way (reversed) and one turning around at
+/// the roundabout (sim::CityOptions::reversed_sessions, turnaround_sessions).
 
 #include <cstdint>
 #include <string>
@@ -43,6 +46,7 @@ struct RunResult {
   std::string map_label;   ///< "(s1;s2)"
   int session = 0;         ///< the localized session's number
   std::string session_name;
+  std::string route = "standard";  ///< sim::Route of the session: standard, reversed, turnaround
   eval::EvalResult eval;
   double curb_recall = 0, visual_recall = 0;  ///< recall counting one modality's frames only
   std::vector<ModuleTiming> timings;

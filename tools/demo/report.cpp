@@ -196,7 +196,14 @@ std::string DemoResult::Table() const {
     std::snprintf(buf, sizeof(buf), "%-24s", "");
     s += buf;
     for (int k : sessions) {
-      std::snprintf(buf, sizeof(buf), "%*s", width, ("s" + std::to_string(k)).c_str());
+      std::string label = "s" + std::to_string(k);
+      for (const auto& r : runs) {
+        if (r.session == k && r.route != "standard") {
+          label += r.route == "reversed" ? " rev" : " turn";
+          break;
+        }
+      }
+      std::snprintf(buf, sizeof(buf), "%*s", width, label.c_str());
       s += buf;
     }
     s += "\n";
@@ -258,6 +265,7 @@ std::string DemoResult::ToJson() const {
     run["map"] = r.map_label;
     run["map_sessions"] = r.map_sessions;
     run["session"] = r.session_name;
+    run["route"] = r.route;
     run["eval"] = nlohmann::json::parse(r.eval.ToJson());
     run["curb_recall"] = r.curb_recall;
     run["visual_recall"] = r.visual_recall;
@@ -301,7 +309,8 @@ bool WriteReport(const DemoResult& result, const sim::City& city, const std::vec
     double viz = 0;
     for (const auto& v : result.runs)
       if (v.system == "VIZARD" && v.map_sessions == r.map_sessions && v.session == r.session) viz = v.eval.recall;
-    md << "| " << r.map_label << " | " << r.session_name << " | " << Fmt("%.2f %%", 100 * r.eval.recall) << " | "
+    md << "| " << r.map_label << " | " << r.session_name
+       << (r.route == "standard" ? "" : " (" + r.route + ")") << " | " << Fmt("%.2f %%", 100 * r.eval.recall) << " | "
        << Fmt("%.2f %%", 100 * r.curb_recall) << " | " << Fmt("%.2f %%", 100 * r.visual_recall) << " | "
        << Fmt("%.2f %%", 100 * viz) << " |\n";
   }

@@ -77,6 +77,7 @@ bool CurbTrackerOptions::IsValid(std::string* error) const {
   if (!retrieval.IsValid(&sub)) return (*error = "retrieval." + sub, false);
   if (!sanity.IsValid(&sub)) return (*error = "sanity." + sub, false);
   if (!height.IsValid(&sub)) return (*error = "height." + sub, false);
+  if (!ambiguity.IsValid(&sub)) return (*error = "ambiguity." + sub, false);
   return true;
 }
 
@@ -110,6 +111,8 @@ void ReadOptions(config::Section& section, CurbTrackerOptions* options) {
   ReadOptions(sanity, &options->sanity);
   config::Section height = section.Child("height");
   ReadOptions(height, &options->height);
+  config::Section ambiguity = section.Child("ambiguity");
+  ReadOptions(ambiguity, &options->ambiguity);
   section.Validate([&](std::string* e) {
     // Sub-blocks validated above; here only this block's own keys.
     CurbTrackerOptions own = *options;
@@ -117,6 +120,7 @@ void ReadOptions(config::Section& section, CurbTrackerOptions* options) {
     own.retrieval = ReferenceRetrievalOptions();
     own.sanity = SanityCheckOptions();
     own.height = HeightAlignmentOptions();
+    own.ambiguity = AmbiguityOptions();
     return own.IsValid(e);
   });
 }
@@ -339,9 +343,36 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
     result.reason = "no observable direction (information below degeneracy_ratio everywhere)";
     return result;
   }
+  // 6b. Ambiguity: rival alignments from mirrored and laterally shifted starts (ambiguity.h).
+  const AmbiguityResult ambiguity = CheckAmbiguity(
+      options_.ambiguity, c, score_kept, ci.unobserved, prior_covariance,
+      options_.sanity.gate_floor_sigma_m, options_.sanity.gate_floor_sigma_yaw_rad,
+      [&](const PlanarCorrection& start, PlanarCorrection* rival, double* rival_score) {
+        const PlanarCorrection coarse = align(coarse_ndt_, entry->coarse_map, input, start, &iterations);
+        const NdtSummary e = ndt_.Evaluate(entry->map, kept, T_MB_prior,
+                                           align(ndt_, entry->map, kept, coarse, &iterations));
+        *rival = e.correction;
+        *rival_score = e.score;
+      });
+  stats["ambiguity_starts"] = ambiguity.starts_tried;
+  stats["ambiguity_rival_ratio"] = ambiguity.best_rival_ratio;
+  if (ambiguity.ambiguous) {
+    result.reason = ambiguity.reason;
+    return result;
+  }
+  Matrix6d information = ci.information;
+  if (ambiguity.yaw_unresolved && information(5, 5) > 0.0) {
+    // Only along the directions it fixes: yaw marginalized out of the planar information.
+    const Eigen::Matrix<double, 6, 1> column = information.col(5);
+    information -= column * column.transpose() / information(5, 5);
+    information.row(5).setZero();
+    information.col(5).setZero();
+    stats["sigma_yaw_deg"] = -1.0;
+    stats["yaw_unresolved"] = 1.0;
+  }
   if (prior_covariance) {
     double m2 = 0.0;
-    const bool consistent = sanity_.CheckConsistency(c, *prior_covariance, ci.information, &m2, &result.reason);
+    const bool consistent = sanity_.CheckConsistency(c, *prior_covariance, information, &m2, &result.reason);
     stats["mahalanobis2"] = m2;
     if (!consistent) return result;
   }
@@ -349,7 +380,7 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   plugin::PoseConstraint constraint;
   constraint.stamp = curbs.stamp;
   constraint.T_MB = T_MB_prior * c.ToPose();
-  constraint.information = ci.information;
+  constraint.information = information;
 
   // 8. Height alignment: z, roll and pitch (block-diagonal to the planar information).
   const HeightAlignment ha = AlignHeights(entry->heights, kept, constraint.T_MB, options_.height);

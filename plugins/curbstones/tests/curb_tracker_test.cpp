@@ -323,6 +323,8 @@ TEST(ReferenceRetrieval, EitherDirectionAcceptsTheStreetDrivenTheOtherWay) {
   const Pose reverse = s.T_MB * Pose::FromXYZYaw(0.3, 0.0, 0.0, M_PI - 5 * kDeg);
   const Pose crossing = s.T_MB * Pose::FromXYZYaw(0.3, 0.0, 0.0, 90 * kDeg);
   ReferenceRetrievalOptions o;
+  EXPECT_TRUE(o.either_direction);  // the default: curbs are geometry
+  o.either_direction = false;
   const Reference paper = ReferenceRetrieval(o).Find(reverse, map);
   EXPECT_FALSE(paper.found);  // the paper's limit: 175 deg off
   EXPECT_GT(paper.rejected_by_yaw, 0);

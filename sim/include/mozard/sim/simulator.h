@@ -75,6 +75,13 @@ struct CityOptions {
   std::uint64_t seed = 1;
   double km = 3.0;    ///< trunk (driven road) length [km], 0.3..20
   int sessions = 5;   ///< 1..20
+  /// The last `reversed_sessions` sessions drive the routes of the others the other way (each
+  /// trunk stretch against the direction session 1 drove it, except the middle both drove);
+  /// the `turnaround_sessions` before them drive their first route to the roundabout, once
+  /// around it and back on the other lane. Session 1 (the base map) is always a standard one:
+  /// reversed_sessions + turnaround_sessions <= sessions - 1.
+  int reversed_sessions = 0;
+  int turnaround_sessions = 0;
   NoiseOptions noise;
 
   bool IsValid(std::string* error) const;
@@ -84,7 +91,14 @@ struct CityOptions {
 struct SegmentPlan {
   double s_from = 0, s_to = 0;  ///< trunk arc length; s_to < s_from drives against the trunk
   Stamp start;                  ///< first stamp of the segment
+  /// Drive from s_from to the roundabout, once around its ring and back to s_to (on the same
+  /// side of the roundabout as s_from), in the other lane.
+  bool turn_around = false;
 };
+
+/// How a session drives (CityOptions::reversed_sessions, turnaround_sessions).
+enum class Route { kStandard, kReversed, kTurnaround };
+const char* ToString(Route route);
 
 /// One session: when, in which conditions, what is parked where.
 struct SessionPlan {
@@ -93,6 +107,7 @@ struct SessionPlan {
   std::string date;        ///< ISO 8601
   int weather = 0;         ///< index into kWeathers
   int season = 0;          ///< index into kSeasons
+  Route route = Route::kStandard;
   std::vector<SegmentPlan> segments;  ///< two partially overlapping routes, opposite directions
   std::vector<ParkedCar> parked_cars;
   double cruise_speed = 11;     ///< [m/s]

@@ -6,7 +6,9 @@
 ///   3. sanity check, part 1: both clouds above their minimum point counts;
 ///   4. NDT of the input curbs (body frame, placed with the prior) to the map cloud;
 ///   5. fixed-ratio outlier removal (worst-fitting input points) and refinement;
-///   6. sanity check, part 2: Magnusson's mean likelihood >= P_min, plausible correction;
+///   6. sanity check, part 2: Magnusson's mean likelihood >= P_min, plausible correction, and
+///      no rival alignment from a mirrored or laterally shifted start scores nearly as well
+///      (ambiguity.h);
 ///   7. the constraint T_est = T̂_MB * T_align with its information from the NDT Hessian in the
 ///      body-frame [rho; phi] convention of pose.h, with no information along directions the
 ///      curbs do not observe (eigenvalues below degeneracy_ratio are zeroed);
@@ -19,6 +21,7 @@
 #include <memory>
 #include <string>
 
+#include "mozard/curbstones/ambiguity.h"
 #include "mozard/curbstones/height_alignment.h"
 #include "mozard/curbstones/ndt.h"
 #include "mozard/curbstones/reference_retrieval.h"
@@ -67,6 +70,9 @@ struct CurbTrackerOptions {
   int cache_size = 8;                 ///< reference map clouds kept (LRU)
   /// z, roll and pitch from the curb heights (the `height:` sub-block).
   HeightAlignmentOptions height;
+  /// Rival alignments (mirrored, a lane or a street away) that score nearly as well: the frame
+  /// is not accepted (the `ambiguity:` sub-block, ambiguity.h).
+  AmbiguityOptions ambiguity;
 
   bool IsValid(std::string* error) const;
 };

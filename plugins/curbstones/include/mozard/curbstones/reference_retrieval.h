@@ -1,7 +1,8 @@
 #pragma once
 /// \file Reference curbstone retrieval (paper §III-B, "Reference Curbstone Retrieval"): around the
 /// prior position, the closest base-map vertex that carries curbs (is the source vertex of a
-/// curb spline or raw point set), subject to a maximum yaw difference to the prior; and the map
+/// curb spline or raw point set), subject to a maximum yaw difference to the prior (modulo
+/// 180 deg by default: either driving direction); and the map
 /// cloud of that reference: its neighbourhood's splines sampled uniformly in arc length plus the
 /// raw fallback points, clipped to a disc around the reference vertex.
 
@@ -30,9 +31,12 @@ struct ReferenceRetrievalOptions {
   /// Maximum yaw difference prior vs. vertex [rad]; 45 deg keeps vertices of crossing streets out.
   double max_yaw_difference_rad = 0.7853981633974483;
   /// Also accept vertices driven the other way (yaw difference near 180 deg): the same street's
-  /// curbs. Ours, off by default (the paper's limit); needed with merged sessions
-  /// (session_merge.h), where a street driven both ways may keep the curbs of one direction only.
-  bool either_direction = false;
+  /// curbs. Curbs are geometry: the map cloud is the disc around the vertex, whatever way the
+  /// vertex was driven, so the reference is chosen by position and by the street's axis (the yaw
+  /// limit modulo 180 deg keeps crossing streets out), not by the driving direction. Ours, on by
+  /// default (issue 20: a session driven against the mapping drive found no reference with the
+  /// paper's limit); false restores the paper's limit.
+  bool either_direction = true;
   /// Radius of the map cloud around the reference vertex [m]: the 30 m curb detection range plus
   /// r_lookup, so the cloud covers what the vehicle sees from anywhere the reference is chosen.
   double map_radius_m = 45.0;

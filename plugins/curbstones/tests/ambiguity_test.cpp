@@ -1,0 +1,243 @@
+// The failure suite of wrong locks (issue 20): a symmetric street entered with a reversed
+// heading, a parallel street 8 m away, a curb a lane away from another. Each scene is tracked
+// from a grid of priors around the wrong (and the right) pose with a GNSS-grade prior
+// covariance: no accepted frame may be more than 0.5 m off (in the directions its constraint
+// fixes). Positive controls: with a tracked
+// prior (small covariance) the right pose is accepted, so the test cannot pass by rejecting all.
+
+#include "mozard/curbstones/ambiguity.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include <Eigen/Eigenvalues>
+
+#include "fake_map.h"
+#include "mozard/core/config.h"
+#include "mozard/curbstones/curb_tracker.h"
+#include "synthetic_curbs.h"
+
+namespace mozard::curbstones {
+namespace {
+
+using synthetic::FakeMap;
+using synthetic::Polyline;
+using synthetic::Scene;
+using synthetic::Segment;
+
+constexpr double kDeg = M_PI / 180.0;
+constexpr double kLane = 3.5;
+
+Matrix6d Covariance(double sigma_xy, double sigma_yaw) {
+  Vector6d s;
+  s << sigma_xy, sigma_xy, 0.5, 0.03, 0.03, sigma_yaw;
+  return s.cwiseAbs2().asDiagonal();
+}
+
+struct Tally {
+  int frames = 0, accepted = 0, wrong = 0, ambiguous = 0;
+  double worst_m = 0.0;
+};
+
+/// Tracks `s` from priors around `start` (a grid of +-0.3 m along, +-0.4 m lateral, +-2 deg)
+/// and counts the accepted frames farther than 0.5 m from the truth.
+Tally TrackFrom(const Scene& s, const FakeMap& map, const Pose& start, const Matrix6d& covariance,
+          const std::vector<Polyline>* seen = nullptr, bool ambiguity_test = true) {
+  Tally t;
+  CurbTrackerOptions options;
+  options.ambiguity.enabled = ambiguity_test;
+  CurbTracker tracker(options);
+  for (double dx : {-0.3, 0.3}) {
+    for (double dy : {-0.4, 0.0, 0.4}) {
+      for (double dyaw : {-2 * kDeg, 2 * kDeg}) {
+        CurbObservation o;
+        o.stamp = Stamp(42 + t.frames);
+        o.points_B = synthetic::Detection(s, s.T_MB, 2000, 30.0, 0.03, 7 + t.frames, seen);
+        const Pose prior = start * Pose::FromXYZYaw(dx, dy, 0, dyaw);
+        const plugin::FrameResult r = tracker.Track(o, prior, map, &covariance);
+        ++t.frames;
+        if (r.reason.rfind("ambiguous", 0) == 0) ++t.ambiguous;
+        if (!r.accepted) continue;
+        ++t.accepted;
+        // Off in the directions the constraint fixes (along a straight curb its x is the prior's).
+        const plugin::PoseConstraint& c = r.constraints.poses.at(0);
+        const Eigen::Vector3d e = synthetic::PlanarError(s.T_MB, c.T_MB);
+        const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(c.information.topLeftCorner<2, 2>());
+        double off2 = 0.0;
+        for (int i = 0; i < 2; ++i) {
+          if (es.eigenvalues()[i] > 1e-6 * es.eigenvalues()[1]) {
+            off2 += std::pow(es.eigenvectors().col(i).dot(e.head<2>()), 2);
+          }
+        }
+        const double off = std::sqrt(off2);
+        t.worst_m = std::max(t.worst_m, off);
+        if (off > 0.5) ++t.wrong;
+      }
+    }
+  }
+  return t;
+}
+
+void Print(const char* name, const Tally& t) {
+  std::printf("[ failure  ] %-58s %2d frames: %2d accepted, %2d more than 0.5 m off (worst %.2f m), "
+              "%2d ambiguous\n",
+              name, t.frames, t.accepted, t.wrong, t.worst_m, t.ambiguous);
+}
+
+FakeMap MapOf(const Scene& s) {
+  FakeMap map;
+  map.AddVertices(s.T_MB);
+  map.AddSplines(s);
+  return map;
+}
+
+/// The vehicle in the right lane of a symmetric street (curbs at +-3.5 m).
+Scene RightLane() {
+  Scene s = synthetic::StraightRoad(kLane);
+  s.T_MB = Pose::FromXYZYaw(0, -kLane / 2, 0, 0);
+  return s;
+}
+
+TEST(FailureSuite, SymmetricStreetEnteredWithAReversedHeading) {
+  const Scene s = RightLane();
+  const FakeMap map = MapOf(s);
+  // The mirror: the other lane, turned by 180 deg; the curbs fit it exactly.
+  const Pose mirror = Pose::FromXYZYaw(0, kLane / 2, 0, M_PI);
+  // A heading the prior does not know (the map's vertex said one way, the car drives the other).
+  const Matrix6d unknown_heading = Covariance(2.5, M_PI / 2);
+  Tally t = TrackFrom(s, map, mirror, unknown_heading, nullptr, /*ambiguity_test=*/false);
+  Print("symmetric street, reversed prior, no ambiguity test", t);
+  EXPECT_GT(t.wrong, 0);  // the lock the issue saw: the other lane, accepted
+  t = TrackFrom(s, map, mirror, unknown_heading);
+  Print("symmetric street, reversed prior", t);
+  EXPECT_EQ(t.wrong, 0);
+  EXPECT_GT(t.ambiguous, 0);
+  t = TrackFrom(s, map, s.T_MB, unknown_heading);
+  Print("symmetric street, right prior, heading unknown", t);
+  EXPECT_EQ(t.wrong, 0);
+  // Positive control: a heading known to 3 deg (from the motion) excludes the mirror.
+  t = TrackFrom(s, map, s.T_MB, Covariance(2.5, 0.05));
+  Print("symmetric street, right prior, heading known", t);
+  EXPECT_EQ(t.wrong, 0);
+  EXPECT_EQ(t.accepted, t.frames);
+}
+
+TEST(FailureSuite, AParallelStreetEightMetresAway) {
+  Scene s = RightLane();
+  s.name = "parallel";
+  for (double y : {8.0 - kLane, 8.0 + kLane}) s.curbs.push_back(Segment({-80, y}, {80, y}));
+  const FakeMap map = MapOf(s);
+  const Matrix6d gnss = Covariance(2.5, 0.05);
+  // A GNSS fix (multipath) on the other street.
+  Tally t = TrackFrom(s, map, s.T_MB * Pose::FromXYZYaw(0, 8.0, 0, 0), gnss, nullptr, false);
+  Print("parallel street 8 m away, prior on it, no ambiguity test", t);
+  EXPECT_GT(t.wrong, 0);
+  t = TrackFrom(s, map, s.T_MB * Pose::FromXYZYaw(0, 8.0, 0, 0), gnss);
+  Print("parallel street 8 m away, prior on it", t);
+  EXPECT_EQ(t.wrong, 0);
+  t = TrackFrom(s, map, s.T_MB, gnss);
+  Print("parallel street 8 m away, right prior", t);
+  EXPECT_EQ(t.wrong, 0);
+  EXPECT_GT(t.accepted, 0);
+}
+
+TEST(FailureSuite, ACurbALaneAwayFromAnother) {
+  // A second curb a lane beyond the right one (a bus lane's island); only the right curb is seen
+  // (parked cars hide the left one).
+  Scene s = RightLane();
+  s.curbs.push_back(Segment({-80, -2 * kLane}, {80, -2 * kLane}));
+  const FakeMap map = MapOf(s);
+  const std::vector<Polyline> seen = {s.curbs[1]};  // y = -3.5
+  const Matrix6d gnss = Covariance(2.5, 0.05);
+  Tally t = TrackFrom(s, map, s.T_MB * Pose::FromXYZYaw(0, -kLane, 0, 0), gnss, &seen, false);
+  Print("curb a lane away, prior a lane off, no ambiguity test", t);
+  EXPECT_GT(t.wrong, 0);
+  t = TrackFrom(s, map, s.T_MB * Pose::FromXYZYaw(0, -kLane, 0, 0), gnss, &seen);
+  Print("curb a lane away, prior a lane off", t);
+  EXPECT_EQ(t.wrong, 0);
+  EXPECT_GT(t.ambiguous, 0);
+  t = TrackFrom(s, map, s.T_MB, gnss, &seen);
+  Print("curb a lane away, right prior (GNSS-grade)", t);
+  EXPECT_EQ(t.wrong, 0);
+  // Positive control: a tracked prior (0.3 m) excludes the other curb.
+  t = TrackFrom(s, map, s.T_MB, Covariance(0.3, 0.02), &seen);
+  Print("curb a lane away, right prior (tracked)", t);
+  EXPECT_EQ(t.wrong, 0);
+  EXPECT_EQ(t.accepted, t.frames);
+}
+
+TEST(Ambiguity, RivalsOnlyWhereThePriorAllowsThem) {
+  AmbiguityOptions o;
+  const bool unobserved[3] = {true, false, false};
+  int calls = 0;
+  auto same = [&](const PlanarCorrection&, PlanarCorrection* out, double* score) {
+    ++calls;
+    *out = PlanarCorrection{0.0, 0.0, 0.0};
+    *score = 2.0;
+  };
+  // A tracked prior: no rival start is plausible, nothing is aligned.
+  const Matrix6d tracked = Covariance(0.05, 0.01);
+  AmbiguityResult r = CheckAmbiguity(o, {}, 2.0, unobserved, &tracked, 0.15, 0.0175, same);
+  EXPECT_EQ(calls, 0);
+  EXPECT_EQ(r.starts_skipped, 9);
+  EXPECT_FALSE(r.ambiguous);
+  // No covariance: the gate floors, likewise.
+  r = CheckAmbiguity(o, {}, 2.0, unobserved, nullptr, 0.15, 0.0175, same);
+  EXPECT_EQ(calls, 0);
+  // GNSS-grade position, known heading: the four lateral starts; they converge back.
+  const Matrix6d gnss = Covariance(2.5, 0.05);
+  r = CheckAmbiguity(o, {}, 2.0, unobserved, &gnss, 0.15, 0.0175, same);
+  EXPECT_EQ(calls, 4);
+  EXPECT_FALSE(r.ambiguous);
+  // A rival a lane away scoring 90 %: ambiguous, and the reason says which start found it.
+  auto rival = [](const PlanarCorrection& start, PlanarCorrection* out, double* score) {
+    *out = start;
+    *score = start.y > 3.0 && start.y < 4.0 ? 1.8 : 0.5;
+  };
+  r = CheckAmbiguity(o, {}, 2.0, unobserved, &gnss, 0.15, 0.0175, rival);
+  EXPECT_TRUE(r.ambiguous);
+  EXPECT_NEAR(r.best_rival_ratio, 0.9, 1e-12);
+  EXPECT_NE(r.reason.find("lateral +3.5 m"), std::string::npos) << r.reason;
+  // A rival along the unobserved direction (a straight curb) is the solution itself.
+  auto along = [](const PlanarCorrection&, PlanarCorrection* out, double* score) {
+    *out = PlanarCorrection{5.0, 0.0, 0.0};
+    *score = 2.0;
+  };
+  EXPECT_FALSE(CheckAmbiguity(o, {}, 2.0, unobserved, &gnss, 0.15, 0.0175, along).ambiguous);
+  // Turned at the same position (the centre of a symmetric street): the yaw is unresolved.
+  const Matrix6d no_heading = Covariance(2.5, M_PI);
+  auto turned = [](const PlanarCorrection& start, PlanarCorrection* out, double* score) {
+    *out = PlanarCorrection{0.0, 0.0, start.yaw};
+    *score = 2.0;
+  };
+  r = CheckAmbiguity(o, {}, 2.0, unobserved, &no_heading, 0.15, 0.0175, turned);
+  EXPECT_FALSE(r.ambiguous);
+  EXPECT_TRUE(r.yaw_unresolved);
+}
+
+TEST(AmbiguityOptions, ReadAndRefuseBadValues) {
+  config::Section root;
+  std::string error;
+  ASSERT_TRUE(config::Section::LoadString(
+      "ambiguity: {lateral_offsets: [3.0], score_ratio: 0.9, reversed: false}\n", "t.yaml", &root,
+      &error));
+  config::Section s = root.Child("ambiguity");
+  AmbiguityOptions o;
+  ReadOptions(s, &o);
+  ASSERT_TRUE(root.Finish(&error)) << error;
+  EXPECT_EQ(o.lateral_offsets_m, std::vector<double>{3.0});
+  EXPECT_DOUBLE_EQ(o.score_ratio, 0.9);
+  EXPECT_FALSE(o.reversed);
+  ASSERT_TRUE(config::Section::LoadString("ambiguity: {score_ratio: 1.5, wat: 1}\n", "t.yaml",
+                                          &root, &error));
+  s = root.Child("ambiguity");
+  ReadOptions(s, &o);
+  EXPECT_FALSE(root.Finish(&error));
+  EXPECT_NE(error.find("score_ratio"), std::string::npos) << error;
+  EXPECT_NE(error.find("wat"), std::string::npos) << error;
+}
+
+}  // namespace
+}  // namespace mozard::curbstones
