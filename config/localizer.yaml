@@ -31,6 +31,7 @@ localizer:
     motion_window_m: 150.0           # odometry path length of the fixes kept
     motion_max_fixes: 60
     motion_outlier_sigmas: 3.5       # a fix this many sigmas off the fitted path is an outlier
+    motion_min_noise_m: 0.3          # floor of the fixes' noise about the path (from residuals)
     heading_watchdog_deg: 28.65      # decided motion heading this far (or 5 sigma) off -> lost (0: off)
     init_vertex_radius_m: 30.0       # map vertices searched around the GNSS fix (height, tilt)
     init_max_gnss_sigma_m: 20.0      # fixes less precise are not used to initialize

@@ -73,6 +73,7 @@ void ReadOptions(config::Section& section, EstimatorOptions* o) {
   section.Get("motion_window_m", &o->motion.window_m);
   section.Get("motion_max_fixes", &o->motion.max_fixes);
   section.Get("motion_outlier_sigmas", &o->motion.outlier_sigmas);
+  section.Get("motion_min_noise_m", &o->motion.min_noise_m);
   double watchdog_deg = o->heading_watchdog_rad * 180.0 / M_PI;
   section.Get("heading_watchdog_deg", &watchdog_deg);
   o->heading_watchdog_rad = watchdog_deg * M_PI / 180.0;

@@ -21,6 +21,7 @@ bool MotionHeadingOptions::IsValid(std::string* error) const {
   if (!(window_m > 0)) return fail("motion_window_m: must be > 0");
   if (max_fixes < min_fixes) return fail("motion_max_fixes: must be >= motion_min_fixes");
   if (!(outlier_sigmas > 1.0)) return fail("motion_outlier_sigmas: must be > 1");
+  if (!(min_noise_m > 0)) return fail("motion_min_noise_m: must be > 0");
   if (!(odometry_yaw_sigma_per_sqrt_m >= 0)) {
     return fail("odometry yaw sigma per sqrt(m): must be >= 0");
   }
@@ -106,7 +107,28 @@ MotionFit MotionHeading::Fit() const {
     if (count - 1 < options_.min_fixes || 3 * (n - count + 1) > n) break;
     used[worst] = false;
   }
-  const double fit_sigma = information > 0 ? 1.0 / std::sqrt(information) : M_PI;
+  // The noise the fixes actually have about the path: receivers overstate it, and the part of
+  // a GNSS error common to the window (its slowly varying bias) is the fitted translation, not
+  // noise. The rotation's sigma scales with it, by an upper 95 % bound of the residuals'
+  // chi-square (2 n - 3 degrees of freedom; Wilson-Hilferty), floored at min_noise_m and at most
+  // the reported sigmas.
+  double rss = 0.0, sigma_sum = 0.0;
+  for (int i = 0; i < n; ++i) {
+    if (!used[i]) continue;
+    rss += normalized[i] * normalized[i];
+    sigma_sum += entries_[i].sigma_m;
+  }
+  const int dof = 2 * fit.used - 3;
+  double scale = 1.0;
+  if (dof >= 3) {
+    const double k = dof, z = -1.6449;
+    const double q05 = k * std::pow(1.0 - 2.0 / (9.0 * k) + z * std::sqrt(2.0 / (9.0 * k)), 3);
+    const double floor_scale = options_.min_noise_m / (sigma_sum / std::max(1, fit.used));
+    // At most 1: the reported sigmas bound the noise (gross disagreement is the outlier test's).
+    scale = std::min(1.0, std::max(std::sqrt(rss / std::max(q05, 1e-6)), floor_scale));
+  }
+  fit.noise_scale = scale;
+  const double fit_sigma = information > 0 ? scale / std::sqrt(information) : M_PI;
   const double drift = options_.odometry_yaw_sigma_per_sqrt_m * std::sqrt(std::max(0.0, fit.path_m));
   fit.yaw_sigma_rad = std::min(M_PI, std::hypot(fit_sigma, drift));
 

@@ -72,6 +72,26 @@ TEST(MotionHeading, CurvedPathInARotatedOdometryFrame) {
   EXPECT_NEAR(WrapAngle(fit.NewestYaw() - (1.0 + 90.0 / 60.0)), 0.0, 3 * fit.yaw_sigma_rad);
 }
 
+TEST(MotionHeading, OverstatedFixSigmasAreScaledToTheResiduals) {
+  // Six fixes over 20 m claiming 2.5 m: with 0.3 m of real noise the residuals show it and the
+  // heading is decided; with 2.5 m of real noise it is not.
+  for (double noise : {0.3, 2.5}) {
+    MotionHeading m;
+    Drive d;
+    d.noise = noise;
+    d.Feed(&m, 6, /*speed=*/4.0);
+    const MotionFit fit = m.Fit();
+    EXPECT_EQ(fit.decided, noise < 1.0) << fit.reason;
+    if (noise < 1.0) {
+      EXPECT_LT(fit.noise_scale, 0.5);
+      EXPECT_GE(fit.noise_scale, 0.3 / 2.5 - 1e-12);  // the floor: 0.3 m
+      EXPECT_NEAR(WrapAngle(fit.NewestYaw() - d.yaw0), 0.0, 3 * fit.yaw_sigma_rad);
+    } else {
+      EXPECT_DOUBLE_EQ(fit.noise_scale, 1.0);  // never above the reported sigma
+    }
+  }
+}
+
 TEST(MotionHeading, StandingStillOrCreepingIsNotEnough) {
   MotionHeading m;
   Drive d;

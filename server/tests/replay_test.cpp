@@ -85,8 +85,9 @@ TEST(Replay, WritesTumAndOneJsonLinePerFrame) {
   EXPECT_EQ(summary.localizer.localized_frames, 0);  // gnss_position is no map constraint
   std::vector<session::StampedPose> est;
   ASSERT_TRUE(session::ReadTum(o.tum_path, &est, &error)) << error;
-  // The heading from motion needs 6 fixes 5 m apart (1 m sigma) before the first pose.
-  constexpr int kInitializing = 5;
+  // The heading from motion needs 4 fixes 5 m apart (exact fixes claiming 1 m: the residuals
+  // scale it to the 0.3 m floor) before the first pose.
+  constexpr int kInitializing = 3;
   EXPECT_EQ(est.size(), 11u - kInitializing);
   EXPECT_NEAR(est.back().pose.translation().x(), 50.0, 1.0);
   std::ifstream in(o.frames_path);

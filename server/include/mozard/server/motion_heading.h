@@ -7,9 +7,12 @@
 /// fixes gives the rotation O -> M, so the heading of B in M at every fix, and nothing of it comes
 /// from the map. It is *decided* only when
 ///   - at least `min_fixes` fixes are used,
-///   - the 1-sigma of the fitted rotation, 1 / sqrt(sum w_i |p_i - p_mean|^2) with w_i = 1/sigma_i^2
+///   - the 1-sigma of the fitted rotation, s / sqrt(sum w_i |p_i - p_mean|^2) with w_i = 1/sigma_i^2
 ///     (the path must be long compared with the GNSS noise), combined with the odometry's own
-///     heading drift over the window, is at most `max_yaw_sigma_rad`, and
+///     heading drift over the window, is at most `max_yaw_sigma_rad`; s scales the fixes'
+///     reported sigmas to the noise their residuals show (an upper 95 % bound, at least
+///     `min_noise_m`, at most the reported sigma): receivers overstate it, and the slowly varying part of a GNSS error is
+///     common to the window (the fitted translation), not noise of the shape; and
 ///   - the fixes agree with the path: after dropping at most a third of them as outliers
 ///     (normalized residual > `outlier_sigmas`), every used fix lies within that bound and the
 ///     newest fix is among them (a fresh jump is not explained away by older fixes).
@@ -32,6 +35,7 @@ struct MotionHeadingOptions {
   double window_m = 150.0;          ///< [m] odometry path length kept (older fixes dropped)
   int max_fixes = 60;               ///< fixes kept at most
   double outlier_sigmas = 3.5;      ///< normalized residual beyond which a fix is an outlier
+  double min_noise_m = 0.3;         ///< [m] floor of the fixes' noise about the fitted path
   double odometry_yaw_sigma_per_sqrt_m = 0.002;  ///< [rad/sqrt(m)] heading drift of the path
 
   bool IsValid(std::string* error) const;
@@ -47,6 +51,7 @@ struct MotionFit {
   int used = 0;                                         ///< of those, not outliers
   double path_m = 0.0;                                  ///< odometry path length of the window
   double rms_m = 0.0;                                   ///< residual RMS of the used fixes
+  double noise_scale = 1.0;  ///< the residuals' noise / the reported sigmas (upper bound, floored)
   Pose T_OB_newest;                                     ///< odometry pose at the newest fix
   Stamp newest;                                         ///< stamp of the newest fix
   std::string kind;    ///< short cause when not decided ("too few fixes", ...), for de-duplication
