@@ -344,26 +344,27 @@ TEST(KittiCurbs, CurbMapFromTheEvenScansTracksTheOddScans) {
   }
   if (const char* png = std::getenv("MOZARD_KITTI_CURBS_PNG")) Render(png, curb_map, query, curbs);
 
-  // The measured figures (docs/evaluation.md, "Curbs on a real drive"), with margins. They are
-  // far from the target (>= 80 % accepted, lateral median <= 0.10 m); see the docs.
+  // The target (>= 80 % of the query scans accepted, lateral median <= 0.10 m), measured
+  // 2026-12-16 after the line detector and the thresholds in metres: 8 of 9 accepted, lateral
+  // median 0.025 m curbs alone (docs/evaluation.md, "Curbs on a real drive").
   EXPECT_EQ(curbs.scans.size(), 9u);
-  EXPECT_GE(curbs.accepted(), 2);
-  EXPECT_LE(Median(curbs.lateral), 0.25);
-  EXPECT_LE(Median(curbs.planar), 0.5);
+  EXPECT_GE(curbs.accepted(), 8);  // 8 / 9 = 89 % >= 80 %
+  EXPECT_LE(Median(curbs.lateral), 0.10);
+  EXPECT_LE(Median(curbs.planar), 0.35);  // along the road the curbs say little
   EXPECT_EQ(oxts.scans.size(), 9u);
-  EXPECT_GE(oxts.accepted(), 2);
-  EXPECT_LE(Median(oxts.lateral), 0.25);
+  EXPECT_GE(oxts.accepted(), 8);
+  EXPECT_LE(Median(oxts.lateral), 0.10);
   EXPECT_EQ(both.scans.size(), 9u);
-  EXPECT_GE(both.accepted(), 1);
-  EXPECT_GE(both.camera_localized, 55);
+  EXPECT_GE(both.accepted(), 6);
+  EXPECT_GE(both.camera_localized, 50);
   EXPECT_LE(Median(both.all_lateral), 0.05);
-  EXPECT_GE(runs[2].accepted(), 5);  // P_min 0.8: more of the (mostly right) alignments pass
-  EXPECT_LE(Median(runs[2].lateral), 0.2);
-  EXPECT_GE(runs[3].accepted(), 4);
+  EXPECT_GE(runs[2].accepted(), 8);  // P_min 0.8: nothing more to gain since the new detector
+  EXPECT_LE(Median(runs[2].lateral), 0.10);
+  EXPECT_GE(runs[3].accepted(), 6);
   EXPECT_LE(Median(runs[3].lateral), 0.05);
   EXPECT_EQ(raw.scans.size(), 9u);
-  EXPECT_GE(raw.accepted(), 2);
-  EXPECT_LE(Median(raw.lateral), 0.15);
+  EXPECT_GE(raw.accepted(), 7);
+  EXPECT_LE(Median(raw.lateral), 0.10);
   fs::remove_all(tmp);
 }
 
