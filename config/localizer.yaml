@@ -34,6 +34,9 @@ localizer:
     motion_min_noise_m: 0.3          # floor of the fixes' noise about the path (from residuals)
     heading_watchdog_deg: 28.65      # decided motion heading this far (or 5 sigma) off -> lost (0: off)
     init_vertex_radius_m: 30.0       # map vertices searched around the GNSS fix (height, tilt)
+    init_vertex_match_sigma_deg: 20.0  # before the motion heading is decided, a map vertex whose
+                                     # heading it confirms within 3 sigma (sigma <= this) is used
+                                     # (0: wait for motion_max_yaw_sigma_deg)
     init_max_gnss_sigma_m: 20.0      # fixes less precise are not used to initialize
     init_yaw_sigma_rad: 0.15         # orientation taken from the nearest map vertex (map_vertex)
     init_roll_pitch_sigma_rad: 0.03

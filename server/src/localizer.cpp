@@ -34,6 +34,9 @@ bool EstimatorOptions::IsValid(std::string* error) const {
   };
   if (!(init_vertex_radius_m > 0)) return fail("init_vertex_radius_m: must be > 0");
   if (!(init_max_gnss_sigma_m > 0)) return fail("init_max_gnss_sigma_m: must be > 0");
+  if (!(init_vertex_match_sigma_rad >= 0 && init_vertex_match_sigma_rad <= 0.5)) {
+    return fail("init_vertex_match_sigma_deg: must be in [0, 28.6] (3 sigma must exclude 90 deg)");
+  }
   if (!(init_yaw_sigma_rad > 0 && init_yaw_sigma_rad < 3.2)) {
     return fail("init_yaw_sigma_rad: must be in (0, pi]");
   }
@@ -80,6 +83,9 @@ void ReadOptions(config::Section& section, EstimatorOptions* o) {
   section.Get("init_vertex_radius_m", &o->init_vertex_radius_m);
   section.Get("init_max_gnss_sigma_m", &o->init_max_gnss_sigma_m);
   section.Get("init_yaw_sigma_rad", &o->init_yaw_sigma_rad);
+  double match_deg = o->init_vertex_match_sigma_rad * 180.0 / M_PI;
+  section.Get("init_vertex_match_sigma_deg", &match_deg);
+  o->init_vertex_match_sigma_rad = match_deg * M_PI / 180.0;
   section.Get("init_roll_pitch_sigma_rad", &o->init_roll_pitch_sigma_rad);
   section.Get("init_height_sigma_m", &o->init_height_sigma_m);
   section.Get("dead_reckoning_after_s", &o->dead_reckoning_after_s);
@@ -331,11 +337,57 @@ struct Localizer::Impl {
     return best;
   }
 
+  /// Before the motion heading is decided: the nearest map vertex whose heading agrees with the
+  /// motion's within 3 sigma (sigma <= init_vertex_match_sigma_rad) gives the orientation, the
+  /// fitted path the position (EstimatorOptions::init_vertex_match_sigma_rad).
+  bool InitializeFromMatchingVertex(const GnssFix& fix, const MotionFit& fit, std::string* reason) {
+    const EstimatorOptions& o = config.estimator;
+    if (!(o.init_vertex_match_sigma_rad > 0) || fit.yaw_sigma_rad > o.init_vertex_match_sigma_rad) {
+      return false;
+    }
+    // The position comes from the fitted path: only when the fixes' scatter, averaged over the
+    // window, places it within a lane (noisy fixes: wait for more of them, as the motion does).
+    if (fit.rms_m / std::sqrt(static_cast<double>(std::max(1, fit.used))) > 1.0) return false;
+    const Eigen::Vector2d xy = fit.NewestPosition();
+    const double yaw = fit.NewestYaw();
+    const MapVertex* best = nullptr;
+    double best_d = 0;
+    const std::vector<MapVertex> vertices =
+        map.Vertices(Disc{xy.x(), xy.y(), o.init_vertex_radius_m});  // `best` points into it
+    for (const MapVertex& v : vertices) {
+      if (std::abs(WrapAngle(v.T_MB.yaw() - yaw)) > 3.0 * fit.yaw_sigma_rad) continue;
+      const double d = (v.T_MB.translation().head<2>() - xy).norm();
+      if (!best || d < best_d) best = &v, best_d = d;
+    }
+    if (!best) return false;
+    PoseWithCovariance prior;
+    prior.pose = Pose(best->T_MB.rotation(),
+                      Eigen::Vector3d(xy.x(), xy.y(), best->T_MB.translation().z()));
+    Vector6d sigma;
+    const double s_h = std::max(fix.horizontal_sigma_m, 0.01);
+    sigma << s_h, s_h, o.init_height_sigma_m, o.init_roll_pitch_sigma_rad,
+        o.init_roll_pitch_sigma_rad, o.init_yaw_sigma_rad;
+    prior.covariance = sigma.cwiseAbs2().asDiagonal();
+    graph.Initialize(fix.stamp, prior);
+    odometry.DropBefore(fix.stamp);
+    char text[200];
+    std::snprintf(text, sizeof(text),
+                  "from the orientation of a map vertex %.1f m away that the heading of the "
+                  "motion (%.0f +- %.0f deg) confirms",
+                  best_d, yaw * 180.0 / M_PI, fit.yaw_sigma_rad * 180.0 / M_PI);
+    *reason = text;
+    return true;
+  }
+
   /// From the motion fit: position and heading from it, height and tilt (the terrain's up
   /// direction, whatever way the vertex was driven) from the nearest map vertex.
   bool InitializeFromMotion(const GnssFix& fix, std::string* kind, std::string* reason) {
     const EstimatorOptions& o = config.estimator;
     const MotionFit fit = motion.Fit();
+    if (!fit.decided && fit.consistent && fit.newest == fix.stamp &&
+        InitializeFromMatchingVertex(fix, fit, reason)) {
+      return true;
+    }
     if (!fit.decided || fit.newest != fix.stamp) {
       *kind = fit.decided ? "the fix was not usable" : fit.kind;
       *reason = fit.decided ? "the GNSS fix is not usable for the motion fit" : fit.reason;

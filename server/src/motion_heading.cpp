@@ -153,6 +153,7 @@ MotionFit MotionHeading::Fit() const {
                   "heading from motion: the newest GNSS fix is %.1f sigma off the fitted path",
                   normalized[n - 1]);
   } else if (fit.yaw_sigma_rad > options_.max_yaw_sigma_rad) {
+    fit.consistent = true;
     fit.kind = "not moved far enough";
     std::snprintf(text, sizeof(text),
                   "heading from motion: %d fixes over %.1f m give a heading sigma of %.1f deg > "
@@ -161,6 +162,7 @@ MotionFit MotionHeading::Fit() const {
                   options_.max_yaw_sigma_rad * 180.0 / M_PI);
   } else {
     fit.decided = true;
+    fit.consistent = true;
     std::snprintf(text, sizeof(text),
                   "%d of %d GNSS fixes over %.1f m of odometry path: heading %.1f deg +- %.1f "
                   "deg, rms %.2f m",

@@ -74,6 +74,13 @@ struct EstimatorOptions {
   /// differs from the estimate by more than max(this, 5 x the joint 1-sigma) means a wrong
   /// heading (a mirrored lock): state lost, re-initialized from the motion. 0 disables.
   double heading_watchdog_rad = 0.5;
+  /// [rad] Before the heading from motion is decided, a map vertex's heading may stand in for it
+  /// when the motion's heading, with a 1-sigma of at most this, agrees with it within 3 sigma
+  /// (the nearest such vertex; the vertex is precise, the motion tells the direction apart:
+  /// a street driven the other way, a cross street 90 deg off are excluded), and when the fitted
+  /// path's position is good to a lane (fix residual RMS / sqrt(fixes) <= 1 m). 0 disables
+  /// (wait for motion_max_yaw_sigma_deg).
+  double init_vertex_match_sigma_rad = 0.35;
   double init_vertex_radius_m = 30.0;    ///< [m] search radius for map vertices around a fix
   double init_max_gnss_sigma_m = 20.0;   ///< [m] fixes less precise than this are not used
   double init_yaw_sigma_rad = 0.15;      ///< [rad] orientation from a map vertex (map_vertex)

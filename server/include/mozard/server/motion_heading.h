@@ -44,6 +44,9 @@ struct MotionHeadingOptions {
 /// The fit's result.
 struct MotionFit {
   bool decided = false;
+  /// The fixes agree with the path (enough of them, no outlier among the newest): only the
+  /// heading's sigma may still be too large. yaw_MO and yaw_sigma_rad are then meaningful.
+  bool consistent = false;
   double yaw_MO = 0.0;                                  ///< rotation of O in M [rad]
   Eigen::Vector2d t_MO = Eigen::Vector2d::Zero();       ///< translation of O in M [m]
   double yaw_sigma_rad = 0.0;                           ///< 1-sigma of yaw_MO (with odometry drift)
