@@ -147,6 +147,8 @@ struct Ring {
     return st;
   }
   bool Gapless(int a, int b) const { return a >= b || gap_count[b] - gap_count[a] == 0; }
+  // Arc length along the ring, heights and the prefix sums of the points `idx` (set before).
+  void Fill(const std::vector<LidarPoint>& pts, const std::vector<double>& h, double max_gap);
 };
 
 // A dense square grid centred on the sensor (the region of interest is a disc of a few tens of
@@ -292,28 +294,36 @@ class DenseHeightGrid {
 
 // One ring's points in azimuth order with arc length and prefix sums (as Ring), and per point
 // the statistics of the flat window ending at it and of the one starting at it, computed once.
-struct RingProfile {
-  std::vector<int> idx;  // the ring's points used (thinned to ring_spacing_m)
-  std::vector<double> s, z, h;
-  std::vector<double> sum_z, sum_zz, sum_s, sum_ss, sum_sz;
-  std::vector<int> gap_count;
+// The lines method keeps its ring buffers across rings (no reallocation per ring).
+using RingProfile = Ring;
 
-  Ring::Stats Window(int a, int b) const {
-    Ring::Stats st;
-    st.n = b - a + 1;
-    if (st.n <= 0) return st;
-    const double sz = sum_z[b + 1] - sum_z[a], szz = sum_zz[b + 1] - sum_zz[a];
-    const double ss = sum_s[b + 1] - sum_s[a], sss = sum_ss[b + 1] - sum_ss[a];
-    const double ssz = sum_sz[b + 1] - sum_sz[a];
-    st.mean = sz / st.n;
-    st.sigma = std::sqrt(std::max(0.0, szz / st.n - st.mean * st.mean));
-    st.mean_s = ss / st.n;
-    const double var_s = sss / st.n - st.mean_s * st.mean_s;
-    st.slope = var_s > 1e-8 ? (ssz / st.n - st.mean_s * st.mean) / var_s : 0.0;
-    return st;
+void Ring::Fill(const std::vector<LidarPoint>& pts, const std::vector<double>& h_all,
+                double max_gap) {
+  const std::vector<int>& m = idx;
+  const int n = int(m.size());
+  s.resize(n);
+  z.resize(n);
+  h.resize(n);
+  sum_z.assign(n + 1, 0.0);
+  sum_zz.assign(n + 1, 0.0);
+  sum_s.assign(n + 1, 0.0);
+  sum_ss.assign(n + 1, 0.0);
+  sum_sz.assign(n + 1, 0.0);
+  gap_count.assign(n, 0);
+  for (int k = 0; k < n; ++k) {
+    const LidarPoint& p = pts[m[k]];
+    const double step = k ? std::hypot(p.x - pts[m[k - 1]].x, p.y - pts[m[k - 1]].y) : 0.0;
+    s[k] = k ? s[k - 1] + step : 0.0;
+    gap_count[k] = (k ? gap_count[k - 1] : 0) + (step > max_gap ? 1 : 0);
+    z[k] = p.z;
+    h[k] = h_all[m[k]];
+    sum_z[k + 1] = sum_z[k] + p.z;
+    sum_zz[k + 1] = sum_zz[k] + double(p.z) * p.z;
+    sum_s[k + 1] = sum_s[k] + s[k];
+    sum_ss[k + 1] = sum_ss[k] + s[k] * s[k];
+    sum_sz[k + 1] = sum_sz[k] + s[k] * p.z;
   }
-  bool Gapless(int a, int b) const { return a >= b || gap_count[b] - gap_count[a] == 0; }
-};
+}
 
 // One curb crossing of a ring: the middle of its face (LiDAR frame).
 struct StepCandidate {
@@ -343,28 +353,7 @@ void FindRingSteps(const std::vector<LidarPoint>& pts, const std::vector<int>& r
   const int n = int(m.size());
   if (n < 2 * o.min_window_points) return;
   RingProfile& r = *ring;
-  r.s.resize(n);
-  r.z.resize(n);
-  r.h.resize(n);
-  r.sum_z.assign(n + 1, 0.0);
-  r.sum_zz.assign(n + 1, 0.0);
-  r.sum_s.assign(n + 1, 0.0);
-  r.sum_ss.assign(n + 1, 0.0);
-  r.sum_sz.assign(n + 1, 0.0);
-  r.gap_count.assign(n, 0);
-  for (int k = 0; k < n; ++k) {
-    const LidarPoint& p = pts[m[k]];
-    const double step = k ? std::hypot(p.x - pts[m[k - 1]].x, p.y - pts[m[k - 1]].y) : 0.0;
-    r.s[k] = k ? r.s[k - 1] + step : 0.0;
-    r.gap_count[k] = (k ? r.gap_count[k - 1] : 0) + (step > o.max_gap_m ? 1 : 0);
-    r.z[k] = p.z;
-    r.h[k] = h[m[k]];
-    r.sum_z[k + 1] = r.sum_z[k] + p.z;
-    r.sum_zz[k + 1] = r.sum_zz[k] + double(p.z) * p.z;
-    r.sum_s[k + 1] = r.sum_s[k] + r.s[k];
-    r.sum_ss[k + 1] = r.sum_ss[k] + r.s[k] * r.s[k];
-    r.sum_sz[k + 1] = r.sum_sz[k] + r.s[k] * p.z;
-  }
+  r.Fill(pts, h, o.max_gap_m);
   auto flat = [&](const Ring::Stats& st) {
     return st.sigma <= o.max_side_sigma_m && std::abs(st.slope) <= o.max_side_slope;
   };
@@ -765,28 +754,7 @@ void DetectStep(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& o
     Ring ring;
     const int n = int(m.size());
     ring.idx = m;
-    ring.s.resize(n);
-    ring.z.resize(n);
-    ring.h.resize(n);
-    ring.sum_z.assign(n + 1, 0.0);
-    ring.sum_zz.assign(n + 1, 0.0);
-    ring.sum_s.assign(n + 1, 0.0);
-    ring.sum_ss.assign(n + 1, 0.0);
-    ring.sum_sz.assign(n + 1, 0.0);
-    ring.gap_count.assign(n, 0);
-    for (int k = 0; k < n; ++k) {
-      const LidarPoint& p = pts[m[k]];
-      const double step = k ? std::hypot(p.x - pts[m[k - 1]].x, p.y - pts[m[k - 1]].y) : 0.0;
-      ring.s[k] = k ? ring.s[k - 1] + step : 0.0;
-      ring.gap_count[k] = (k ? ring.gap_count[k - 1] : 0) + (step > o.max_gap_m ? 1 : 0);
-      ring.z[k] = p.z;
-      ring.h[k] = h[m[k]];
-      ring.sum_z[k + 1] = ring.sum_z[k] + p.z;
-      ring.sum_zz[k + 1] = ring.sum_zz[k] + double(p.z) * p.z;
-      ring.sum_s[k + 1] = ring.sum_s[k] + ring.s[k];
-      ring.sum_ss[k + 1] = ring.sum_ss[k] + ring.s[k] * ring.s[k];
-      ring.sum_sz[k + 1] = ring.sum_sz[k] + ring.s[k] * p.z;
-    }
+    ring.Fill(pts, h, o.max_gap_m);
     // End of the window starting at each point (two pointers).
     std::vector<int> window_end(n);
     for (int j = 0, b = 0; j < n; ++j) {
