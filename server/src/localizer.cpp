@@ -337,6 +337,22 @@ struct Localizer::Impl {
     return best;
   }
 
+  /// The graph's first pose: orientation and height from the map vertex `v`, position `xy`,
+  /// sigmas from the fix and EstimatorOptions::init_*.
+  void InitializeWithVertexOrientation(const GnssFix& fix, const MapVertex& v,
+                                       const Eigen::Vector2d& xy) {
+    const EstimatorOptions& o = config.estimator;
+    PoseWithCovariance prior;
+    prior.pose = Pose(v.T_MB.rotation(), Eigen::Vector3d(xy.x(), xy.y(), v.T_MB.translation().z()));
+    Vector6d sigma;
+    const double s_h = std::max(fix.horizontal_sigma_m, 0.01);
+    sigma << s_h, s_h, o.init_height_sigma_m, o.init_roll_pitch_sigma_rad,
+        o.init_roll_pitch_sigma_rad, o.init_yaw_sigma_rad;
+    prior.covariance = sigma.cwiseAbs2().asDiagonal();
+    graph.Initialize(fix.stamp, prior);
+    odometry.DropBefore(fix.stamp);
+  }
+
   /// Before the motion heading is decided: the nearest map vertex whose heading agrees with the
   /// motion's within 3 sigma (sigma <= init_vertex_match_sigma_rad) gives the orientation, the
   /// fitted path the position (EstimatorOptions::init_vertex_match_sigma_rad).
@@ -360,16 +376,7 @@ struct Localizer::Impl {
       if (!best || d < best_d) best = &v, best_d = d;
     }
     if (!best) return false;
-    PoseWithCovariance prior;
-    prior.pose = Pose(best->T_MB.rotation(),
-                      Eigen::Vector3d(xy.x(), xy.y(), best->T_MB.translation().z()));
-    Vector6d sigma;
-    const double s_h = std::max(fix.horizontal_sigma_m, 0.01);
-    sigma << s_h, s_h, o.init_height_sigma_m, o.init_roll_pitch_sigma_rad,
-        o.init_roll_pitch_sigma_rad, o.init_yaw_sigma_rad;
-    prior.covariance = sigma.cwiseAbs2().asDiagonal();
-    graph.Initialize(fix.stamp, prior);
-    odometry.DropBefore(fix.stamp);
+    InitializeWithVertexOrientation(fix, *best, xy);
     char text[200];
     std::snprintf(text, sizeof(text),
                   "from the orientation of a map vertex %.1f m away that the heading of the "
@@ -479,16 +486,7 @@ struct Localizer::Impl {
         if (!best || d < best_d) best = &v, best_d = d;
       }
     }
-    PoseWithCovariance prior;
-    prior.pose = Pose(best->T_MB.rotation(),
-                      Eigen::Vector3d(enu.x(), enu.y(), best->T_MB.translation().z()));
-    Vector6d sigma;
-    const double s_h = std::max(fix.horizontal_sigma_m, 0.01);
-    sigma << s_h, s_h, o.init_height_sigma_m, o.init_roll_pitch_sigma_rad,
-        o.init_roll_pitch_sigma_rad, o.init_yaw_sigma_rad;
-    prior.covariance = sigma.cwiseAbs2().asDiagonal();
-    graph.Initialize(fix.stamp, prior);
-    odometry.DropBefore(fix.stamp);
+    InitializeWithVertexOrientation(fix, *best, enu.head<2>());
     return true;
   }
 
