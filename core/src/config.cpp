@@ -169,6 +169,12 @@ bool ConvertList(const YAML::Node& n, std::vector<T>* out) {
 }
 }  // namespace
 
+void Section::GetDegrees(const std::string& key, double* radians) {
+  double degrees = *radians * 180.0 / M_PI;
+  Get(key, &degrees);
+  *radians = degrees * M_PI / 180.0;
+}
+
 void Section::Get(const std::string& key, std::vector<double>* value) {
   const std::string full = Join(impl_->path, key);
   impl_->state->used.insert(full);

@@ -30,9 +30,7 @@ void ReadOptions(config::Section& section, AmbiguityOptions* options) {
   section.Get("reversed", &options->reversed);
   section.Get("score_ratio", &options->score_ratio);
   section.Get("same_solution", &options->same_solution_m);
-  double yaw_deg = options->same_solution_yaw_rad * 180.0 / M_PI;
-  section.Get("same_solution_yaw_deg", &yaw_deg);
-  options->same_solution_yaw_rad = yaw_deg * M_PI / 180.0;
+  section.GetDegrees("same_solution_yaw_deg", &options->same_solution_yaw_rad);
   section.Get("prior_gate_chi2", &options->prior_gate_chi2);
   section.Validate([&](std::string* e) { return options->IsValid(e); });
 }

@@ -25,9 +25,7 @@ bool ReferenceRetrievalOptions::IsValid(std::string* error) const {
 
 void ReadOptions(config::Section& section, ReferenceRetrievalOptions* options) {
   section.Get("r_lookup", &options->r_lookup_m);
-  double yaw_deg = options->max_yaw_difference_rad * 180.0 / M_PI;
-  section.Get("max_yaw_difference_deg", &yaw_deg);
-  options->max_yaw_difference_rad = yaw_deg * M_PI / 180.0;
+  section.GetDegrees("max_yaw_difference_deg", &options->max_yaw_difference_rad);
   section.Get("either_direction", &options->either_direction);
   section.Get("map_radius", &options->map_radius_m);
   section.Get("sample_spacing", &options->sampler.spacing_m);

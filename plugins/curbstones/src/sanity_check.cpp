@@ -128,14 +128,10 @@ void ReadOptions(config::Section& section, SanityCheckOptions* options) {
   section.Get("min_overlap", &options->min_overlap);
   section.Get("min_score_partial", &options->min_score_partial);
   section.Get("max_correction", &options->max_correction_m);
-  double yaw_deg = options->max_correction_yaw_rad * 180.0 / M_PI;
-  section.Get("max_correction_yaw_deg", &yaw_deg);
-  options->max_correction_yaw_rad = yaw_deg * M_PI / 180.0;
+  section.GetDegrees("max_correction_yaw_deg", &options->max_correction_yaw_rad);
   section.Get("innovation_gate", &options->innovation_gate);
   section.Get("gate_floor_sigma_m", &options->gate_floor_sigma_m);
-  double floor_yaw_deg = options->gate_floor_sigma_yaw_rad * 180.0 / M_PI;
-  section.Get("gate_floor_sigma_yaw_deg", &floor_yaw_deg);
-  options->gate_floor_sigma_yaw_rad = floor_yaw_deg * M_PI / 180.0;
+  section.GetDegrees("gate_floor_sigma_yaw_deg", &options->gate_floor_sigma_yaw_rad);
   section.Validate([&](std::string* e) { return options->IsValid(e); });
 }
 

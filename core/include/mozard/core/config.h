@@ -52,6 +52,8 @@ class Section {
   void Get(const std::string& key, std::string* value);
   void Get(const std::string& key, std::vector<double>* value);
   void Get(const std::string& key, std::vector<std::string>* value);
+  /// Reads a key given in degrees into a field held in radians (absent keeps `*radians`).
+  void GetDegrees(const std::string& key, double* radians);
 
   /// Marks a key as read without interpreting it (a plugin's block the host passes on).
   void Skip(const std::string& key);
