@@ -136,9 +136,14 @@ tracking:
     degeneracy_length: 10.0       # [m] lever arm that makes roll/pitch comparable to metres
   ambiguity:                      # ours (issue 20): rival alignments that score nearly as well
     enabled: true
-    lateral_offsets: [3.5, 7.0]   # [m] rival starts shifted by a lane and by a street, both sides
+    lateral_offsets: [3.5, 7.0, 10.5, 14.0]  # [m] rival starts shifted by lanes / a street, both sides
     reversed: true                # also the prior turned by 180 deg (alone and with the shifts)
     score_ratio: 0.8              # a rival at this fraction of the solution's score: ambiguous
     same_solution: 0.5            # [m] rivals closer than this are the solution itself
     same_solution_yaw_deg: 5.0
     prior_gate_chi2: 16.27        # rival starts the prior excludes (99.9 %, 3 dof) are not tried
+    loose_prior_sigma: 1.0        # [m] a prior with a larger horizontal sigma is loose (GNSS only,
+    loose_prior_scale: 2.5        #   or dead reckoning): its sigmas x this for the rival starts and
+                                  #   the innovation gate (a GNSS fix in a street is often worse than
+                                  #   it reports); a rival that clearly beats the solution (all others
+                                  #   < score_ratio of it) and passes P_min over all points is adopted

@@ -250,6 +250,22 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   stats["map_curb_m"] = entry->curb_m;
   if (!sanity_.CheckExtent(input_curb_m, entry->curb_m, &result.reason)) return result;
 
+  // The prior's covariance for the rival starts and the innovation gate: a loose one (GNSS only,
+  // or grown by dead reckoning) is searched wider (ambiguity.h), and a correction may then be as
+  // large as the search.
+  const AmbiguityOptions& amb = options_.ambiguity;
+  const bool loose = prior_covariance && amb.enabled && IsLoosePrior(amb, *prior_covariance);
+  Matrix6d search_covariance = Matrix6d::Zero();
+  if (prior_covariance) search_covariance = SearchCovariance(amb, *prior_covariance);
+  const Matrix6d* gate_covariance = prior_covariance ? &search_covariance : nullptr;
+  double max_correction_m = 0.0;  // the sanity option's
+  if (loose) {
+    double widest = 0.0;
+    for (double o : amb.lateral_offsets_m) widest = std::max(widest, o);
+    max_correction_m = options_.sanity.max_correction_m + widest;
+  }
+  stats["loose_prior"] = loose ? 1.0 : 0.0;
+
   // 4. Registration of all input points, starting at the prior.
   auto align = [&](const Ndt& ndt, const NdtMap& ndt_map, const std::vector<Eigen::Vector3f>& points,
                    const PlanarCorrection& start, int* iterations) {
@@ -265,114 +281,170 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
     return s.correction;
   };
   int iterations = 0;
-  const PlanarCorrection first =
-      align(coarse_ndt_, entry->coarse_map, input, PlanarCorrection(), &iterations);
+  // 4-5. From a start: a coarse alignment of all points, fixed-ratio outlier removal, and the
+  // refinement of the kept points, evaluated there with our NDT model for both backends.
+  struct Solved {
+    std::vector<Eigen::Vector3f> kept;
+    NdtSummary eval;
+    std::vector<double> scores;  ///< of every input point at the alignment
+    double score_all = 0.0;      ///< their mean: what rival hypotheses are compared by
+  };
+  auto solve = [&](const PlanarCorrection& start) {
+    Solved out;
+    const PlanarCorrection first = align(coarse_ndt_, entry->coarse_map, input, start, &iterations);
+    const std::vector<double> scores = ndt_.PointScores(entry->map, input, T_MB_prior, first);
+    out.kept = BestPoints(input, scores, options_.outlier_ratio);
+    const PlanarCorrection refined = align(ndt_, entry->map, out.kept, first, &iterations);
+    out.eval = ndt_.Evaluate(entry->map, out.kept, T_MB_prior, refined);
+    out.scores = ndt_.PointScores(entry->map, input, T_MB_prior, out.eval.correction);
+    for (double v : out.scores) out.score_all += v;
+    out.score_all /= static_cast<double>(std::max<std::size_t>(1, input.size()));
+    return out;
+  };
 
-  // 5. Fixed-ratio outlier removal and refinement.
-  const std::vector<double> scores = ndt_.PointScores(entry->map, input, T_MB_prior, first);
-  const std::vector<Eigen::Vector3f> kept = BestPoints(input, scores, options_.outlier_ratio);
-  const PlanarCorrection refined = align(ndt_, entry->map, kept, first, &iterations);
-
-  // Scores and information at the refined alignment, with our NDT model for both backends.
-  const NdtSummary final_eval = ndt_.Evaluate(entry->map, kept, T_MB_prior, refined);
-  const PlanarCorrection c = final_eval.correction;
-  const std::vector<double> final_scores = ndt_.PointScores(entry->map, input, T_MB_prior, c);
-  const double inlier_threshold = -ndt_.d1() * std::exp(-0.5 * ndt_.d2());  // 1 sigma
-  int inliers = 0;
-  double score_all = 0.0, score_kept = 0.0;
-  for (double s : final_scores) {
-    inliers += s >= inlier_threshold ? 1 : 0;
-    score_all += s;
-  }
-  score_all /= std::max<std::size_t>(1, input.size());
-  score_kept = final_eval.score;  // the mean per-point score of the kept points
-  // The input points over map curbs and their score, without the worst outlier_ratio of them
-  // (the partial-map rule of SanityCheckOptions::min_overlap).
-  SanityCheck::Overlap overlap;
-  overlap.input = static_cast<int>(input.size());
-  {
-    std::vector<double> covered_scores;
-    std::vector<Eigen::Vector3f> covered_points;
-    covered_scores.reserve(input.size());
-    covered_points.reserve(input.size());
-    const Pose T_MB_aligned = T_MB_prior * c.ToPose();
-    for (std::size_t i = 0; i < input.size(); ++i) {
-      const Eigen::Vector3d p_M = T_MB_aligned * input[i].cast<double>();
-      double z = 0.0;
-      if (entry->heights.Lookup(p_M.x(), p_M.y(), &z)) {
-        covered_scores.push_back(final_scores[i]);
-        covered_points.push_back(input[i]);
+  // What an alignment shows (stats, the partial-map overlap, its information) and whether it
+  // passes the sanity check (part 2); `reason` says why not.
+  struct Described {
+    SanityCheck::Overlap overlap;
+    ConstraintInformation ci;
+    bool passes = false;
+    std::string reason;
+  };
+  auto describe = [&](const Solved& solved) {
+    Described d;
+    const PlanarCorrection& c = solved.eval.correction;
+    const double score_kept = solved.eval.score;  // the mean per-point score of the kept points
+    const std::vector<double>& final_scores = solved.scores;
+    const double inlier_threshold = -ndt_.d1() * std::exp(-0.5 * ndt_.d2());  // 1 sigma
+    int inliers = 0;
+    for (double s : final_scores) inliers += s >= inlier_threshold ? 1 : 0;
+    const double score_all = solved.score_all;
+    // The input points over map curbs and their score, without the worst outlier_ratio of them
+    // (the partial-map rule of SanityCheckOptions::min_overlap).
+    SanityCheck::Overlap& overlap = d.overlap;
+    overlap.input = static_cast<int>(input.size());
+    {
+      std::vector<double> covered_scores;
+      std::vector<Eigen::Vector3f> covered_points;
+      covered_scores.reserve(input.size());
+      covered_points.reserve(input.size());
+      const Pose T_MB_aligned = T_MB_prior * c.ToPose();
+      for (std::size_t i = 0; i < input.size(); ++i) {
+        const Eigen::Vector3d p_M = T_MB_aligned * input[i].cast<double>();
+        double z = 0.0;
+        if (entry->heights.Lookup(p_M.x(), p_M.y(), &z)) {
+          covered_scores.push_back(final_scores[i]);
+          covered_points.push_back(input[i]);
+        }
+      }
+      overlap.covered = static_cast<int>(covered_scores.size());
+      overlap.covered_m = ObservedCurbLength(covered_points, options_.sanity.length_cell_m,
+                                             options_.sanity.length_max_gap_m);
+      std::sort(covered_scores.begin(), covered_scores.end(), std::greater<double>());
+      const auto used = covered_scores.size() - static_cast<std::size_t>(std::floor(
+                                                    options_.outlier_ratio * covered_scores.size()));
+      if (used > 0) {
+        overlap.score = std::accumulate(covered_scores.begin(),
+                                        covered_scores.begin() + static_cast<std::ptrdiff_t>(used),
+                                        0.0) / static_cast<double>(used);
       }
     }
-    overlap.covered = static_cast<int>(covered_scores.size());
-    overlap.covered_m = ObservedCurbLength(covered_points, options_.sanity.length_cell_m,
-                                           options_.sanity.length_max_gap_m);
-    std::sort(covered_scores.begin(), covered_scores.end(), std::greater<double>());
-    const auto used = covered_scores.size() - static_cast<std::size_t>(std::floor(
-                                                  options_.outlier_ratio * covered_scores.size()));
-    if (used > 0) {
-      overlap.score = std::accumulate(covered_scores.begin(),
-                                      covered_scores.begin() + static_cast<std::ptrdiff_t>(used),
-                                      0.0) / static_cast<double>(used);
+    stats["overlap"] = static_cast<double>(overlap.covered) / std::max(1, overlap.input);
+    stats["score_overlap"] = overlap.score;
+    stats["overlap_curb_m"] = overlap.covered_m;
+    stats["kept_points"] = static_cast<double>(solved.kept.size());
+    stats["score"] = score_kept;
+    stats["score_all_points"] = score_all;
+    stats["iterations"] = iterations;
+    stats["inlier_ratio"] = static_cast<double>(inliers) / std::max<std::size_t>(1, input.size());
+    stats["cells_matched"] = solved.eval.cells_matched;
+    stats["correction_x_m"] = c.x;
+    stats["correction_y_m"] = c.y;
+    stats["correction_yaw_deg"] = c.yaw * kRadToDeg;
+
+    // 7 (computed before the verdict so rejected frames report their geometry too).
+    const double per_cell = solved.eval.points_with_cells > 0
+                                ? static_cast<double>(solved.eval.cells_matched) /
+                                      solved.eval.points_with_cells
+                                : 0.0;
+    d.ci = PlanarInformationToConstraint(
+        solved.eval.information * (options_.information_scale * per_cell), c,
+        options_.degeneracy_ratio, options_.degeneracy_length_m);
+    const ConstraintInformation& ci = d.ci;
+    stats["weakest_eigen"] = ci.weakest_eigen_ratio;
+    stats["degenerate_directions"] = ci.degenerate_directions;
+    // Conditional standard deviations per axis; -1 where the axis is not observed.
+    auto sigma = [&](int axis, int i) {
+      return !ci.unobserved[axis] && ci.information(i, i) > 0.0
+                 ? 1.0 / std::sqrt(ci.information(i, i))
+                 : -1.0;
+    };
+    stats["sigma_x_m"] = sigma(0, 0);
+    stats["sigma_y_m"] = sigma(1, 1);
+    stats["sigma_yaw_deg"] = sigma(2, 5) > 0 ? sigma(2, 5) * kRadToDeg : -1.0;
+
+    // 6. Sanity check, part 2.
+    d.passes = sanity_.CheckAlignment(score_kept, c, &d.reason, &overlap, max_correction_m);
+    if (d.passes && ci.degenerate_directions >= 3) {
+      d.passes = false;
+      d.reason = "no observable direction (information below degeneracy_ratio everywhere)";
     }
-  }
-  stats["overlap"] = static_cast<double>(overlap.covered) / std::max(1, overlap.input);
-  stats["score_overlap"] = overlap.score;
-  stats["overlap_curb_m"] = overlap.covered_m;
-  stats["kept_points"] = static_cast<double>(kept.size());
-  stats["score"] = score_kept;
-  stats["score_all_points"] = score_all;
-  stats["iterations"] = iterations;
-  stats["inlier_ratio"] = static_cast<double>(inliers) / std::max<std::size_t>(1, input.size());
-  stats["cells_matched"] = final_eval.cells_matched;
-  stats["correction_x_m"] = c.x;
-  stats["correction_y_m"] = c.y;
-  stats["correction_yaw_deg"] = c.yaw * kRadToDeg;
-
-  // 7 (computed before the verdict so rejected frames report their geometry too).
-  const double per_cell = final_eval.points_with_cells > 0
-                              ? static_cast<double>(final_eval.cells_matched) /
-                                    final_eval.points_with_cells
-                              : 0.0;
-  const ConstraintInformation ci = PlanarInformationToConstraint(
-      final_eval.information * (options_.information_scale * per_cell), c,
-      options_.degeneracy_ratio, options_.degeneracy_length_m);
-  stats["weakest_eigen"] = ci.weakest_eigen_ratio;
-  stats["degenerate_directions"] = ci.degenerate_directions;
-  // Conditional standard deviations per axis; -1 where the axis is not observed.
-  auto sigma = [&](int axis, int i) {
-    return !ci.unobserved[axis] && ci.information(i, i) > 0.0
-               ? 1.0 / std::sqrt(ci.information(i, i))
-               : -1.0;
+    return d;
   };
-  stats["sigma_x_m"] = sigma(0, 0);
-  stats["sigma_y_m"] = sigma(1, 1);
-  stats["sigma_yaw_deg"] = sigma(2, 5) > 0 ? sigma(2, 5) * kRadToDeg : -1.0;
 
-  // 6. Sanity check, part 2.
-  if (!sanity_.CheckAlignment(score_kept, c, &result.reason, &overlap)) return result;
-  const bool partial_map = score_kept < options_.sanity.min_score;
-  if (ci.degenerate_directions >= 3) {
-    result.reason = "no observable direction (information below degeneracy_ratio everywhere)";
+  Solved solved = solve(PlanarCorrection());
+  Described described = describe(solved);
+  // A failed alignment is rejected, whatever rivals might find: adopting one far from the prior
+  // with nothing near it matching would trade a missed frame for a possible wrong lock (a half-
+  // matched street beyond the search's reach).
+  if (!described.passes) {
+    result.reason = described.reason;
     return result;
   }
   // 6b. Ambiguity: rival alignments from mirrored and laterally shifted starts (ambiguity.h).
   const AmbiguityResult ambiguity = CheckAmbiguity(
-      options_.ambiguity, c, score_kept, ci.unobserved, prior_covariance,
-      options_.sanity.gate_floor_sigma_m, options_.sanity.gate_floor_sigma_yaw_rad,
+      amb, solved.eval.correction, solved.score_all,
+      described.ci.unobserved, gate_covariance, options_.sanity.gate_floor_sigma_m,
+      options_.sanity.gate_floor_sigma_yaw_rad,
       [&](const PlanarCorrection& start, PlanarCorrection* rival, double* rival_score) {
-        const PlanarCorrection coarse = align(coarse_ndt_, entry->coarse_map, input, start, &iterations);
-        const NdtSummary e = ndt_.Evaluate(entry->map, kept, T_MB_prior,
-                                           align(ndt_, entry->map, kept, coarse, &iterations));
-        *rival = e.correction;
-        *rival_score = e.score;
+        const Solved r = solve(start);
+        *rival = r.eval.correction;
+        *rival_score = r.score_all;
       });
   stats["ambiguity_starts"] = ambiguity.starts_tried;
   stats["ambiguity_rival_ratio"] = ambiguity.best_rival_ratio;
+  stats["iterations"] = iterations;
   if (ambiguity.ambiguous) {
     result.reason = ambiguity.reason;
     return result;
   }
+  std::string adopted;
+  if (ambiguity.better_rival) {
+    // The winning hypothesis: continue from it (its own outlier removal and refinement).
+    solved = solve(ambiguity.rival);
+    described = describe(solved);
+    stats["ambiguity_adopted"] = 1.0;
+    if (!described.passes) {
+      result.reason = ambiguity.reason + "; but it fails: " + described.reason;
+      return result;
+    }
+    // Far from the prior, only P_min over all input points will do (no outlier removal, no
+    // partial-map rule): both would take a street half-matched a street away.
+    if (solved.score_all < options_.sanity.min_score) {
+      char text[120];
+      std::snprintf(text, sizeof(text), "; but it scores %.2f over all points, below P_min %.2f",
+                    solved.score_all, options_.sanity.min_score);
+      result.reason = ambiguity.reason + text;
+      return result;
+    }
+    adopted = ambiguity.reason + "; ";
+  }
+  const PlanarCorrection c = solved.eval.correction;
+  const double score_kept = solved.eval.score;
+  const std::vector<Eigen::Vector3f>& kept = solved.kept;
+  const SanityCheck::Overlap& overlap = described.overlap;
+  const ConstraintInformation& ci = described.ci;
+  const bool partial_map = score_kept < options_.sanity.min_score;
   Matrix6d information = ci.information;
   if (ambiguity.yaw_unresolved && information(5, 5) > 0.0) {
     // Only along the directions it fixes: yaw marginalized out of the planar information.
@@ -383,11 +455,16 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
     stats["sigma_yaw_deg"] = -1.0;
     stats["yaw_unresolved"] = 1.0;
   }
-  if (prior_covariance) {
+  if (gate_covariance) {
     double m2 = 0.0;
-    const bool consistent = sanity_.CheckConsistency(c, *prior_covariance, information, &m2, &result.reason);
+    const bool consistent =
+        sanity_.CheckConsistency(c, *gate_covariance, information, &m2, &result.reason);
     stats["mahalanobis2"] = m2;
-    if (!consistent) return result;
+    if (!consistent) {
+      stats["prior_disagreement"] = 1.0;  // the host says what the prior holds (plugins.md)
+      result.reason = adopted + result.reason;
+      return result;
+    }
   }
 
   plugin::PoseConstraint constraint;
@@ -431,7 +508,7 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
                   "score %.2f >= P_min; fully constrained, weakest %s (eigen ratio %.3f)",
                   score_kept, ci.weakest_direction.c_str(), ci.weakest_eigen_ratio);
   }
-  result.reason = buffer;
+  result.reason = adopted + buffer;
   return result;
 }
 

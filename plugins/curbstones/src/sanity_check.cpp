@@ -155,7 +155,7 @@ bool SanityCheck::CheckExtent(double input_curb_m, double map_curb_m, std::strin
 }
 
 bool SanityCheck::CheckAlignment(double score, const PlanarCorrection& c, std::string* reason,
-                                 const Overlap* overlap) const {
+                                 const Overlap* overlap, double max_correction_m) const {
   char buffer[320];
   if (!(score >= options_.min_score)) {
     const double fraction =
@@ -178,9 +178,10 @@ bool SanityCheck::CheckAlignment(double score, const PlanarCorrection& c, std::s
     }
   }
   const double t = std::hypot(c.x, c.y);
-  if (t > options_.max_correction_m) {
+  const double max_t = max_correction_m > 0.0 ? max_correction_m : options_.max_correction_m;
+  if (t > max_t) {
     std::snprintf(buffer, sizeof(buffer), "correction %.2f m exceeds max_correction %.2f m", t,
-                  options_.max_correction_m);
+                  max_t);
     *reason = buffer;
     return false;
   }

@@ -44,9 +44,11 @@ struct Tally {
 /// Tracks `s` from priors around `start` (a grid of +-0.3 m along, +-0.4 m lateral, +-2 deg)
 /// and counts the accepted frames farther than 0.5 m from the truth.
 Tally TrackFrom(const Scene& s, const FakeMap& map, const Pose& start, const Matrix6d& covariance,
-          const std::vector<Polyline>* seen = nullptr, bool ambiguity_test = true) {
+          const std::vector<Polyline>* seen = nullptr, bool ambiguity_test = true,
+          const AmbiguityOptions* ambiguity = nullptr) {
   Tally t;
   CurbTrackerOptions options;
+  if (ambiguity) options.ambiguity = *ambiguity;
   options.ambiguity.enabled = ambiguity_test;
   CurbTracker tracker(options);
   for (double dx : {-0.3, 0.3}) {
@@ -143,6 +145,35 @@ TEST(FailureSuite, AParallelStreetEightMetresAway) {
   EXPECT_GT(t.accepted, 0);
 }
 
+TEST(FailureSuite, AGnssFixTenMetresOffUnderAReportedTwoAndAHalf) {
+  // The robustness sweep's wrong lock (GNSS bias 4 m per axis, 2.5 m reported): the fix puts the
+  // car a street's width beside the truth, where one observed curb lies on the map's other curb
+  // (a 10.5 m wide street, the car in its right lane).
+  Scene s = synthetic::StraightRoad(3 * kLane / 2);
+  s.T_MB = Pose::FromXYZYaw(0, -kLane / 2, 0, 0);
+  const FakeMap map = MapOf(s);
+  const Matrix6d gnss = Covariance(2.5, 0.05);
+  const Pose off = s.T_MB * Pose::FromXYZYaw(0, 3 * kLane, 0, 0);
+  // Searched only as far as the reported sigma allows (session 4's test: offsets 3.5 and 7 m,
+  // the prior as reported), the half match is accepted: the lock the sweep found.
+  AmbiguityOptions narrow;
+  narrow.lateral_offsets_m = {3.5, 7.0};
+  narrow.loose_prior_scale = 1.0;
+  Tally t = TrackFrom(s, map, off, gnss, nullptr, true, &narrow);
+  Print("GNSS fix 10.5 m off, searched within its reported sigma", t);
+  EXPECT_GT(t.wrong, 0);
+  // Searched as a loose prior: the right alignment is among the hypotheses, scores twice the
+  // half match and is adopted: found, not only the wrong one refused.
+  t = TrackFrom(s, map, off, gnss);
+  Print("GNSS fix 10.5 m off", t);
+  EXPECT_EQ(t.wrong, 0);
+  EXPECT_EQ(t.accepted, t.frames);
+  // Off by more than the search reaches with nothing matching at the fix: rejected, not adopted.
+  t = TrackFrom(s, map, s.T_MB * Pose::FromXYZYaw(0, 20.0, 0, 0), gnss);
+  Print("GNSS fix 20 m off, nothing matches there", t);
+  EXPECT_EQ(t.accepted, 0);
+}
+
 TEST(FailureSuite, ACurbALaneAwayFromAnother) {
   // A second curb a lane beyond the right one (a bus lane's island); only the right curb is seen
   // (parked cars hide the left one).
@@ -181,7 +212,7 @@ TEST(Ambiguity, RivalsOnlyWhereThePriorAllowsThem) {
   const Matrix6d tracked = Covariance(0.05, 0.01);
   AmbiguityResult r = CheckAmbiguity(o, {}, 2.0, unobserved, &tracked, 0.15, 0.0175, same);
   EXPECT_EQ(calls, 0);
-  EXPECT_EQ(r.starts_skipped, 9);
+  EXPECT_EQ(r.starts_skipped, 17);  // 4 offsets x 2 sides, turned and not, and turned alone
   EXPECT_FALSE(r.ambiguous);
   // No covariance: the gate floors, likewise.
   r = CheckAmbiguity(o, {}, 2.0, unobserved, nullptr, 0.15, 0.0175, same);
@@ -217,6 +248,72 @@ TEST(Ambiguity, RivalsOnlyWhereThePriorAllowsThem) {
   EXPECT_TRUE(r.yaw_unresolved);
 }
 
+TEST(Ambiguity, AClearlyBetterRivalIsAdoptedAndANearTieIsAmbiguous) {
+  AmbiguityOptions o;
+  const bool unobserved[3] = {true, false, false};
+  const Matrix6d loose = Covariance(6.0, 0.05);
+  // The start 10.5 m to the right finds an alignment scoring twice the prior's: adopted.
+  auto better = [](const PlanarCorrection& start, PlanarCorrection* out, double* score) {
+    *out = start;
+    *score = start.y < -10.0 && start.y > -11.0 ? 2.0 : 0.4;
+  };
+  AmbiguityResult r = CheckAmbiguity(o, {}, 1.0, unobserved, &loose, 0.15, 0.0175, better);
+  EXPECT_FALSE(r.ambiguous) << r.reason;
+  EXPECT_TRUE(r.better_rival);
+  EXPECT_NEAR(r.rival.y, -10.5, 1e-12);
+  EXPECT_NEAR(r.rival_score, 2.0, 1e-12);
+  EXPECT_NEAR(r.best_rival_ratio, 0.5, 1e-12);  // the runner-up (the prior's) over the winner
+  EXPECT_NE(r.reason.find("adopted the alignment from lateral -10.5 m"), std::string::npos)
+      << r.reason;
+  // The solution from the prior failed (score 0): the rival still wins.
+  r = CheckAmbiguity(o, {}, 0.0, unobserved, &loose, 0.15, 0.0175, better);
+  EXPECT_TRUE(r.better_rival);
+  // Two rivals, 7 m apart, both beating the prior but within 80 % of each other: ambiguous.
+  auto tie = [](const PlanarCorrection& start, PlanarCorrection* out, double* score) {
+    *out = start;
+    *score = std::abs(start.y + 10.5) < 0.1 ? 2.0 : std::abs(start.y + 3.5) < 0.1 ? 1.7 : 0.4;
+  };
+  r = CheckAmbiguity(o, {}, 1.0, unobserved, &loose, 0.15, 0.0175, tie);
+  EXPECT_TRUE(r.ambiguous);
+  EXPECT_FALSE(r.better_rival);
+  EXPECT_NEAR(r.rival.y, -10.5, 1e-12);
+  // Nothing converges anywhere (every score 0): nothing to adopt, nothing ambiguous.
+  auto none = [](const PlanarCorrection& start, PlanarCorrection* out, double* score) {
+    *out = start;
+    *score = 0.0;
+  };
+  r = CheckAmbiguity(o, {}, 0.0, unobserved, &loose, 0.15, 0.0175, none);
+  EXPECT_FALSE(r.ambiguous);
+  EXPECT_FALSE(r.better_rival);
+}
+
+TEST(Ambiguity, ALoosePriorIsSearchedWider) {
+  AmbiguityOptions o;
+  const Matrix6d tracked = Covariance(0.3, 0.02), gnss = Covariance(2.5, 0.05);
+  EXPECT_FALSE(IsLoosePrior(o, tracked));
+  EXPECT_TRUE(IsLoosePrior(o, gnss));
+  EXPECT_EQ(SearchCovariance(o, tracked), tracked);
+  EXPECT_NEAR(SearchCovariance(o, gnss)(0, 0), 2.5 * 2.5 * 2.5 * 2.5, 1e-9);
+  EXPECT_NEAR(SearchCovariance(o, gnss)(5, 5), 0.05 * 0.05 * 2.5 * 2.5, 1e-12);
+  // A GNSS fix reporting 2.5 m: the 10.5 m and 14 m starts are tried only when scaled.
+  int calls = 0;
+  auto count = [&](const PlanarCorrection&, PlanarCorrection* out, double* score) {
+    ++calls;
+    *out = PlanarCorrection{};
+    *score = 2.0;
+  };
+  const bool unobserved[3] = {true, false, false};
+  CheckAmbiguity(o, {}, 2.0, unobserved, &gnss, 0.15, 0.0175, count);
+  EXPECT_EQ(calls, 4);
+  calls = 0;
+  const Matrix6d wide = SearchCovariance(o, gnss);
+  CheckAmbiguity(o, {}, 2.0, unobserved, &wide, 0.15, 0.0175, count);
+  EXPECT_EQ(calls, 8);
+  // Off: the prior as it is.
+  o.enabled = false;
+  EXPECT_EQ(SearchCovariance(o, gnss), gnss);
+}
+
 TEST(AmbiguityOptions, ReadAndRefuseBadValues) {
   config::Section root;
   std::string error;
@@ -237,6 +334,21 @@ TEST(AmbiguityOptions, ReadAndRefuseBadValues) {
   EXPECT_FALSE(root.Finish(&error));
   EXPECT_NE(error.find("score_ratio"), std::string::npos) << error;
   EXPECT_NE(error.find("wat"), std::string::npos) << error;
+  ASSERT_TRUE(config::Section::LoadString(
+      "ambiguity: {loose_prior_sigma: 2.0, loose_prior_scale: 3.0}\n", "t.yaml", &root, &error));
+  s = root.Child("ambiguity");
+  o = AmbiguityOptions();
+  ReadOptions(s, &o);
+  ASSERT_TRUE(root.Finish(&error)) << error;
+  EXPECT_DOUBLE_EQ(o.loose_prior_sigma_m, 2.0);
+  EXPECT_DOUBLE_EQ(o.loose_prior_scale, 3.0);
+  ASSERT_TRUE(config::Section::LoadString("ambiguity:\n  loose_prior_scale: 0.5\n", "t.yaml",
+                                          &root, &error));
+  s = root.Child("ambiguity");
+  ReadOptions(s, &o);
+  EXPECT_FALSE(root.Finish(&error));
+  EXPECT_NE(error.find("loose_prior_scale"), std::string::npos) << error;
+  EXPECT_NE(error.find("t.yaml"), std::string::npos) << error;
 }
 
 }  // namespace

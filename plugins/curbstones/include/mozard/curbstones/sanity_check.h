@@ -90,9 +90,10 @@ class SanityCheck {
     double score = 0.0;
   };
   /// After registration: the score reaches P_min (or, with `overlap`, the partial-map rule of
-  /// SanityCheckOptions::min_overlap holds) and the correction is plausible.
+  /// SanityCheckOptions::min_overlap holds) and the correction is plausible: within
+  /// `max_correction_m` (> 0; otherwise the option's) and max_correction_yaw.
   bool CheckAlignment(double score, const PlanarCorrection& correction, std::string* reason,
-                      const Overlap* overlap = nullptr) const;
+                      const Overlap* overlap = nullptr, double max_correction_m = 0.0) const;
   /// The innovation gate (see SanityCheckOptions::innovation_gate). `prior_covariance` and
   /// `information` are 6x6 in the body-frame [rho; phi] convention; only (x, y, yaw) are used, and
   /// only the directions `information` observes. Writes the Mahalanobis distance squared.
