@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <set>
 
 #include <spdlog/spdlog.h>
@@ -263,6 +264,11 @@ struct Localizer::Impl {
   PoseGraph graph;
   EstimatorState state = EstimatorState::kInitializing;
   Stamp last_accepted;
+  /// Where the prior came from: the (re-)initialization and, per plugin, its last map
+  /// constraint added since then (PriorSource).
+  Stamp initialized_at;
+  std::string initialized_by;
+  std::map<std::string, Stamp> constrained_by;
   std::optional<Stamp> last_data;  ///< stamp of the previous measurement (restart on a gap)
   int gnss_disagreements = 0;      ///< consecutive fixes far from the estimate
   FrameReport pending;             ///< events of measurements without a report (odometry)
@@ -516,6 +522,34 @@ struct Localizer::Impl {
     return true;
   }
 
+  void MarkInitialized(Stamp stamp, const char* by) {
+    initialized_at = stamp;
+    initialized_by = by;
+    constrained_by.clear();
+  }
+
+  /// "the prior holds visual_keypoints (0.05 s ago) and the GNSS initialization (8.31 s ago)":
+  /// the map modalities other than `except` whose constraints the graph took since the last
+  /// (re-)initialization, newest first.
+  std::string PriorSource(Stamp now, const std::string& except) const {
+    std::vector<std::pair<double, std::string>> ages;
+    for (const auto& [name, stamp] : constrained_by) {
+      if (name != except) ages.emplace_back((now - stamp).ToSeconds(), name);
+    }
+    std::sort(ages.begin(), ages.end());
+    std::string text = "the prior holds ";
+    char buffer[96];
+    for (const auto& [age, name] : ages) {
+      std::snprintf(buffer, sizeof(buffer), "%s (%.2f s ago), ", name.c_str(), age);
+      text += buffer;
+    }
+    if (ages.empty()) text += "no other modality's constraint, only ";
+    std::snprintf(buffer, sizeof(buffer), "the %s initialization (%.2f s ago)",
+                  initialized_by.empty() ? "last" : initialized_by.c_str(),
+                  (now - initialized_at).ToSeconds());
+    return text + buffer + " and odometry";
+  }
+
   /// The GNSS watchdog (EstimatorOptions::gnss_divergence_*). True when the estimate diverged.
   bool GnssDisagrees(const GnssFix& fix, const PoseWithCovariance& estimate) {
     const EstimatorOptions& o = config.estimator;
@@ -594,6 +628,7 @@ struct Localizer::Impl {
       const bool reinit = state == EstimatorState::kLost;
       if (Initialize(data.gnss, &kind, &reason)) {
         last_accepted = data.stamp;
+        MarkInitialized(data.stamp, "GNSS");
         last_init_failure.clear();
         gnss_disagreements = 0;
         if (reinit) ++summary.reinitializations;
@@ -641,7 +676,17 @@ struct Localizer::Impl {
       }
       summary.dropped_constraints += result.accepted ? p.constraints - p.constraints_added : 0;
       ++(result.accepted ? summary.accepted_by_plugin : summary.rejected_by_plugin)[s->name];
-      if (result.accepted && s->map_constraint && p.constraints_added > 0) r.localized = true;
+      if (result.accepted && s->map_constraint && p.constraints_added > 0) {
+        r.localized = true;
+        constrained_by[s->name] = data.stamp;
+      }
+      // A rejection because the modality's solution disagrees with the prior (the stats
+      // convention of docs/plugins.md): say which modalities the prior holds, so a curb lock
+      // refused by a visual fix (or the other way round) reads as such.
+      auto disagreement = p.stats.find("prior_disagreement");
+      if (!result.accepted && disagreement != p.stats.end() && disagreement->second > 0) {
+        p.reason += "; " + PriorSource(data.stamp, s->name);
+      }
       r.plugins.push_back(std::move(p));
     }
 
@@ -831,6 +876,7 @@ bool Localizer::Initialize(Stamp stamp, const PoseWithCovariance& T_MB, std::str
   m.graph.Initialize(stamp, prior);
   m.odometry.DropBefore(stamp);
   m.last_accepted = stamp;
+  m.MarkInitialized(stamp, "given pose");
   m.last_data = stamp;  // the restart-on-gap clock starts here
   m.gnss_disagreements = 0;
   m.last_init_failure.clear();

@@ -118,9 +118,33 @@ class MirrorCurbs : public plugin::ModalityPlugin {
   }
 };
 
+/// A second curb-like modality whose every solution disagrees with the prior: it rejects each
+/// frame the way the curb plugin's innovation gate does (stats prior_disagreement, plugins.md).
+class DisagreeingCurbs : public plugin::ModalityPlugin {
+ public:
+  std::string name() const override { return "disagreeing_curbs"; }
+  std::vector<MeasurementType> consumes() const override { return {MeasurementType::kCurbs}; }
+  std::vector<plugin::LayerRequest> map_layers() const override {
+    return {{layers::kCurbSplines, 30.0}};
+  }
+  bool Configure(config::Section& s, std::string*) override { return s.ok(); }
+  bool SetRig(const SensorRig&, std::string*) override { return true; }
+  plugin::FrameResult Process(const plugin::Measurement&, const plugin::Prior& prior,
+                              const plugin::MapAccess&) override {
+    plugin::FrameResult r;
+    r.reason = prior.valid ? "correction (0.00 m, 3.50 m, 0.00 deg) disagrees with the prior"
+                           : "no prior";
+    if (prior.valid) r.stats["prior_disagreement"] = 1.0;
+    return r;
+  }
+};
+
 }  // namespace
 }  // namespace mozard::server
 
+MOZARD_PLUGIN(mozard::server::DisagreeingCurbs, disagreeing_curbs)
+static const mozard::plugin::BuiltinRegistration register_disagreeing_curbs(
+    &mozard_plugin_descriptor_disagreeing_curbs);
 MOZARD_PLUGIN(mozard::server::TruthCurbs, truth_curbs)
 static const mozard::plugin::BuiltinRegistration register_truth_curbs(&mozard_plugin_descriptor_truth_curbs);
 MOZARD_PLUGIN(mozard::server::MirrorCurbs, mirror_curbs)
@@ -359,6 +383,37 @@ TEST(Localizer, AWrongGivenHeadingIsCaughtByTheMotionAndRecovered) {
     EXPECT_GT(right_after, 150);
     EXPECT_EQ(localizer->summary().reinitializations, 1);
   }
+}
+
+// The modalities check each other through the prior; a rejection for disagreeing with it says
+// which modalities (and which initialization) the prior holds.
+TEST(Localizer, ARejectionForDisagreeingWithThePriorSaysWhatThePriorHolds) {
+  const Drive d = MakeDrive(0.0, 8.0);
+  std::string error;
+  auto localizer = Localizer::Create(
+      Config("plugins:\n  truth_curbs: {lateral_sigma_m: 0.05}\n  disagreeing_curbs: {}\n"), d.map,
+      &error);
+  ASSERT_TRUE(localizer) << error;
+  int attributed = 0;
+  bool truth_accepted = false;
+  for (const auto& r : RunDrive(*localizer, d)) {
+    for (const auto& p : r.plugins) {
+      if (p.plugin == "truth_curbs" && p.accepted) truth_accepted = true;
+      if (p.plugin != "disagreeing_curbs" || p.reason == "no prior") continue;
+      EXPECT_FALSE(p.accepted);
+      EXPECT_NE(p.reason.find("the GNSS initialization ("), std::string::npos) << p.reason;
+      EXPECT_EQ(p.reason.find("disagreeing_curbs ("), std::string::npos) << p.reason;  // not itself
+      if (truth_accepted) {
+        // truth_curbs ran first in the same frame: its constraint is 0 s old.
+        EXPECT_NE(p.reason.find("the prior holds truth_curbs (0.00 s ago)"), std::string::npos)
+            << p.reason;
+        ++attributed;
+      } else {
+        EXPECT_NE(p.reason.find("no other modality's constraint"), std::string::npos) << p.reason;
+      }
+    }
+  }
+  EXPECT_GT(attributed, 10);
 }
 
 TEST(Localizer, DeadReckonsWithoutMapConstraintsAndRecovers) {
