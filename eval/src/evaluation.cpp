@@ -115,6 +115,7 @@ bool EvalOptions::IsValid(std::string* error) const {
   if (!(max_reference_gap_s > 0)) return Fail(error, "max_reference_gap_s: must be > 0");
   if (!(rpe_distance_m > 0)) return Fail(error, "rpe_distance_m: must be > 0");
   if (!(min_travel_step_m >= 0)) return Fail(error, "min_travel_step_m: must be >= 0");
+  if (!(wrong_lateral_m > 0)) return Fail(error, "wrong_lateral_m: must be > 0");
   return true;
 }
 
@@ -225,6 +226,7 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
     const Eigen::Vector3d d = E.translation() - R.translation();
     planar.push_back(d.head<2>().norm());
     lateral.push_back(std::abs((R.rotation().conjugate() * d).y()));
+    r.wrong_lateral += lateral.back() > options.wrong_lateral_m ? 1 : 0;
     orientation.push_back(RotationAngleDeg(R.rotation().conjugate() * E.rotation()));
     full.push_back(d.norm());
     pairs.push_back({i, static_cast<std::size_t>(j), R});
@@ -282,6 +284,8 @@ std::string EvalResult::FullReport() const {
                     localized_distance_m, reference_distance_m);
   line("planar error", planar_m, "m");
   line("lateral error", lateral_m, "m");
+  os << fmt::format("  wrong lateral    {} localized poses more than {:.2f} m off laterally\n",
+                    wrong_lateral, options.wrong_lateral_m);
   line("orientation", orientation_deg, "deg");
   os << fmt::format("  ATE (no alignment) rmse {:.4f} m 3D, {:.4f} m planar\n", ate_rmse_m, ate_planar_rmse_m);
   os << fmt::format("  RPE over {:.1f} m:\n", options.rpe_distance_m);
@@ -303,6 +307,8 @@ std::string EvalResult::ToJson() const {
   j["recall"] = recall;
   j["planar_m"] = StatsJson(planar_m);
   j["lateral_m"] = StatsJson(lateral_m);
+  j["wrong_lateral"] = wrong_lateral;
+  j["wrong_lateral_m"] = options.wrong_lateral_m;
   j["orientation_deg"] = StatsJson(orientation_deg);
   j["ate_rmse_m"] = ate_rmse_m;
   j["ate_planar_rmse_m"] = ate_planar_rmse_m;

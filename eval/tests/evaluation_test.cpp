@@ -61,12 +61,26 @@ TEST(Evaluate, ErrorsMatchHandComputedValues) {
   // lateral sorted 0 0 0.1 0.2 0.3: median 0.1, p90 0.2 + 0.6 * 0.1 = 0.26
   EXPECT_NEAR(r.lateral_m.median, 0.1, 1e-9);
   EXPECT_NEAR(r.lateral_m.p90, 0.26, 1e-9);
+  EXPECT_EQ(r.wrong_lateral, 0);  // none beyond 0.5 m
   // orientation sorted 0 0 1 2 4 deg: median 1, p90 2 + 0.6 * 2 = 3.2
   EXPECT_NEAR(r.orientation_deg.median, 1.0, 1e-9);
   EXPECT_NEAR(r.orientation_deg.p90, 3.2, 1e-9);
   // ATE 3D: sqrt((0.01 + 0.09 + 0.25 + 0.04 + 0.04) / 5), no alignment
   EXPECT_NEAR(r.ate_rmse_m, std::sqrt(0.43 / 5), 1e-9);
   EXPECT_NEAR(r.ate_planar_rmse_m, std::sqrt(0.39 / 5), 1e-9);
+}
+
+TEST(Evaluate, CountsLocalizedPosesLaterallyBeyondTheWrongLockDistance) {
+  EvalOptions o;
+  o.wrong_lateral_m = 0.25;  // lateral 0.3 (t4) is beyond, 0.2 (t8) and the along-track 0.3 not
+  EvalResult r;
+  std::string error;
+  ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, o, &r, &error)) << error;
+  EXPECT_EQ(r.wrong_lateral, 1);
+  EXPECT_NE(r.ToJson().find("\"wrong_lateral\": 1"), std::string::npos) << r.ToJson();
+  o.wrong_lateral_m = 0.0;
+  EXPECT_FALSE(Evaluate(Estimates(), NorthReference(), nullptr, o, &r, &error));
+  EXPECT_NE(error.find("wrong_lateral_m"), std::string::npos) << error;
 }
 
 TEST(Evaluate, RecallWithoutFramesCountsEachPoseForItsHoldTime) {

@@ -130,6 +130,7 @@ bool RunPoint(const SweepOptions& options, const std::string& config_path, const
   point->curb_recall = curbs.recall;
   point->lateral_p50_m = result.lateral_m.median;
   point->lateral_p90_m = result.lateral_m.p90;
+  point->wrong_lateral = result.wrong_lateral;
   point->planar_p50_m = result.planar_m.median;
   point->seconds = Seconds(t0);
   return true;
@@ -187,7 +188,8 @@ std::string Row(const SweepPoint& p) {
   return "| " + p.knob + " | " + Fmt("%g", p.value) + (p.is_default ? " (base)" : "") + " | " +
          Fmt("%.0f", p.curb_points_per_frame) + " | " + Fmt("%.2f %%", 100 * p.recall) + " | " +
          Fmt("%.2f %%", 100 * p.curb_recall) + " | " + Fmt("%.3f", p.lateral_p50_m) + " | " +
-         Fmt("%.3f", p.lateral_p90_m) + " | " + Fmt("%.3f", p.planar_p50_m) + " |\n";
+         Fmt("%.3f", p.lateral_p90_m) + " | " + Fmt("%.3f", p.planar_p50_m) + " | " +
+         std::to_string(p.wrong_lateral) + " |\n";
 }
 
 }  // namespace
@@ -226,7 +228,8 @@ bool SweepOptions::IsValid(std::string* error) const {
 std::string SweepResult::Table() const {
   std::string out =
       "| knob | value | curb points per frame | MOZARD recall | curb accepted | lateral p50 [m] | "
-      "lateral p90 [m] | planar p50 [m] |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+      "lateral p90 [m] | planar p50 [m] | localized > 0.5 m lateral |\n"
+      "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
   for (const auto& p : points) out += Row(p);
   return out;
 }
@@ -333,7 +336,8 @@ bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* err
     j.push_back({{"knob", p.knob}, {"value", p.value}, {"default", p.is_default},
                  {"curb_points_per_frame", p.curb_points_per_frame}, {"recall", p.recall},
                  {"curb_recall", p.curb_recall}, {"lateral_p50_m", p.lateral_p50_m},
-                 {"lateral_p90_m", p.lateral_p90_m}, {"planar_p50_m", p.planar_p50_m}});
+                 {"lateral_p90_m", p.lateral_p90_m}, {"planar_p50_m", p.planar_p50_m},
+                 {"wrong_lateral", p.wrong_lateral}});
   }
   std::ofstream(out / "sweep.json") << j.dump(1) << "\n";
   if (!md) return Fail(error, (out / "sweep.md").string() + ": cannot write");

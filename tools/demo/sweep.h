@@ -41,6 +41,7 @@ struct SweepPoint {
   double recall = 0;                 ///< MOZARD, in [0, 1]
   double curb_recall = 0;            ///< frames with an accepted curb alignment
   double lateral_p50_m = 0, lateral_p90_m = 0, planar_p50_m = 0;
+  std::int64_t wrong_lateral = 0;  ///< localized poses > 0.5 m off laterally (wrong locks)
   double seconds = 0;
 };
 

@@ -46,6 +46,9 @@ struct EvalOptions {
   double max_reference_gap_s = 1.0;
   /// Distance of reference travel over which the RPE is computed [m].
   double rpe_distance_m = 10.0;
+  /// A localized pose laterally farther than this from the reference is a wrong lock [m]
+  /// (EvalResult::wrong_lateral): "localized" in the wrong lane or street.
+  double wrong_lateral_m = 0.5;
   /// Travel is summed between reference poses at least this far apart [m], so that the noise of
   /// a 100 Hz RTK reference (and jitter while standing) does not count as distance.
   double min_travel_step_m = 0.5;
@@ -76,6 +79,8 @@ struct EvalResult {
   double localized_distance_m = 0;
   double recall = 0;                   ///< localized_distance_m / reference_distance_m, in [0, 1]
   ErrorStats planar_m, lateral_m, orientation_deg;
+  /// Evaluated (localized) poses laterally more than options.wrong_lateral_m off.
+  std::int64_t wrong_lateral = 0;
   double ate_rmse_m = 0;               ///< 3D, no alignment
   double ate_planar_rmse_m = 0;        ///< = planar_m.rmse
   ErrorStats rpe_translation_m, rpe_rotation_deg;
