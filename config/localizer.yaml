@@ -41,6 +41,10 @@ localizer:
     init_yaw_sigma_rad: 0.15         # orientation taken from the nearest map vertex (map_vertex)
     init_roll_pitch_sigma_rad: 0.03
     init_height_sigma_m: 0.5
+    init_hint_max_age_s: 5.0         # while initializing, map plugins get the latest fix (this
+                                     #   fresh) as a position hint; one that localizes from it
+                                     #   (visual global match) initializes the estimator (0: off)
+    init_from_plugin_scale: 2.0      # ... with its covariance scaled by this squared
     dead_reckoning_after_s: 1.0      # no accepted map constraint this long -> dead_reckoning
     lost_sigma_m: 3.0                # horizontal 1-sigma beyond this -> lost (re-init from GNSS)
     reinit_heading_gate_rad: 1.6

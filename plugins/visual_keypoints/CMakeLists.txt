@@ -10,6 +10,7 @@ add_library(mozard_visual STATIC
   src/camera.cpp
   src/features.cpp
   src/map_tracker.cpp
+  src/global_match.cpp
   src/map_builder.cpp
   src/visual_keypoints_plugin.cpp
   src/kitti_raw.cpp)
@@ -31,7 +32,7 @@ mozard_add_command(NAME import_kitti_raw
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME visual_keypoints_tests
     SOURCES tests/camera_test.cpp tests/features_test.cpp tests/map_tracker_test.cpp tests/map_builder_test.cpp
-            tests/plugin_test.cpp tests/kitti_raw_test.cpp
+            tests/plugin_test.cpp tests/kitti_raw_test.cpp tests/global_match_test.cpp
     LIBS mozard::visual ${OpenCV_LIBS})
   target_include_directories(visual_keypoints_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src
     ${CMAKE_CURRENT_SOURCE_DIR}/tests)

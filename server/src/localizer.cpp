@@ -43,6 +43,8 @@ bool EstimatorOptions::IsValid(std::string* error) const {
   }
   if (!(init_roll_pitch_sigma_rad > 0)) return fail("init_roll_pitch_sigma_rad: must be > 0");
   if (!(init_height_sigma_m > 0)) return fail("init_height_sigma_m: must be > 0");
+  if (!(init_hint_max_age_s >= 0)) return fail("init_hint_max_age_s: must be >= 0 (0 disables)");
+  if (!(init_from_plugin_scale >= 1)) return fail("init_from_plugin_scale: must be >= 1");
   if (!(dead_reckoning_after_s > 0)) return fail("dead_reckoning_after_s: must be > 0");
   if (!(lost_sigma_m > 0)) return fail("lost_sigma_m: must be > 0");
   if (!(restart_gap_s >= 0)) return fail("restart_gap_s: must be >= 0 (0 disables)");
@@ -83,6 +85,8 @@ void ReadOptions(config::Section& section, EstimatorOptions* o) {
   section.GetDegrees("init_vertex_match_sigma_deg", &o->init_vertex_match_sigma_rad);
   section.Get("init_roll_pitch_sigma_rad", &o->init_roll_pitch_sigma_rad);
   section.Get("init_height_sigma_m", &o->init_height_sigma_m);
+  section.Get("init_hint_max_age_s", &o->init_hint_max_age_s);
+  section.Get("init_from_plugin_scale", &o->init_from_plugin_scale);
   section.Get("dead_reckoning_after_s", &o->dead_reckoning_after_s);
   section.Get("lost_sigma_m", &o->lost_sigma_m);
   section.Get("restart_gap_s", &o->restart_gap_s);
@@ -269,6 +273,13 @@ struct Localizer::Impl {
   Stamp initialized_at;
   std::string initialized_by;
   std::map<std::string, Stamp> constrained_by;
+  /// The latest GNSS fix in M, the position hint of plugins while initializing.
+  struct Hint {
+    Stamp stamp;
+    Eigen::Vector3d p_M;
+    double sigma_m = 0.0;
+  };
+  std::optional<Hint> hint;
   std::optional<Stamp> last_data;  ///< stamp of the previous measurement (restart on a gap)
   int gnss_disagreements = 0;      ///< consecutive fixes far from the estimate
   FrameReport pending;             ///< events of measurements without a report (odometry)
@@ -550,6 +561,54 @@ struct Localizer::Impl {
     return text + buffer + " and odometry";
   }
 
+  /// While initializing: the latest GNSS fix as the plugins' position hint, when fresh enough;
+  /// its sigma grows by the odometry distance driven since the fix.
+  void SetPositionHint(Stamp stamp, plugin::Prior* prior) {
+    const double max_age = config.estimator.init_hint_max_age_s;
+    if (!hint || !(max_age > 0) || stamp < hint->stamp ||
+        (stamp - hint->stamp).ToSeconds() > max_age) {
+      return;
+    }
+    double driven = 0.0;
+    if (motion_last && *motion_last == hint->stamp && stamp > hint->stamp) {
+      const RelativeMotion m = motion_odometry.Integrate(hint->stamp, stamp);
+      driven = m.distance_m;
+    }
+    prior->has_position_hint = true;
+    prior->position_hint_M = hint->p_M;
+    prior->position_hint_sigma_m = hint->sigma_m + driven;
+  }
+
+  /// Initializes from an accepted pose constraint of a plugin that localized without a pose
+  /// (given the position hint): the constraint's information must be of full rank; its inverse,
+  /// scaled by init_from_plugin_scale^2, is the first pose's covariance.
+  bool InitializeFromPlugin(Stamp stamp, const Slot& slot, const plugin::Constraints& c,
+                            const std::string& why, FrameReport* r) {
+    if (c.poses.size() != 1 || !(config.estimator.init_hint_max_age_s > 0)) return false;
+    const plugin::PoseConstraint& pc = c.poses.front();
+    const Matrix6d info = 0.5 * (pc.information + pc.information.transpose());
+    const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(info);
+    if (eig.info() != Eigen::Success || !(eig.eigenvalues().minCoeff() > 1e-9) ||
+        !info.allFinite() || !pc.T_MB.translation().allFinite()) {
+      return false;
+    }
+    PoseWithCovariance first;
+    first.pose = pc.T_MB;
+    const double k = config.estimator.init_from_plugin_scale;
+    first.covariance = eig.eigenvectors() * eig.eigenvalues().cwiseInverse().asDiagonal() *
+                       eig.eigenvectors().transpose() * (k * k);
+    first.covariance = 0.5 * (first.covariance + first.covariance.transpose());
+    graph.Initialize(stamp, first);
+    odometry.DropBefore(stamp);
+    last_accepted = stamp;
+    MarkInitialized(stamp, slot.name.c_str());
+    gnss_disagreements = 0;
+    last_init_failure.clear();
+    Transition(EstimatorState::kTracking, stamp,
+               "initialized from " + slot.name + " without a pose (" + why + ")", r);
+    return true;
+  }
+
   /// The GNSS watchdog (EstimatorOptions::gnss_divergence_*). True when the estimate diverged.
   bool GnssDisagrees(const GnssFix& fix, const PoseWithCovariance& estimate) {
     const EstimatorOptions& o = config.estimator;
@@ -583,7 +642,16 @@ struct Localizer::Impl {
       if (!motion_last) motion_odometry.DropBefore(data.stamp);
       ++summary.odometry_samples;
     }
-    if (data.type == MeasurementType::kGnss) AddMotionFix(data.gnss);
+    if (data.type == MeasurementType::kGnss) {
+      AddMotionFix(data.gnss);
+      GeoReference origin;
+      if (map.GetGeoReference(&origin) && data.gnss.horizontal_sigma_m > 0) {
+        hint = Hint{data.stamp,
+                    GeodeticToEnu(origin, data.gnss.latitude_deg, data.gnss.longitude_deg,
+                                  data.gnss.altitude_m),
+                    data.gnss.horizontal_sigma_m};
+      }
+    }
     std::vector<Slot*> consumers;
     for (Slot& s : slots) {
       if (std::find(s.consumes.begin(), s.consumes.end(), data.type) != s.consumes.end()) {
@@ -650,10 +718,12 @@ struct Localizer::Impl {
       graph.AddNode(data.stamp, motion.T_ij, motion.covariance);
       odometry.DropBefore(data.stamp);
     }
-    const bool has_node = graph.initialized() && graph.HasNode(data.stamp);
+    bool has_node = graph.initialized() && graph.HasNode(data.stamp);
     if (has_node) {
       prior.T_MB = graph.Newest();
       prior.valid = true;
+    } else if (!graph.initialized()) {
+      SetPositionHint(data.stamp, &prior);
     }
 
     // 3. The plugins' constraints.
@@ -669,7 +739,15 @@ struct Localizer::Impl {
       p.milliseconds = result.milliseconds > 0 ? result.milliseconds : Ms(tp);
       const plugin::Constraints& c = result.constraints;
       p.constraints = static_cast<int>(c.poses.size() + c.positions.size() + c.costs.size());
-      if (result.accepted && has_node) {
+      if (result.accepted && !has_node && prior.has_position_hint && s->map_constraint &&
+          InitializeFromPlugin(data.stamp, *s, c, result.reason, &r)) {
+        has_node = true;  // the plugins after this one get the pose as their prior
+        prior.T_MB = graph.Newest();
+        prior.valid = true;
+        prior.has_position_hint = false;
+        r.localized = true;
+        constrained_by[s->name] = data.stamp;
+      } else if (result.accepted && has_node) {
         for (const auto& x : c.poses) p.constraints_added += graph.AddPoseConstraint(x);
         for (const auto& x : c.positions) p.constraints_added += graph.AddPositionConstraint(x);
         for (const auto& x : c.costs) p.constraints_added += graph.AddCostConstraint(x);

@@ -139,9 +139,51 @@ class DisagreeingCurbs : public plugin::ModalityPlugin {
   }
 };
 
+/// A modality that localizes without a pose (as the visual plugin's global match does): while
+/// the host initializes it answers from the position hint alone, with a full-rank pose at the
+/// truth; once there is a prior, the same full pose. Counts the hints it was given.
+class GlobalPose : public plugin::ModalityPlugin {
+ public:
+  static int hints;
+  static double hint_error_m;
+  std::string name() const override { return "global_pose"; }
+  std::vector<MeasurementType> consumes() const override { return {MeasurementType::kCurbs}; }
+  std::vector<plugin::LayerRequest> map_layers() const override {
+    return {{layers::kCurbSplines, 30.0}};
+  }
+  bool Configure(config::Section& s, std::string*) override { return s.ok(); }
+  bool SetRig(const SensorRig&, std::string*) override { return true; }
+  plugin::FrameResult Process(const plugin::Measurement& m, const plugin::Prior& prior,
+                              const plugin::MapAccess&) override {
+    plugin::FrameResult r;
+    if (!prior.valid && !prior.has_position_hint) {
+      r.reason = "no prior";
+      return r;
+    }
+    if (!prior.valid) {
+      ++hints;
+      hint_error_m = std::max(hint_error_m,
+                              (prior.position_hint_M - Truth(m.stamp).translation()).head<2>().norm());
+    }
+    plugin::PoseConstraint c;
+    c.stamp = m.stamp;
+    c.T_MB = Truth(m.stamp);
+    c.information = Matrix6d::Identity() * 1e4;
+    r.constraints.poses.push_back(c);
+    r.accepted = true;
+    r.reason = prior.valid ? "tracked" : "global match";
+    return r;
+  }
+};
+int GlobalPose::hints = 0;
+double GlobalPose::hint_error_m = 0.0;
+
 }  // namespace
 }  // namespace mozard::server
 
+MOZARD_PLUGIN(mozard::server::GlobalPose, global_pose)
+static const mozard::plugin::BuiltinRegistration register_global_pose(
+    &mozard_plugin_descriptor_global_pose);
 MOZARD_PLUGIN(mozard::server::DisagreeingCurbs, disagreeing_curbs)
 static const mozard::plugin::BuiltinRegistration register_disagreeing_curbs(
     &mozard_plugin_descriptor_disagreeing_curbs);
@@ -414,6 +456,51 @@ TEST(Localizer, ARejectionForDisagreeingWithThePriorSaysWhatThePriorHolds) {
     }
   }
   EXPECT_GT(attributed, 10);
+}
+
+// Issue 20's fallback: a modality that localizes from the position hint (the latest GNSS fix)
+// initializes the estimator at once, without waiting for the heading from motion.
+TEST(Localizer, AModalityThatLocalizesWithoutAPoseInitializesFromTheGnssHint) {
+  const Drive d = MakeDrive(0.0, 6.0);
+  for (double max_age : {5.0, 0.0}) {
+    GlobalPose::hints = 0;
+    GlobalPose::hint_error_m = 0.0;
+    std::string error;
+    auto localizer = Localizer::Create(
+        Config("localizer: {estimator: {init_hint_max_age_s: " + std::to_string(max_age) +
+               "}}\nplugins:\n  global_pose: {}\n"),
+        d.map, &error);
+    ASSERT_TRUE(localizer) << error;
+    double first_tracking = -1.0;
+    std::string event;
+    int localized = 0, curb_frames = 0;
+    for (const auto& r : RunDrive(*localizer, d)) {
+      if (first_tracking < 0 && r.state == EstimatorState::kTracking) {
+        first_tracking = r.stamp.ToSeconds();
+        event = r.event;
+      }
+      if (r.type != MeasurementType::kCurbs || r.stamp.ToSeconds() < 1.0) continue;
+      ++curb_frames;
+      localized += r.localized;
+      if (r.localized) {
+        EXPECT_LT((r.T_MB.pose.translation() - Truth(r.stamp).translation()).norm(), 0.05);
+      }
+    }
+    if (max_age > 0) {
+      // The first curb frame after the first fix (t = 0.05 s).
+      EXPECT_NEAR(first_tracking, 0.05, 1e-9) << event;
+      EXPECT_NE(event.find("initialized from global_pose without a pose (global match)"),
+                std::string::npos) << event;
+      EXPECT_EQ(GlobalPose::hints, 1);  // once initialized, the plugin gets a pose
+      // The hint is the fix (1 m noise) grown by the distance driven since (<= 1 s at 10 m/s).
+      EXPECT_LT(GlobalPose::hint_error_m, 5.0);
+      EXPECT_EQ(localized, curb_frames);
+    } else {
+      // No hints: the heading from motion decides first, seconds later.
+      EXPECT_EQ(GlobalPose::hints, 0);
+      EXPECT_GT(first_tracking, 2.0) << event;
+    }
+  }
 }
 
 TEST(Localizer, DeadReckonsWithoutMapConstraintsAndRecovers) {

@@ -1,6 +1,8 @@
 #include "mozard/visual/visual_keypoints_plugin.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <map>
 
 #include <ceres/loss_function.h>
@@ -18,6 +20,7 @@ bool VisualKeypointsOptions::IsValid(std::string* error) const {
   if (!features.IsValid(&e)) return (*error = "features." + e, false);
   if (!tracker.IsValid(&e)) return (*error = "tracker." + e, false);
   if (!mapping.IsValid(&e)) return (*error = "mapping." + e, false);
+  if (!global.IsValid(&e)) return (*error = "global." + e, false);
   return true;
 }
 
@@ -26,6 +29,8 @@ void ReadOptions(config::Section& s, VisualKeypointsOptions* o) {
   s.Get("max_pose_gap_s", &o->max_pose_gap_s);
   config::Section features = s.Child("features");
   ReadOptions(features, &o->features);
+  config::Section global = s.Child("global");
+  ReadOptions(global, &o->global);
   config::Section tracker = s.Child("tracker");
   ReadOptions(tracker, &o->tracker);
   config::Section mapping = s.Child("mapping");
@@ -90,10 +95,18 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
     result.reason = "no sensor rig set (SetRig)";
     return finish();
   }
-  if (!prior.valid) {
+  const bool global = !prior.valid && prior.has_position_hint && options_.global.enabled;
+  if (!prior.valid && !global) {
     result.reason = "no pose prior yet (initializing)";
     return finish();
   }
+  if (global && last_global_attempt_ && measurement.stamp >= *last_global_attempt_ &&
+      (measurement.stamp - *last_global_attempt_).ToSeconds() < options_.global.min_interval_s) {
+    result.reason = "no pose prior yet (initializing; next global match attempt within " +
+                    std::to_string(options_.global.min_interval_s) + " s)";
+    return finish();
+  }
+  if (global) last_global_attempt_ = measurement.stamp;
 
   // Keypoints: as given, or extracted from the image.
   std::vector<CameraFrame> extracted;
@@ -122,6 +135,41 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
   }
   if (frames.empty()) {
     result.reason = unknown_cameras > 0 ? "no frame of a camera of the rig" : "no keypoints and no image";
+    return finish();
+  }
+
+  if (global) {
+    // Without a pose: every landmark around the host's position hint (global_match.h).
+    const GlobalMatchOptions& g = options_.global;
+    const double radius =
+        std::clamp(3.0 * prior.position_hint_sigma_m, g.min_radius_m, g.max_radius_m);
+    const Eigen::Vector3d& h = prior.position_hint_M;
+    const std::vector<VisualLandmark> around = map.Landmarks(Disc{h.x(), h.y(), radius});
+    const GlobalMatchResult gm = MatchWithoutPose(g, *tracker_, frames, camera_of_frame, around);
+    last_summary_ = gm.tracking;
+    result.stats["global"] = 1.0;
+    result.stats["landmarks"] = gm.landmarks;
+    result.stats["matched"] = gm.matches;
+    result.stats["global_ransac_inliers"] = gm.ransac_inliers;
+    result.stats["global_rival_inliers"] = gm.rival_inliers;
+    result.stats["inliers"] = gm.tracking.inliers;
+    result.reason = gm.reason;
+    const double off = (gm.T_MB.translation() - h).head<2>().norm();
+    if (gm.success && off > radius) {
+      char text[120];
+      std::snprintf(text, sizeof(text), "; but %.1f m from the position hint (searched %.1f m)", off,
+                    radius);
+      result.reason += text;
+      return finish();
+    }
+    if (!gm.success) return finish();
+    // The host initializes from this pose (Prior::has_position_hint): a full-rank pose constraint.
+    plugin::PoseConstraint c;
+    c.stamp = measurement.stamp;
+    c.T_MB = gm.T_MB;
+    c.information = gm.information;
+    result.constraints.poses.push_back(c);
+    result.accepted = true;
     return finish();
   }
 

@@ -42,7 +42,7 @@ class SessionReader;
 namespace plugin {
 
 /// Bumped when the layout of anything in this header changes (binary compatibility).
-inline constexpr int kAbiVersion = 2;  // 2: ModalityPlugin::MapBuildReport
+inline constexpr int kAbiVersion = 3;  // 2: ModalityPlugin::MapBuildReport; 3: Prior's hint
 /// Bumped when the meaning of the contract changes (source compatibility).
 inline constexpr int kApiVersion = 1;
 
@@ -127,6 +127,13 @@ struct Prior {
   Stamp stamp;
   PoseWithCovariance T_MB;
   bool valid = false;  ///< false while initializing (no pose yet)
+  /// While initializing (valid false): where the vehicle roughly is, from the latest GNSS fix in
+  /// the map frame M, with the fix's horizontal sigma [m]. A plugin that can localize without a
+  /// pose (a global match around it) may return an accepted PoseConstraint with full-rank
+  /// information; the host then initializes from it (docs/plugins.md).
+  bool has_position_hint = false;
+  Eigen::Vector3d position_hint_M = Eigen::Vector3d::Zero();
+  double position_hint_sigma_m = 0.0;
 };
 
 /// Input of map building: a session and its poses in the map frame (known or localized).

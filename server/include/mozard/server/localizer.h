@@ -86,6 +86,13 @@ struct EstimatorOptions {
   double init_yaw_sigma_rad = 0.15;      ///< [rad] orientation from a map vertex (map_vertex)
   double init_roll_pitch_sigma_rad = 0.03;
   double init_height_sigma_m = 0.5;      ///< [m] height from the map vertex
+  /// While initializing, map plugins get the latest GNSS fix as a position hint (Prior::
+  /// has_position_hint; its sigma grown by the odometry distance since the fix) when it is at
+  /// most this old [s]; a plugin that localizes from it without a pose (the visual plugin's
+  /// global match) returns a full-rank pose constraint, and the estimator initializes from it
+  /// with its covariance scaled by init_from_plugin_scale^2. 0 disables.
+  double init_hint_max_age_s = 5.0;
+  double init_from_plugin_scale = 2.0;
   double dead_reckoning_after_s = 1.0;   ///< [s] without accepted map constraint -> dead reckoning
   double lost_sigma_m = 3.0;             ///< [m] horizontal 1-sigma bound -> lost
   double reinit_heading_gate_rad = 1.6;  ///< [rad] re-init prefers vertices within this of the

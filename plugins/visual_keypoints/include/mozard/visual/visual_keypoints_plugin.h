@@ -5,11 +5,13 @@
 /// known poses (LandmarkMapBuilder). Exported as `visual_keypoints`.
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "mozard/plugin.h"
 #include "mozard/visual/features.h"
+#include "mozard/visual/global_match.h"
 #include "mozard/visual/map_builder.h"
 #include "mozard/visual/map_tracker.h"
 
@@ -21,10 +23,13 @@ struct VisualKeypointsOptions {
   FeatureOptions features;          ///< YAML block `features` (used when frames have no keypoints)
   TrackerOptions tracker;           ///< YAML block `tracker`
   MapBuilderOptions mapping;        ///< YAML block `mapping`
+  /// YAML block `global`: localization without a pose while the host initializes (global_match.h).
+  GlobalMatchOptions global;
 
   bool IsValid(std::string* error) const;
 };
-/// Reads the plugin's block: landmark_radius_m, max_pose_gap_s, features{}, tracker{}, mapping{}.
+/// Reads the plugin's block: landmark_radius_m, max_pose_gap_s, features{}, tracker{}, mapping{},
+/// global{}.
 void ReadOptions(config::Section& section, VisualKeypointsOptions* options);
 
 class VisualKeypointsPlugin : public plugin::ModalityPlugin {
@@ -62,6 +67,7 @@ class VisualKeypointsPlugin : public plugin::ModalityPlugin {
   std::unique_ptr<FeatureExtractor> extractor_;
   std::unique_ptr<MapTracker> tracker_;
   TrackingSummary last_summary_;
+  std::optional<Stamp> last_global_attempt_;  ///< GlobalMatchOptions::min_interval_s
   MapBuildSummary last_build_;
 };
 
