@@ -81,6 +81,16 @@ detector:
   line_spacing_m: 0.10            # output points along each line [m]
   line_extend_min_step_m: 0.025   # weak steps (>= this, or beside an obstacle) on a line extend its
                                   #   output stretches; they start no line [m] (0: off)
+  # tracking along the road (lines): each line followed slab by slab in cross-sections of the
+  # ground across it (a rise of min_step_m .. max_step_m, low side road, high side no obstacle);
+  # the output is the tracked polyline, ended after line_max_gap_m without a rise
+  track_along_road: true          # false: the straight line over its supported stretches is the output
+  track_slab_m: 0.5               # a cross-section every this along the curb [m]
+  track_window_m: 2.5             # length of each cross-section along the curb [m]
+  track_bin_m: 0.1                # lowest point per bin of offset across the curb [m]
+  track_corridor_m: 1.5           # half width of the cross-sections around the line [m]
+  track_max_face_m: 0.3           # a rise climbs within this offset [m]
+  track_tolerance_m: 0.3          # rise-to-prediction distance per slab [m]
 
 # Map-tracking per LiDAR frame (CurbTracker, docs/curbstones.md "Tracking").
 tracking:

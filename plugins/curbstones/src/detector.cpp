@@ -258,6 +258,8 @@ class GridGround {
     const int k = ground_.Index(x, y);
     return z - (k >= 0 ? double(ground_.at(k)) : a_ * x + b_ * y + c_);
   }
+  // Height above the ground plane (no per-cell steps: for comparing nearby points).
+  double PlaneHeight(double x, double y, double z) const { return z - (a_ * x + b_ * y + c_); }
 
  private:
   static constexpr float kEmpty = std::numeric_limits<float>::max();
@@ -551,6 +553,147 @@ std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c,
   }
   return lines;
 }
+
+// Tracking along the road (method lines, step 6): the cross-section of the ground across a curb
+// line, slab after slab along it. Per slab (track_slab_m along the line) the lowest point per
+// track_bin_m of offset across it; a rise is where this profile climbs by min_step_m ..
+// max_step_m within track_max_face_m going outward (road -> pavement), the outer side staying
+// up, the low side on the road and the high side no obstacle. This cue sees a curb the rings run
+// along (beside the car the height jump is between rings, not along one) and, followed slab by
+// slab from the line, a curb that bends or is not quite straight.
+struct SlabProfile {
+  float z = std::numeric_limits<float>::max();  // lowest z in the bin (body frame)
+  float h = 0.0f;                                // its height above ground
+  float v = 0.0f;                                // its offset across the line
+};
+
+// A tracked curb: positions (t along the line, v outward offset from it) per slab with evidence.
+struct TrackedCurb {
+  std::vector<Eigen::Vector2d> tv;
+};
+
+// Points of the region of interest in the body frame: x, y, z and the height above ground.
+using BodyPoint = Eigen::Vector4f;
+
+TrackedCurb TrackAlongLine(const std::vector<BodyPoint>& pts_B, const Eigen::Vector2d& origin,
+                           const Eigen::Vector2d& d, const Eigen::Vector2d& n, double outward,
+                           const std::vector<Eigen::Vector2d>& line_evidence,
+                           const CurbDetectorOptions& o, std::vector<SlabProfile>* profile) {
+  TrackedCurb track;
+  const double slab = o.track_slab_m, bin = o.track_bin_m, half = o.track_corridor_m;
+  const double t_lo = -(o.max_range_m + 1.0), t_hi = o.max_range_m + 1.0;  // t of the sensor ~ 0
+  const int slabs = int(std::ceil((t_hi - t_lo) / slab));
+  const int bins = int(std::ceil(2 * half / bin));
+  profile->assign(size_t(slabs) * bins, SlabProfile());
+  const double offset = n.dot(origin);
+  // 1. Profiles: v = outward offset from the line (positive away from the vehicle).
+  for (const BodyPoint& p : pts_B) {
+    const double v = outward * (n.x() * p.x() + n.y() * p.y() - offset);
+    if (v <= -half || v >= half) continue;
+    const double t = d.x() * p.x() + d.y() * p.y();
+    const int k = int((t - t_lo) / slab);
+    if (k < 0 || k >= slabs) continue;
+    SlabProfile& cell = (*profile)[size_t(k) * bins + size_t((v + half) / bin)];
+    if (p.z() < cell.z) cell.z = p.z(), cell.h = p.w(), cell.v = float(v);
+  }
+  // 2. Rises per slab (outward positions v), and the line's own candidates as evidence.
+  const int max_face = std::max(1, int(std::lround(o.track_max_face_m / bin)));
+  const int outer_bins = std::max(1, int(std::lround(0.3 / bin)));  // outer side: 0.3 m stays up
+  const float kNone = std::numeric_limits<float>::max();
+  std::vector<std::vector<double>> rises{size_t(slabs)};
+  const int wn = int(std::lround(0.5 * (o.track_window_m / slab - 1.0)));
+  std::vector<SlabProfile> merged{size_t(bins)};
+  for (int k = 0; k < slabs; ++k) {
+    // The cross-section over track_window_m around the slab: lowest point per bin.
+    std::fill(merged.begin(), merged.end(), SlabProfile());
+    for (int kk = std::max(0, k - wn); kk <= std::min(slabs - 1, k + wn); ++kk) {
+      const SlabProfile* c = &(*profile)[size_t(kk) * bins];
+      for (int i = 0; i < bins; ++i) {
+        if (c[i].z < merged[size_t(i)].z) merged[size_t(i)] = c[i];
+      }
+    }
+    const SlabProfile* b = merged.data();
+    for (int i = 0; i + 1 < bins; ++i) {
+      if (b[i].z == kNone || b[i].h > o.max_low_side_height_m) continue;
+      for (int w = 1; w <= max_face && i + w < bins; ++w) {
+        if (b[i + w].z == kNone) continue;
+        const double rise = b[i + w].z - b[i].z;
+        if (rise < o.min_step_m || rise > o.max_step_m) continue;
+        double outer_min = kNone, outer_max_h = b[i + w].h;
+        for (int j = i + w + 1; j <= i + w + outer_bins && j < bins; ++j) {
+          if (b[j].z == kNone) continue;
+          outer_min = std::min(outer_min, double(b[j].z));
+          outer_max_h = std::max(outer_max_h, double(b[j].h));
+        }
+        if (outer_min == kNone || outer_min - b[i].z < 0.75 * o.min_step_m) continue;
+        if (outer_max_h > o.max_high_side_height_m) continue;
+        // The face: from the lowest point of the last bin still low (below half the rise) to
+        // the inner edge of the next bin (the first one up); its middle is the curb's position.
+        int lo = i;
+        for (int j = i + 1; j < i + w; ++j) {
+          if (b[j].z != kNone && b[j].z < b[i].z + 0.5 * rise) lo = j;
+        }
+        rises[size_t(k)].push_back(0.5 * (b[lo].v + (-half + (lo + 1) * bin)));
+        i += w;  // continue behind this rise
+        break;
+      }
+    }
+  }
+  for (const Eigen::Vector2d& q : line_evidence) {
+    const int k = int((d.dot(q) - t_lo) / slab);
+    if (k >= 0 && k < slabs) rises[size_t(k)].push_back(outward * (n.dot(q) - offset));
+  }
+  // 3. Follow the curb from the slab of the line's middle candidate, forward and backward: per
+  // slab the rise nearest to the prediction (the last positions, extrapolated along their own
+  // direction) within track_tolerance_m; stop after track_max_gap_m without one.
+  if (line_evidence.empty()) return track;
+  std::vector<double> ts;
+  for (const auto& q : line_evidence) ts.push_back(d.dot(q));
+  std::nth_element(ts.begin(), ts.begin() + ts.size() / 2, ts.end());
+  const int k0 = std::clamp(int((ts[ts.size() / 2] - t_lo) / slab), 0, slabs - 1);
+  std::vector<Eigen::Vector2d> forward, backward;
+  for (const int dir : {+1, -1}) {
+    std::vector<Eigen::Vector2d>& out = dir > 0 ? forward : backward;
+    double v_pred = 0.0, slope = 0.0, t_last = t_lo + (k0 + 0.5) * slab;
+    bool any = false;
+    if (dir < 0 && !forward.empty()) {  // backward from where the forward pass started
+      v_pred = forward.front().y(), t_last = forward.front().x(), any = true;
+    }
+    for (int k = dir > 0 ? k0 : k0 - 1; k >= 0 && k < slabs; k += dir) {
+      const double t = t_lo + (k + 0.5) * slab;
+      if (any && std::abs(t - t_last) > o.line_max_gap_m) break;
+      const double pred = v_pred + slope * (t - t_last);
+      double best = o.track_tolerance_m, best_v = 0.0;
+      bool found = false;
+      for (const double v : rises[size_t(k)]) {
+        if (std::abs(v - pred) <= best) best = std::abs(v - pred), best_v = v, found = true;
+      }
+      if (!found) {
+        if (!any && std::abs(t - t_last) > o.line_max_gap_m) break;
+        continue;
+      }
+      out.push_back({t, best_v});
+      v_pred = best_v, t_last = t, any = true;
+      // Direction: a least-squares line through the positions of the last 4 m (when they span
+      // at least 2 m), bounded to the line angle limit.
+      const std::vector<Eigen::Vector2d>& hist = out;
+      double st = 0, sv = 0, stt = 0, stv = 0, t_min = t, t_max = t;
+      int m = 0;
+      for (auto it = hist.rbegin(); it != hist.rend() && std::abs(it->x() - t) <= 4.0; ++it) {
+        st += it->x(), sv += it->y(), stt += it->x() * it->x(), stv += it->x() * it->y(), ++m;
+        t_min = std::min(t_min, it->x()), t_max = std::max(t_max, it->x());
+      }
+      slope = 0.0;
+      if (m >= 3 && t_max - t_min >= 2.0) {
+        const double var = stt / m - (st / m) * (st / m);
+        if (var > 1e-9) slope = std::clamp((stv / m - (st / m) * (sv / m)) / var, -0.25, 0.25);
+      }
+    }
+  }
+  track.tv.assign(backward.rbegin(), backward.rend());
+  track.tv.insert(track.tv.end(), forward.begin(), forward.end());
+  return track;
+}
 }  // namespace
 
 bool CurbDetectorOptions::IsValid(std::string* error) const {
@@ -615,6 +758,20 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (!(line_extend_min_step_m >= 0 && line_extend_min_step_m < max_step_m)) {
     return fail("line_extend_min_step_m: must be in [0, max_step_m) (0: off)");
   }
+  if (!(track_slab_m >= 0.05 && track_slab_m <= 5)) return fail("track_slab_m: must be in [0.05, 5]");
+  if (!(track_window_m >= track_slab_m && track_window_m <= 10)) {
+    return fail("track_window_m: must be in [track_slab_m, 10]");
+  }
+  if (!(track_bin_m >= 0.01 && track_bin_m <= 0.5)) return fail("track_bin_m: must be in [0.01, 0.5]");
+  if (!(track_corridor_m >= 2 * track_bin_m && track_corridor_m <= 5)) {
+    return fail("track_corridor_m: must be in [2 track_bin_m, 5]");
+  }
+  if (!(track_max_face_m >= track_bin_m && track_max_face_m < track_corridor_m)) {
+    return fail("track_max_face_m: must be in [track_bin_m, track_corridor_m)");
+  }
+  if (!(track_tolerance_m > 0 && track_tolerance_m <= track_corridor_m)) {
+    return fail("track_tolerance_m: must be in (0, track_corridor_m]");
+  }
   return true;
 }
 
@@ -653,6 +810,13 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
   s.Get("line_iterations", &o->line_iterations);
   s.Get("line_spacing_m", &o->line_spacing_m);
   s.Get("line_extend_min_step_m", &o->line_extend_min_step_m);
+  s.Get("track_along_road", &o->track_along_road);
+  s.Get("track_slab_m", &o->track_slab_m);
+  s.Get("track_window_m", &o->track_window_m);
+  s.Get("track_bin_m", &o->track_bin_m);
+  s.Get("track_corridor_m", &o->track_corridor_m);
+  s.Get("track_max_face_m", &o->track_max_face_m);
+  s.Get("track_tolerance_m", &o->track_tolerance_m);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
 }
 
@@ -830,6 +994,10 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
   sum.ground_found = ground.Fit(pts);
   if (!sum.ground_found) return;
   std::vector<double> h(pts.size(), 0.0);
+  std::vector<BodyPoint> pts_B;  // region of interest in B, for tracking along the road
+  const bool track = o.track_along_road;
+  const Eigen::Matrix3f R_f = T_BL.rotationMatrix().cast<float>();
+  const Eigen::Vector3f t_f = T_BL.translation().cast<float>();
   DenseHeightGrid obstacles(half);
   std::vector<std::vector<int>> members(std::max(sum.rings, 0));
   const double r2_min = o.min_range_m * o.min_range_m, r2_max = o.max_range_m * o.max_range_m;
@@ -843,6 +1011,10 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
     obstacles.Add(p.x, p.y, h[i]);
     if (ring_of[i] >= 0 && ring_of[i] < sum.rings && r2 >= r2_min && r2 <= r2_max) {
       members[ring_of[i]].push_back(int(i));
+    }
+    if (track && r2 >= r2_min && r2 <= r2_max && h[i] < 2.0) {
+      const Eigen::Vector3f b = R_f * Eigen::Vector3f(p.x, p.y, p.z) + t_f;
+      pts_B.emplace_back(b.x(), b.y(), float(ground.PlaneHeight(p.x, p.y, p.z)), float(h[i]));
     }
   }
 
@@ -878,6 +1050,7 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
     (c.strong ? side : weak)[b.y() > 0 ? 0 : 1].push_back(b);
   }
   std::mt19937 rng(13);  // deterministic: the same scan gives the same lines
+  std::vector<SlabProfile> slab_profile;
   std::vector<double> along;
   for (int s = 0; s < 2; ++s) {
     const std::vector<Eigen::Vector3d>& cands = side[s];
@@ -924,6 +1097,47 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
       const double dz = var > 1e-6 ? (stz / n - (st / n) * (sz / n)) / var : 0.0;
       const double z0 = sz / n - dz * st / n;
       const double offset = line.n.dot(line.origin);  // n . p = offset on the line
+      if (track) {
+        // 6. Follow the curb along the road from the line (cross-section rises, slab by slab):
+        // the output is the tracked polyline, sampled every line_spacing_m.
+        std::vector<Eigen::Vector2d> evidence;
+        for (const int k : line.inliers) evidence.push_back(cands[k].head<2>());
+        for (const auto& w : weak[s]) {
+          if (std::abs(line.n.dot(w.head<2>() - line.origin)) <= o.line_inlier_m) {
+            evidence.push_back(w.head<2>());
+          }
+        }
+        const double outward = (s == 0) == (line.n.y() > 0) ? 1.0 : -1.0;
+        const TrackedCurb tracked = TrackAlongLine(pts_B, line.origin, line.d, line.n, outward,
+                                                   evidence, o, &slab_profile);
+        std::vector<Eigen::Vector2d> tv = tracked.tv;
+        for (size_t k = 1; k + 1 < tv.size(); ++k) {  // median of 3 across the slabs
+          double a = tracked.tv[k - 1].y(), b = tracked.tv[k].y(), c = tracked.tv[k + 1].y();
+          tv[k].y() = std::max(std::min(a, b), std::min(std::max(a, b), c));
+        }
+        auto emit = [&](double tk, double vk) {
+          const Eigen::Vector2d q = tk * line.d + (offset + outward * vk) * line.n;
+          curbs_B->emplace_back(float(q.x()), float(q.y()), float(z0 + dz * tk));
+          ++sum.curb_points;
+        };
+        for (size_t k = 0; k + 1 < tv.size(); ++k) {
+          const double len = tv[k + 1].x() - tv[k].x();
+          const int count = std::max(1, int(std::floor(len / o.line_spacing_m)));
+          for (int j = 0; j < count; ++j) {
+            const double f = double(j) / count;
+            emit(tv[k].x() + f * len, tv[k].y() + f * (tv[k + 1].y() - tv[k].y()));
+          }
+        }
+        // Half a slab beyond both ends (a slab's evidence covers its whole length).
+        if (!tv.empty()) {
+          const double ext = 0.5 * o.track_slab_m;
+          for (double e = 0.0; e <= ext + 1e-9; e += o.line_spacing_m) {
+            if (e > 0) emit(tv.front().x() - e, tv.front().y());
+            emit(tv.back().x() + e, tv.back().y());
+          }
+        }
+        continue;
+      }
       for (const auto& [t0, t1] : line.extents) {
         const int count = int(std::floor((t1 - t0) / o.line_spacing_m)) + 1;
         for (int k = 0; k < count; ++k) {

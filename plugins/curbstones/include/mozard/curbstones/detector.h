@@ -80,6 +80,16 @@ struct CurbDetectorOptions {
   /// Weak steps (at least this high, or min_step_m high but next to an obstacle) do not start
   /// lines but extend the stretches of a line they lie on (0: off).
   double line_extend_min_step_m = 0.025;
+  // tracking along the road (method lines): cross-sections across each line, slab by slab
+  /// Follow each line along the road in cross-sections (off: the straight line is the output);
+  /// tracking stops after line_max_gap_m without a rise.
+  bool track_along_road = true;
+  double track_slab_m = 0.5;       ///< slab length along the curb (a cross-section per slab)
+  double track_window_m = 2.5;     ///< length of each cross-section along the curb
+  double track_bin_m = 0.1;        ///< lowest point per bin of offset across the curb
+  double track_corridor_m = 1.5;   ///< half width of the cross-sections around the line
+  double track_max_face_m = 0.3;   ///< a rise climbs within this offset
+  double track_tolerance_m = 0.3;  ///< rise-to-prediction distance per slab
 
   bool IsValid(std::string* error) const;
 };
