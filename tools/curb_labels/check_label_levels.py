@@ -3,8 +3,9 @@
 vertex of the raw-drive labels, the cross-section rise it was taken from (1 m slab centred on the
 vertex's x, or on the middle of a 1 m polyline made from one slab; lowest z per 0.1 m of y, as
 cross_section_steps.py) and the level of its low and high side in cm above the road (the 20th
-percentile of z within 2 m of the slab centre and |y| < 2.5 m: the road, not the car's own body
-near the sensor). A vertex whose low side is more than 15 cm above the road (the rise is on a
+percentile of z within 2 m of the slab centre, |y| < 2.5 m and more than 3.5 m from the sensor,
+within 4 m when that holds fewer than 50 points: the HDL-64's lowest beam meets the road 3.7 m
+from it, so nearer points are the car's own body or objects, not road). A vertex whose low side is more than 15 cm above the road (the rise is on a
 parked car or a wall: the curb is hidden there) or whose slab has no rise within 0.1 m of it is
 not evidence of a curb in the scan; such vertices are listed with 'NOT A CURB RISE'.
 With --fix, prints the label rows without those vertices instead (polylines re-split where the
@@ -39,7 +40,10 @@ for s, verts in rows.items():
             xc = 0.5 * (poly[0][2] + poly[1][2])
         x0 = xc - 0.5
         sl = [(sgn * y, z) for x, y, z in pts if x0 <= x < x0 + 1.0 and 0 <= sgn * y < 14]
-        ref = percentile([z for x, y, z in pts if abs(x - xc) < 2.0 and abs(y) < 2.5], 0.2)
+        road = [z for x, y, z in pts if abs(x - xc) < 2.0 and abs(y) < 2.5 and x * x + y * y > 12.25]
+        if len(road) < 50:
+            road = [z for x, y, z in pts if abs(x - xc) < 4.0 and abs(y) < 2.5 and x * x + y * y > 12.25]
+        ref = percentile(road, 0.2)
         b = [None] * 140
         for u, z in sl:
             k = int(u / 0.1)

@@ -75,10 +75,17 @@ TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
   const SetScore lines = ScoreLabelledSet(CurbDetectorOptions(), 1);
   ASSERT_GE(lines.scans, 6);
   std::cout << "lines: " << lines.score.BriefReport() << "\n";
-  // Measured 2026-12-16 (docs/curbstones.md): recall 0.52, precision 0.85. The target
-  // (0.85 / 0.85) is not reached on recall: these floors guard what the detector does today.
-  EXPECT_GE(lines.score.Precision(), 0.83);
-  EXPECT_GE(lines.score.Recall(), 0.50);
+  // Measured 2026-12-16 (docs/curbstones.md): recall 0.90, precision 0.92 (the target:
+  // 0.85 / 0.85); the floors leave a little room for other compilers' rounding.
+  EXPECT_GE(lines.score.Precision(), 0.89);
+  EXPECT_GE(lines.score.Recall(), 0.87);
+  // Tracking along the road is what lifts the straight lines' figures (0.74 / 0.85).
+  CurbDetectorOptions straight;
+  straight.track_along_road = false;
+  const SetScore lines_only = ScoreLabelledSet(straight, 1);
+  std::cout << "lines without tracking: " << lines_only.score.BriefReport() << "\n";
+  EXPECT_GT(lines.score.Recall(), lines_only.score.Recall() + 0.1);
+  EXPECT_GT(lines.score.Precision(), lines_only.score.Precision());
   // ... and it beats the previous detector (method step, its own thresholds) on both.
   CurbDetectorOptions step;
   step.method = "step";
@@ -92,14 +99,19 @@ TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
 
 TEST(CurbDetectorLabelled, RingsFromTheDataAt32And16Beams) {
   if (!HaveData()) GTEST_SKIP() << "no " << kData;
-  for (const int k : {2, 4}) {
-    SCOPED_TRACE("every " + std::to_string(k) + ". ring");
-    const SetScore thinned = ScoreLabelledSet(CurbDetectorOptions(), k);
+  // Measured 2026-12-16: 32 beams recall 0.86 precision 0.89; 16 beams 0.60 / 0.89 (below the
+  // issue's 0.85 recall: at 16 beams the rings are 1.4 degrees apart, few cross a low curb).
+  const struct {
+    int k;
+    double recall, precision;
+  } floors[] = {{2, 0.83, 0.87}, {4, 0.57, 0.86}};
+  for (const auto& f : floors) {
+    SCOPED_TRACE("every " + std::to_string(f.k) + ". ring");
+    const SetScore thinned = ScoreLabelledSet(CurbDetectorOptions(), f.k);
     ASSERT_GE(thinned.scans, 6);
-    std::cout << "lines, " << 64 / k << " beams: " << thinned.score.BriefReport() << "\n";
-    // Measured: 32 beams recall 0.52 precision 0.87; 16 beams 0.35 / 0.86.
-    EXPECT_GE(thinned.score.Precision(), 0.82);
-    EXPECT_GE(thinned.score.Recall(), 0.32);
+    std::cout << "lines, " << 64 / f.k << " beams: " << thinned.score.BriefReport() << "\n";
+    EXPECT_GE(thinned.score.Precision(), f.precision);
+    EXPECT_GE(thinned.score.Recall(), f.recall);
   }
 }
 
