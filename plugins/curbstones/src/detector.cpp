@@ -572,10 +572,41 @@ struct TrackedCurb {
   std::vector<Eigen::Vector2d> tv;
 };
 
-// Points of the region of interest in the body frame: x, y, z and the height above ground.
+// Points of the region of interest in the body frame: x, y, height above the ground plane and
+// height above the local ground; sorted into bands of y (a counting sort), so that a corridor
+// along a curb line visits only the bands it crosses.
 using BodyPoint = Eigen::Vector4f;
+class BodyCloud {
+ public:
+  static constexpr double kBand = 0.5;  // [m] of y
+  explicit BodyCloud(double half_extent)
+      : half_(half_extent), bands_(int(std::ceil(2 * half_extent / kBand))) {}
+  void Reserve(size_t n) { unsorted_.reserve(n); }
+  void Add(const BodyPoint& p) { unsorted_.push_back(p); }
+  void Sort() {
+    start_.assign(size_t(bands_) + 1, 0);
+    for (const auto& p : unsorted_) ++start_[size_t(Band(p.y())) + 1];
+    for (int b = 0; b < bands_; ++b) start_[size_t(b) + 1] += start_[size_t(b)];
+    sorted_.resize(unsorted_.size());
+    std::vector<int> next(start_.begin(), start_.end() - 1);
+    for (const auto& p : unsorted_) sorted_[size_t(next[size_t(Band(p.y()))]++)] = p;
+  }
+  // The points with y in [y0, y1] (and some beyond: whole bands).
+  template <typename F>
+  void ForEachInY(double y0, double y1, F&& f) const {
+    const int b1 = Band(y1);
+    for (int k = start_[size_t(Band(y0))]; k < start_[size_t(b1) + 1]; ++k) f(sorted_[size_t(k)]);
+  }
 
-TrackedCurb TrackAlongLine(const std::vector<BodyPoint>& pts_B, const Eigen::Vector2d& origin,
+ private:
+  int Band(double y) const { return std::clamp(int((y + half_) / kBand), 0, bands_ - 1); }
+  double half_;
+  int bands_;
+  std::vector<BodyPoint> unsorted_, sorted_;
+  std::vector<int> start_;
+};
+
+TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin,
                            const Eigen::Vector2d& d, const Eigen::Vector2d& n, double outward,
                            const std::vector<Eigen::Vector2d>& line_evidence,
                            const CurbDetectorOptions& o, std::vector<SlabProfile>* profile) {
@@ -586,16 +617,19 @@ TrackedCurb TrackAlongLine(const std::vector<BodyPoint>& pts_B, const Eigen::Vec
   const int bins = int(std::ceil(2 * half / bin));
   profile->assign(size_t(slabs) * bins, SlabProfile());
   const double offset = n.dot(origin);
-  // 1. Profiles: v = outward offset from the line (positive away from the vehicle).
-  for (const BodyPoint& p : pts_B) {
+  // 1. Profiles: v = outward offset from the line (positive away from the vehicle). The
+  // corridor's y range: the line's y at both ends of t, +- half / cos(angle).
+  const double y_a = t_lo * d.y() + offset * n.y(), y_b = t_hi * d.y() + offset * n.y();
+  const double margin = half / std::max(0.1, std::abs(n.y()));
+  pts_B.ForEachInY(std::min(y_a, y_b) - margin, std::max(y_a, y_b) + margin, [&](const BodyPoint& p) {
     const double v = outward * (n.x() * p.x() + n.y() * p.y() - offset);
-    if (v <= -half || v >= half) continue;
+    if (v <= -half || v >= half) return;
     const double t = d.x() * p.x() + d.y() * p.y();
     const int k = int((t - t_lo) / slab);
-    if (k < 0 || k >= slabs) continue;
+    if (k < 0 || k >= slabs) return;
     SlabProfile& cell = (*profile)[size_t(k) * bins + size_t((v + half) / bin)];
     if (p.z() < cell.z) cell.z = p.z(), cell.h = p.w(), cell.v = float(v);
-  }
+  });
   // 2. Rises per slab (outward positions v), and the line's own candidates as evidence.
   const int max_face = std::max(1, int(std::lround(o.track_max_face_m / bin)));
   const int outer_bins = std::max(1, int(std::lround(0.3 / bin)));  // outer side: 0.3 m stays up
@@ -994,10 +1028,11 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
   sum.ground_found = ground.Fit(pts);
   if (!sum.ground_found) return;
   std::vector<double> h(pts.size(), 0.0);
-  std::vector<BodyPoint> pts_B;  // region of interest in B, for tracking along the road
+  BodyCloud pts_B(o.max_range_m + 5.0);  // region of interest in B, for tracking along the road
   const bool track = o.track_along_road;
   const Eigen::Matrix3f R_f = T_BL.rotationMatrix().cast<float>();
   const Eigen::Vector3f t_f = T_BL.translation().cast<float>();
+  if (track) pts_B.Reserve(pts.size());
   DenseHeightGrid obstacles(half);
   std::vector<std::vector<int>> members(std::max(sum.rings, 0));
   const double r2_min = o.min_range_m * o.min_range_m, r2_max = o.max_range_m * o.max_range_m;
@@ -1014,9 +1049,10 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
     }
     if (track && r2 >= r2_min && r2 <= r2_max && h[i] < 2.0) {
       const Eigen::Vector3f b = R_f * Eigen::Vector3f(p.x, p.y, p.z) + t_f;
-      pts_B.emplace_back(b.x(), b.y(), float(ground.PlaneHeight(p.x, p.y, p.z)), float(h[i]));
+      pts_B.Add(BodyPoint(b.x(), b.y(), float(ground.PlaneHeight(p.x, p.y, p.z)), float(h[i])));
     }
   }
+  if (track) pts_B.Sort();
 
   // 3. Steps along each ring. The point order is the azimuth order already; rings binned by
   // elevation are sorted by azimuth first.
