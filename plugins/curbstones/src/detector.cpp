@@ -635,18 +635,7 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
   const int outer_bins = std::max(1, int(std::lround(0.3 / bin)));  // outer side: 0.3 m stays up
   const float kNone = std::numeric_limits<float>::max();
   std::vector<std::vector<double>> rises{size_t(slabs)};
-  const int wn = int(std::lround(0.5 * (o.track_window_m / slab - 1.0)));
-  std::vector<SlabProfile> merged{size_t(bins)};
-  for (int k = 0; k < slabs; ++k) {
-    // The cross-section over track_window_m around the slab: lowest point per bin.
-    std::fill(merged.begin(), merged.end(), SlabProfile());
-    for (int kk = std::max(0, k - wn); kk <= std::min(slabs - 1, k + wn); ++kk) {
-      const SlabProfile* c = &(*profile)[size_t(kk) * bins];
-      for (int i = 0; i < bins; ++i) {
-        if (c[i].z < merged[size_t(i)].z) merged[size_t(i)] = c[i];
-      }
-    }
-    const SlabProfile* b = merged.data();
+  auto find_rises = [&](const SlabProfile* b, std::vector<double>* out) {
     for (int i = 0; i + 1 < bins; ++i) {
       if (b[i].z == kNone || b[i].h > o.max_low_side_height_m) continue;
       for (int w = 1; w <= max_face && i + w < bins; ++w) {
@@ -667,11 +656,28 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
         for (int j = i + 1; j < i + w; ++j) {
           if (b[j].z != kNone && b[j].z < b[i].z + 0.5 * rise) lo = j;
         }
-        rises[size_t(k)].push_back(0.5 * (b[lo].v + (-half + (lo + 1) * bin)));
+        out->push_back(0.5 * (b[lo].v + (-half + (lo + 1) * bin)));
         i += w;  // continue behind this rise
         break;
       }
     }
+  };
+  // Per slab its own cross-section; where that shows no rise (sparse rings, e.g. beside and
+  // behind the car), the one over track_window_m around it (lowest point per bin). The slab's
+  // own comes first: over a longer window a bending curb's rise moves outward.
+  const int wn = int(std::lround(0.5 * (o.track_window_m / slab - 1.0)));
+  std::vector<SlabProfile> merged{size_t(bins)};
+  for (int k = 0; k < slabs; ++k) {
+    find_rises(&(*profile)[size_t(k) * bins], &rises[size_t(k)]);
+    if (!rises[size_t(k)].empty() || wn == 0) continue;
+    std::fill(merged.begin(), merged.end(), SlabProfile());
+    for (int kk = std::max(0, k - wn); kk <= std::min(slabs - 1, k + wn); ++kk) {
+      const SlabProfile* c = &(*profile)[size_t(kk) * bins];
+      for (int i = 0; i < bins; ++i) {
+        if (c[i].z < merged[size_t(i)].z) merged[size_t(i)] = c[i];
+      }
+    }
+    find_rises(merged.data(), &rises[size_t(k)]);
   }
   for (const Eigen::Vector2d& q : line_evidence) {
     const int k = int((d.dot(q) - t_lo) / slab);
@@ -727,6 +733,64 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
   track.tv.assign(backward.rbegin(), backward.rend());
   track.tv.insert(track.tv.end(), forward.begin(), forward.end());
   return track;
+}
+
+// A tracked curb as output points every line_spacing_m (body frame): the positions smoothed by a
+// median of 3; positions an earlier line of the same side already tracked (within
+// track_tolerance_m: two RANSAC lines on one bending curb) are left out; the pieces of
+// consecutive positions are joined linearly and extended by half a slab at both ends (a slab's
+// rise stands for its whole length). Returns the number of points appended.
+int EmitTrack(const TrackedCurb& tracked, const CurbLine& line, double outward, double z0,
+              double dz, const CurbDetectorOptions& o, std::vector<Eigen::Vector2d>* covered,
+              std::vector<Eigen::Vector3f>* curbs_B) {
+  const double offset = line.n.dot(line.origin);
+  auto xy = [&](double t, double v) { return Eigen::Vector2d(t * line.d + (offset + outward * v) * line.n); };
+  std::vector<Eigen::Vector2d> tv = tracked.tv;
+  for (size_t k = 1; k + 1 < tv.size(); ++k) {
+    const double a = tracked.tv[k - 1].y(), b = tracked.tv[k].y(), c = tracked.tv[k + 1].y();
+    tv[k].y() = std::max(std::min(a, b), std::min(std::max(a, b), c));
+  }
+  const double tol2 = o.track_tolerance_m * o.track_tolerance_m;
+  std::vector<char> keep(tv.size(), 1);
+  for (size_t k = 0; k < tv.size(); ++k) {
+    const Eigen::Vector2d q = xy(tv[k].x(), tv[k].y());
+    for (const auto& c : *covered) {
+      if ((c - q).squaredNorm() <= tol2) {
+        keep[k] = 0;
+        break;
+      }
+    }
+  }
+  int count = 0;
+  auto emit = [&](double t, double v) {
+    const Eigen::Vector2d q = xy(t, v);
+    curbs_B->emplace_back(float(q.x()), float(q.y()), float(z0 + dz * t));
+    ++count;
+  };
+  const double ext = 0.5 * o.track_slab_m;
+  for (size_t first = 0; first < tv.size();) {
+    if (!keep[first]) {
+      ++first;
+      continue;
+    }
+    size_t last = first;
+    while (last + 1 < tv.size() && keep[last + 1]) ++last;
+    for (double e = ext; e > 1e-9; e -= o.line_spacing_m) emit(tv[first].x() - e, tv[first].y());
+    for (size_t k = first; k < last; ++k) {
+      const double len = tv[k + 1].x() - tv[k].x();
+      const int steps = std::max(1, int(std::floor(len / o.line_spacing_m)));
+      for (int j = 0; j < steps; ++j) {
+        const double f = double(j) / steps;
+        emit(tv[k].x() + f * len, tv[k].y() + f * (tv[k + 1].y() - tv[k].y()));
+      }
+    }
+    for (double e = 0.0; e <= ext + 1e-9; e += o.line_spacing_m) emit(tv[last].x() + e, tv[last].y());
+    first = last + 1;
+  }
+  for (size_t k = 0; k < tv.size(); ++k) {
+    if (keep[k]) covered->push_back(xy(tv[k].x(), tv[k].y()));
+  }
+  return count;
 }
 }  // namespace
 
@@ -1087,6 +1151,7 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
   }
   std::mt19937 rng(13);  // deterministic: the same scan gives the same lines
   std::vector<SlabProfile> slab_profile;
+  std::vector<Eigen::Vector2d> covered[2];  // per side: the positions tracked so far
   std::vector<double> along;
   for (int s = 0; s < 2; ++s) {
     const std::vector<Eigen::Vector3d>& cands = side[s];
@@ -1146,32 +1211,7 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
         const double outward = (s == 0) == (line.n.y() > 0) ? 1.0 : -1.0;
         const TrackedCurb tracked = TrackAlongLine(pts_B, line.origin, line.d, line.n, outward,
                                                    evidence, o, &slab_profile);
-        std::vector<Eigen::Vector2d> tv = tracked.tv;
-        for (size_t k = 1; k + 1 < tv.size(); ++k) {  // median of 3 across the slabs
-          double a = tracked.tv[k - 1].y(), b = tracked.tv[k].y(), c = tracked.tv[k + 1].y();
-          tv[k].y() = std::max(std::min(a, b), std::min(std::max(a, b), c));
-        }
-        auto emit = [&](double tk, double vk) {
-          const Eigen::Vector2d q = tk * line.d + (offset + outward * vk) * line.n;
-          curbs_B->emplace_back(float(q.x()), float(q.y()), float(z0 + dz * tk));
-          ++sum.curb_points;
-        };
-        for (size_t k = 0; k + 1 < tv.size(); ++k) {
-          const double len = tv[k + 1].x() - tv[k].x();
-          const int count = std::max(1, int(std::floor(len / o.line_spacing_m)));
-          for (int j = 0; j < count; ++j) {
-            const double f = double(j) / count;
-            emit(tv[k].x() + f * len, tv[k].y() + f * (tv[k + 1].y() - tv[k].y()));
-          }
-        }
-        // Half a slab beyond both ends (a slab's evidence covers its whole length).
-        if (!tv.empty()) {
-          const double ext = 0.5 * o.track_slab_m;
-          for (double e = 0.0; e <= ext + 1e-9; e += o.line_spacing_m) {
-            if (e > 0) emit(tv.front().x() - e, tv.front().y());
-            emit(tv.back().x() + e, tv.back().y());
-          }
-        }
+        sum.curb_points += EmitTrack(tracked, line, outward, z0, dz, o, &covered[s], curbs_B);
         continue;
       }
       for (const auto& [t0, t1] : line.extents) {

@@ -125,6 +125,91 @@ INSTANTIATE_TEST_SUITE_P(Methods, SyntheticStreetTest,
                            return info.param.first + std::to_string(info.param.second);
                          });
 
+// A street whose left curb (8 cm) bends away: y = 4 + x^2 / (2 R) for x > 0 (R = 40 m: 7.1 m at
+// x = 16 m, 13 degrees off the x axis there), straight behind the sensor; a straight right curb
+// at y = -4.5. 64 beams over -24 .. -2.3 degrees, KITTI point order. Rays are cast against road,
+// pavement and curb face (the face by bisection along the ray).
+double CurvedCurbY(double x) { return x > 0 ? 4.0 + x * x / 80.0 : 4.0; }
+
+std::vector<LidarPoint> SyntheticCurvedStreet(std::mt19937* rng) {
+  std::normal_distribution<double> noise(0.0, 0.005);
+  std::vector<LidarPoint> scan;
+  const double H = 1.7, curb = 0.08;
+  auto pavement = [&](const Eigen::Vector3d& q) {
+    return q.y() >= CurvedCurbY(q.x()) || q.y() <= -4.5;
+  };
+  for (int r = 0; r < 64; ++r) {
+    const double el = (-24.0 + 21.7 * r / 63) * M_PI / 180.0;
+    for (int k = 0; k < 2000; ++k) {
+      const double az = M_PI - 2 * M_PI * k / 2000.0;
+      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                                std::sin(el));
+      const double t_pave = (-H + curb) / dir.z(), t_road = -H / dir.z();
+      if (t_road > 60) continue;
+      Eigen::Vector3d p;
+      if (pavement(t_pave * dir)) {
+        p = t_pave * dir;  // the ray reaches the pavement before it could reach the road
+      } else if (!pavement(t_road * dir)) {
+        p = t_road * dir;
+      } else {  // it hits the face between the two
+        double a = t_pave, b = t_road;
+        for (int it = 0; it < 30; ++it) {
+          const double m = 0.5 * (a + b);
+          (pavement(m * dir) ? b : a) = m;
+        }
+        p = b * dir;
+      }
+      scan.push_back({float(p.x() + noise(*rng)), float(p.y() + noise(*rng)),
+                      float(p.z() + noise(*rng)), 0.3f});
+    }
+  }
+  return scan;
+}
+
+// Tracking along the road follows a bending curb that a straight line leaves after a few metres.
+TEST(CurbDetector, TrackingFollowsABendingCurb) {
+  std::mt19937 rng(5);
+  const auto scan = SyntheticCurvedStreet(&rng);
+  struct Result {
+    int on = 0, near = 0, off = 0;  // left points within 0.10 m, 0.10-0.30 m, farther
+    double x_max = -1e9;
+  };
+  auto run = [&](bool track) {
+    CurbDetectorOptions o;
+    o.track_along_road = track;
+    std::vector<Eigen::Vector3f> curbs;
+    CurbDetectionSummary summary;
+    std::string error;
+    EXPECT_TRUE(CurbDetector(o).Detect(scan, Pose(), &curbs, &summary, &error)) << error;
+    Result r;
+    for (const auto& c : curbs) {
+      if (c.y() < 0) continue;
+      const double e = std::abs(c.y() - CurvedCurbY(c.x()));
+      if (e <= 0.10) {
+        ++r.on;
+        r.x_max = std::max(r.x_max, double(c.x()));
+      } else if (e <= 0.30) {
+        ++r.near;
+      } else {
+        ++r.off;
+      }
+    }
+    std::cout << (track ? "tracked" : "straight") << ": " << summary.BriefReport() << "; left "
+              << r.on << " on the curb, " << r.near << " near, " << r.off
+              << " off, on it up to x = " << r.x_max
+              << "\n";
+    return r;
+  };
+  const Result tracked = run(true), straight = run(false);
+  // The bend followed to where the curb is 6.5 m to the side, on it (a few points 0.1-0.3 m out
+  // where the rings are 1 m apart), never beside it; the straight line leaves it.
+  EXPECT_GT(tracked.x_max, 14.0);
+  EXPECT_GE(tracked.on, 9 * (tracked.on + tracked.near + tracked.off) / 10);
+  EXPECT_EQ(tracked.off, 0);
+  EXPECT_GT(tracked.x_max, straight.x_max + 4.0);
+  EXPECT_GT(straight.off, 50);
+}
+
 TEST(CurbDetector, BadScansAreAClearError) {
   const CurbDetector detector;
   std::vector<Eigen::Vector3f> curbs;
