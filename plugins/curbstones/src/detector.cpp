@@ -651,12 +651,16 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
         if (outer_min == kNone || outer_min - b[i].z < 0.75 * o.min_step_m) continue;
         if (outer_max_h > o.max_high_side_height_m) continue;
         // The face: from the lowest point of the last bin still low (below half the rise) to
-        // the inner edge of the next bin (the first one up); its middle is the curb's position.
-        int lo = i;
+        // the inner edge of the first bin up after it (empty bins between: the face is in the
+        // gap); its middle is the curb's position.
+        int lo = i, hi = i + w;
         for (int j = i + 1; j < i + w; ++j) {
           if (b[j].z != kNone && b[j].z < b[i].z + 0.5 * rise) lo = j;
         }
-        out->push_back(0.5 * (b[lo].v + (-half + (lo + 1) * bin)));
+        for (int j = i + w - 1; j > lo; --j) {
+          if (b[j].z != kNone) hi = j;
+        }
+        out->push_back(0.5 * (b[lo].v + (-half + hi * bin)));
         i += w;  // continue behind this rise
         break;
       }
@@ -736,7 +740,7 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
 }
 
 // A tracked curb as output points every line_spacing_m (body frame): the positions smoothed by a
-// median of 3; positions an earlier line of the same side already tracked (within
+// running median of 5 (two wrong rises in a row do not bend the output); positions an earlier line of the same side already tracked (within
 // track_tolerance_m: two RANSAC lines on one bending curb) are left out; the pieces of
 // consecutive positions are joined linearly and extended by half a slab at both ends (a slab's
 // rise stands for its whole length). Returns the number of points appended.
@@ -746,9 +750,14 @@ int EmitTrack(const TrackedCurb& tracked, const CurbLine& line, double outward, 
   const double offset = line.n.dot(line.origin);
   auto xy = [&](double t, double v) { return Eigen::Vector2d(t * line.d + (offset + outward * v) * line.n); };
   std::vector<Eigen::Vector2d> tv = tracked.tv;
-  for (size_t k = 1; k + 1 < tv.size(); ++k) {
-    const double a = tracked.tv[k - 1].y(), b = tracked.tv[k].y(), c = tracked.tv[k + 1].y();
-    tv[k].y() = std::max(std::min(a, b), std::min(std::max(a, b), c));
+  for (size_t k = 0; k < tv.size(); ++k) {  // median over the 5 positions around (fewer at ends)
+    double w[5];
+    int m = 0;
+    for (size_t j = k > 2 ? k - 2 : 0; j <= std::min(tv.size() - 1, k + 2); ++j) {
+      w[m++] = tracked.tv[j].y();
+    }
+    std::nth_element(w, w + m / 2, w + m);
+    tv[k].y() = w[m / 2];
   }
   const double tol2 = o.track_tolerance_m * o.track_tolerance_m;
   std::vector<char> keep(tv.size(), 1);
