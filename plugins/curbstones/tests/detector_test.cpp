@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <limits>
 #include <random>
 
@@ -296,6 +297,21 @@ TEST(CurbDetector, InvalidOptionsAreNamed) {
   options.line_min_lateral_m = 20.0;
   EXPECT_FALSE(options.IsValid(&error));
   EXPECT_EQ(error.rfind("line_max_lateral_m:", 0), 0u);
+  // The tracking keys: each bad value named.
+  const std::pair<std::function<void(CurbDetectorOptions&)>, std::string> bad[] = {
+      {[](CurbDetectorOptions& o) { o.track_slab_m = 0.0; }, "track_slab_m:"},
+      {[](CurbDetectorOptions& o) { o.track_window_m = 0.1; }, "track_window_m:"},
+      {[](CurbDetectorOptions& o) { o.track_bin_m = 1.0; }, "track_bin_m:"},
+      {[](CurbDetectorOptions& o) { o.track_corridor_m = 0.1; }, "track_corridor_m:"},
+      {[](CurbDetectorOptions& o) { o.track_max_face_m = 2.0; }, "track_max_face_m:"},
+      {[](CurbDetectorOptions& o) { o.track_tolerance_m = -1.0; }, "track_tolerance_m:"},
+  };
+  for (const auto& [spoil, key] : bad) {
+    options = CurbDetectorOptions();
+    spoil(options);
+    EXPECT_FALSE(options.IsValid(&error)) << key;
+    EXPECT_EQ(error.rfind(key, 0), 0u) << error;
+  }
 }
 
 // config/curbstones.yaml's detector block holds every key with the defaults of the header;
