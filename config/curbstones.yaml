@@ -83,8 +83,10 @@ detector:
                                   #   output stretches; they start no line [m] (0: off)
   # tracking along the road (lines): each line followed slab by slab in cross-sections of the
   # ground across it (a rise of min_step_m .. max_step_m, low side road, high side no obstacle);
-  # the output is the tracked polyline, ended after line_max_gap_m without a rise
+  # the output is the tracked polyline
   track_along_road: true          # false: the straight line over its supported stretches is the output
+  track_max_gap_m: 8.0            # tracking ends after this without a rise [m] (12: the real-drive
+                                  #   curb loop's first query scan, at a junction, went 1.3 m wrong)
   track_slab_m: 0.5               # a cross-section every this along the curb [m]
   track_window_m: 2.5             # length of each cross-section along the curb [m]
   track_bin_m: 0.1                # lowest point per bin of offset across the curb [m]

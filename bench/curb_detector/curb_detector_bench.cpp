@@ -1,4 +1,5 @@
-// bench_curb_detector: time per scan (CPU time of Detect on one thread, median of repetitions) and
+// bench_curb_detector: time per scan (CPU time of Detect on one thread and wall clock, median of
+// repetitions, with the load average) and
 // recall / precision against the labelled curbs, for method lines and the baseline method step
 // on the same real KITTI scans (docs/benchmarks.md, "Curb detector").
 //
@@ -42,6 +43,25 @@ double ThreadCpuMs() {
   timespec ts{};
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
   return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+double WallMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+// The load average (first three fields of /proc/loadavg), or "?" where there is none.
+std::string LoadAverage() {
+  char buf[128] = {0};
+  FILE* f = std::fopen("/proc/loadavg", "r");
+  if (!f) return "?";
+  const size_t n = std::fread(buf, 1, sizeof(buf) - 1, f);
+  std::fclose(f);
+  std::string s(buf, n);
+  size_t cut = 0;
+  for (int k = 0; k < 3 && cut != std::string::npos; ++k) cut = s.find(' ', cut + 1);
+  return s.substr(0, cut);
 }
 
 }  // namespace
@@ -96,8 +116,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "%s\n", error.c_str());
     return 1;
   }
-  std::printf("curb detector: %zu labelled scans, %d repetitions, every %d-th ring\n",
-              labels.size(), repeat, keep_every);
+  std::printf("curb detector: %zu labelled scans, %d repetitions, every %d-th ring; load average %s\n",
+              labels.size(), repeat, keep_every, LoadAverage().c_str());
   for (const std::string& method : methods) {
     CurbDetectorOptions options;
     options.method = method;
@@ -126,7 +146,7 @@ int main(int argc, char** argv) {
     }
     const CurbDetector detector(options);
     CurbScore total;
-    std::vector<double> all_ms;
+    std::vector<double> all_ms, all_wall;
     for (const auto& l : labels) {
       std::vector<LidarPoint> scan;
       if (!ReadKittiScanFile(data + "/" + l.scan, &scan, &error)) {
@@ -134,17 +154,18 @@ int main(int argc, char** argv) {
         return 1;
       }
       scan = KeepRings(scan, keep_every);
-      std::vector<double> ms;
+      std::vector<double> ms, wall;
       std::vector<Eigen::Vector3f> curbs;
       CurbDetectionSummary summary;
       for (int r = 0; r < repeat; ++r) {
         curbs.clear();
-        const double t0 = ThreadCpuMs();
+        const double t0 = ThreadCpuMs(), w0 = WallMs();
         if (!detector.Detect(scan, mozard::Pose::Identity(), &curbs, &summary, &error)) {
           std::fprintf(stderr, "%s: %s\n", l.scan.c_str(), error.c_str());
           return 1;
         }
         ms.push_back(ThreadCpuMs() - t0);
+        wall.push_back(WallMs() - w0);
       }
       if (!dump.empty()) {
         std::string name = l.scan;
@@ -156,15 +177,22 @@ int main(int argc, char** argv) {
         }
       }
       std::sort(ms.begin(), ms.end());
+      std::sort(wall.begin(), wall.end());
       all_ms.push_back(ms[ms.size() / 2]);
+      all_wall.push_back(wall[wall.size() / 2]);
       const CurbScore score = ScoreCurbDetections(l, curbs);
       total.Add(score);
-      std::printf("  %-5s %-62s %7.1f ms  %s\n         %s\n", method.c_str(), l.scan.c_str(),
-                  ms[ms.size() / 2], score.BriefReport().c_str(), summary.BriefReport().c_str());
+      std::printf("  %-5s %-62s %7.1f ms (wall %.1f)  %s\n         %s\n", method.c_str(),
+                  l.scan.c_str(), ms[ms.size() / 2], wall[wall.size() / 2],
+                  score.BriefReport().c_str(), summary.BriefReport().c_str());
     }
     std::sort(all_ms.begin(), all_ms.end());
-    std::printf("%-5s: median %.1f ms per scan (max %.1f), all scans: %s\n", method.c_str(),
-                all_ms[all_ms.size() / 2], all_ms.back(), total.BriefReport().c_str());
+    std::sort(all_wall.begin(), all_wall.end());
+    std::printf("%-5s: median %.1f ms per scan (max %.1f) thread CPU, wall %.1f (max %.1f), load %s, "
+                "all scans: %s\n",
+                method.c_str(), all_ms[all_ms.size() / 2], all_ms.back(),
+                all_wall[all_wall.size() / 2], all_wall.back(), LoadAverage().c_str(),
+                total.BriefReport().c_str());
   }
   return 0;
 }

@@ -705,7 +705,7 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
     }
     for (int k = dir > 0 ? k0 : k0 - 1; k >= 0 && k < slabs; k += dir) {
       const double t = t_lo + (k + 0.5) * slab;
-      if (any && std::abs(t - t_last) > o.line_max_gap_m) break;
+      if (any && std::abs(t - t_last) > o.track_max_gap_m) break;
       const double pred = v_pred + slope * (t - t_last);
       double best = o.track_tolerance_m, best_v = 0.0;
       bool found = false;
@@ -713,7 +713,7 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
         if (std::abs(v - pred) <= best) best = std::abs(v - pred), best_v = v, found = true;
       }
       if (!found) {
-        if (!any && std::abs(t - t_last) > o.line_max_gap_m) break;
+        if (!any && std::abs(t - t_last) > o.track_max_gap_m) break;
         continue;
       }
       out.push_back({t, best_v});
@@ -865,6 +865,9 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (!(line_extend_min_step_m >= 0 && line_extend_min_step_m < max_step_m)) {
     return fail("line_extend_min_step_m: must be in [0, max_step_m) (0: off)");
   }
+  if (!(track_max_gap_m > 0 && track_max_gap_m <= 50)) {
+    return fail("track_max_gap_m: must be in (0, 50]");
+  }
   if (!(track_slab_m >= 0.05 && track_slab_m <= 5)) return fail("track_slab_m: must be in [0.05, 5]");
   if (!(track_window_m >= track_slab_m && track_window_m <= 10)) {
     return fail("track_window_m: must be in [track_slab_m, 10]");
@@ -918,6 +921,7 @@ void ReadOptions(config::Section& s, CurbDetectorOptions* o) {
   s.Get("line_spacing_m", &o->line_spacing_m);
   s.Get("line_extend_min_step_m", &o->line_extend_min_step_m);
   s.Get("track_along_road", &o->track_along_road);
+  s.Get("track_max_gap_m", &o->track_max_gap_m);
   s.Get("track_slab_m", &o->track_slab_m);
   s.Get("track_window_m", &o->track_window_m);
   s.Get("track_bin_m", &o->track_bin_m);

@@ -299,6 +299,7 @@ TEST(CurbDetector, InvalidOptionsAreNamed) {
   EXPECT_EQ(error.rfind("line_max_lateral_m:", 0), 0u);
   // The tracking keys: each bad value named.
   const std::pair<std::function<void(CurbDetectorOptions&)>, std::string> bad[] = {
+      {[](CurbDetectorOptions& o) { o.track_max_gap_m = 0.0; }, "track_max_gap_m:"},
       {[](CurbDetectorOptions& o) { o.track_slab_m = 0.0; }, "track_slab_m:"},
       {[](CurbDetectorOptions& o) { o.track_window_m = 0.1; }, "track_window_m:"},
       {[](CurbDetectorOptions& o) { o.track_bin_m = 1.0; }, "track_bin_m:"},

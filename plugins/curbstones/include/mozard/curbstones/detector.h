@@ -81,9 +81,9 @@ struct CurbDetectorOptions {
   /// lines but extend the stretches of a line they lie on (0: off).
   double line_extend_min_step_m = 0.025;
   // tracking along the road (method lines): cross-sections across each line, slab by slab
-  /// Follow each line along the road in cross-sections (off: the straight line is the output);
-  /// tracking stops after line_max_gap_m without a rise.
+  /// Follow each line along the road in cross-sections (off: the straight line is the output).
   bool track_along_road = true;
+  double track_max_gap_m = 8.0;    ///< tracking ends after this without a rise
   double track_slab_m = 0.5;       ///< slab length along the curb (a cross-section per slab)
   double track_window_m = 2.5;     ///< length of each cross-section along the curb
   double track_bin_m = 0.1;        ///< lowest point per bin of offset across the curb
