@@ -13,8 +13,13 @@
 ///      by another flat window at a curb-like height difference, the low side on the ground and the
 ///      high side not an obstacle; each step gives one candidate (the middle of its face);
 ///   4. curb lines: on each side of the vehicle (body frame), RANSAC lines through the candidates,
-///      kept when their inliers cover enough metres along the line; the output points are sampled
-///      along each line within its supported extent (no scatter).
+///      kept when their inliers cover enough metres along the line;
+///   5. weak steps on a line extend it;
+///   6. tracking along the road (`track_along_road`): each line is followed slab by slab in
+///      cross-sections of the ground across it (the lowest point per bin of offset; a rise of curb
+///      height, low side road, high side no obstacle), which also sees a curb the rings run along
+///      and one that bends; the output points are sampled along the followed curb (or, without
+///      tracking, along each straight line within its supported extent): a line, no scatter.
 ///
 /// `step`: the previous detector, kept as the baseline (PCL RANSAC ground plane, the same ring
 /// steps, output = the raw step points).
