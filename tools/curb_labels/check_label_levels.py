@@ -12,6 +12,7 @@ With --fix, prints the label rows without those vertices instead (polylines re-s
 remaining vertices are more than 4 m apart, a single vertex kept as a 1 m polyline across its
 slab, as make_raw_labels.py does); other rows (KITTI 00) unchanged, comments kept."""
 import struct, sys
+from label_rows import polyline_rows
 fix = '--fix' in sys.argv
 args = [a for a in sys.argv[1:] if a != '--fix']
 labels, data = args[0], args[1]
@@ -89,14 +90,5 @@ if fix:
             if len(poly) == 2 and abs(poly[1][2] - poly[0][2] - 1.0) < 1e-6 and xv == round(xv):
                 xv = 0.5 * (poly[0][2] + poly[1][2])
             if not ev or abs(ev[-1][0] - xv) > 1e-6: ev.append((xv, yv))
-        ev.sort()
-        pieces, cur = [], []
-        for q in ev:
-            if cur and q[0] - cur[-1][0] > 4.0: pieces.append(cur); cur = []
-            cur.append(q)
-        if cur: pieces.append(cur)
-        for k, piece in enumerate(pieces):
-            if len(piece) == 1: piece = [(piece[0][0] - 0.5, piece[0][1]), (piece[0][0] + 0.5, piece[0][1])]
-            pid = (1 if side == 'left' else 101) + k
-            for xv, yv in piece: out.append('%s,%d,%s,%.1f,%.2f' % (s, pid, side, xv, yv))
+        out += polyline_rows(s, side, ev)
     print('\n'.join(out))

@@ -4,6 +4,7 @@ outputs of cross_section_steps.py, s<frame><L|R>.txt in the current folder
 within 0.3 m of the curb chain the labeller drew and checked in the camera image; vertices at the
 slab centres, polylines split where the evidence is more than 4 m apart."""
 import re, sys
+from label_rows import polyline_rows
 chains = {  # frame: {side: [(x, y), ...]} (checked in image_00 with project.py)
  '66': {'L': [(-12, 3.15), (7, 3.15), (28, 3.3)], 'R': [(-12, -2.75), (4, -2.80), (28, -2.90)]},
  '73': {'L': [(-12, 2.9), (-3, 3.05), (28, 3.1)], 'R': [(-12, -2.8), (2, -3.0), (28, -3.1)]},
@@ -27,13 +28,5 @@ for f, sides in chains.items():
             hits = [float(m.group(1)) for m in re.finditer(r'(-?\d+\.\d+)\((\d+)(@-?\d+)?\)', l.split('n=')[1])]
             hits = [y for y in hits if abs(y - chain_y(vs, x0 + 0.5)) <= 0.3]
             if hits: ev.append((x0 + 0.5, min(hits, key=lambda y: abs(y - chain_y(vs, x0 + 0.5)))))
-        pieces, cur = [], []
-        for p in ev:
-            if cur and p[0] - cur[-1][0] > 4.0: pieces.append(cur); cur = []
-            cur.append(p)
-        if cur: pieces.append(cur)
-        for k, piece in enumerate(pieces):
-            if len(piece) == 1: piece = [(piece[0][0] - 0.5, piece[0][1]), (piece[0][0] + 0.5, piece[0][1])]
-            pid = (1 if s == 'L' else 101) + k
-            for x, y in piece: rows.append('%s,%d,%s,%.1f,%.2f' % (scan, pid, 'left' if s == 'L' else 'right', x, y))
+        rows += polyline_rows(scan, 'left' if s == 'L' else 'right', ev)
 print('\n'.join(rows))
