@@ -350,6 +350,14 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   EXPECT_DOUBLE_EQ(o.line_extend_min_step_m, defaults.line_extend_min_step_m);
   EXPECT_EQ(o.min_rings, defaults.min_rings);
   EXPECT_EQ(o.max_rings, defaults.max_rings);
+  EXPECT_EQ(o.track_along_road, defaults.track_along_road);
+  EXPECT_DOUBLE_EQ(o.track_max_gap_m, defaults.track_max_gap_m);
+  EXPECT_DOUBLE_EQ(o.track_slab_m, defaults.track_slab_m);
+  EXPECT_DOUBLE_EQ(o.track_window_m, defaults.track_window_m);
+  EXPECT_DOUBLE_EQ(o.track_bin_m, defaults.track_bin_m);
+  EXPECT_DOUBLE_EQ(o.track_corridor_m, defaults.track_corridor_m);
+  EXPECT_DOUBLE_EQ(o.track_max_face_m, defaults.track_max_face_m);
+  EXPECT_DOUBLE_EQ(o.track_tolerance_m, defaults.track_tolerance_m);
 
   config::Section bad;
   ASSERT_TRUE(config::Section::LoadString("detector:\n  method: lines\n  line_inliers_m: 0.2\n",
@@ -365,6 +373,25 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   ReadOptions(bd, &ignored);
   EXPECT_FALSE(bad.Finish(&error));
   EXPECT_NE(error.find("detector.method': must be lines or step"), std::string::npos) << error;
+  // A tracking key's bad value and a bad boolean: the file, line and key named.
+  ASSERT_TRUE(config::Section::LoadString("detector:\n  track_window_m: 0.1\n", "test.yaml", &bad,
+                                          &error));
+  bd = bad.Child("detector");
+  ignored = CurbDetectorOptions();
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("test.yaml:2:"), std::string::npos) << error;
+  EXPECT_NE(error.find("detector.track_window_m': must be in [track_slab_m, 10]"),
+            std::string::npos)
+      << error;
+  ASSERT_TRUE(config::Section::LoadString("detector:\n  track_along_road: maybe\n", "test.yaml",
+                                          &bad, &error));
+  bd = bad.Child("detector");
+  ignored = CurbDetectorOptions();
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("detector.track_along_road' must be true or false"), std::string::npos)
+      << error;
 }
 
 // Real data: KITTI 00, scans 0-5 (the car drives straight on a street with curbs on both sides).
