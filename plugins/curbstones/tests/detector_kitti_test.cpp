@@ -73,13 +73,13 @@ bool HaveData() {
 TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
   if (!HaveData()) GTEST_SKIP() << "no " << kData;
   const SetScore lines = ScoreLabelledSet(CurbDetectorOptions(), 1);
-  ASSERT_GE(lines.scans, 6);
+  ASSERT_GE(lines.scans, 11);
   std::cout << "lines: " << lines.score.BriefReport() << "\n";
-  // Measured 2026-12-16 (docs/curbstones.md): recall 0.855, precision 0.920 (the target:
-  // 0.85 / 0.85).
-  EXPECT_GE(lines.score.Precision(), 0.90);
-  EXPECT_GE(lines.score.Recall(), 0.85);
-  // Tracking along the road is what lifts the straight lines' figures (0.744 / 0.851).
+  // Measured 2026-12-16 on the 11 labelled scans (docs/curbstones.md): recall 0.876, precision
+  // 0.937 (the target: 0.85 / 0.85).
+  EXPECT_GE(lines.score.Precision(), 0.92);
+  EXPECT_GE(lines.score.Recall(), 0.86);
+  // Tracking along the road is what lifts the straight lines' figures (0.781 / 0.882).
   CurbDetectorOptions straight;
   straight.track_along_road = false;
   const SetScore lines_only = ScoreLabelledSet(straight, 1);
@@ -99,16 +99,17 @@ TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
 
 TEST(CurbDetectorLabelled, RingsFromTheDataAt32And16Beams) {
   if (!HaveData()) GTEST_SKIP() << "no " << kData;
-  // Measured 2026-12-16: 32 beams recall 0.835 precision 0.923; 16 beams 0.619 / 0.897 (below
-  // the 0.85 recall: at 16 beams the rings are 1.4 degrees apart, few cross a low curb).
+  // Measured 2026-12-16 (11 scans): 32 beams recall 0.850 precision 0.938; 16 beams 0.661 /
+  // 0.922 (below the 0.85 recall: at 16 beams the rings are 1.4 degrees apart, few cross
+  // a low curb).
   const struct {
     int k;
     double recall, precision;
-  } floors[] = {{2, 0.82, 0.90}, {4, 0.60, 0.87}};
+  } floors[] = {{2, 0.84, 0.92}, {4, 0.64, 0.90}};
   for (const auto& f : floors) {
     SCOPED_TRACE("every " + std::to_string(f.k) + ". ring");
     const SetScore thinned = ScoreLabelledSet(CurbDetectorOptions(), f.k);
-    ASSERT_GE(thinned.scans, 6);
+    ASSERT_GE(thinned.scans, 11);
     std::cout << "lines, " << 64 / f.k << " beams: " << thinned.score.BriefReport() << "\n";
     EXPECT_GE(thinned.score.Precision(), f.precision);
     EXPECT_GE(thinned.score.Recall(), f.recall);
