@@ -116,8 +116,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "%s\n", error.c_str());
     return 1;
   }
-  std::printf("curb detector: %zu labelled scans, %d repetitions, every %d-th ring; load average %s\n",
-              labels.size(), repeat, keep_every, LoadAverage().c_str());
+  std::printf(
+      "curb detector: %zu labelled scans, %d repetitions, every %d-th ring; load average %s\n",
+      labels.size(), repeat, keep_every, LoadAverage().c_str());
   for (const std::string& method : methods) {
     CurbDetectorOptions options;
     options.method = method;
@@ -128,8 +129,7 @@ int main(int argc, char** argv) {
     }
     if (!overrides.empty()) {
       mozard::config::Section root;
-      if (!mozard::config::Section::LoadString("detector:\n" + overrides, "--set", &root,
-                                               &error)) {
+      if (!mozard::config::Section::LoadString("detector:\n" + overrides, "--set", &root, &error)) {
         std::fprintf(stderr, "%s\n", error.c_str());
         return 2;
       }
@@ -188,11 +188,11 @@ int main(int argc, char** argv) {
     }
     std::sort(all_ms.begin(), all_ms.end());
     std::sort(all_wall.begin(), all_wall.end());
-    std::printf("%-5s: median %.1f ms per scan (max %.1f) thread CPU, wall %.1f (max %.1f), load %s, "
-                "all scans: %s\n",
-                method.c_str(), all_ms[all_ms.size() / 2], all_ms.back(),
-                all_wall[all_wall.size() / 2], all_wall.back(), LoadAverage().c_str(),
-                total.BriefReport().c_str());
+    std::printf(
+        "%-5s: median %.1f ms per scan (max %.1f) thread CPU, wall %.1f (max %.1f), load %s, "
+        "all scans: %s\n",
+        method.c_str(), all_ms[all_ms.size() / 2], all_ms.back(), all_wall[all_wall.size() / 2],
+        all_wall.back(), LoadAverage().c_str(), total.BriefReport().c_str());
   }
   return 0;
 }

@@ -562,9 +562,9 @@ std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c,
 // along (beside the car the height jump is between rings, not along one) and, followed slab by
 // slab from the line, a curb that bends or is not quite straight.
 struct SlabProfile {
-  float z = std::numeric_limits<float>::max();  // lowest z in the bin (body frame)
-  float h = 0.0f;                                // its height above ground
-  float v = 0.0f;                                // its offset across the line
+  float z = std::numeric_limits<float>::max();  // lowest height above the ground plane
+  float h = 0.0f;                               // its height above ground
+  float v = 0.0f;                               // its offset across the line
 };
 
 // A tracked curb: positions (t along the line, v outward offset from it) per slab with evidence.
@@ -621,15 +621,16 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
   // corridor's y range: the line's y at both ends of t, +- half / cos(angle).
   const double y_a = t_lo * d.y() + offset * n.y(), y_b = t_hi * d.y() + offset * n.y();
   const double margin = half / std::max(0.1, std::abs(n.y()));
-  pts_B.ForEachInY(std::min(y_a, y_b) - margin, std::max(y_a, y_b) + margin, [&](const BodyPoint& p) {
-    const double v = outward * (n.x() * p.x() + n.y() * p.y() - offset);
-    if (v <= -half || v >= half) return;
-    const double t = d.x() * p.x() + d.y() * p.y();
-    const int k = int((t - t_lo) / slab);
-    if (k < 0 || k >= slabs) return;
-    SlabProfile& cell = (*profile)[size_t(k) * bins + size_t((v + half) / bin)];
-    if (p.z() < cell.z) cell.z = p.z(), cell.h = p.w(), cell.v = float(v);
-  });
+  pts_B.ForEachInY(std::min(y_a, y_b) - margin, std::max(y_a, y_b) + margin,
+                   [&](const BodyPoint& p) {
+                     const double v = outward * (n.x() * p.x() + n.y() * p.y() - offset);
+                     if (v <= -half || v >= half) return;
+                     const double t = d.x() * p.x() + d.y() * p.y();
+                     const int k = int((t - t_lo) / slab);
+                     if (k < 0 || k >= slabs) return;
+                     SlabProfile& cell = (*profile)[size_t(k) * bins + size_t((v + half) / bin)];
+                     if (p.z() < cell.z) cell.z = p.z(), cell.h = p.w(), cell.v = float(v);
+                   });
   // 2. Rises per slab (outward positions v), and the line's own candidates as evidence.
   const int max_face = std::max(1, int(std::lround(o.track_max_face_m / bin)));
   const int outer_bins = std::max(1, int(std::lround(0.3 / bin)));  // outer side: 0.3 m stays up
@@ -719,7 +720,7 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
       out.push_back({t, best_v});
       v_pred = best_v, t_last = t, any = true;
       // Direction: a least-squares line through the positions of the last 4 m (when they span
-      // at least 2 m), bounded to the line angle limit.
+      // at least 2 m), its slope against the seed line at most 0.25 (14 degrees).
       const std::vector<Eigen::Vector2d>& hist = out;
       double st = 0, sv = 0, stt = 0, stv = 0, t_min = t, t_max = t;
       int m = 0;
@@ -740,15 +741,17 @@ TrackedCurb TrackAlongLine(const BodyCloud& pts_B, const Eigen::Vector2d& origin
 }
 
 // A tracked curb as output points every line_spacing_m (body frame): the positions smoothed by a
-// running median of 5 (two wrong rises in a row do not bend the output); positions an earlier line of the same side already tracked (within
-// track_tolerance_m: two RANSAC lines on one bending curb) are left out; the pieces of
-// consecutive positions are joined linearly and extended by half a slab at both ends (a slab's
-// rise stands for its whole length). Returns the number of points appended.
+// running median of 5 (two wrong rises in a row do not bend the output); positions an earlier line
+// of the same side already tracked (within track_tolerance_m: two RANSAC lines on one bending curb)
+// are left out; the pieces of consecutive positions are joined linearly and extended by half a slab
+// at both ends (a slab's rise stands for its whole length). Returns the number of points appended.
 int EmitTrack(const TrackedCurb& tracked, const CurbLine& line, double outward, double z0,
               double dz, const CurbDetectorOptions& o, std::vector<Eigen::Vector2d>* covered,
               std::vector<Eigen::Vector3f>* curbs_B) {
   const double offset = line.n.dot(line.origin);
-  auto xy = [&](double t, double v) { return Eigen::Vector2d(t * line.d + (offset + outward * v) * line.n); };
+  auto xy = [&](double t, double v) {
+    return Eigen::Vector2d(t * line.d + (offset + outward * v) * line.n);
+  };
   std::vector<Eigen::Vector2d> tv = tracked.tv;
   for (size_t k = 0; k < tv.size(); ++k) {  // median over the 5 positions around (fewer at ends)
     double w[5];
@@ -793,7 +796,8 @@ int EmitTrack(const TrackedCurb& tracked, const CurbLine& line, double outward, 
         emit(tv[k].x() + f * len, tv[k].y() + f * (tv[k + 1].y() - tv[k].y()));
       }
     }
-    for (double e = 0.0; e <= ext + 1e-9; e += o.line_spacing_m) emit(tv[last].x() + e, tv[last].y());
+    for (double e = 0.0; e <= ext + 1e-9; e += o.line_spacing_m)
+      emit(tv[last].x() + e, tv[last].y());
     first = last + 1;
   }
   for (size_t k = 0; k < tv.size(); ++k) {
@@ -868,11 +872,13 @@ bool CurbDetectorOptions::IsValid(std::string* error) const {
   if (!(track_max_gap_m > 0 && track_max_gap_m <= 50)) {
     return fail("track_max_gap_m: must be in (0, 50]");
   }
-  if (!(track_slab_m >= 0.05 && track_slab_m <= 5)) return fail("track_slab_m: must be in [0.05, 5]");
+  if (!(track_slab_m >= 0.05 && track_slab_m <= 5))
+    return fail("track_slab_m: must be in [0.05, 5]");
   if (!(track_window_m >= track_slab_m && track_window_m <= 10)) {
     return fail("track_window_m: must be in [track_slab_m, 10]");
   }
-  if (!(track_bin_m >= 0.01 && track_bin_m <= 0.5)) return fail("track_bin_m: must be in [0.01, 0.5]");
+  if (!(track_bin_m >= 0.01 && track_bin_m <= 0.5))
+    return fail("track_bin_m: must be in [0.01, 0.5]");
   if (!(track_corridor_m >= 2 * track_bin_m && track_corridor_m <= 5)) {
     return fail("track_corridor_m: must be in [2 track_bin_m, 5]");
   }
@@ -1222,8 +1228,8 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
           }
         }
         const double outward = (s == 0) == (line.n.y() > 0) ? 1.0 : -1.0;
-        const TrackedCurb tracked = TrackAlongLine(pts_B, line.origin, line.d, line.n, outward,
-                                                   evidence, o, &slab_profile);
+        const TrackedCurb tracked =
+            TrackAlongLine(pts_B, line.origin, line.d, line.n, outward, evidence, o, &slab_profile);
         sum.curb_points += EmitTrack(tracked, line, outward, z0, dz, o, &covered[s], curbs_B);
         continue;
       }

@@ -197,8 +197,7 @@ TEST(CurbDetector, TrackingFollowsABendingCurb) {
     }
     std::cout << (track ? "tracked" : "straight") << ": " << summary.BriefReport() << "; left "
               << r.on << " on the curb, " << r.near << " near, " << r.off
-              << " off, on it up to x = " << r.x_max
-              << "\n";
+              << " off, on it up to x = " << r.x_max << "\n";
     return r;
   };
   const Result tracked = run(true), straight = run(false);
@@ -374,8 +373,8 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   EXPECT_FALSE(bad.Finish(&error));
   EXPECT_NE(error.find("detector.method': must be lines or step"), std::string::npos) << error;
   // A tracking key's bad value and a bad boolean: the file, line and key named.
-  ASSERT_TRUE(config::Section::LoadString("detector:\n  track_window_m: 0.1\n", "test.yaml", &bad,
-                                          &error));
+  ASSERT_TRUE(
+      config::Section::LoadString("detector:\n  track_window_m: 0.1\n", "test.yaml", &bad, &error));
   bd = bad.Child("detector");
   ignored = CurbDetectorOptions();
   ReadOptions(bd, &ignored);
