@@ -88,7 +88,7 @@ detector:
   track_max_gap_m: 8.0            # tracking ends after this without a rise [m] (12: the real-drive
                                   #   curb loop's first query scan, at a junction, went 1.3 m wrong)
   track_slab_m: 0.5               # a cross-section every this along the curb [m]
-  track_window_m: 2.5             # where a slab alone shows no rise: the cross-section over this length [m]
+  track_window_m: 2.5             # cross-section length where a slab alone shows no rise [m]
   track_bin_m: 0.1                # lowest point per bin of offset across the curb [m]
   track_corridor_m: 1.5           # half width of the cross-sections around the line [m]
   track_max_face_m: 0.3           # a rise climbs within this offset [m]

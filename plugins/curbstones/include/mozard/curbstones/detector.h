@@ -90,7 +90,7 @@ struct CurbDetectorOptions {
   bool track_along_road = true;
   double track_max_gap_m = 8.0;    ///< tracking ends after this without a rise
   double track_slab_m = 0.5;       ///< slab length along the curb (a cross-section per slab)
-  double track_window_m = 2.5;     ///< where a slab alone shows no rise: the cross-section over this
+  double track_window_m = 2.5;     ///< cross-section length where a slab alone shows no rise
   double track_bin_m = 0.1;        ///< lowest point per bin of offset across the curb
   double track_corridor_m = 1.5;   ///< half width of the cross-sections around the line
   double track_max_face_m = 0.3;   ///< a rise climbs within this offset
