@@ -73,12 +73,19 @@ bool HaveData() {
 TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
   if (!HaveData()) GTEST_SKIP() << "no " << kData;
   const SetScore lines = ScoreLabelledSet(CurbDetectorOptions(), 1);
-  ASSERT_GE(lines.scans, 6);
+  ASSERT_GE(lines.scans, 11);
   std::cout << "lines: " << lines.score.BriefReport() << "\n";
-  // Measured 2026-12-16 (docs/curbstones.md): recall 0.52, precision 0.85. The target
-  // (0.85 / 0.85) is not reached on recall: these floors guard what the detector does today.
-  EXPECT_GE(lines.score.Precision(), 0.83);
-  EXPECT_GE(lines.score.Recall(), 0.50);
+  // Measured 2026-12-16 on the 11 labelled scans (docs/curbstones.md): recall 0.876, precision
+  // 0.937 (the target: 0.85 / 0.85).
+  EXPECT_GE(lines.score.Precision(), 0.92);
+  EXPECT_GE(lines.score.Recall(), 0.86);
+  // Tracking along the road is what lifts the straight lines' figures (0.781 / 0.882).
+  CurbDetectorOptions straight;
+  straight.track_along_road = false;
+  const SetScore lines_only = ScoreLabelledSet(straight, 1);
+  std::cout << "lines without tracking: " << lines_only.score.BriefReport() << "\n";
+  EXPECT_GT(lines.score.Recall(), lines_only.score.Recall() + 0.08);
+  EXPECT_GT(lines.score.Precision(), lines_only.score.Precision());
   // ... and it beats the previous detector (method step, its own thresholds) on both.
   CurbDetectorOptions step;
   step.method = "step";
@@ -92,14 +99,20 @@ TEST(CurbDetectorLabelled, LinesScoreOnTheLabelledScans) {
 
 TEST(CurbDetectorLabelled, RingsFromTheDataAt32And16Beams) {
   if (!HaveData()) GTEST_SKIP() << "no " << kData;
-  for (const int k : {2, 4}) {
-    SCOPED_TRACE("every " + std::to_string(k) + ". ring");
-    const SetScore thinned = ScoreLabelledSet(CurbDetectorOptions(), k);
-    ASSERT_GE(thinned.scans, 6);
-    std::cout << "lines, " << 64 / k << " beams: " << thinned.score.BriefReport() << "\n";
-    // Measured: 32 beams recall 0.52 precision 0.87; 16 beams 0.35 / 0.86.
-    EXPECT_GE(thinned.score.Precision(), 0.82);
-    EXPECT_GE(thinned.score.Recall(), 0.32);
+  // Measured 2026-12-16 (11 scans): 32 beams recall 0.850 precision 0.938; 16 beams 0.661 /
+  // 0.922 (below the 0.85 recall: at 16 beams the rings are 1.4 degrees apart, few cross
+  // a low curb).
+  const struct {
+    int k;
+    double recall, precision;
+  } floors[] = {{2, 0.84, 0.92}, {4, 0.64, 0.90}};
+  for (const auto& f : floors) {
+    SCOPED_TRACE("every " + std::to_string(f.k) + ". ring");
+    const SetScore thinned = ScoreLabelledSet(CurbDetectorOptions(), f.k);
+    ASSERT_GE(thinned.scans, 11);
+    std::cout << "lines, " << 64 / f.k << " beams: " << thinned.score.BriefReport() << "\n";
+    EXPECT_GE(thinned.score.Precision(), f.precision);
+    EXPECT_GE(thinned.score.Recall(), f.recall);
   }
 }
 

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <limits>
 #include <random>
 
@@ -125,6 +126,90 @@ INSTANTIATE_TEST_SUITE_P(Methods, SyntheticStreetTest,
                            return info.param.first + std::to_string(info.param.second);
                          });
 
+// A street whose left curb (8 cm) bends away: y = 4 + x^2 / (2 R) for x > 0 (R = 40 m: 7.1 m at
+// x = 16 m, 13 degrees off the x axis there), straight behind the sensor; a straight right curb
+// at y = -4.5. 64 beams over -24 .. -2.3 degrees, KITTI point order. Rays are cast against road,
+// pavement and curb face (the face by bisection along the ray).
+double CurvedCurbY(double x) { return x > 0 ? 4.0 + x * x / 80.0 : 4.0; }
+
+std::vector<LidarPoint> SyntheticCurvedStreet(std::mt19937* rng) {
+  std::normal_distribution<double> noise(0.0, 0.005);
+  std::vector<LidarPoint> scan;
+  const double H = 1.7, curb = 0.08;
+  auto pavement = [&](const Eigen::Vector3d& q) {
+    return q.y() >= CurvedCurbY(q.x()) || q.y() <= -4.5;
+  };
+  for (int r = 0; r < 64; ++r) {
+    const double el = (-24.0 + 21.7 * r / 63) * M_PI / 180.0;
+    for (int k = 0; k < 2000; ++k) {
+      const double az = M_PI - 2 * M_PI * k / 2000.0;
+      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                                std::sin(el));
+      const double t_pave = (-H + curb) / dir.z(), t_road = -H / dir.z();
+      if (t_road > 60) continue;
+      Eigen::Vector3d p;
+      if (pavement(t_pave * dir)) {
+        p = t_pave * dir;  // the ray reaches the pavement before it could reach the road
+      } else if (!pavement(t_road * dir)) {
+        p = t_road * dir;
+      } else {  // it hits the face between the two
+        double a = t_pave, b = t_road;
+        for (int it = 0; it < 30; ++it) {
+          const double m = 0.5 * (a + b);
+          (pavement(m * dir) ? b : a) = m;
+        }
+        p = b * dir;
+      }
+      scan.push_back({float(p.x() + noise(*rng)), float(p.y() + noise(*rng)),
+                      float(p.z() + noise(*rng)), 0.3f});
+    }
+  }
+  return scan;
+}
+
+// Tracking along the road follows a bending curb that a straight line leaves after a few metres.
+TEST(CurbDetector, TrackingFollowsABendingCurb) {
+  std::mt19937 rng(5);
+  const auto scan = SyntheticCurvedStreet(&rng);
+  struct Result {
+    int on = 0, near = 0, off = 0;  // left points within 0.10 m, 0.10-0.30 m, farther
+    double x_max = -1e9;
+  };
+  auto run = [&](bool track) {
+    CurbDetectorOptions o;
+    o.track_along_road = track;
+    std::vector<Eigen::Vector3f> curbs;
+    CurbDetectionSummary summary;
+    std::string error;
+    EXPECT_TRUE(CurbDetector(o).Detect(scan, Pose(), &curbs, &summary, &error)) << error;
+    Result r;
+    for (const auto& c : curbs) {
+      if (c.y() < 0) continue;
+      const double e = std::abs(c.y() - CurvedCurbY(c.x()));
+      if (e <= 0.10) {
+        ++r.on;
+        r.x_max = std::max(r.x_max, double(c.x()));
+      } else if (e <= 0.30) {
+        ++r.near;
+      } else {
+        ++r.off;
+      }
+    }
+    std::cout << (track ? "tracked" : "straight") << ": " << summary.BriefReport() << "; left "
+              << r.on << " on the curb, " << r.near << " near, " << r.off
+              << " off, on it up to x = " << r.x_max << "\n";
+    return r;
+  };
+  const Result tracked = run(true), straight = run(false);
+  // The bend followed to where the curb is 6.5 m to the side, on it (a few points 0.1-0.3 m out
+  // where the rings are 1 m apart), never beside it; the straight line leaves it.
+  EXPECT_GT(tracked.x_max, 14.0);
+  EXPECT_GE(tracked.on, 9 * (tracked.on + tracked.near + tracked.off) / 10);
+  EXPECT_EQ(tracked.off, 0);
+  EXPECT_GT(tracked.x_max, straight.x_max + 4.0);
+  EXPECT_GT(straight.off, 50);
+}
+
 TEST(CurbDetector, BadScansAreAClearError) {
   const CurbDetector detector;
   std::vector<Eigen::Vector3f> curbs;
@@ -211,6 +296,22 @@ TEST(CurbDetector, InvalidOptionsAreNamed) {
   options.line_min_lateral_m = 20.0;
   EXPECT_FALSE(options.IsValid(&error));
   EXPECT_EQ(error.rfind("line_max_lateral_m:", 0), 0u);
+  // The tracking keys: each bad value named.
+  const std::pair<std::function<void(CurbDetectorOptions&)>, std::string> bad[] = {
+      {[](CurbDetectorOptions& o) { o.track_max_gap_m = 0.0; }, "track_max_gap_m:"},
+      {[](CurbDetectorOptions& o) { o.track_slab_m = 0.0; }, "track_slab_m:"},
+      {[](CurbDetectorOptions& o) { o.track_window_m = 0.1; }, "track_window_m:"},
+      {[](CurbDetectorOptions& o) { o.track_bin_m = 1.0; }, "track_bin_m:"},
+      {[](CurbDetectorOptions& o) { o.track_corridor_m = 0.1; }, "track_corridor_m:"},
+      {[](CurbDetectorOptions& o) { o.track_max_face_m = 2.0; }, "track_max_face_m:"},
+      {[](CurbDetectorOptions& o) { o.track_tolerance_m = -1.0; }, "track_tolerance_m:"},
+  };
+  for (const auto& [spoil, key] : bad) {
+    options = CurbDetectorOptions();
+    spoil(options);
+    EXPECT_FALSE(options.IsValid(&error)) << key;
+    EXPECT_EQ(error.rfind(key, 0), 0u) << error;
+  }
 }
 
 // config/curbstones.yaml's detector block holds every key with the defaults of the header;
@@ -248,6 +349,14 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   EXPECT_DOUBLE_EQ(o.line_extend_min_step_m, defaults.line_extend_min_step_m);
   EXPECT_EQ(o.min_rings, defaults.min_rings);
   EXPECT_EQ(o.max_rings, defaults.max_rings);
+  EXPECT_EQ(o.track_along_road, defaults.track_along_road);
+  EXPECT_DOUBLE_EQ(o.track_max_gap_m, defaults.track_max_gap_m);
+  EXPECT_DOUBLE_EQ(o.track_slab_m, defaults.track_slab_m);
+  EXPECT_DOUBLE_EQ(o.track_window_m, defaults.track_window_m);
+  EXPECT_DOUBLE_EQ(o.track_bin_m, defaults.track_bin_m);
+  EXPECT_DOUBLE_EQ(o.track_corridor_m, defaults.track_corridor_m);
+  EXPECT_DOUBLE_EQ(o.track_max_face_m, defaults.track_max_face_m);
+  EXPECT_DOUBLE_EQ(o.track_tolerance_m, defaults.track_tolerance_m);
 
   config::Section bad;
   ASSERT_TRUE(config::Section::LoadString("detector:\n  method: lines\n  line_inliers_m: 0.2\n",
@@ -263,6 +372,25 @@ TEST(CurbDetectorOptions, TheConfigBlockIsTheDefaultsAndUnknownKeysAreErrors) {
   ReadOptions(bd, &ignored);
   EXPECT_FALSE(bad.Finish(&error));
   EXPECT_NE(error.find("detector.method': must be lines or step"), std::string::npos) << error;
+  // A tracking key's bad value and a bad boolean: the file, line and key named.
+  ASSERT_TRUE(
+      config::Section::LoadString("detector:\n  track_window_m: 0.1\n", "test.yaml", &bad, &error));
+  bd = bad.Child("detector");
+  ignored = CurbDetectorOptions();
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("test.yaml:2:"), std::string::npos) << error;
+  EXPECT_NE(error.find("detector.track_window_m': must be in [track_slab_m, 10]"),
+            std::string::npos)
+      << error;
+  ASSERT_TRUE(config::Section::LoadString("detector:\n  track_along_road: maybe\n", "test.yaml",
+                                          &bad, &error));
+  bd = bad.Child("detector");
+  ignored = CurbDetectorOptions();
+  ReadOptions(bd, &ignored);
+  EXPECT_FALSE(bad.Finish(&error));
+  EXPECT_NE(error.find("detector.track_along_road' must be true or false"), std::string::npos)
+      << error;
 }
 
 // Real data: KITTI 00, scans 0-5 (the car drives straight on a street with curbs on both sides).

@@ -13,8 +13,13 @@
 ///      by another flat window at a curb-like height difference, the low side on the ground and the
 ///      high side not an obstacle; each step gives one candidate (the middle of its face);
 ///   4. curb lines: on each side of the vehicle (body frame), RANSAC lines through the candidates,
-///      kept when their inliers cover enough metres along the line; the output points are sampled
-///      along each line within its supported extent (no scatter).
+///      kept when their inliers cover enough metres along the line;
+///   5. weak steps on a line extend it;
+///   6. tracking along the road (`track_along_road`): each line is followed slab by slab in
+///      cross-sections of the ground across it (the lowest point per bin of offset; a rise of curb
+///      height, low side road, high side no obstacle), which also sees a curb the rings run along
+///      and one that bends; the output points are sampled along the followed curb (or, without
+///      tracking, along each straight line within its supported extent): a line, no scatter.
 ///
 /// `step`: the previous detector, kept as the baseline (PCL RANSAC ground plane, the same ring
 /// steps, output = the raw step points).
@@ -80,6 +85,16 @@ struct CurbDetectorOptions {
   /// Weak steps (at least this high, or min_step_m high but next to an obstacle) do not start
   /// lines but extend the stretches of a line they lie on (0: off).
   double line_extend_min_step_m = 0.025;
+  // tracking along the road (method lines): cross-sections across each line, slab by slab
+  /// Follow each line along the road in cross-sections (off: the straight line is the output).
+  bool track_along_road = true;
+  double track_max_gap_m = 8.0;    ///< tracking ends after this without a rise
+  double track_slab_m = 0.5;       ///< slab length along the curb (a cross-section per slab)
+  double track_window_m = 2.5;     ///< cross-section length where a slab alone shows no rise
+  double track_bin_m = 0.1;        ///< lowest point per bin of offset across the curb
+  double track_corridor_m = 1.5;   ///< half width of the cross-sections around the line
+  double track_max_face_m = 0.3;   ///< a rise climbs within this offset
+  double track_tolerance_m = 0.3;  ///< rise-to-prediction distance per slab
 
   bool IsValid(std::string* error) const;
 };
