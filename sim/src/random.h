@@ -23,7 +23,9 @@ inline double HashUniform(std::uint64_t h) { return static_cast<double>(Mix(h) >
 /// Stream ids so that every stream has its own generator.
 enum Stream : std::uint64_t {
   kWorldStream = 1, kLandmarkStream, kSessionStream, kParkingStream, kCameraStream, kLidarStream,
-  kOdometryStream, kGnssStream, kRtkStream, kDescriptorStream, kVisibilityStream
+  kOdometryStream, kGnssStream, kRtkStream, kDescriptorStream, kVisibilityStream,
+  // Added later: their own streams, so the outputs of the streams above stay as they were.
+  kFurnitureStream, kScanStream
 };
 
 class Random {

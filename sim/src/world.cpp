@@ -108,7 +108,8 @@ void Subtract(std::vector<Interval>* set, double g0, double g1) {
 class WorldBuilder {
  public:
   WorldBuilder(std::uint64_t seed, double km, int sessions)
-      : km_(km), sessions_(sessions), rng_(seed, kWorldStream), lm_rng_(seed, kLandmarkStream) {
+      : km_(km), sessions_(sessions), rng_(seed, kWorldStream), lm_rng_(seed, kLandmarkStream),
+        furniture_rng_(seed, kFurnitureStream) {
     world_.seed = seed;
   }
 
@@ -125,6 +126,7 @@ class WorldBuilder {
     BuildBuildings();
     BuildTrees();
     BuildPolesAndMarkings();
+    BuildStreetFurniture();
     return std::move(world_);
   }
 
@@ -699,6 +701,162 @@ class WorldBuilder {
     }
   }
 
+
+  // ---- street furniture and the other markings (issue 14) --------------------------------------
+  // Added after the objects above, from their own random stream, so the streams (and the
+  // sessions' curbs and keypoints) of a seed stay as they were; appended with new ids.
+  Eigen::Vector3d OnTerrain(const Eigen::Vector2d& q) const {
+    return {q.x(), q.y(), world_.terrain.Height(q.x(), q.y())};
+  }
+  /// The point at trunk arc length s, `lateral` metres left of the centre line.
+  Eigen::Vector2d TrunkPoint(double s, double lateral) const {
+    Eigen::Vector2d p, t;
+    world_.trunk.At(s, &p, &t);
+    return p + lateral * LeftNormal(t);
+  }
+  /// True when no pole or tree trunk stands within `clearance` of q.
+  bool FreeSpot(const Eigen::Vector2d& q, double clearance) const {
+    for (const Pole& p : world_.poles)
+      if ((p.base.head<2>() - q).norm() < clearance + p.radius) return false;
+    for (const Tree& t : world_.trees)
+      if ((t.position - q).norm() < clearance + t.trunk_radius) return false;
+    return !InsideBuilding(q, 0.5);
+  }
+  void AddPole(const char* kind, const Eigen::Vector2d& q, double height, double radius) {
+    Pole pole;
+    pole.id = static_cast<int>(world_.poles.size());
+    pole.kind = kind;
+    pole.base = OnTerrain(q);
+    pole.height = height;
+    pole.radius = radius;
+    world_.poles.push_back(pole);
+  }
+  /// A strip marking from a to b (on the terrain).
+  void AddStrip(const char* kind, const std::vector<Eigen::Vector2d>& points, double width) {
+    RoadMarking m;
+    m.id = static_cast<int>(world_.markings.size());
+    m.kind = kind;
+    m.width = width;
+    for (const Eigen::Vector2d& q : points) m.polyline.push_back(OnTerrain(q));
+    world_.markings.push_back(m);
+  }
+  /// Zebra crossing: bars along `along` (unit), `length` long, 0.5 m wide every 1 m across
+  /// `half_width` either side of `center`.
+  void AddCrossing(const Eigen::Vector2d& center, const Eigen::Vector2d& along, double half_width,
+                   double length) {
+    const Eigen::Vector2d across = LeftNormal(along);
+    for (double c = -half_width + 0.5; c <= half_width - 0.5 + 1e-9; c += 1.0) {
+      const Eigen::Vector2d m = center + c * across;
+      AddStrip("crosswalk_bar", {m - along * length / 2, m + along * length / 2}, 0.5);
+    }
+  }
+  /// A straight-ahead lane arrow, 5 m from tail to tip, pointing along `dir` (unit).
+  void AddArrow(const Eigen::Vector2d& tail, const Eigen::Vector2d& dir) {
+    const Eigen::Vector2d v = LeftNormal(dir);
+    const double uv[7][2] = {{0, -0.08}, {3.5, -0.08}, {3.5, -0.35}, {5.0, 0.0},
+                             {3.5, 0.35}, {3.5, 0.08}, {0, 0.08}};
+    RoadMarking m;
+    m.id = static_cast<int>(world_.markings.size());
+    m.kind = "arrow";
+    m.width = 0.7;
+    for (const auto& c : uv) m.polygon.push_back(OnTerrain(tail + c[0] * dir + c[1] * v));
+    m.polyline = {OnTerrain(tail), OnTerrain(tail + 5.0 * dir)};
+    world_.markings.push_back(m);
+  }
+
+  void BuildStreetFurniture() {
+    Random& rng = furniture_rng_;
+    const double length = world_.trunk.length();
+    const Roundabout& rb = world_.roundabout;
+    auto city = [&](double s) {
+      const ZoneType z = world_.ZoneAt(s);
+      return z == ZoneType::kCity || z == ZoneType::kCityOneSide;
+    };
+    // Tree trunks are pole-like: listed as poles (the same cylinder as the tree's trunk).
+    for (const Tree& t : world_.trees)
+      AddPole("tree_trunk", t.position, t.canopy_bottom + 0.5 * (t.canopy_top - t.canopy_bottom),
+              t.trunk_radius);
+    // Traffic lights where side streets cross (X) and at 30 % of the T junctions: one on the
+    // right-hand pavement before the junction in each direction of the trunk, with a stop line
+    // across the lane; a lane arrow 25 m before every junction in both directions.
+    std::vector<double> junctions;
+    for (const Intersection& in : world_.intersections)
+      if (junctions.empty() || std::abs(junctions.back() - in.s) > 1) junctions.push_back(in.s);
+    for (double s : junctions) {
+      int sides = 0;
+      for (const Intersection& in : world_.intersections) sides += std::abs(in.s - s) < 1;
+      const bool lights = sides > 1 || rng.Chance(0.3);
+      for (int dir : {1, -1}) {
+        const double at = s - dir * 12.0;  // before the junction, driving in direction dir
+        const int side = -dir;             // the right-hand side of that direction
+        if (lights && internal::TrunkCurbCovers(world_, side, at - 0.5, at + 0.5, 1)) {
+          const Eigen::Vector2d q = TrunkPoint(at, side * (kTrunkHalfWidth + 0.7));
+          if (FreeSpot(q, 0.8)) AddPole("traffic_light", q, rng.Uniform(3.6, 4.2), 0.1);
+        }
+        if (lights)
+          AddStrip("stop_line", {TrunkPoint(s - dir * 11.0, 0.0),
+                                 TrunkPoint(s - dir * 11.0, side * (kTrunkHalfWidth - 2.0))}, 0.3);
+        Eigen::Vector2d t;
+        world_.trunk.At(s - dir * 25.0, nullptr, &t);
+        AddArrow(TrunkPoint(s - dir * 27.5, side * kLaneOffset), dir * t);
+      }
+    }
+    // Zebra crossings: across each side street 12-15 m from the trunk, and across the trunk
+    // at its two roundabout arms, with two bollards on the pavement at each end of those.
+    for (const Intersection& in : world_.intersections) {
+      Eigen::Vector2d p, t;
+      world_.trunk.At(in.s, &p, &t);
+      const Eigen::Vector2d a = in.side * LeftNormal(t);
+      AddCrossing(p + a * 13.5, a, kSideHalfWidth, 3.0);
+    }
+    for (int dir : {1, -1}) {
+      const double s = rb.s + dir * (rb.outer_radius + 4.0);
+      Eigen::Vector2d p, t;
+      world_.trunk.At(s, &p, &t);
+      AddCrossing(p, t, kTrunkHalfWidth, 3.0);
+      for (int side : {1, -1})
+        for (double along : {-2.0, 2.0}) {
+          const Eigen::Vector2d q = p + t * along + side * (kTrunkHalfWidth + 0.4) * LeftNormal(t);
+          if (FreeSpot(q, 0.5)) AddPole("bollard", q, 0.9, 0.08);
+        }
+    }
+    // Solid edge lines between the lane and the parking strip (3.5 m from the centre line),
+    // broken at junctions on their side, through the roundabout and at its crossings.
+    for (int side : {1, -1}) {
+      std::vector<Interval> set{{0, length}};
+      for (const Intersection& in : world_.intersections)
+        if (in.side == side) Subtract(&set, in.s - 12, in.s + 12);
+      Subtract(&set, rb.s - rb.outer_radius - 8, rb.s + rb.outer_radius + 8);
+      for (const Interval& iv : set) {
+        if (iv.s1 - iv.s0 < 4) continue;
+        std::vector<Eigen::Vector2d> points;
+        const int n = std::max(1, static_cast<int>(std::ceil((iv.s1 - iv.s0) / 2.0)));
+        for (int i = 0; i <= n; ++i) points.push_back(TrunkPoint(iv.s0 + (iv.s1 - iv.s0) * i / n, side * 3.5));
+        AddStrip("edge_line", points, 0.12);
+      }
+    }
+    // Sign posts along the trunk in the city and in parks (every 60-140 m per side), bollard
+    // rows (3-5, 1.5 m apart) in the city every 150-300 m per side; on the pavement behind a
+    // curb, clear of the other poles and trees.
+    for (int side : {1, -1}) {
+      for (double s = rng.Uniform(20, 80); s < length - 10; s += rng.Uniform(60, 140)) {
+        if (!city(s) && world_.ZoneAt(s) != ZoneType::kPark) continue;
+        if (!internal::TrunkCurbCovers(world_, side, s - 0.5, s + 0.5, 1)) continue;
+        const Eigen::Vector2d q = TrunkPoint(s, side * (kTrunkHalfWidth + 0.45));
+        const double height = rng.Uniform(2.4, 3.2), radius = rng.Uniform(0.03, 0.05);
+        if (FreeSpot(q, 1.0)) AddPole("sign", q, height, radius);
+      }
+      for (double s = rng.Uniform(30, 150); s < length - 10; s += rng.Uniform(150, 300)) {
+        const int count = 3 + rng.Index(3);
+        if (!city(s) || !internal::TrunkCurbCovers(world_, side, s - 0.5, s + 1.5 * count, 1)) continue;
+        for (int k = 0; k < count; ++k) {
+          const Eigen::Vector2d q = TrunkPoint(s + 1.5 * k, side * (kTrunkHalfWidth + 0.35));
+          if (FreeSpot(q, 0.6)) AddPole("bollard", q, 0.9, 0.08);
+        }
+      }
+    }
+  }
+
   struct Piece {
     int side;
     double s0, s1;
@@ -714,6 +872,7 @@ class WorldBuilder {
   double km_;
   int sessions_;
   Random rng_, lm_rng_;
+  Random furniture_rng_;  // street furniture added for the LiDAR: its own stream (issue 14)
   World world_;
   int rows_ = 1, roundabout_row_ = 0;
   double row_length_ = 0;

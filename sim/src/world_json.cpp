@@ -173,7 +173,13 @@ bool WriteWorldJson(const City& city, const std::string& path, std::string* erro
   for (const RoadMarking& m : w.markings) {
     json pts = json::array();
     for (const auto& p : m.polyline) pts.push_back(P3(p));
-    markings.push_back({{"id", m.id}, {"kind", m.kind}, {"width", m.width}, {"polyline", pts}});
+    json marking = {{"id", m.id}, {"kind", m.kind}, {"width", m.width}, {"polyline", pts}};
+    if (!m.polygon.empty()) {
+      json polygon = json::array();
+      for (const auto& p : m.polygon) polygon.push_back(P3(p));
+      marking["polygon"] = polygon;
+    }
+    markings.push_back(marking);
   }
   j["markings"] = markings;
   json changes = json::array();

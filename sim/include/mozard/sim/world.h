@@ -104,21 +104,27 @@ struct Tree {
   double canopy_top = 8;
 };
 
-/// A pole (street light, sign) for pole-based plugins.
+/// A pole-like object for pole-based plugins (a vertical cylinder from `base` up to `height`).
 struct Pole {
   int id = 0;
-  std::string kind;  ///< "street_light", "sign"
+  /// "street_light", "sign", "traffic_light", "bollard" or "tree_trunk" (the trunk of the tree
+  /// at the same position, up into its canopy).
+  std::string kind;
   Eigen::Vector3d base = Eigen::Vector3d::Zero();
-  double height = 6;
-  double radius = 0.08;
+  double height = 6;      ///< [m] above base
+  double radius = 0.08;   ///< [m]
 };
 
-/// A road marking as a polyline on the road surface, for marking-based plugins.
+/// A painted road marking on the road surface, for marking-based plugins: a strip of `width`
+/// along `polyline`, or (when `polygon` is not empty) the filled polygon (arrows).
 struct RoadMarking {
   int id = 0;
-  std::string kind;  ///< "dash" (centre line), "stop_line", "crosswalk_bar"
+  /// "dash" (centre line), "stop_line", "crosswalk_bar", "edge_line" (lane edge, solid) or
+  /// "arrow" (a straight-ahead lane arrow: polygon; polyline = its axis, tail to tip).
+  std::string kind;
   std::vector<Eigen::Vector3d> polyline;
   double width = 0.15;
+  std::vector<Eigen::Vector3d> polygon;  ///< counter-clockwise; empty for strips
 };
 
 /// A parked car: an oriented box standing on the road; occludes curbs and low landmarks.
