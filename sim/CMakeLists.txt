@@ -4,6 +4,7 @@ add_library(mozard_sim
   src/drive.cpp
   src/simulator.cpp
   src/sensors.cpp
+  src/lidar.cpp
   src/world_json.cpp)
 add_library(mozard::sim ALIAS mozard_sim)
 target_include_directories(mozard_sim PUBLIC

@@ -16,6 +16,8 @@ struct SimArgs {
   int turnaround = 0;
   int threads = 2;
   std::string sensors;
+  std::string lidar;
+  bool no_curbs = false;
 };
 
 int RunSim(const SimArgs& args) {
@@ -28,6 +30,20 @@ int RunSim(const SimArgs& args) {
   std::string error;
   if (!args.sensors.empty() && !mozard::sim::LoadNoiseOptions(args.sensors, &options.noise, &error)) {
     std::cerr << "mozard sim: " << error << "\n";
+    return mozard::cli::kExitUsage;
+  }
+  if (!args.lidar.empty()) {
+    mozard::sim::LidarOptions lidar = options.noise.lidar.value_or(mozard::sim::LidarOptions());
+    if (!mozard::sim::LoadLidarOptions(args.lidar, &lidar, &error)) {
+      std::cerr << "mozard sim: " << error << "\n";
+      return mozard::cli::kExitUsage;
+    }
+    options.noise.lidar = lidar;
+  }
+  options.curbs = !args.no_curbs;
+  if (!options.curbs && !options.noise.lidar) {
+    std::cerr << "mozard sim: --no-curbs leaves the sessions without curbs and without scans; give "
+                 "--lidar hdl64|vlp32|FILE.yaml (or a lidar: block in --sensors) too\n";
     return mozard::cli::kExitUsage;
   }
   if (!options.IsValid(&error)) {
@@ -60,5 +76,12 @@ MOZARD_COMMAND(sim, "Generate the synthetic city (world.json) and its sessions s
   app.add_option("--sensors", args->sensors,
                  "Sensor settings (YAML, keys of docs/simulation.md \"Sensor settings\"; e.g. "
                  "config/sim_sensors.yaml): curb density, range, dropout, noise, clutter, GNSS");
+  app.add_option("--lidar", args->lidar,
+                 "Also write raw LiDAR scans lidar/<stamp>.bin, ray cast against the world: a preset "
+                 "(hdl64, vlp32) or a YAML file of LiDAR keys (docs/simulation.md \"LiDAR scans\"; "
+                 "replaces a lidar: block of --sensors)");
+  app.add_flag("--no-curbs", args->no_curbs,
+               "Do not write the simulated curb detections (curbs/): sessions of scans only, for "
+               "mozard detect-curbs --session");
   return [args]() { return RunSim(*args); };
 });

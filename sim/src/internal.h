@@ -22,6 +22,9 @@ World BuildWorld(std::uint64_t seed, double km, int sessions);
 /// Every NoiseOptions field by its key (sensor files, world.json, docs/simulation.md).
 std::vector<std::pair<const char*, double*>> NoiseFields(NoiseOptions* options);
 
+/// The LidarOptions fields that are numbers, by their key (all but `preset` and `beams`).
+std::vector<std::pair<const char*, double*>> LidarFields(LidarOptions* options);
+
 /// True when the trunk curb on `side` exists over [s0, s1] in `session` (no gap).
 bool TrunkCurbCovers(const World& world, int side, double s0, double s1, int session);
 

@@ -1,15 +1,21 @@
 // Sensor simulation of one session and writing it in the session format: RTK reference, wheel
 // odometry, consumer GNSS, LiDAR curb detections and fisheye keypoints with descriptors.
 #include <algorithm>
+#include <atomic>
 #include <bitset>
 #include <cmath>
+#include <ctime>
+#include <filesystem>
+#include <memory>
 #include <numeric>
+#include <thread>
 
 #include <fmt/format.h>
 
 #include "drive.h"
 #include "geometry.h"
 #include "internal.h"
+#include "lidar_scene.h"
 #include "mozard/core/session.h"
 #include "mozard/geodesy.h"
 #include "mozard/sim/simulator.h"
@@ -176,8 +182,8 @@ Appearance SessionAppearance(const City& city, const SessionPlan& plan) {
 
 class SessionSimulator {
  public:
-  SessionSimulator(const City& city, const SessionPlan& plan)
-      : city_(city), world_(city.world), plan_(plan), noise_(city.options.noise),
+  SessionSimulator(const City& city, const SessionPlan& plan, int threads)
+      : city_(city), world_(city.world), plan_(plan), noise_(city.options.noise), threads_(threads),
         occluders_(world_, plan.parked_cars), appearance_(SessionAppearance(city, plan)),
         camera_rng_(city.options.seed, internal::kCameraStream, plan.number),
         lidar_rng_(city.options.seed, internal::kLidarStream, plan.number),
@@ -198,6 +204,8 @@ class SessionSimulator {
                           a.head<2>().cwiseMax(b.head<2>()));
       }
     }
+    if (noise_.lidar)
+      scene_ = std::make_unique<internal::LidarScene>(world_, plan.parked_cars, plan.number, *noise_.lidar);
     yaw_bias_ = plan.odometry_yaw_bias;
     gnss_bias_ = Eigen::Vector2d(gnss_rng_.Normal(noise_.gnss_bias_sigma), gnss_rng_.Normal(noise_.gnss_bias_sigma));
   }
@@ -221,6 +229,7 @@ class SessionSimulator {
     std::vector<GnssFix> gnss;
     const int gnss_every = std::max(1, static_cast<int>(std::lround(100.0 / noise_.gnss_rate_hz)));
     Stamp previous_end;
+    std::vector<session::StampedPose> scans;  // the poses of the LiDAR scans, cast afterwards
     for (std::size_t si = 0; si < plan_.segments.size(); ++si) {
       const std::vector<internal::TruthSample> truth =
           internal::SegmentTruth(world_, plan_, plan_.segments[si]);
@@ -237,12 +246,14 @@ class SessionSimulator {
           if (k > 0) AdvanceGnssBias(gnss_every * kTickNs * 1e-9);
           gnss.push_back(Gnss(t));
         }
-        if (k % kLidarEveryTicks == 0) {
+        if (k % kLidarEveryTicks == 0 && city_.options.curbs) {
           CurbObservation obs = Curbs(t);
           summary->curb_points += static_cast<std::int64_t>(obs.points_B.size());
           ++summary->lidar_frames;
           if (!writer.WriteCurbs(obs, error)) return false;
         }
+        if (scene_ && k % (kLidarEveryTicks * noise_.lidar->EveryLidarTicks()) == 0)
+          scans.push_back({t.stamp, t.T_MB});
         if (k % kCameraEveryTicks == kCameraTickOffset) {
           for (const CameraModel& cam : city_.rig.cameras) {
             CameraFrame frame = Keypoints(t, cam, &summary->landmark_observations);
@@ -253,6 +264,7 @@ class SessionSimulator {
         }
       }
     }
+    if (!scans.empty() && !WriteScans(scans, &writer, summary, error)) return false;
     summary->reference_poses = static_cast<std::int64_t>(reference.size());
     summary->odometry = static_cast<std::int64_t>(odometry.size());
     summary->gnss = static_cast<std::int64_t>(gnss.size());
@@ -265,6 +277,50 @@ class SessionSimulator {
     Eigen::Vector3d a, b;
     double height;
   };
+
+  /// Ray casts the scans at `poses` (threads_ frames at a time; each frame has its own random
+  /// stream, so the output does not depend on the thread count) and writes lidar/<stamp>.bin.
+  bool WriteScans(const std::vector<session::StampedPose>& poses, session::SessionWriter* writer,
+                  SessionSummary* summary, std::string* error) const {
+    std::error_code ec;
+    std::filesystem::create_directories(std::filesystem::path(writer->directory()) / "lidar", ec);
+    const int threads = std::clamp(threads_, 1, static_cast<int>(poses.size()));
+    std::vector<std::string> errors(static_cast<std::size_t>(threads));
+    std::vector<std::int64_t> points(static_cast<std::size_t>(threads), 0);
+    std::vector<double> cpu(static_cast<std::size_t>(threads), 0.0);
+    std::atomic<std::size_t> next{0};
+    std::atomic<bool> failed{false};
+    auto worker = [&](std::size_t w) {
+      timespec t0{}, t1{};
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
+      for (std::size_t i = next++; i < poses.size() && !failed; i = next++) {
+        const Stamp stamp = poses[i].stamp;
+        Random rng(city_.options.seed, internal::kScanStream,
+                   internal::Hash(static_cast<std::uint64_t>(plan_.number), static_cast<std::uint64_t>(stamp.ns)));
+        LidarScan scan;
+        scan.stamp = stamp;
+        scan.points_L = scene_->Scan(poses[i].pose * city_.rig.T_BL, &rng);
+        points[w] += static_cast<std::int64_t>(scan.points_L.size());
+        if (!writer->WriteLidar(scan, &errors[w])) failed = true;
+      }
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1);
+      cpu[w] = static_cast<double>(t1.tv_sec - t0.tv_sec) + 1e-9 * static_cast<double>(t1.tv_nsec - t0.tv_nsec);
+    };
+    std::vector<std::thread> pool;
+    for (int w = 1; w < threads; ++w) pool.emplace_back(worker, static_cast<std::size_t>(w));
+    worker(0);
+    for (std::thread& t : pool) t.join();
+    for (std::size_t w = 0; w < errors.size(); ++w) {
+      if (!errors[w].empty()) {
+        if (error) *error = errors[w];
+        return false;
+      }
+      summary->lidar_points += points[w];
+      summary->scan_cpu_seconds += cpu[w];
+    }
+    summary->lidar_scans = static_cast<std::int64_t>(poses.size());
+    return true;
+  }
 
   Pose NoisyReference(const Pose& T_MB) {
     const Eigen::Vector3d dp(rtk_rng_.Normal(noise_.rtk_position_sigma), rtk_rng_.Normal(noise_.rtk_position_sigma),
@@ -531,11 +587,13 @@ class SessionSimulator {
   const World& world_;
   const SessionPlan& plan_;
   const NoiseOptions& noise_;
+  int threads_ = 1;
   Occluders occluders_;
   Appearance appearance_;
   Random camera_rng_, lidar_rng_, odo_rng_, gnss_rng_, rtk_rng_;
   internal::Grid landmarks_{20}, curb_grid_{10};
   std::vector<Segment> segments_;
+  std::unique_ptr<internal::LidarScene> scene_;  // when NoiseOptions::lidar is set
   double yaw_bias_ = 0;
   Eigen::Vector2d gnss_bias_ = Eigen::Vector2d::Zero();
 };
@@ -543,7 +601,7 @@ class SessionSimulator {
 }  // namespace
 
 bool WriteSession(const City& city, int session, const std::string& directory,
-                  SessionSummary* summary, std::string* error) {
+                  SessionSummary* summary, std::string* error, int threads) {
   const SessionPlan* plan = city.FindSession(session);
   if (!plan) {
     if (error) *error = fmt::format("session {}: no such session (the city has {})", session, city.sessions.size());
@@ -552,7 +610,7 @@ bool WriteSession(const City& city, int session, const std::string& directory,
   SessionSummary local;
   SessionSummary& out = summary ? *summary : local;
   out = SessionSummary();
-  return SessionSimulator(city, *plan).Run(directory, &out, error);
+  return SessionSimulator(city, *plan, threads).Run(directory, &out, error);
 }
 
 }  // namespace mozard::sim

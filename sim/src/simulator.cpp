@@ -115,6 +115,10 @@ bool NoiseOptions::IsValid(std::string* error) const {
   if (rtk_position_sigma < 0 || rtk_height_sigma < 0 || rtk_yaw_sigma_deg < 0 ||
       rtk_roll_pitch_sigma_deg < 0)
     return fail("rtk_*: must be >= 0");
+  if (lidar) {
+    std::string why;
+    if (!lidar->IsValid(&why)) return fail("lidar." + why);
+  }
   return true;
 }
 
@@ -160,13 +164,24 @@ std::vector<std::pair<const char*, double*>> NoiseFields(NoiseOptions* o) {
 
 void ReadOptions(config::Section& section, NoiseOptions* o) {
   for (auto [key, value] : internal::NoiseFields(o)) section.Get(key, value);
-  section.Validate([&](std::string* e) { return o->IsValid(e); });
+  if (section.Has("lidar")) {
+    config::Section block = section.Child("lidar");
+    LidarOptions lidar = o->lidar.value_or(LidarOptions());
+    ReadOptions(block, &lidar);  // validated there, with the keys' lines
+    o->lidar = lidar;
+  }
+  section.Validate([&](std::string* e) {
+    NoiseOptions without_lidar = *o;
+    without_lidar.lidar.reset();
+    return without_lidar.IsValid(e);
+  });
 }
 
 std::string NoiseOptionsYaml(const NoiseOptions& options) {
   NoiseOptions copy = options;
   std::string out = "# mozard sim sensor settings (docs/simulation.md, \"Sensor settings\")\n";
   for (auto [key, value] : internal::NoiseFields(&copy)) out += fmt::format("{}: {}\n", key, *value);
+  if (options.lidar) out += "lidar:\n" + LidarOptionsYaml(*options.lidar, 2);
   return out;
 }
 
@@ -345,7 +360,11 @@ std::string SessionSummary::BriefReport() const {
       "{} {} [{}]: {:.0f} m, {:.0f} s, {} reference poses, {} odometry, {} gnss, {} curb frames "
       "({} points), {} camera frames ({} keypoints, {} true landmark observations)",
       name, date, cond, distance_m, (last - first).ToSeconds(), reference_poses, odometry, gnss,
-      lidar_frames, curb_points, camera_frames, keypoints, landmark_observations);
+      lidar_frames, curb_points, camera_frames, keypoints, landmark_observations) +
+         (lidar_scans > 0
+              ? fmt::format(", {} LiDAR scans ({} points, {:.1f} ms CPU per scan)", lidar_scans, lidar_points,
+                            1e3 * scan_cpu_seconds / static_cast<double>(lidar_scans))
+              : std::string());
 }
 
 std::string SimSummary::FullReport() const {
@@ -408,16 +427,18 @@ bool WriteCity(const City& city, const std::string& directory, SimSummary* summa
   std::vector<std::string> errors(n);
   std::vector<char> ok(n, 0);
   std::atomic<std::size_t> next{0};
+  // Threads beyond one per session cast each session's LiDAR scans in parallel.
+  const int session_threads = std::clamp(threads, 1, static_cast<int>(std::max<std::size_t>(1, n)));
+  const int scan_threads = std::max(1, threads / session_threads);
   auto worker = [&]() {
     for (std::size_t i = next++; i < n; i = next++) {
       const SessionPlan& plan = city.sessions[i];
       ok[i] = WriteSession(city, plan.number, (std::filesystem::path(directory) / plan.name).string(),
-                           &summaries[i], &errors[i]);
+                           &summaries[i], &errors[i], scan_threads);
     }
   };
   std::vector<std::thread> pool;
-  for (int t = 1; t < std::clamp(threads, 1, static_cast<int>(std::max<std::size_t>(1, n))); ++t)
-    pool.emplace_back(worker);
+  for (int t = 1; t < session_threads; ++t) pool.emplace_back(worker);
   worker();
   for (std::thread& t : pool) t.join();
   for (std::size_t i = 0; i < n; ++i) {

@@ -32,6 +32,13 @@ json NoiseJson(const NoiseOptions& n) {
   json j;
   NoiseOptions copy = n;
   for (auto [key, value] : internal::NoiseFields(&copy)) j[key] = *value;
+  if (n.lidar) {
+    // The same keys as a sensor file's lidar: block.
+    LidarOptions lidar = *n.lidar;
+    json l = {{"preset", lidar.preset}, {"beams", lidar.beams}};
+    for (auto [key, value] : internal::LidarFields(&lidar)) l[key] = *value;
+    j["lidar"] = l;
+  }
   return j;
 }
 
@@ -84,6 +91,18 @@ bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::s
     if (added_later && noise->find(key) == noise->end()) continue;
     if (!number(*noise, key, value)) return false;
   }
+  // Absent in files written before the LiDAR scans (and in cities made without them).
+  if (auto lidar = noise->find("lidar"); lidar != noise->end()) {
+    LidarOptions l;
+    double beams = 0;
+    if (!lidar->is_object() || !number(*lidar, "beams", &beams)) return false;
+    l.beams = static_cast<int>(beams);
+    l.preset = lidar->value("preset", l.preset);
+    for (auto [key, value] : internal::LidarFields(&l))
+      if (!number(*lidar, key, value)) return false;
+    o.noise.lidar = l;
+  }
+  if (auto curbs = j.find("curbs_written"); curbs != j.end() && curbs->is_boolean()) o.curbs = curbs->get<bool>();
   std::string why;
   if (!o.IsValid(&why)) {
     if (error) *error = fmt::format("{}: {}", world_json, why);
@@ -103,6 +122,7 @@ bool WriteWorldJson(const City& city, const std::string& path, std::string* erro
   j["session_count"] = city.options.sessions;
   j["reversed_sessions"] = city.options.reversed_sessions;
   j["turnaround_sessions"] = city.options.turnaround_sessions;
+  j["curbs_written"] = city.options.curbs;
   j["noise"] = NoiseJson(city.options.noise);
   j["frame"] = "M: local ENU [m] at geo_reference";
   j["geo_reference"] = {{"latitude_deg", w.geo_reference.latitude_deg},

@@ -13,11 +13,13 @@
 /// RTK-quality reference (a few cm of noise). The exact truth is only available from this API.
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "mozard/core/session.h"
 #include "mozard/rig.h"
+#include "mozard/sim/lidar.h"
 #include "mozard/sim/world.h"
 #include "mozard/stamp.h"
 
@@ -79,12 +81,17 @@ struct NoiseOptions {
   double rtk_height_sigma = 0.03;           ///< [m]
   double rtk_yaw_sigma_deg = 0.1;
   double rtk_roll_pitch_sigma_deg = 0.05;
+  /// Raw LiDAR scans (`lidar/<stamp>.bin`, ray cast against the world): absent = none (the
+  /// default). A sensor file's `lidar:` block, or `mozard sim --lidar`.
+  std::optional<LidarOptions> lidar;
 
   bool IsValid(std::string* error) const;
 };
 
-/// Reads a sensor file (`mozard sim --sensors`): any of NoiseOptions' keys, by their field names;
-/// unknown keys are an error that names them. Returns false with "<path>:<line>: ..." messages.
+/// Reads a sensor file (`mozard sim --sensors`): any of NoiseOptions' keys, by their field names,
+/// and an optional `lidar:` block (LidarOptions keys, see ReadOptions in lidar.h) that turns the
+/// scans on; unknown keys are an error that names them. Returns false with "<path>:<line>: ..."
+/// messages.
 bool LoadNoiseOptions(const std::string& path, NoiseOptions* options, std::string* error);
 /// The same from a YAML section (validated; the error names the key).
 void ReadOptions(config::Section& section, NoiseOptions* options);
@@ -103,6 +110,9 @@ struct CityOptions {
   /// reversed_sessions + turnaround_sessions <= sessions - 1.
   int reversed_sessions = 0;
   int turnaround_sessions = 0;
+  /// Write the simulated curb detections (curbs/<stamp>.pcd). Off: a session of LiDAR scans only
+  /// (`mozard sim --lidar ... --no-curbs`), whose curbs `mozard detect-curbs --session` detects.
+  bool curbs = true;
   NoiseOptions noise;
 
   bool IsValid(std::string* error) const;
@@ -177,6 +187,8 @@ struct SessionSummary {
   double distance_m = 0;  ///< driven distance (exact truth)
   std::int64_t reference_poses = 0, odometry = 0, gnss = 0, lidar_frames = 0, camera_frames = 0;
   std::int64_t curb_points = 0, keypoints = 0, landmark_observations = 0;
+  std::int64_t lidar_scans = 0, lidar_points = 0;  ///< raw scans written (NoiseOptions::lidar)
+  double scan_cpu_seconds = 0;  ///< thread CPU time spent ray casting them (all threads)
   std::string BriefReport() const;
 };
 
@@ -190,9 +202,10 @@ struct SimSummary {
   std::string FullReport() const;
 };
 
-/// Writes one session directory (which must be absent or empty).
+/// Writes one session directory (which must be absent or empty). `threads` cast its LiDAR scans
+/// (when there are any) in parallel; the output does not depend on it.
 bool WriteSession(const City& city, int session, const std::string& directory,
-                  SessionSummary* summary, std::string* error);
+                  SessionSummary* summary, std::string* error, int threads = 1);
 
 /// Writes the world's ground truth (curbs, landmarks with descriptors, buildings, trees, poles,
 /// markings, zones, construction changes, per-session parked cars and conditions) as JSON.
