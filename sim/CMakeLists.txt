@@ -17,6 +17,6 @@ mozard_add_command(NAME sim SOURCES cli/sim_command.cpp LIBS mozard::sim)
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME sim_tests
     SOURCES tests/world_test.cpp tests/session_test.cpp tests/geometry_test.cpp
-      tests/sensor_settings_test.cpp
+      tests/sensor_settings_test.cpp tests/lidar_test.cpp
     LIBS mozard::sim nlohmann_json::nlohmann_json)
 endif()

@@ -292,7 +292,6 @@ struct LidarScene::Candidates {
 LidarScene::LidarScene(const World& world, const std::vector<ParkedCar>& cars, int session,
                        const LidarOptions& options)
     : world_(world), options_(options) {
-  const Terrain& terrain = world.terrain;
   for (const Building& b : world.buildings) {
     Prism p = Prism::Polygon({b.footprint.begin(), b.footprint.end()}, b.ground_z - 5, b.ground_z + b.height);
     p.reflectivity = kFacade;
@@ -311,15 +310,6 @@ LidarScene::LidarScene(const World& world, const std::vector<ParkedCar>& cars, i
   }
   for (const Tree& t : world.trees) {
     Prism p = Prism::Disc(t.position, t.canopy_radius, t.ground_z + t.canopy_bottom, t.ground_z + t.canopy_top);
-    p.reflectivity = kFoliage;
-    p.porous = true;
-    prisms_.push_back(p);
-  }
-  {
-    // The roundabout island is planted, ~1 m high (it hides the far side of its own curb).
-    const Roundabout& rb = world.roundabout;
-    const double z = terrain.Height(rb.center.x(), rb.center.y());
-    Prism p = Prism::Disc(rb.center, rb.island_radius - 0.3, z - 0.5, z + 1.0);
     p.reflectivity = kFoliage;
     p.porous = true;
     prisms_.push_back(p);
@@ -387,6 +377,12 @@ void LidarScene::AddPavement(const Curb& curb, int side) {
     c /= static_cast<double>(curb.points.size());
     flat = (curb.points.front().head<2>() - c).norm();
     ramp = 0;
+    // Planted, ~1 m high (it hides the far side of its own curb, as in the curb detections).
+    const double z = terrain.Height(c.x(), c.y());
+    Prism p = Prism::Disc(c, flat - 0.3, z - 0.5, z + 1.0);
+    p.reflectivity = kFoliage;
+    p.porous = true;
+    prisms_.push_back(p);
   }
   const double h = curb.height;
   auto band = [&](const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& anchor, double top,
@@ -614,18 +610,18 @@ bool LidarScene::CastWith(const Candidates& c, const Ray& ray, Random* rng, doub
       }
     }
     if (r > 0 && r < 1.2 * best + 1) {
-      for (int it = 0; it < 2; ++it) {
-        const Eigen::Vector2d p = o + r * ray.d;
-        const double g = ray.origin.z() + ray.k * r - t.Height(p.x(), p.y());
-        const double dg = ray.k - t.Gradient(p.x(), p.y()).dot(ray.d);
-        if (std::abs(dg) < 1e-12) break;
-        r -= g / dg;
-      }
+      // One Newton step on the exact terrain (the model is within millimetres out to ~50 m, so
+      // this leaves micrometres), with its height and slope from one sine and cosine per axis.
+      const Eigen::Vector2d p = o + r * ray.d;
+      const double ux = p.x() / t.lx + t.px, uy = p.y() / t.ly + t.py;
+      const double sx = std::sin(ux), cx = std::cos(ux), sy = std::sin(uy), cy = std::cos(uy);
+      const Eigen::Vector2d slope_xy(t.a / t.lx * cx, t.b / t.ly * cy);
+      const double g = ray.origin.z() + ray.k * r - (t.a * sx + t.b * sy);
+      const double dg = ray.k - slope_xy.dot(ray.d);
+      if (std::abs(dg) > 1e-12) r -= g / dg;
       if (r > 0 && r < best) {
         best = r, hit = -1;
-        const Eigen::Vector2d p = o + r * ray.d;
-        const Eigen::Vector2d g = t.Gradient(p.x(), p.y());
-        normal = Eigen::Vector3d(-g.x(), -g.y(), 1).normalized();
+        normal = Eigen::Vector3d(-slope_xy.x(), -slope_xy.y(), 1).normalized();
       }
     }
   }
@@ -679,7 +675,7 @@ std::vector<LidarPoint> LidarScene::Scan(const Pose& T_ML, Random* rng) const {
     sin_az[static_cast<std::size_t>(j)] = std::sin(2 * M_PI * j / steps);
   }
   std::vector<LidarPoint> out;
-  out.reserve(static_cast<std::size_t>(beams) * steps * 3 / 4);
+  out.reserve(static_cast<std::size_t>(beams) * steps);
   Ray ray;
   ray.origin = T_ML.translation();
   for (int b = 0; b < beams; ++b) {
