@@ -19,4 +19,8 @@ if(MOZARD_BUILD_TESTS)
     SOURCES tests/world_test.cpp tests/session_test.cpp tests/geometry_test.cpp
       tests/sensor_settings_test.cpp tests/lidar_test.cpp
     LIBS mozard::sim nlohmann_json::nlohmann_json)
+  # The curb detector of plugins/curbstones on simulated scans (that target is defined later).
+  mozard_add_test(NAME sim_lidar_curbs_tests
+    SOURCES tests/lidar_curbs_test.cpp
+    LIBS mozard::sim mozard_curbstones_core)
 endif()
