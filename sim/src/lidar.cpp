@@ -258,6 +258,7 @@ constexpr double kMarkingCell = 4.0;   // marking grid [m]
 constexpr int kBins = 1440;            // azimuth bins of a scan's candidate lists (0.25 deg)
 constexpr double kChordTolerance = 0.005;  // pavement pieces follow the curb polyline within this [m]
 constexpr double kChordMaxLength = 6.0;
+constexpr double kTerrainModelRange = 20.0;  // ground hits closer than this use the local model [m]
 
 bool InsidePolygon(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& p) {
   bool inside = false;
@@ -285,8 +286,14 @@ struct LidarScene::Candidates {
   // Terrain around the sensor, to second order: h0 + g.(p - o) + (p - o)^T diag(hxx, hyy) (p - o) / 2.
   double h0 = 0, hxx = 0, hyy = 0;
   Eigen::Vector2d g = Eigen::Vector2d::Zero();
-  std::vector<int> start;                      // kBins + 1 offsets into items
-  std::vector<std::pair<float, int>> items;    // (distance from the sensor to its box, prism)
+  struct Item {
+    float distance;    // from the sensor to the prism's bounding box
+    float zmin, zmax;  // the prism's height range
+    int prism;
+    bool operator<(const Item& o) const { return distance < o.distance || (distance == o.distance && prism < o.prism); }
+  };
+  std::vector<int> start;   // kBins + 1 offsets into items
+  std::vector<Item> items;  // per bin, nearest first
 };
 
 LidarScene::LidarScene(const World& world, const std::vector<ParkedCar>& cars, int session,
@@ -521,8 +528,8 @@ void LidarScene::Gather(const Eigen::Vector3d& origin, Candidates* c) const {
   }
   // Each prism's azimuth interval as seen from the sensor, and its distance.
   struct Entry {
-    float distance;
-    int prism, first_bin, bins;
+    Candidates::Item item;
+    int first_bin, bins;
   };
   std::vector<Entry> entries;
   entries.reserve(near.size());
@@ -566,7 +573,24 @@ void LidarScene::Gather(const Eigen::Vector3d& origin, Candidates* c) const {
       first = static_cast<int>(std::floor((a0 + M_PI) / bin_width));
       bins = std::min(kBins, static_cast<int>(std::floor((a1 + M_PI) / bin_width)) - first + 1);
     }
-    entries.push_back({static_cast<float>(distance), i, first, bins});
+    // Height range: the planes' extremes over the footprint (at its vertices, or the disc's rim).
+    double zmin = 1e300, zmax = -1e300;
+    auto extend = [&](const Eigen::Vector2d& q) {
+      zmin = std::min(zmin, p.bottom + p.bottom_gradient.dot(q - p.anchor));
+      zmax = std::max(zmax, p.top + p.top_gradient.dot(q - p.anchor));
+    };
+    if (p.vertex_count == 0) {
+      for (const Eigen::Vector2d& g : {p.bottom_gradient, p.top_gradient}) {
+        const Eigen::Vector2d u = g.norm() > 0 ? Eigen::Vector2d(g.normalized()) : Eigen::Vector2d::UnitX();
+        extend(p.center + p.radius * u);
+        extend(p.center - p.radius * u);
+      }
+    } else {
+      for (int k = 0; k < p.vertex_count; ++k) extend(p.v[static_cast<std::size_t>(k)]);
+    }
+    entries.push_back({{static_cast<float>(distance), static_cast<float>(zmin - 1e-3),
+                        static_cast<float>(zmax + 1e-3), i},
+                       first, bins});
   }
   // Candidate lists per bin (counting sort), each ordered by distance.
   c->start.assign(kBins + 1, 0);
@@ -578,7 +602,7 @@ void LidarScene::Gather(const Eigen::Vector3d& origin, Candidates* c) const {
   std::vector<int> fill(c->start.begin(), c->start.end() - 1);
   for (const Entry& e : entries)
     for (int b = 0; b < e.bins; ++b)
-      c->items[static_cast<std::size_t>(fill[static_cast<std::size_t>(bin_of(e.first_bin + b))]++)] = {e.distance, e.prism};
+      c->items[static_cast<std::size_t>(fill[static_cast<std::size_t>(bin_of(e.first_bin + b))]++)] = e.item;
   for (int b = 0; b < kBins; ++b)
     std::sort(c->items.begin() + c->start[static_cast<std::size_t>(b)],
               c->items.begin() + c->start[static_cast<std::size_t>(b) + 1]);
@@ -609,9 +633,9 @@ bool LidarScene::CastWith(const Candidates& c, const Ray& ray, Random* rng, doub
         r = r1 > 0 && r2 > 0 ? std::min(r1, r2) : std::max(r1, r2);
       }
     }
-    if (r > 0 && r < 1.2 * best + 1) {
-      // One Newton step on the exact terrain (the model is within millimetres out to ~50 m, so
-      // this leaves micrometres), with its height and slope from one sine and cosine per axis.
+    if (r > kTerrainModelRange && r < 1.2 * best + 1) {
+      // Beyond kTerrainModelRange one Newton step on the exact terrain (the model is within
+      // millimetres out to ~50 m, so this leaves micrometres).
       const Eigen::Vector2d p = o + r * ray.d;
       const double ux = p.x() / t.lx + t.px, uy = p.y() / t.ly + t.py;
       const double sx = std::sin(ux), cx = std::cos(ux), sy = std::sin(uy), cy = std::cos(uy);
@@ -623,14 +647,23 @@ bool LidarScene::CastWith(const Candidates& c, const Ray& ray, Random* rng, doub
         best = r, hit = -1;
         normal = Eigen::Vector3d(-slope_xy.x(), -slope_xy.y(), 1).normalized();
       }
+    } else if (r > 0 && r < best) {
+      // Closer, the second-order model itself (within 0.3 mm of the terrain at 20 m).
+      best = r, hit = -1;
+      const Eigen::Vector2d s = c.g + Eigen::Vector2d(c.hxx * r * ray.d.x(), c.hyy * r * ray.d.y());
+      normal = Eigen::Vector3d(-s.x(), -s.y(), 1).normalized();
     }
   }
   // 2. The prisms of the ray's azimuth bin, nearest first.
   const double az = std::atan2(ray.d.y(), ray.d.x());
   const int bin = std::clamp(static_cast<int>((az + M_PI) / (2 * M_PI) * kBins), 0, kBins - 1);
   for (int k = c.start[static_cast<std::size_t>(bin)]; k < c.start[static_cast<std::size_t>(bin) + 1]; ++k) {
-    const auto& [distance, i] = c.items[static_cast<std::size_t>(k)];
-    if (distance >= best) break;
+    const Candidates::Item& item = c.items[static_cast<std::size_t>(k)];
+    if (item.distance >= best) break;
+    // The ray's height between the prism's box and the best hit so far must meet its range.
+    const double z_near = ray.origin.z() + ray.k * item.distance, z_far = ray.origin.z() + ray.k * best;
+    if (std::min(z_near, z_far) > item.zmax || std::max(z_near, z_far) < item.zmin) continue;
+    const int i = item.prism;
     const Prism& p = prisms_[static_cast<std::size_t>(i)];
     double r_in = 0, r_out = 0;
     Eigen::Vector3d n;
@@ -686,7 +719,7 @@ std::vector<LidarPoint> LidarScene::Scan(const Pose& T_ML, Random* rng) const {
     for (int j = 0; j < steps; ++j) {
       const Eigen::Vector3d dir_L(ce * cos_az[static_cast<std::size_t>(j)], ce * sin_az[static_cast<std::size_t>(j)], se);
       const Eigen::Vector3d dir_M = R * dir_L;
-      const double horizontal = std::hypot(dir_M.x(), dir_M.y());
+      const double horizontal = std::sqrt(dir_M.x() * dir_M.x() + dir_M.y() * dir_M.y());
       if (horizontal < 1e-9) continue;
       ray.d = dir_M.head<2>() / horizontal;
       ray.k = dir_M.z() / horizontal;

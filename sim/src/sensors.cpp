@@ -287,24 +287,29 @@ class SessionSimulator {
     const int threads = std::clamp(threads_, 1, static_cast<int>(poses.size()));
     std::vector<std::string> errors(static_cast<std::size_t>(threads));
     std::vector<std::int64_t> points(static_cast<std::size_t>(threads), 0);
-    std::vector<double> cpu(static_cast<std::size_t>(threads), 0.0);
+    std::vector<double> cpu(static_cast<std::size_t>(threads), 0.0), cast(static_cast<std::size_t>(threads), 0.0);
+    auto thread_seconds = []() {
+      timespec t{};
+      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+      return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+    };
     std::atomic<std::size_t> next{0};
     std::atomic<bool> failed{false};
     auto worker = [&](std::size_t w) {
-      timespec t0{}, t1{};
-      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0);
+      const double t0 = thread_seconds();
       for (std::size_t i = next++; i < poses.size() && !failed; i = next++) {
         const Stamp stamp = poses[i].stamp;
         Random rng(city_.options.seed, internal::kScanStream,
                    internal::Hash(static_cast<std::uint64_t>(plan_.number), static_cast<std::uint64_t>(stamp.ns)));
         LidarScan scan;
         scan.stamp = stamp;
+        const double c0 = thread_seconds();
         scan.points_L = scene_->Scan(poses[i].pose * city_.rig.T_BL, &rng);
+        cast[w] += thread_seconds() - c0;
         points[w] += static_cast<std::int64_t>(scan.points_L.size());
         if (!writer->WriteLidar(scan, &errors[w])) failed = true;
       }
-      clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1);
-      cpu[w] = static_cast<double>(t1.tv_sec - t0.tv_sec) + 1e-9 * static_cast<double>(t1.tv_nsec - t0.tv_nsec);
+      cpu[w] = thread_seconds() - t0;
     };
     std::vector<std::thread> pool;
     for (int w = 1; w < threads; ++w) pool.emplace_back(worker, static_cast<std::size_t>(w));
@@ -317,6 +322,7 @@ class SessionSimulator {
       }
       summary->lidar_points += points[w];
       summary->scan_cpu_seconds += cpu[w];
+      summary->cast_cpu_seconds += cast[w];
     }
     summary->lidar_scans = static_cast<std::int64_t>(poses.size());
     return true;

@@ -362,8 +362,10 @@ std::string SessionSummary::BriefReport() const {
       name, date, cond, distance_m, (last - first).ToSeconds(), reference_poses, odometry, gnss,
       lidar_frames, curb_points, camera_frames, keypoints, landmark_observations) +
          (lidar_scans > 0
-              ? fmt::format(", {} LiDAR scans ({} points, {:.1f} ms CPU per scan)", lidar_scans, lidar_points,
-                            1e3 * scan_cpu_seconds / static_cast<double>(lidar_scans))
+              ? fmt::format(", {} LiDAR scans ({} points; thread CPU per scan {:.1f} ms, of which "
+                            "{:.1f} ms ray casting)",
+                            lidar_scans, lidar_points, 1e3 * scan_cpu_seconds / static_cast<double>(lidar_scans),
+                            1e3 * cast_cpu_seconds / static_cast<double>(lidar_scans))
               : std::string());
 }
 

@@ -188,7 +188,8 @@ struct SessionSummary {
   std::int64_t reference_poses = 0, odometry = 0, gnss = 0, lidar_frames = 0, camera_frames = 0;
   std::int64_t curb_points = 0, keypoints = 0, landmark_observations = 0;
   std::int64_t lidar_scans = 0, lidar_points = 0;  ///< raw scans written (NoiseOptions::lidar)
-  double scan_cpu_seconds = 0;  ///< thread CPU time spent ray casting them (all threads)
+  double scan_cpu_seconds = 0;  ///< thread CPU time spent on them, writing included (all threads)
+  double cast_cpu_seconds = 0;  ///< of which ray casting
   std::string BriefReport() const;
 };
 
