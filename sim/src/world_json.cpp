@@ -112,6 +112,87 @@ bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::s
   return true;
 }
 
+namespace {
+/// [x, y, z] of a JSON array.
+bool Point3(const json& j, Eigen::Vector3d* p) {
+  if (!j.is_array() || j.size() != 3) return false;
+  for (std::size_t i = 0; i < 3; ++i) {
+    if (!j[i].is_number()) return false;
+    (*p)[static_cast<Eigen::Index>(i)] = j[i].get<double>();
+  }
+  return true;
+}
+bool Points3(const json& j, std::vector<Eigen::Vector3d>* out) {
+  if (!j.is_array()) return false;
+  out->resize(j.size());
+  for (std::size_t i = 0; i < j.size(); ++i)
+    if (!Point3(j[i], &(*out)[i])) return false;
+  return true;
+}
+}  // namespace
+
+bool ReadWorldPolesAndMarkings(const std::string& world_json, std::vector<Pole>* poles,
+                               std::vector<RoadMarking>* markings, std::string* error) {
+  std::ifstream in(world_json);
+  if (!in) {
+    if (error) *error = fmt::format("{}: cannot open", world_json);
+    return false;
+  }
+  const json j = json::parse(in, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded() || !j.is_object() || j.value("format", "") != "mozard-sim-world") {
+    if (error) *error = fmt::format("{}: not a mozard-sim-world JSON file", world_json);
+    return false;
+  }
+  auto fail = [&](const char* list, std::size_t i, const char* what) {
+    if (error) *error = fmt::format("{}: {}[{}]: {}", world_json, list, i, what);
+    return false;
+  };
+  auto number = [](const json& o, const char* key, double* out) {
+    auto it = o.find(key);
+    if (it == o.end() || !it->is_number()) return false;
+    *out = it->get<double>();
+    return true;
+  };
+  std::vector<Pole> p;
+  const json none = json::array();
+  const json& pj = j.contains("poles") ? j["poles"] : none;
+  for (std::size_t i = 0; i < pj.size(); ++i) {
+    const json& e = pj[i];
+    Pole pole;
+    double id = 0;
+    if (!e.is_object() || !number(e, "id", &id) || !e.contains("kind") || !e["kind"].is_string())
+      return fail("poles", i, "needs an integer 'id' and a string 'kind'");
+    pole.id = static_cast<int>(id);
+    pole.kind = e["kind"].get<std::string>();
+    if (!e.contains("base") || !Point3(e["base"], &pole.base)) return fail("poles", i, "'base' must be [x, y, z]");
+    if (!number(e, "height", &pole.height) || !number(e, "radius", &pole.radius) || !(pole.height > 0) ||
+        !(pole.radius > 0))
+      return fail("poles", i, "'height' and 'radius' must be numbers > 0");
+    p.push_back(pole);
+  }
+  std::vector<RoadMarking> m;
+  const json& mj = j.contains("markings") ? j["markings"] : none;
+  for (std::size_t i = 0; i < mj.size(); ++i) {
+    const json& e = mj[i];
+    RoadMarking marking;
+    double id = 0;
+    if (!e.is_object() || !number(e, "id", &id) || !e.contains("kind") || !e["kind"].is_string())
+      return fail("markings", i, "needs an integer 'id' and a string 'kind'");
+    marking.id = static_cast<int>(id);
+    marking.kind = e["kind"].get<std::string>();
+    if (!number(e, "width", &marking.width) || !(marking.width > 0))
+      return fail("markings", i, "'width' must be a number > 0");
+    if (!e.contains("polyline") || !Points3(e["polyline"], &marking.polyline) || marking.polyline.size() < 2)
+      return fail("markings", i, "'polyline' must be at least 2 points [x, y, z]");
+    if (e.contains("polygon") && (!Points3(e["polygon"], &marking.polygon) || marking.polygon.size() < 3))
+      return fail("markings", i, "'polygon' must be at least 3 points [x, y, z]");
+    m.push_back(marking);
+  }
+  *poles = std::move(p);
+  *markings = std::move(m);
+  return true;
+}
+
 bool WriteWorldJson(const City& city, const std::string& path, std::string* error) {
   const World& w = city.world;
   json j;

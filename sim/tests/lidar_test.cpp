@@ -380,6 +380,56 @@ TEST(LidarSession, ScansOnlyWithoutCurbsAndTheSettingsInWorldJson) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(WorldJson, PolesAndMarkingsReadBackAndOlderFilesStillRead) {
+  const std::string dir = TempDir("poles");
+  CityOptions o;
+  o.km = 1.5;
+  o.sessions = 1;
+  const City city = GenerateCity(o);
+  std::string error;
+  ASSERT_TRUE(WriteWorldJson(city, dir + "/world.json", &error)) << error;
+  std::vector<Pole> poles;
+  std::vector<RoadMarking> markings;
+  ASSERT_TRUE(ReadWorldPolesAndMarkings(dir + "/world.json", &poles, &markings, &error)) << error;
+  ASSERT_EQ(poles.size(), city.world.poles.size());
+  ASSERT_EQ(markings.size(), city.world.markings.size());
+  for (std::size_t i = 0; i < poles.size(); ++i) {
+    EXPECT_EQ(poles[i].kind, city.world.poles[i].kind);
+    EXPECT_LT((poles[i].base - city.world.poles[i].base).norm(), 1e-4);
+    EXPECT_NEAR(poles[i].radius, city.world.poles[i].radius, 1e-9);
+  }
+  for (std::size_t i = 0; i < markings.size(); ++i) {
+    EXPECT_EQ(markings[i].kind, city.world.markings[i].kind);
+    EXPECT_EQ(markings[i].polyline.size(), city.world.markings[i].polyline.size());
+    EXPECT_EQ(markings[i].polygon.size(), city.world.markings[i].polygon.size());
+  }
+  // A file as written before issue 14: only lights and signs, dashes and stop lines, no polygons.
+  std::ifstream in(dir + "/world.json");
+  nlohmann::json j = nlohmann::json::parse(in);
+  nlohmann::json old_poles = nlohmann::json::array(), old_markings = nlohmann::json::array();
+  for (const auto& p : j["poles"])
+    if (p["kind"] == "street_light" || p["kind"] == "sign") old_poles.push_back(p);
+  for (auto m : j["markings"])
+    if (m["kind"] == "dash" || m["kind"] == "stop_line") old_markings.push_back(m);
+  j["poles"] = old_poles;
+  j["markings"] = old_markings;
+  std::ofstream(dir + "/old.json") << j.dump();
+  ASSERT_TRUE(ReadWorldPolesAndMarkings(dir + "/old.json", &poles, &markings, &error)) << error;
+  EXPECT_EQ(poles.size(), old_poles.size());
+  EXPECT_EQ(markings.size(), old_markings.size());
+  CityOptions back;
+  EXPECT_TRUE(ReadCityOptions(dir + "/old.json", &back, &error)) << error;
+  // Broken entries are refused with the list and index.
+  j["poles"][1].erase("base");
+  std::ofstream(dir + "/bad.json") << j.dump();
+  EXPECT_FALSE(ReadWorldPolesAndMarkings(dir + "/bad.json", &poles, &markings, &error));
+  EXPECT_NE(error.find("bad.json: poles[1]: 'base'"), std::string::npos) << error;
+  std::ofstream(dir + "/bad.json") << "{\"format\": \"other\"}";
+  EXPECT_FALSE(ReadWorldPolesAndMarkings(dir + "/bad.json", &poles, &markings, &error));
+  EXPECT_NE(error.find("not a mozard-sim-world"), std::string::npos) << error;
+  std::filesystem::remove_all(dir);
+}
+
 TEST(LidarSettings, PresetsFilesAndBrokenKeysRefusedWithFileAndLine) {
   const std::string dir = TempDir("settings");
   LidarOptions o;

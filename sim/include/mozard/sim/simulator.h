@@ -218,6 +218,13 @@ bool WriteWorldJson(const City& city, const std::string& path, std::string* erro
 bool WriteCity(const City& city, const std::string& directory, SimSummary* summary,
                std::string* error, int threads = 1);
 
+/// The pole-like objects and road markings of a world.json: the ground truth for pole and
+/// road-marking plugins and their evaluation. Files written before issue 14 hold fewer of them
+/// (no traffic lights, sign posts, bollards, trunks; no edge lines, crossings, arrows) and read as
+/// they are. False with "<file>: poles[i]: ..." on a malformed entry.
+bool ReadWorldPolesAndMarkings(const std::string& world_json, std::vector<Pole>* poles,
+                               std::vector<RoadMarking>* markings, std::string* error);
+
 /// Reads the options a world.json was generated with (seed, km, sessions, noise), so that
 /// GenerateCity(options) reproduces the city, its exact trajectories and its World in-process.
 bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::string* error);
