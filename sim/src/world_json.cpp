@@ -42,19 +42,26 @@ json NoiseJson(const NoiseOptions& n) {
   return j;
 }
 
-}  // namespace
-
-bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::string* error) {
+/// Reads a world.json, refusing other files.
+bool ParseWorldJson(const std::string& world_json, json* j, std::string* error) {
   std::ifstream in(world_json);
   if (!in) {
     if (error) *error = fmt::format("{}: cannot open", world_json);
     return false;
   }
-  const json j = json::parse(in, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_object() || j.value("format", "") != "mozard-sim-world") {
+  *j = json::parse(in, nullptr, /*allow_exceptions=*/false);
+  if (j->is_discarded() || !j->is_object() || j->value("format", "") != "mozard-sim-world") {
     if (error) *error = fmt::format("{}: not a mozard-sim-world JSON file", world_json);
     return false;
   }
+  return true;
+}
+
+}  // namespace
+
+bool ReadCityOptions(const std::string& world_json, CityOptions* options, std::string* error) {
+  json j;
+  if (!ParseWorldJson(world_json, &j, error)) return false;
   auto number = [&](const json& obj, const char* key, double* out) {
     auto it = obj.find(key);
     if (it == obj.end() || !it->is_number()) {
@@ -133,16 +140,8 @@ bool Points3(const json& j, std::vector<Eigen::Vector3d>* out) {
 
 bool ReadWorldPolesAndMarkings(const std::string& world_json, std::vector<Pole>* poles,
                                std::vector<RoadMarking>* markings, std::string* error) {
-  std::ifstream in(world_json);
-  if (!in) {
-    if (error) *error = fmt::format("{}: cannot open", world_json);
-    return false;
-  }
-  const json j = json::parse(in, nullptr, /*allow_exceptions=*/false);
-  if (j.is_discarded() || !j.is_object() || j.value("format", "") != "mozard-sim-world") {
-    if (error) *error = fmt::format("{}: not a mozard-sim-world JSON file", world_json);
-    return false;
-  }
+  json j;
+  if (!ParseWorldJson(world_json, &j, error)) return false;
   auto fail = [&](const char* list, std::size_t i, const char* what) {
     if (error) *error = fmt::format("{}: {}[{}]: {}", world_json, list, i, what);
     return false;
