@@ -72,7 +72,9 @@ MOZARD_COMMAND(sim, "Generate the synthetic city (world.json) and its sessions s
                  "The last N sessions drive the routes the other way (default 0)");
   app.add_option("--turnaround", args->turnaround,
                  "The N sessions before those turn around at the roundabout (default 0)");
-  app.add_option("--threads", args->threads, "Sessions generated in parallel (default 2; same output)");
+  app.add_option("--threads", args->threads,
+                 "Sessions generated in parallel; with fewer sessions than threads, the rest cast "
+                 "each session's LiDAR scans in parallel (default 2; same output)");
   app.add_option("--sensors", args->sensors,
                  "Sensor settings (YAML, keys of docs/simulation.md \"Sensor settings\"; e.g. "
                  "config/sim_sensors.yaml): curb density, range, dropout, noise, clutter, GNSS");
