@@ -345,6 +345,7 @@ LidarScene::LidarScene(const World& world, const std::vector<ParkedCar>& cars, i
     }
     AddPavement(c, side);
   }
+  AddDriveways(session);
   for (const RoadMarking& m : world.markings) AddMarking(m);
   Index();
 }
@@ -394,15 +395,7 @@ void LidarScene::AddPavement(const Curb& curb, int side) {
   const double h = curb.height;
   auto band = [&](const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& anchor, double top,
                   const Eigen::Vector2d& gradient, float reflectivity) {
-    Prism p = Prism::Polygon(Ccw(poly), 0, 0);
-    const double z = terrain.Height(anchor.x(), anchor.y());
-    p.anchor = anchor;
-    p.bottom = z - 1.0;
-    p.bottom_gradient = terrain.Gradient(anchor.x(), anchor.y());
-    p.top = z + top;
-    p.top_gradient = gradient;
-    p.reflectivity = reflectivity;
-    prisms_.push_back(p);
+    AddBand(poly, anchor, top, gradient, reflectivity);
   };
   struct Piece {
     Eigen::Vector2d a, b, n;  // n: into the pavement
@@ -433,6 +426,50 @@ void LidarScene::AddPavement(const Curb& curb, int side) {
       band({v + flat * n1, v + (flat + ramp) * n1, v + (flat + ramp) * n2, v + flat * n2}, v + flat * na, h,
            g - (h / ramp) * na, kVerge);
     }
+  }
+}
+
+void LidarScene::AddBand(const std::vector<Eigen::Vector2d>& poly, const Eigen::Vector2d& anchor, double top,
+                         const Eigen::Vector2d& gradient, float reflectivity) {
+  const Terrain& terrain = world_.terrain;
+  Prism p = Prism::Polygon(Ccw(poly), 0, 0);
+  const double z = terrain.Height(anchor.x(), anchor.y());
+  p.anchor = anchor;
+  p.bottom = z - 1.0;
+  p.bottom_gradient = terrain.Gradient(anchor.x(), anchor.y());
+  p.top = z + top;
+  p.top_gradient = gradient;
+  p.reflectivity = reflectivity;
+  prisms_.push_back(p);
+}
+
+void LidarScene::AddDriveways(int session) {
+  // Trunk curbs of the session on each side in order along the trunk; a gap of at most 5 m
+  // between two is a driveway (3.5 m): the pavement goes on behind it, its curb lowered to
+  // kDrivewayLip and ramping up to the pavement over the first metre.
+  const Terrain& terrain = world_.terrain;
+  std::vector<const Curb*> trunk;
+  for (const Curb& c : world_.curbs)
+    if (c.trunk_side != 0 && c.ExistsIn(session) && c.points.size() >= 2) trunk.push_back(&c);
+  std::sort(trunk.begin(), trunk.end(), [](const Curb* a, const Curb* b) {
+    return a->trunk_side != b->trunk_side ? a->trunk_side > b->trunk_side : a->s_begin < b->s_begin;
+  });
+  for (std::size_t i = 0; i + 1 < trunk.size(); ++i) {
+    const Curb& a = *trunk[i];
+    const Curb& b = *trunk[i + 1];
+    const double gap = b.s_begin - a.s_end;
+    if (a.trunk_side != b.trunk_side || gap < 0.5 || gap > 5.0) continue;
+    const Eigen::Vector2d p = a.points.back().head<2>(), q = b.points.front().head<2>();
+    if ((q - p).norm() < 0.5 || (q - p).norm() > 6.0) continue;
+    const Eigen::Vector2d n = a.trunk_side * Left((q - p).normalized());
+    const Eigen::Vector2d g = terrain.Gradient((p.x() + q.x()) / 2, (p.y() + q.y()) / 2);
+    const double h = std::min(a.height, b.height);
+    AddBand({p, q, q + kDrivewayRamp * n, p + kDrivewayRamp * n}, p, kDrivewayLip,
+            g + ((h - kDrivewayLip) / kDrivewayRamp) * n, kPavement);
+    AddBand({p + kDrivewayRamp * n, q + kDrivewayRamp * n, q + kBandFlat * n, p + kBandFlat * n}, p, h, g,
+            kPavement);
+    AddBand({p + kBandFlat * n, q + kBandFlat * n, q + (kBandFlat + kBandRamp) * n, p + (kBandFlat + kBandRamp) * n},
+            p + kBandFlat * n, h, g - (h / kBandRamp) * n, kVerge);
   }
 }
 

@@ -36,6 +36,9 @@ inline constexpr double kFoliageFreePath = 1.2;
 /// Pavement band behind a curb: flat at the curb's height for kBandFlat, then down to the terrain
 /// over kBandRamp (so it never ends in a step that looks like a curb) [m].
 inline constexpr double kBandFlat = 12.0, kBandRamp = 8.0;
+/// A driveway (a gap of up to 5 m between two curbs of the trunk): the curb lowered to this
+/// height [m], the pavement reached over kDrivewayRamp behind it.
+inline constexpr double kDrivewayLip = 0.02, kDrivewayRamp = 1.0;
 
 /// A vertical prism: a convex counter-clockwise polygon of 3-4 vertices, or a disc
 /// (vertex_count == 0), between z = bottom(p) and z = top(p), each a plane through `anchor`.
@@ -95,6 +98,9 @@ class LidarScene {
   float MarkingIntensity(const Eigen::Vector2d& p) const;
   void AddMarking(const RoadMarking& m);
   void AddPavement(const Curb& curb, int pavement_side);
+  void AddDriveways(int session);
+  void AddBand(const std::vector<Eigen::Vector2d>& polygon, const Eigen::Vector2d& anchor, double top,
+               const Eigen::Vector2d& gradient, float reflectivity);
 
   const World& world_;
   LidarOptions options_;

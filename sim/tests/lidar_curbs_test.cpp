@@ -97,7 +97,7 @@ TEST(LidarCurbs, DetectorFindsTheWorldsCurbsInSimulatedScans) {
               "away), precision %.3f (%ld of %ld points within 0.3 m of a curb)\n",
               detected.scans, score.Recall(), score.found, score.samples, score.Precision(),
               score.correct, score.detections);
-  // Measured 2026-12-16: recall 0.393, precision 0.838 (the labelled KITTI scans: 0.524 / 0.850,
+  // Measured 2026-12-16: recall 0.401, precision 0.837 (the labelled KITTI scans: 0.524 / 0.850,
   // docs/curbstones.md); the floors leave room for changes of the detector, not of the world.
   EXPECT_GE(score.Recall(), 0.33);
   EXPECT_GE(score.Precision(), 0.78);

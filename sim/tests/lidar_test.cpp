@@ -226,6 +226,38 @@ TEST(LidarScan, ACurbFaceIsAHeightStep) {
   }
 }
 
+TEST(LidarScan, ADrivewayLowersTheCurbAndKeepsThePavement) {
+  // Two trunk curbs along y = -4 with a 3.5 m gap at x in [-1.75, 1.75].
+  World w = FlatWorld();
+  for (const auto& [x0, x1] : {std::pair<double, double>{-60, -1.75}, {1.75, 60}}) {
+    Curb c;
+    c.id = static_cast<int>(w.curbs.size());
+    c.height = 0.12;
+    c.trunk_side = -1;
+    c.s_begin = x0 + 60;
+    c.s_end = x1 + 60;
+    for (double x = x0; x <= x1 + 1e-9; x += 0.25) c.points.emplace_back(x, -4, 0);
+    w.curbs.push_back(c);
+  }
+  LidarOptions o;
+  o.range_sigma_m = 0;
+  const LidarScene scene(w, {}, 1, o);
+  int behind = 0, ramp = 0;
+  for (const Eigen::Vector4d& p : ScanInM(scene, Pose::FromXYZYaw(0, 0, 1.9, 0))) {
+    if (std::abs(p.x()) > 1.5 || p.y() > -4.0 - 1e-6 || p.y() < -10) continue;
+    const double d = -4 - p.y();  // behind the curb line
+    if (d > internal::kDrivewayRamp) {
+      ++behind;
+      EXPECT_NEAR(p.z(), 0.12, 1e-6) << p.transpose();  // the pavement goes on
+    } else {
+      ++ramp;
+      EXPECT_NEAR(p.z(), 0.02 + 0.10 * d / internal::kDrivewayRamp, 1e-6) << p.transpose();
+    }
+  }
+  EXPECT_GT(behind, 20);
+  EXPECT_GT(ramp, 3);
+}
+
 TEST(LidarScan, MarkingsAreBrightOnTheDarkRoad) {
   World w = FlatWorld();
   RoadMarking stop;
