@@ -23,4 +23,8 @@ if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME sim_lidar_curbs_tests
     SOURCES tests/lidar_curbs_test.cpp
     LIBS mozard::sim mozard_curbstones_core)
+  # The command line of `mozard sim` (the binary is defined in tools/).
+  mozard_add_test(NAME sim_cli_tests SOURCES tests/sim_cli_test.cpp LIBS)
+  target_compile_definitions(sim_cli_tests PRIVATE MOZARD_BIN="$<TARGET_FILE:mozard>")
+  add_dependencies(sim_cli_tests mozard)
 endif()
