@@ -26,24 +26,28 @@ struct Score {
   double Precision() const { return detections ? double(correct) / detections : 0; }
 };
 
-TEST(LidarCurbs, DetectorFindsTheWorldsCurbsInSimulatedScans) {
+/// Writes a 0.6 km session of scans only with `preset`, runs the detector on it
+/// (DetectSessionCurbs, as `mozard detect-curbs --session`) and scores it against the world.
+Score DetectOnScans(const std::string& preset) {
   const std::string dir = (std::filesystem::temp_directory_path() /
-                           ("mozard_lidar_curbs_" + std::to_string(::getpid()))).string();
+                           ("mozard_lidar_curbs_" + preset + "_" + std::to_string(::getpid()))).string();
   std::filesystem::remove_all(dir);
   CityOptions o;
   o.seed = 2;
   o.km = 0.6;
   o.sessions = 1;
   o.curbs = false;  // scans only: the detector fills curbs/
-  LidarOptions lidar;  // HDL-64E
+  LidarOptions lidar;
   lidar.scan_rate_hz = 0.5;
+  EXPECT_TRUE(LidarPreset(preset, &lidar));
   o.noise.lidar = lidar;
   const City city = GenerateCity(o);
   std::string error;
-  ASSERT_TRUE(WriteSession(city, 1, dir, nullptr, &error, 2)) << error;
-  ASSERT_FALSE(std::filesystem::exists(dir + "/curbs"));
+  Score score;
+  EXPECT_TRUE(WriteSession(city, 1, dir, nullptr, &error, 2)) << error;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/curbs"));
   curbstones::SessionDetectionSummary detected;
-  ASSERT_TRUE(curbstones::DetectSessionCurbs(dir, curbstones::CurbDetectorOptions(), false, &detected, &error))
+  EXPECT_TRUE(curbstones::DetectSessionCurbs(dir, curbstones::CurbDetectorOptions(), false, &detected, &error))
       << error;
   EXPECT_GT(detected.scans, 30);
   EXPECT_EQ(detected.written, detected.scans);
@@ -63,12 +67,11 @@ TEST(LidarCurbs, DetectorFindsTheWorldsCurbsInSimulatedScans) {
   std::map<std::int64_t, Pose> truth;
   for (const auto& p : ExactTrajectory(city, 1)) truth[p.stamp.ns] = p.pose;
   session::SessionReader reader;
-  ASSERT_TRUE(reader.Open(dir, &error)) << error;
-  ASSERT_EQ(reader.curb_stamps().size(), static_cast<std::size_t>(detected.scans));
-  Score score;
+  EXPECT_TRUE(reader.Open(dir, &error)) << error;
+  EXPECT_EQ(reader.curb_stamps().size(), static_cast<std::size_t>(detected.scans));
   for (const Stamp& stamp : reader.curb_stamps()) {
     CurbObservation obs;
-    ASSERT_TRUE(reader.ReadCurbs(stamp, &obs, &error)) << error;
+    EXPECT_TRUE(reader.ReadCurbs(stamp, &obs, &error)) << error;
     const Pose& T_MB = truth.at(stamp.ns);
     std::vector<Eigen::Vector2d> found;
     for (const auto& p : obs.points_B) {
@@ -93,15 +96,30 @@ TEST(LidarCurbs, DetectorFindsTheWorldsCurbsInSimulatedScans) {
         }
     }
   }
-  std::printf("detector on %d simulated HDL-64E scans: recall %.3f (%ld of %ld curb samples 3-20 m "
+  std::printf("detector on %d simulated %s scans: recall %.3f (%ld of %ld curb samples 3-20 m "
               "away), precision %.3f (%ld of %ld points within 0.3 m of a curb)\n",
-              detected.scans, score.Recall(), score.found, score.samples, score.Precision(),
+              detected.scans, preset.c_str(), score.Recall(), score.found, score.samples, score.Precision(),
               score.correct, score.detections);
+  std::filesystem::remove_all(dir);
+  return score;
+}
+
+TEST(LidarCurbs, DetectorFindsTheWorldsCurbsInSimulatedHdl64Scans) {
+  const Score score = DetectOnScans("hdl64");
   // Measured 2026-12-16: recall 0.401, precision 0.837 (the labelled KITTI scans: 0.524 / 0.850,
   // docs/curbstones.md); the floors leave room for changes of the detector, not of the world.
   EXPECT_GE(score.Recall(), 0.33);
   EXPECT_GE(score.Precision(), 0.78);
-  std::filesystem::remove_all(dir);
+}
+
+TEST(LidarCurbs, DetectorFindsTheWorldsCurbsInSimulatedVlp32Scans) {
+  const Score score = DetectOnScans("vlp32");
+  // Measured 2026-12-16: recall 0.216, precision 0.287. A known weakness of the detector (tuned
+  // on KITTI's HDL-64E), not of the scans: with 32 beams spread evenly over 40 deg the rings are
+  // 1.3 deg apart and its RANSAC lines cut across them (docs/simulation.md). These floors only
+  // keep it from getting worse; a better detector should raise them.
+  EXPECT_GE(score.Recall(), 0.17);
+  EXPECT_GE(score.Precision(), 0.23);
 }
 
 }  // namespace
