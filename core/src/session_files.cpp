@@ -405,6 +405,7 @@ bool WritePcd(const std::string& path, const std::vector<Eigen::Vector3f>& point
 bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
   std::string bytes;
   if (!ReadAll(path, &bytes, error)) return false;
+  if (bytes.empty()) return Fail(error, path + ": no points (an empty scan file)");
   if (bytes.size() % 16 != 0)
     return Fail(error, path + ": byte " + std::to_string(bytes.size() - bytes.size() % 16) +
                            ": truncated (size " + std::to_string(bytes.size()) +
@@ -422,6 +423,7 @@ bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std:
 }
 
 bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& points, std::string* error) {
+  if (points.empty()) return Fail(error, path + ": refusing to write a scan without points (readers refuse it)");
   std::string out(points.size() * 16, '\0');
   for (size_t i = 0; i < points.size(); ++i) {
     const float v[4] = {points[i].x, points[i].y, points[i].z, points[i].intensity};

@@ -121,6 +121,11 @@ TEST(BrokenFiles, KittiBinAndKeypoints) {
   EXPECT_NE(err.find("odd.bin: byte 16: truncated"), std::string::npos) << err;
   EXPECT_FALSE(ReadKittiBin(tmp / "inf.bin", &lp, &err));
   EXPECT_NE(err.find("byte 16: point 1 is not finite"), std::string::npos) << err;
+  tmp.Write("empty.bin", "");
+  EXPECT_FALSE(ReadKittiBin(tmp / "empty.bin", &lp, &err));
+  EXPECT_NE(err.find("empty.bin: no points (an empty scan file)"), std::string::npos) << err;
+  EXPECT_FALSE(WriteKittiBin(tmp / "none.bin", {}, &err));
+  EXPECT_NE(err.find("none.bin: refusing to write a scan without points"), std::string::npos) << err;
 
   auto header = [](const char* magic, std::uint32_t version, std::uint32_t count, std::uint32_t desc) {
     std::string h(magic, 4);

@@ -286,7 +286,7 @@ class SessionSimulator {
     std::filesystem::create_directories(std::filesystem::path(writer->directory()) / "lidar", ec);
     const int threads = std::clamp(threads_, 1, static_cast<int>(poses.size()));
     std::vector<std::string> errors(static_cast<std::size_t>(threads));
-    std::vector<std::int64_t> points(static_cast<std::size_t>(threads), 0);
+    std::vector<std::int64_t> points(static_cast<std::size_t>(threads), 0), written(points);
     std::vector<double> cpu(static_cast<std::size_t>(threads), 0.0), cast(static_cast<std::size_t>(threads), 0.0);
     auto thread_seconds = []() {
       timespec t{};
@@ -307,6 +307,8 @@ class SessionSimulator {
         scan.points_L = scene_->Scan(poses[i].pose * city_.rig.T_BL, &rng);
         cast[w] += thread_seconds() - c0;
         points[w] += static_cast<std::int64_t>(scan.points_L.size());
+        if (scan.points_L.empty()) continue;  // nothing in range (readers refuse empty scans)
+        written[w] += 1;
         if (!writer->WriteLidar(scan, &errors[w])) failed = true;
       }
       cpu[w] = thread_seconds() - t0;
@@ -323,8 +325,8 @@ class SessionSimulator {
       summary->lidar_points += points[w];
       summary->scan_cpu_seconds += cpu[w];
       summary->cast_cpu_seconds += cast[w];
+      summary->lidar_scans += written[w];
     }
-    summary->lidar_scans = static_cast<std::int64_t>(poses.size());
     return true;
   }
 

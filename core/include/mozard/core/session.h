@@ -62,7 +62,8 @@ bool WriteGnssCsv(const std::string& path, const std::vector<GnssFix>& fixes, st
 bool ReadPcd(const std::string& path, std::vector<Eigen::Vector3f>* points, std::string* error);
 bool WritePcd(const std::string& path, const std::vector<Eigen::Vector3f>& points, std::string* error);
 
-/// KITTI Velodyne .bin: float32 x y z intensity, little endian, no header.
+/// KITTI Velodyne .bin: float32 x y z intensity, little endian, no header. A file that is empty,
+/// not a multiple of 16 bytes or holds a NaN/Inf is refused (and an empty scan is not written).
 bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
 bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& points, std::string* error);
 
