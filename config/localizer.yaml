@@ -54,4 +54,4 @@ localizer:
 # named there but not listed here runs with its defaults.
 plugins:
   curbstones: {}
-  visual_keypoints: {}
+  visual_keypoints: {}       # every key with its default: config/visual_keypoints.yaml

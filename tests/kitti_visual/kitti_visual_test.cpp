@@ -12,7 +12,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "in_memory_map.h"
+#include "kitti_drive.h"
 #include "mozard/core/session.h"
 #include "mozard/visual/features.h"
 #include "mozard/visual/kitti_raw.h"
@@ -23,28 +23,7 @@ namespace mozard::visual {
 namespace {
 
 namespace fs = std::filesystem;
-const std::string kDrive = std::string(MOZARD_SHARED_DIR) + "/data/kitti-raw-2011-09-26-part1";
-
-// Body motion from t0 to t1 by integrating the odometry (piecewise constant twist).
-Pose IntegrateOdometry(const std::vector<WheelOdometry>& odo, Stamp t0, Stamp t1, double speed_scale,
-                       double yaw_rate_bias) {
-  Pose delta;
-  const double step = 0.01;
-  for (double t = t0.ToSeconds(); t < t1.ToSeconds() - 1e-9; t += step) {
-    const double dt = std::min(step, t1.ToSeconds() - t);
-    const Stamp s = Stamp::FromSeconds(t);
-    auto it = std::lower_bound(odo.begin(), odo.end(), s,
-                               [](const WheelOdometry& w, Stamp x) { return w.stamp < x; });
-    if (it == odo.end()) --it;
-    if (it != odo.begin() && (s - (it - 1)->stamp).ns < (it->stamp - s).ns) --it;
-    Vector6d xi;
-    Eigen::Vector3d w = it->angular_velocity_B;
-    w.z() += yaw_rate_bias;
-    xi << speed_scale * it->linear_velocity_B * dt, w * dt;
-    delta = delta.Boxplus(xi);
-  }
-  return delta;
-}
+using testing::IntegrateOdometry;
 
 void RenderMatches(const std::string& path, const GrayImage& image, const CameraFrame& frame,
                    const TrackingSummary& s, const std::vector<VisualLandmark>& landmarks,
@@ -72,35 +51,22 @@ void RenderMatches(const std::string& path, const GrayImage& image, const Camera
 }
 
 TEST(KittiVisual, MapFromEveryOtherFrameLocalizesTheRest) {
-  if (!fs::exists(kDrive + "/image_00/data")) GTEST_SKIP() << "KITTI data absent: " << kDrive;
+  if (!testing::KittiDrivePresent()) GTEST_SKIP() << "KITTI data absent: " << testing::KittiDrive();
   const fs::path tmp = fs::temp_directory_path() / ("mozard_kitti_visual_" + std::to_string(::getpid()));
   fs::remove_all(tmp);
   std::string error;
 
   // 1. Two sessions from one drive: even frames map, odd frames are localized.
-  KittiImportSummary import_summary;
-  KittiImportOptions map_import{kDrive, (tmp / "map").string(), "", 2, 0};
-  ASSERT_TRUE(ImportKittiRaw(map_import, &import_summary, &error)) << error;
-  KittiImportOptions query_import{kDrive, (tmp / "query").string(), "", 2, 1};
-  ASSERT_TRUE(ImportKittiRaw(query_import, &import_summary, &error)) << error;
   session::SessionReader map_session, query_session;
-  ASSERT_TRUE(map_session.Open((tmp / "map").string(), &error)) << error;
-  ASSERT_TRUE(query_session.Open((tmp / "query").string(), &error)) << error;
+  ASSERT_TRUE(testing::ImportEvenOdd(tmp, &map_session, &query_session, &error)) << error;
 
   // 2. The landmark map from the mapping session's OXTS poses.
   VisualKeypointsPlugin plugin;
   VisualKeypointsOptions options;
   options.features.max_features = 2000;
   ASSERT_TRUE(plugin.SetOptions(options, &error)) << error;
-  plugin::MapBuildInput input;
-  input.session = &map_session;
-  input.session_id = SessionId(1);
-  for (size_t i = 0; i < map_session.ground_truth().size(); ++i) {
-    const auto& p = map_session.ground_truth()[i];
-    input.vertices.push_back({VertexId(static_cast<std::int64_t>(i)), SessionId(1), p.stamp, p.pose});
-  }
   testing::InMemoryMap map;
-  ASSERT_TRUE(plugin.BuildMapLayers(input, &map, &error)) << error;
+  ASSERT_TRUE(testing::BuildLandmarkMap(plugin, map_session, &map, &error)) << error;
   std::cout << "map: " << plugin.last_build_summary().BriefReport() << "\n";
   ASSERT_GT(map.landmarks().size(), 500u);
 

@@ -20,6 +20,12 @@ bool FeatureOptions::IsValid(std::string* error) const {
   if (fast_threshold < 1 || fast_threshold > 255)
     return (*error = "fast_threshold: must be in [1, 255]", false);
   if (edge_threshold < 1) return (*error = "edge_threshold: must be >= 1", false);
+  if (grid_cols < 0 || grid_rows < 0 || grid_cols > 64 || grid_rows > 64)
+    return (*error = "grid_cols, grid_rows: must be in [0, 64]", false);
+  if ((grid_cols == 0) != (grid_rows == 0))
+    return (*error = "grid_cols, grid_rows: both 0 (no grid) or both > 0", false);
+  if (grid_cols * grid_rows > max_features)
+    return (*error = "grid_cols x grid_rows: more cells than max_features", false);
   return true;
 }
 
@@ -30,6 +36,8 @@ void ReadOptions(config::Section& s, FeatureOptions* o) {
   s.Get("scale_factor", &o->scale_factor);
   s.Get("fast_threshold", &o->fast_threshold);
   s.Get("edge_threshold", &o->edge_threshold);
+  s.Get("grid_cols", &o->grid_cols);
+  s.Get("grid_rows", &o->grid_rows);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
 }
 
@@ -38,12 +46,44 @@ struct FeatureExtractor::Impl {
   cv::Ptr<cv::Feature2D> detector;
 };
 
+namespace {
+
+// Grid spread: the detector keeps this many times max_features candidates for the cells to choose from.
+constexpr int kGridCandidates = 4;
+
+// Indices of at most `n` of `keypoints` spread over a cols x rows grid of the image: each cell
+// keeps its strongest n / cells, then the strongest leftovers fill up to n.
+std::vector<int> SpreadOverGrid(const std::vector<cv::KeyPoint>& keypoints, int width, int height, int cols,
+                                int rows, int n) {
+  std::vector<int> order(keypoints.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return keypoints[a].response > keypoints[b].response; });
+  if (static_cast<int>(keypoints.size()) <= n) return order;
+  const int quota = n / (cols * rows);
+  std::vector<int> used(static_cast<size_t>(cols) * rows, 0);
+  std::vector<int> kept, rest;
+  for (int i : order) {
+    const int c = std::clamp(static_cast<int>(keypoints[i].pt.x * cols / width), 0, cols - 1);
+    const int r = std::clamp(static_cast<int>(keypoints[i].pt.y * rows / height), 0, rows - 1);
+    int& u = used[static_cast<size_t>(r) * cols + c];
+    (u < quota ? kept : rest).push_back(i);
+    u += u < quota;
+  }
+  for (size_t k = 0; k < rest.size() && static_cast<int>(kept.size()) < n; ++k) kept.push_back(rest[k]);
+  return kept;
+}
+
+}  // namespace
+
 FeatureExtractor::FeatureExtractor(const FeatureOptions& options) : impl_(new Impl) {
   impl_->options = options;
   if (options.detector == "brisk") {
     impl_->detector = cv::BRISK::create(options.fast_threshold, std::max(1, options.pyramid_levels / 2));
   } else {
-    impl_->detector = cv::ORB::create(options.max_features, static_cast<float>(options.scale_factor),
+    const bool grid = options.grid_cols > 0 && options.grid_rows > 0;
+    impl_->detector = cv::ORB::create(options.max_features * (grid ? kGridCandidates : 1),
+                                      static_cast<float>(options.scale_factor),
                                       options.pyramid_levels, options.edge_threshold, 0, 2,
                                       cv::ORB::HARRIS_SCORE, 31, options.fast_threshold);
   }
@@ -61,9 +101,17 @@ bool FeatureExtractor::Extract(const GrayImage& image, CameraFrame* frame, std::
   std::vector<cv::KeyPoint> keypoints;
   cv::Mat descriptors;
   try {
-    if (impl_->options.detector == "brisk") {
+    const FeatureOptions& o = impl_->options;
+    if (o.detector == "brisk") {
       impl_->detector->detect(mat, keypoints);
-      cv::KeyPointsFilter::retainBest(keypoints, impl_->options.max_features);
+      cv::KeyPointsFilter::retainBest(keypoints, o.max_features);
+      impl_->detector->compute(mat, keypoints, descriptors);
+    } else if (o.grid_cols > 0 && o.grid_rows > 0) {
+      // Candidates, the grid's choice, then descriptors of the chosen only.
+      std::vector<cv::KeyPoint> candidates;
+      impl_->detector->detect(mat, candidates);
+      for (int i : SpreadOverGrid(candidates, image.width, image.height, o.grid_cols, o.grid_rows, o.max_features))
+        keypoints.push_back(candidates[i]);
       impl_->detector->compute(mat, keypoints, descriptors);
     } else {
       impl_->detector->detectAndCompute(mat, cv::noArray(), keypoints, descriptors);

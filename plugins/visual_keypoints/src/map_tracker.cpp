@@ -11,6 +11,7 @@
 
 #include "mozard/core/config.h"
 #include "mozard/visual/features.h"
+#include "stage_clock.h"
 
 namespace mozard::visual {
 
@@ -153,38 +154,49 @@ int CountInliers(const std::vector<Camera>& cameras, const std::vector<Pose>& T_
   return n;
 }
 
+// The Huber-weighted normal equations H = sum w J^T J, g = sum w J^T r of the reprojection errors
+// of `use` at T_MB, in the right body-frame perturbation [rho phi] of pose.h. Returns how many
+// correspondences were projectable.
+int NormalEquations(const std::vector<Camera>& cameras, const std::vector<Pose>& T_CB,
+                    const std::vector<Correspondence>& all, const std::vector<int>& use,
+                    double huber_px, const Pose& T_MB, Matrix6d* H, Vector6d* g) {
+  H->setZero();
+  g->setZero();
+  const Pose T_BM = T_MB.inverse();
+  int used = 0;
+  for (int i : use) {
+    const Correspondence& c = all[i];
+    const Eigen::Vector3d p_B = T_BM * c.p_M;
+    const Pose& T = T_CB[c.camera];
+    const Eigen::Vector3d p_C = T * p_B;
+    Eigen::Vector2d uv;
+    Eigen::Matrix<double, 2, 3> Jc;
+    if (!cameras[c.camera].Project(p_C, &uv, &Jc)) continue;
+    const Eigen::Vector2d r = uv - c.uv;
+    // p_B(delta) = Exp(phi)^T (p_B - rho)  =>  dp_B/d[rho phi] = [-I, Skew(p_B)].
+    Eigen::Matrix<double, 3, 6> Jb;
+    Jb.leftCols<3>() = -Eigen::Matrix3d::Identity();
+    Jb.rightCols<3>() = Skew(p_B);
+    const Eigen::Matrix<double, 2, 6> J = Jc * T.rotationMatrix() * Jb;
+    const double e = r.norm();
+    const double w = e <= huber_px ? 1.0 : huber_px / e;
+    H->noalias() += w * J.transpose() * J;
+    g->noalias() += w * J.transpose() * r;
+    ++used;
+  }
+  return used;
+}
+
 // Iteratively reweighted Gauss-Newton (Huber) of T_MB over the given correspondences of all
 // cameras, with the right body-frame perturbation of pose.h. Returns false when degenerate.
 bool RefinePose(const std::vector<Camera>& cameras, const std::vector<Pose>& T_CB,
                 const std::vector<Correspondence>& all, const std::vector<int>& use, double huber_px,
                 int iterations, Pose* T_MB) {
   for (int it = 0; it < iterations; ++it) {
-    Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
-    const Pose T_BM = T_MB->inverse();
-    int used = 0;
-    for (int i : use) {
-      const Correspondence& c = all[i];
-      const Eigen::Vector3d p_B = T_BM * c.p_M;
-      const Pose& T = T_CB[c.camera];
-      const Eigen::Vector3d p_C = T * p_B;
-      Eigen::Vector2d uv;
-      Eigen::Matrix<double, 2, 3> Jc;
-      if (!cameras[c.camera].Project(p_C, &uv, &Jc)) continue;
-      const Eigen::Vector2d r = uv - c.uv;
-      // p_B(delta) = Exp(phi)^T (p_B - rho)  =>  dp_B/d[rho phi] = [-I, Skew(p_B)].
-      Eigen::Matrix<double, 3, 6> Jb;
-      Jb.leftCols<3>() = -Eigen::Matrix3d::Identity();
-      Jb.rightCols<3>() = Skew(p_B);
-      const Eigen::Matrix<double, 2, 6> J = Jc * T.rotationMatrix() * Jb;
-      const double e = r.norm();
-      const double w = e <= huber_px ? 1.0 : huber_px / e;
-      H.noalias() += w * J.transpose() * J;
-      g.noalias() += w * J.transpose() * r;
-      ++used;
-    }
-    if (used < 4) return false;
-    const Eigen::Matrix<double, 6, 1> delta = H.ldlt().solve(-g);
+    Matrix6d H;
+    Vector6d g;
+    if (NormalEquations(cameras, T_CB, all, use, huber_px, *T_MB, &H, &g) < 4) return false;
+    const Vector6d delta = H.ldlt().solve(-g);
     if (!delta.allFinite()) return false;
     *T_MB = T_MB->Boxplus(delta);
     if (delta.head<3>().norm() < 1e-6 && delta.tail<3>().norm() < 1e-7) break;
@@ -423,6 +435,7 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
     summary.reason = "no map landmarks near the prior";
     return summary;
   }
+  internal::StageClock match_clock;
   std::vector<Pose> T_CB(cameras_.size());
   for (size_t c = 0; c < cameras_.size(); ++c) T_CB[c] = cameras_[c].T_BC().inverse();
   std::vector<KeypointGrid> grids;
@@ -444,6 +457,8 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
     Matching seed;
     MatchLandmarks(o, cameras_, T_CB, frames, camera_of_frame, grids, prior.pose, &prior.covariance, 0.0,
                    landmarks, stride, &seed);
+    summary.match_cpu_ms += match_clock.Cpu();
+    const internal::StageClock pose_clock;
     std::vector<int> seed_inliers;
     int iterations = 0;
     Pose seed_pose;
@@ -456,17 +471,29 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
       summary.seeded = true;
     }
     summary.ransac_iterations += iterations;
+    summary.pose_cpu_ms += pose_clock.Cpu();
+  } else {
+    summary.match_cpu_ms += match_clock.Cpu();
   }
   // 2. Robust pose over all cameras, then the paper's criterion. When the seeded pass fails
   //    (a poor seed pose puts the small windows beside the keypoints), it is retried once with
   //    the prior's windows.
   auto match_and_estimate = [&](bool use_seed) {
     summary.inlier_matches.clear();
+    summary.information.setZero();
     summary.inliers = 0;
     summary.final_rms_px = 0.0;
+    const internal::StageClock pass_match_clock;
     Matching all;
     MatchLandmarks(o, cameras_, T_CB, frames, camera_of_frame, grids, use_seed ? start : prior.pose,
                    use_seed ? nullptr : &prior.covariance, o.refined_window_px, landmarks, 1, &all);
+    summary.match_cpu_ms += pass_match_clock.Cpu();
+    const internal::StageClock pass_pose_clock;
+    struct AddPoseTime {  // on every return below
+      const internal::StageClock& clock;
+      double* total;
+      ~AddPoseTime() { *total += clock.Cpu(); }
+    } add_pose_time{pass_pose_clock, &summary.pose_cpu_ms};
     summary.candidates = all.candidates;
     summary.matched = static_cast<int>(all.matches.size());
     summary.matches = std::move(all.matches);
@@ -496,6 +523,10 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
       return false;
     }
     summary.T_MB = pose;
+    Vector6d gradient;
+    NormalEquations(cameras_, T_CB, all.correspondences, inliers, o.huber_px, pose, &summary.information,
+                    &gradient);
+    summary.information /= o.pixel_sigma * o.pixel_sigma;
     summary.reason.clear();
     return true;
   };

@@ -1,20 +1,83 @@
 #include "mozard/visual/visual_keypoints_plugin.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <map>
+#include <numeric>
 
 #include <ceres/loss_function.h>
 
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
+#include "pose_error.h"
 #include "reprojection_error.h"
+#include "stage_clock.h"
+#include "worker_pool.h"
 
 namespace mozard::visual {
+
+std::vector<LandmarkMatch> SpreadSubset(const std::vector<LandmarkMatch>& matches,
+                                        const std::vector<const CameraFrame*>& frame_of_camera,
+                                        const std::vector<Camera>& cameras, int per_camera) {
+  // Per camera: the image in about `per_camera` square cells; round after round, every cell gives
+  // its next best match (smallest descriptor distance) until the camera has `per_camera`.
+  std::vector<LandmarkMatch> subset;
+  for (size_t cam = 0; cam < cameras.size(); ++cam) {
+    const CameraFrame* frame = frame_of_camera[cam];
+    if (!frame) continue;
+    const CameraModel& model = cameras[cam].model();
+    const double cell = std::sqrt(static_cast<double>(model.width) * model.height / per_camera);
+    const int cols = std::max(1, static_cast<int>(std::ceil(model.width / cell)));
+    const int rows = std::max(1, static_cast<int>(std::ceil(model.height / cell)));
+    std::vector<std::vector<const LandmarkMatch*>> cells(static_cast<size_t>(cols) * rows);
+    int total = 0;
+    for (const LandmarkMatch& m : matches) {
+      if (m.camera != static_cast<int>(cam)) continue;
+      const Keypoint& kp = frame->keypoints[m.keypoint];
+      const int c = std::clamp(static_cast<int>(kp.x / cell), 0, cols - 1);
+      const int r = std::clamp(static_cast<int>(kp.y / cell), 0, rows - 1);
+      cells[static_cast<size_t>(r) * cols + c].push_back(&m);
+      ++total;
+    }
+    for (auto& members : cells)
+      std::stable_sort(members.begin(), members.end(),
+                       [](const LandmarkMatch* a, const LandmarkMatch* b) { return a->distance < b->distance; });
+    const int wanted = std::min(per_camera, total);
+    int taken = 0;
+    for (size_t round = 0; taken < wanted; ++round) {
+      for (const auto& members : cells) {
+        if (round < members.size() && taken < wanted) {
+          subset.push_back(*members[round]);
+          ++taken;
+        }
+      }
+    }
+  }
+  return subset;
+}
+
+bool GraphCostOptions::IsValid(std::string* error) const {
+  if (cost != "pose" && cost != "reprojection_subset" && cost != "reprojection")
+    return (*error = "cost: must be 'pose', 'reprojection_subset' or 'reprojection', got '" + cost + "'",
+            false);
+  if (factors_per_camera < 4) return (*error = "factors_per_camera: must be >= 4", false);
+  return true;
+}
+
+void ReadOptions(config::Section& s, GraphCostOptions* o) {
+  s.Get("cost", &o->cost);
+  s.Get("factors_per_camera", &o->factors_per_camera);
+  s.Validate([&](std::string* e) { return o->IsValid(e); });
+}
 
 bool VisualKeypointsOptions::IsValid(std::string* error) const {
   if (!(landmark_radius_m > 0)) return (*error = "landmark_radius_m: must be > 0", false);
   if (!(max_pose_gap_s > 0)) return (*error = "max_pose_gap_s: must be > 0", false);
+  if (extraction_threads < 1 || extraction_threads > 64)
+    return (*error = "extraction_threads: must be in [1, 64]", false);
   std::string e;
+  if (!graph.IsValid(&e)) return (*error = "graph." + e, false);
   if (!features.IsValid(&e)) return (*error = "features." + e, false);
   if (!tracker.IsValid(&e)) return (*error = "tracker." + e, false);
   if (!mapping.IsValid(&e)) return (*error = "mapping." + e, false);
@@ -24,6 +87,9 @@ bool VisualKeypointsOptions::IsValid(std::string* error) const {
 void ReadOptions(config::Section& s, VisualKeypointsOptions* o) {
   s.Get("landmark_radius_m", &o->landmark_radius_m);
   s.Get("max_pose_gap_s", &o->max_pose_gap_s);
+  s.Get("extraction_threads", &o->extraction_threads);
+  config::Section graph = s.Child("graph");
+  ReadOptions(graph, &o->graph);
   config::Section features = s.Child("features");
   ReadOptions(features, &o->features);
   config::Section tracker = s.Child("tracker");
@@ -33,11 +99,15 @@ void ReadOptions(config::Section& s, VisualKeypointsOptions* o) {
   s.Validate([&](std::string* e) {
     if (!(o->landmark_radius_m > 0)) return (*e = "landmark_radius_m: must be > 0", false);
     if (!(o->max_pose_gap_s > 0)) return (*e = "max_pose_gap_s: must be > 0", false);
+    if (o->extraction_threads < 1 || o->extraction_threads > 64)
+      return (*e = "extraction_threads: must be in [1, 64]", false);
     return true;
   });
 }
 
-VisualKeypointsPlugin::VisualKeypointsPlugin() : extractor_(new FeatureExtractor(options_.features)) {}
+VisualKeypointsPlugin::VisualKeypointsPlugin()
+    : extractor_(new FeatureExtractor(options_.features)),
+      pool_(new internal::WorkerPool(options_.extraction_threads)) {}
 VisualKeypointsPlugin::~VisualKeypointsPlugin() = default;
 
 bool VisualKeypointsPlugin::Configure(config::Section& section, std::string* error) {
@@ -54,6 +124,9 @@ bool VisualKeypointsPlugin::SetOptions(const VisualKeypointsOptions& options, st
   if (!options.IsValid(error)) return false;
   options_ = options;
   extractor_ = std::make_unique<FeatureExtractor>(options_.features);
+  frame_extractors_.clear();
+  if (!pool_ || pool_->threads() != options_.extraction_threads)
+    pool_ = std::make_unique<internal::WorkerPool>(options_.extraction_threads);
   if (!rig_.cameras.empty()) return SetRig(rig_, error);
   return true;
 }
@@ -95,39 +168,66 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
     return finish();
   }
 
-  // Keypoints: as given, or extracted from the image.
-  std::vector<CameraFrame> extracted;
-  extracted.reserve(measurement.camera_frames->size());
+  // 1. Keypoints: as given, or extracted from the images, one image per pool thread.
+  const auto& input = *measurement.camera_frames;
+  std::vector<int> camera_of_input(input.size(), -1);
+  std::vector<CameraFrame> extracted(input.size());
+  std::vector<int> to_extract;
+  int unknown_cameras = 0;
+  for (size_t i = 0; i < input.size(); ++i) {
+    camera_of_input[i] = tracker_->CameraIndex(input[i].camera);
+    if (camera_of_input[i] < 0) {
+      ++unknown_cameras;
+    } else if (input[i].keypoints.empty() && !input[i].image.empty()) {
+      to_extract.push_back(static_cast<int>(i));
+    }
+  }
+  while (frame_extractors_.size() < to_extract.size())
+    frame_extractors_.push_back(std::make_unique<FeatureExtractor>(options_.features));
+  std::vector<char> extract_ok(to_extract.size(), 0);
+  std::vector<std::string> extract_error(to_extract.size());
+  std::vector<double> extract_cpu(to_extract.size(), 0.0);
+  const internal::StageClock extract_clock;
+  pool_->Run(static_cast<int>(to_extract.size()), [&](int k) {
+    const internal::StageClock clock;
+    const CameraFrame& in = input[to_extract[k]];
+    CameraFrame& out = extracted[to_extract[k]];
+    out.stamp = in.stamp;
+    out.camera = in.camera;
+    extract_ok[k] = frame_extractors_[k]->Extract(in.image, &out, &extract_error[k]);
+    extract_cpu[k] = clock.Cpu();
+  });
+  if (!to_extract.empty()) {
+    result.stats["extract_wall_ms"] = extract_clock.Wall();
+    result.stats["extract_cpu_ms"] = std::accumulate(extract_cpu.begin(), extract_cpu.end(), 0.0);
+    result.stats["extract_cpu_max_ms"] = *std::max_element(extract_cpu.begin(), extract_cpu.end());
+  }
+  const internal::StageClock after_extraction;
   std::vector<const CameraFrame*> frames;
   std::vector<int> camera_of_frame;
-  int unknown_cameras = 0;
-  for (const CameraFrame& frame : *measurement.camera_frames) {
-    const int cam = tracker_->CameraIndex(frame.camera);
-    if (cam < 0) {
-      ++unknown_cameras;
-      continue;
-    }
-    if (frame.keypoints.empty() && !frame.image.empty()) {
-      extracted.push_back(frame);
-      std::string error;
-      if (!extractor_->Extract(frame.image, &extracted.back(), &error)) {
-        extracted.pop_back();
-        continue;
-      }
-      frames.push_back(&extracted.back());
-    } else {
-      frames.push_back(&frame);
-    }
-    camera_of_frame.push_back(cam);
+  for (size_t i = 0, k = 0; i < input.size(); ++i) {
+    if (camera_of_input[i] < 0) continue;
+    const bool extract = k < to_extract.size() && to_extract[k] == static_cast<int>(i);
+    if (extract && !extract_ok[k++]) continue;
+    if (!extract && input[i].keypoints.empty()) continue;
+    frames.push_back(extract ? &extracted[i] : &input[i]);
+    camera_of_frame.push_back(camera_of_input[i]);
   }
   if (frames.empty()) {
-    result.reason = unknown_cameras > 0 ? "no frame of a camera of the rig" : "no keypoints and no image";
+    const auto failed = std::find_if(extract_error.begin(), extract_error.end(),
+                                     [](const std::string& e) { return !e.empty(); });
+    result.reason = failed != extract_error.end() ? "feature extraction failed: " + *failed
+                    : unknown_cameras > 0         ? "no frame of a camera of the rig"
+                                                  : "no keypoints and no image";
     return finish();
   }
 
+  // 2. Map landmarks around the prior, 3. tracking.
+  const internal::StageClock query_clock;
   const Eigen::Vector3d& t = prior.T_MB.pose.translation();
   const std::vector<VisualLandmark> landmarks =
       map.Landmarks(Disc{t.x(), t.y(), options_.landmark_radius_m});
+  result.stats["query_cpu_ms"] = query_clock.Cpu();
   last_summary_ = tracker_->Track(frames, camera_of_frame, prior.T_MB, landmarks);
   const TrackingSummary& s = last_summary_;
   result.stats["landmarks"] = s.landmarks;
@@ -136,28 +236,54 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
   result.stats["inliers"] = s.inliers;
   result.stats["rms_px"] = s.final_rms_px;
   result.stats["ransac_iterations"] = s.ransac_iterations;
+  result.stats["match_cpu_ms"] = s.match_cpu_ms;
+  result.stats["pose_cpu_ms"] = s.pose_cpu_ms;
   result.accepted = s.success;
   result.reason = s.success ? s.BriefReport() : s.reason;
-  if (!s.success) return finish();
+  auto finish_after_extraction = [&]() {
+    result.stats["after_extraction_cpu_ms"] = after_extraction.Cpu();
+    result.stats["after_extraction_wall_ms"] = after_extraction.Wall();
+    return finish();
+  };
+  if (!s.success) return finish_after_extraction();
 
+  // 4. The graph's cost (GraphCostOptions).
+  const internal::StageClock constraint_clock;
   const TrackerOptions& o = options_.tracker;
-  const auto loss = std::make_shared<ceres::HuberLoss>(o.huber_px / o.pixel_sigma);
-  for (const LandmarkMatch& m : s.inlier_matches) {
-    const Camera& camera = tracker_->cameras()[m.camera];
-    const CameraFrame* frame = nullptr;
-    for (size_t f = 0; f < frames.size(); ++f)
-      if (camera_of_frame[f] == m.camera) frame = frames[f];
-    const Keypoint& kp = frame->keypoints[m.keypoint];
+  if (options_.graph.cost == "pose") {
+    // The reprojection factors' robust loss in the large: a Huber on |S delta| at the value a
+    // shift of every inlier's projection by huber_px reaches, sqrt(inliers) * huber_px / sigma.
     plugin::CostConstraint c;
     c.stamp = measurement.stamp;
-    c.kind = "reprojection";
-    c.cost.reset(internal::ReprojectionError::Create(camera.intrinsics(), camera.T_BC(),
-                                                     landmarks[m.landmark].position,
-                                                     Eigen::Vector2d(kp.x, kp.y), o.pixel_sigma));
-    c.loss = loss;
+    c.kind = "visual_pose";
+    c.cost.reset(internal::PoseError::Create(s.T_MB, s.information));
+    c.loss = std::make_shared<ceres::HuberLoss>(std::sqrt(static_cast<double>(s.inliers)) * o.huber_px /
+                                                o.pixel_sigma);
     result.constraints.costs.push_back(std::move(c));
+  } else {
+    const auto loss = std::make_shared<ceres::HuberLoss>(o.huber_px / o.pixel_sigma);
+    std::vector<const CameraFrame*> frame_of_camera(tracker_->cameras().size(), nullptr);
+    for (size_t f = 0; f < frames.size(); ++f) frame_of_camera[camera_of_frame[f]] = frames[f];
+    const std::vector<LandmarkMatch> factors =
+        options_.graph.cost == "reprojection"
+            ? s.inlier_matches
+            : SpreadSubset(s.inlier_matches, frame_of_camera, tracker_->cameras(),
+                           options_.graph.factors_per_camera);
+    for (const LandmarkMatch& m : factors) {
+      const Camera& camera = tracker_->cameras()[m.camera];
+      const Keypoint& kp = frame_of_camera[m.camera]->keypoints[m.keypoint];
+      plugin::CostConstraint c;
+      c.stamp = measurement.stamp;
+      c.kind = "reprojection";
+      c.cost.reset(internal::ReprojectionError::Create(camera.intrinsics(), camera.T_BC(),
+                                                       landmarks[m.landmark].position,
+                                                       Eigen::Vector2d(kp.x, kp.y), o.pixel_sigma));
+      c.loss = loss;
+      result.constraints.costs.push_back(std::move(c));
+    }
   }
-  return finish();
+  result.stats["constraints_cpu_ms"] = constraint_clock.Cpu();
+  return finish_after_extraction();
 }
 
 bool VisualKeypointsPlugin::BuildMapLayers(const plugin::MapBuildInput& input,

@@ -66,6 +66,52 @@ TEST(FeatureExtractor, RejectsBadInputsWithAMessage) {
   EXPECT_NE(error.find("/nonexistent/image.png"), std::string::npos);
 }
 
+// Strong texture on the left half, faint texture on the right: the detector alone keeps mostly
+// the strong corners, the grid keeps the share of every cell that has corners.
+TEST(FeatureExtractor, GridSpreadsTheKeypointsOverTheImage) {
+  GrayImage image;
+  image.width = 640;
+  image.height = 480;
+  image.pixels.assign(640 * 480, 128);
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> x(0, 300), y(0, 440), s(5, 30), g(0, 255), faint(20, 35);
+  for (int i = 0; i < 600; ++i) {
+    const bool right = i % 4 != 0;  // 150 strong rectangles on the left, 450 faint ones on the right
+    const int x0 = x(rng) + (right ? 320 : 0), y0 = y(rng), w = s(rng), h = s(rng);
+    const int grey = right ? 128 + (i % 2 == 1 ? faint(rng) : -faint(rng)) : g(rng);
+    for (int v = y0; v < std::min(480, y0 + h); ++v)
+      for (int u = x0; u < std::min(640, x0 + w); ++u) image.pixels[v * 640 + u] = static_cast<std::uint8_t>(grey);
+  }
+  auto right_share = [&](int cols, int rows) {
+    FeatureOptions options;
+    options.max_features = 400;
+    options.fast_threshold = 10;
+    options.grid_cols = cols;
+    options.grid_rows = rows;
+    std::string error;
+    EXPECT_TRUE(options.IsValid(&error)) << error;
+    const FeatureExtractor extractor(options);
+    CameraFrame frame;
+    frame.camera = "cam";
+    EXPECT_TRUE(extractor.Extract(image, &frame, &error)) << error;
+    EXPECT_LE(frame.keypoints.size(), 400u);
+    EXPECT_GT(frame.keypoints.size(), 300u);
+    EXPECT_EQ(frame.descriptors.size(), frame.keypoints.size() * 32);
+    int right = 0;
+    for (const auto& kp : frame.keypoints) right += kp.x >= 320;
+    return static_cast<double>(right) / frame.keypoints.size();
+  };
+  const double without = right_share(0, 0), with = right_share(4, 4);
+  EXPECT_LT(without, 0.3);
+  EXPECT_GT(with, 0.4);
+  // Both grid sizes or none.
+  FeatureOptions half;
+  half.grid_cols = 4;
+  std::string error;
+  EXPECT_FALSE(half.IsValid(&error));
+  EXPECT_EQ(error.rfind("grid_cols", 0), 0u) << error;
+}
+
 TEST(HammingDistance, CountsDifferingBits) {
   std::uint8_t a[32] = {0}, b[32] = {0};
   EXPECT_EQ(HammingDistance(a, b, 32), 0);

@@ -3,6 +3,7 @@
 #include <ceres/ceres.h>
 #include <gtest/gtest.h>
 
+#include "pose_error.h"
 #include "reprojection_error.h"
 #include "synthetic_rig.h"
 
@@ -142,6 +143,36 @@ TEST(ReprojectionError, JacobiansMatchNumericalDifferences) {
   ASSERT_TRUE(behind->Evaluate(params.data(), residual, nullptr));
   EXPECT_TRUE(std::isfinite(residual[0]) && std::isfinite(residual[1]));
   EXPECT_GT(std::hypot(residual[0], residual[1]), 50.0);
+}
+
+TEST(PoseError, JacobiansMatchNumericalDifferencesAndTheSquareRootIsExact) {
+  const Pose T_est = Pose::FromXYZRPY(1, 2, 0.3, 0.02, 0.01, 0.5);
+  Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Random();
+  Matrix6d H = A * A.transpose() + Matrix6d::Identity();
+  H.bottomRightCorner<3, 3>() *= 100.0;
+  const Matrix6d S = internal::PoseError::Sqrt(H);
+  EXPECT_LT((S.transpose() * S - H).norm(), 1e-9 * H.norm());
+  // A rank-deficient information (nothing along x) keeps its zero direction.
+  Matrix6d degenerate = H;
+  degenerate.row(0).setZero();
+  degenerate.col(0).setZero();
+  const Matrix6d Sd = internal::PoseError::Sqrt(degenerate);
+  EXPECT_LT((Sd * Vector6d::Unit(0)).norm(), 1e-9);
+
+  std::unique_ptr<ceres::CostFunction> cost(internal::PoseError::Create(T_est, H));
+  const Pose T = T_est.Boxplus((Vector6d() << 0.1, -0.2, 0.05, 0.01, -0.03, 0.02).finished());
+  double p[3] = {T.translation().x(), T.translation().y(), T.translation().z()};
+  double q[4] = {T.rotation().x(), T.rotation().y(), T.rotation().z(), T.rotation().w()};
+  std::vector<const ceres::Manifold*> manifolds = {nullptr, nullptr};
+  ceres::NumericDiffOptions numeric;
+  ceres::GradientChecker checker(cost.get(), &manifolds, numeric);
+  ceres::GradientChecker::ProbeResults results;
+  std::vector<double*> params = {p, q};
+  EXPECT_TRUE(checker.Probe(params.data(), 1e-6, &results)) << results.error_log;
+  // The residual is S * (T boxminus T_est).
+  Eigen::Matrix<double, 6, 1> r;
+  ASSERT_TRUE(cost->Evaluate(params.data(), r.data(), nullptr));
+  EXPECT_LT((r - S * T.Boxminus(T_est)).norm(), 1e-9);
 }
 
 TEST(ReprojectionError, AnalyticJacobiansEqualAutoDiff) {

@@ -1,8 +1,10 @@
 #include "mozard/visual/visual_keypoints_plugin.h"
 
 #include <filesystem>
+#include <map>
 
 #include <ceres/cost_function.h>
+#include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>
 
 #include "in_memory_map.h"
@@ -50,12 +52,258 @@ TEST(VisualKeypointsPlugin, ConfigureRejectsUnknownKeysAndBadValues) {
   EXPECT_NE(error.find("windw"), std::string::npos) << error;
 }
 
+TEST(VisualKeypointsPlugin, ConfigureRejectsBadGraphCostAndThreads) {
+  const struct {
+    const char* yaml;
+    const char* key;
+  } cases[] = {
+      {"vk:\n  graph:\n    cost: everything\n", "cost"},
+      {"vk:\n  graph:\n    factors_per_camera: 2\n", "factors_per_camera"},
+      {"vk:\n  graph:\n    factor_per_camera: 20\n", "factor_per_camera"},
+      {"vk:\n  extraction_threads: 0\n", "extraction_threads"},
+      {"vk:\n  features:\n    grid_cols: 4\n", "grid_cols"},
+      {"vk:\n  features:\n    grid_cols: 40\n    grid_rows: 40\n    max_features: 1000\n", "grid_cols"},
+  };
+  for (const auto& c : cases) {
+    std::string error;
+    config::Section root;
+    ASSERT_TRUE(config::Section::LoadString(c.yaml, "vk.yaml", &root, &error)) << error;
+    config::Section s = root.Child("vk");
+    VisualKeypointsPlugin plugin;
+    const bool configured = plugin.Configure(s, &error);
+    const bool finished = root.Finish(&error);
+    EXPECT_FALSE(configured && finished) << c.yaml;
+    EXPECT_NE(error.find(c.key), std::string::npos) << c.yaml << ": " << error;
+    EXPECT_NE(error.find("vk.yaml:"), std::string::npos) << c.yaml << ": " << error;
+  }
+  VisualKeypointsOptions options;
+  options.graph.cost = "all";
+  std::string error;
+  EXPECT_FALSE(options.IsValid(&error));
+  EXPECT_EQ(error.rfind("graph.cost:", 0), 0u) << error;
+}
+
+// config/visual_keypoints.yaml documents every key with its default: it must load without an
+// unknown key and give the defaults of the code.
+TEST(VisualKeypointsPlugin, ConfigFileHoldsTheDefaults) {
+  const std::string path = std::string(MOZARD_SOURCE_DIR) + "/config/visual_keypoints.yaml";
+  std::string error;
+  config::Section root;
+  ASSERT_TRUE(config::Section::LoadFile(path, &root, &error)) << error;
+  config::Section s = root.Child("visual_keypoints");
+  VisualKeypointsPlugin plugin;
+  ASSERT_TRUE(plugin.Configure(s, &error)) << error;
+  ASSERT_TRUE(root.Finish(&error)) << error;
+  const VisualKeypointsOptions defaults, &read = plugin.options();
+  EXPECT_EQ(read.landmark_radius_m, defaults.landmark_radius_m);
+  EXPECT_EQ(read.extraction_threads, defaults.extraction_threads);
+  EXPECT_EQ(read.graph.cost, defaults.graph.cost);
+  EXPECT_EQ(read.graph.factors_per_camera, defaults.graph.factors_per_camera);
+  EXPECT_EQ(read.features.max_features, defaults.features.max_features);
+  EXPECT_EQ(read.features.pyramid_levels, defaults.features.pyramid_levels);
+  EXPECT_EQ(read.features.scale_factor, defaults.features.scale_factor);
+  EXPECT_EQ(read.features.fast_threshold, defaults.features.fast_threshold);
+  EXPECT_EQ(read.features.grid_cols, defaults.features.grid_cols);
+  EXPECT_EQ(read.features.grid_rows, defaults.features.grid_rows);
+  EXPECT_EQ(read.tracker.max_refine_points, defaults.tracker.max_refine_points);
+  EXPECT_EQ(read.tracker.min_inliers, defaults.tracker.min_inliers);
+  EXPECT_EQ(read.mapping.max_depth_m, defaults.mapping.max_depth_m);
+}
+
+// A localized frame as the plugin sees it: the synthetic surround rig, its rendered keypoints,
+// the prior 0.36 m and 1.1 deg off.
+struct LocalizedFrame {
+  SensorRig rig = testing::SurroundRig();
+  testing::InMemoryMap map;
+  Pose truth = Pose::FromXYZYaw(2.0, -1.0, 0.0, 0.3);
+  std::vector<CameraFrame> frames;
+  plugin::Measurement measurement;
+  plugin::Prior prior;
+  LocalizedFrame() {
+    for (const auto& lm : testing::StreetLandmarks(4000, 5)) map.AddLandmark(lm);
+    for (size_t c = 0; c < rig.cameras.size(); ++c)
+      frames.push_back(testing::RenderFrame(rig.cameras[c], truth, map.landmarks(), 1000, 0.5, 7 + c));
+    measurement.type = plugin::MeasurementType::kCameraFrames;
+    measurement.stamp = Stamp(42);
+    measurement.camera_frames = &frames;
+    prior.T_MB.pose = truth.Boxplus((Vector6d() << 0.3, 0.2, 0.0, 0.0, 0.0, 0.02).finished());
+    prior.T_MB.covariance = Matrix6d::Identity() * 0.09;
+    prior.T_MB.covariance.bottomRightCorner<3, 3>() = Eigen::Matrix3d::Identity() * 1e-3;
+    prior.valid = true;
+  }
+  plugin::FrameResult Process(VisualKeypointsPlugin* plugin, const std::string& cost, int per_camera = 40) {
+    VisualKeypointsOptions options;
+    options.graph.cost = cost;
+    options.graph.factors_per_camera = per_camera;
+    std::string error;
+    EXPECT_TRUE(plugin->SetOptions(options, &error)) << error;
+    EXPECT_TRUE(plugin->SetRig(rig, &error)) << error;
+    return plugin->Process(measurement, prior, map);
+  }
+};
+
+// The pose constraint is the Gauss-Newton (Laplace) form of the reprojection factors: its
+// information equals sum w J^T J of the reprojection costs at the estimate, J by central
+// differences along pose.h's [rho phi] perturbation, w the Huber weight of each residual.
+TEST(VisualKeypointsPlugin, PoseConstraintCarriesTheInformationOfTheReprojectionFactors) {
+  LocalizedFrame f;
+  VisualKeypointsPlugin plugin;
+  const plugin::FrameResult pose = f.Process(&plugin, "pose");
+  ASSERT_TRUE(pose.accepted) << pose.reason;
+  ASSERT_EQ(pose.constraints.costs.size(), 1u);
+  EXPECT_TRUE(pose.constraints.poses.empty());
+  const plugin::CostConstraint& c = pose.constraints.costs[0];
+  EXPECT_EQ(c.stamp, Stamp(42));
+  EXPECT_EQ(c.kind, "visual_pose");
+  ASSERT_TRUE(c.loss);
+  const Pose T_est = plugin.last_summary().T_MB;
+  const Matrix6d information = plugin.last_summary().information;
+  EXPECT_LT((T_est.translation() - f.truth.translation()).norm(), 0.05);
+  // The cost: zero at the estimate, delta^T H delta beside it.
+  auto evaluate = [](const plugin::CostConstraint& cost, const Pose& T, double* r) {
+    double p[3] = {T.translation().x(), T.translation().y(), T.translation().z()};
+    double q[4] = {T.rotation().x(), T.rotation().y(), T.rotation().z(), T.rotation().w()};
+    const double* params[2] = {p, q};
+    return cost.cost->Evaluate(params, r, nullptr);
+  };
+  ASSERT_EQ(c.cost->num_residuals(), 6);
+  Eigen::Matrix<double, 6, 1> r;
+  ASSERT_TRUE(evaluate(c, T_est, r.data()));
+  EXPECT_LT(r.norm(), 1e-6);
+  const Vector6d delta = (Vector6d() << 0.01, -0.02, 0.005, 0.001, -0.002, 0.003).finished();
+  ASSERT_TRUE(evaluate(c, T_est.Boxplus(delta), r.data()));
+  EXPECT_NEAR(r.squaredNorm(), delta.dot(information * delta), 1e-6 * delta.dot(information * delta));
+  const plugin::FrameResult all = f.Process(&plugin, "reprojection");
+  ASSERT_TRUE(all.accepted) << all.reason;
+  ASSERT_EQ(all.constraints.costs.size(), static_cast<size_t>(all.stats.at("inliers")));
+  ASSERT_EQ(all.stats.at("inliers"), pose.stats.at("inliers"));  // the same tracking
+
+  const double huber = plugin.options().tracker.huber_px / plugin.options().tracker.pixel_sigma;
+  auto residual = [](const plugin::CostConstraint& cost, const Pose& T, Eigen::Vector2d* r) {
+    double p[3] = {T.translation().x(), T.translation().y(), T.translation().z()};
+    double q[4] = {T.rotation().x(), T.rotation().y(), T.rotation().z(), T.rotation().w()};
+    const double* params[2] = {p, q};
+    return cost.cost->Evaluate(params, r->data(), nullptr);
+  };
+  Matrix6d H = Matrix6d::Zero();
+  const double h = 1e-6;
+  for (const plugin::CostConstraint& cost : all.constraints.costs) {
+    Eigen::Vector2d r0;
+    ASSERT_TRUE(residual(cost, T_est, &r0));
+    Eigen::Matrix<double, 2, 6> J;
+    for (int k = 0; k < 6; ++k) {
+      Eigen::Vector2d rp, rm;
+      ASSERT_TRUE(residual(cost, T_est.Boxplus(Vector6d::Unit(k) * h), &rp));
+      ASSERT_TRUE(residual(cost, T_est.Boxplus(Vector6d::Unit(k) * -h), &rm));
+      J.col(k) = (rp - rm) / (2 * h);
+    }
+    const double w = r0.norm() <= huber ? 1.0 : huber / r0.norm();
+    H += w * J.transpose() * J;
+  }
+  EXPECT_LT((information - H).norm(), 1e-4 * H.norm()) << "plugin:\n" << information << "\nnumerical:\n" << H;
+  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(information).eigenvalues().minCoeff(), 0.0);
+}
+
+TEST(VisualKeypointsPlugin, ReprojectionSubsetIsBoundedPerCameraAndSpread) {
+  LocalizedFrame f;
+  VisualKeypointsPlugin plugin;
+  const plugin::FrameResult r = f.Process(&plugin, "reprojection_subset", 12);
+  ASSERT_TRUE(r.accepted) << r.reason;
+  EXPECT_TRUE(r.constraints.poses.empty());
+  std::map<int, int> inliers_per_camera;
+  for (const auto& m : plugin.last_summary().inlier_matches) ++inliers_per_camera[m.camera];
+  size_t expected = 0;
+  for (const auto& [camera, n] : inliers_per_camera) expected += std::min(n, 12);
+  EXPECT_EQ(r.constraints.costs.size(), expected);
+  EXPECT_LT(r.constraints.costs.size(), static_cast<size_t>(r.stats.at("inliers")));
+  for (const auto& c : r.constraints.costs) EXPECT_EQ(c.kind, "reprojection");
+}
+
+// SpreadSubset: a cell gives its second match only after every occupied cell gave its first.
+TEST(SpreadSubset, TakesOneMatchPerCellBeforeTheNext) {
+  CameraModel model = testing::SurroundRig().cameras[0];
+  model.width = 400;
+  model.height = 400;  // 4 cells of 200 px for per_camera = 4
+  const std::vector<Camera> cameras = {Camera(model)};
+  CameraFrame frame;
+  std::vector<LandmarkMatch> matches;
+  // 20 matches crowded in the top-left cell (distances 10..29), one in each other cell (40).
+  for (int i = 0; i < 20; ++i) {
+    frame.keypoints.push_back({static_cast<float>(10 + i), 10.0f, 7, 0, 1, 0});
+    matches.push_back({0, i, i, 10 + i});
+  }
+  for (const auto& [x, y] : {std::pair{300.0f, 50.0f}, {50.0f, 300.0f}, {300.0f, 300.0f}}) {
+    frame.keypoints.push_back({x, y, 7, 0, 1, 0});
+    matches.push_back({0, static_cast<int>(frame.keypoints.size()) - 1, 100, 40});
+  }
+  const std::vector<LandmarkMatch> subset = SpreadSubset(matches, {&frame}, cameras, 4);
+  ASSERT_EQ(subset.size(), 4u);
+  int crowded = 0, best_of_crowded = 0;
+  for (const auto& m : subset) {
+    crowded += m.landmark < 20;
+    best_of_crowded += m.landmark == 0;  // the smallest distance of the crowded cell
+  }
+  EXPECT_EQ(crowded, 1);
+  EXPECT_EQ(best_of_crowded, 1);
+  // More wanted than there are: all of them.
+  EXPECT_EQ(SpreadSubset(matches, {&frame}, cameras, 100).size(), matches.size());
+  // A camera without a frame gives nothing.
+  EXPECT_TRUE(SpreadSubset(matches, {nullptr}, cameras, 4).empty());
+}
+
+TEST(VisualKeypointsPlugin, ExtractsTheImagesInParallelAndReportsStageTimes) {
+  LocalizedFrame f;
+  // Images instead of keypoints: a textured image per camera (no landmark will match them).
+  std::vector<CameraFrame> images;
+  for (size_t c = 0; c < f.rig.cameras.size(); ++c) {
+    CameraFrame frame;
+    frame.stamp = Stamp(42);
+    frame.camera = f.rig.cameras[c].name;
+    frame.image.width = f.rig.cameras[c].width;
+    frame.image.height = f.rig.cameras[c].height;
+    frame.image.pixels.resize(static_cast<size_t>(frame.image.width) * frame.image.height);
+    for (size_t i = 0; i < frame.image.pixels.size(); ++i)
+      frame.image.pixels[i] = static_cast<std::uint8_t>((i * 2654435761u + c * 97) >> 13);
+    images.push_back(std::move(frame));
+  }
+  f.measurement.camera_frames = &images;
+  for (int threads : {1, 2, 4}) {
+    VisualKeypointsPlugin plugin;
+    VisualKeypointsOptions options;
+    options.extraction_threads = threads;
+    std::string error;
+    ASSERT_TRUE(plugin.SetOptions(options, &error)) << error;
+    ASSERT_TRUE(plugin.SetRig(f.rig, &error)) << error;
+    const plugin::FrameResult r = plugin.Process(f.measurement, f.prior, f.map);
+    EXPECT_FALSE(r.accepted);
+    EXPECT_EQ(r.stats.at("landmarks"), 4000) << r.reason;
+    EXPECT_GT(r.stats.at("candidates"), 0) << r.reason;
+    EXPECT_LT(r.stats.at("matched"), 10) << r.reason;
+    for (const char* key : {"extract_wall_ms", "extract_cpu_ms", "extract_cpu_max_ms", "query_cpu_ms",
+                            "match_cpu_ms", "pose_cpu_ms", "after_extraction_cpu_ms", "after_extraction_wall_ms"})
+      EXPECT_TRUE(r.stats.count(key)) << key;
+    EXPECT_GT(r.stats.at("extract_cpu_ms"), 0.0);
+    EXPECT_GE(r.stats.at("extract_cpu_ms"), r.stats.at("extract_cpu_max_ms"));
+  }
+  // A broken image: the reason says that extraction failed and for which camera.
+  for (auto& frame : images) frame.image.pixels.resize(10);
+  VisualKeypointsPlugin plugin;
+  std::string error;
+  ASSERT_TRUE(plugin.SetRig(f.rig, &error)) << error;
+  const plugin::FrameResult r = plugin.Process(f.measurement, f.prior, f.map);
+  EXPECT_FALSE(r.accepted);
+  EXPECT_EQ(r.reason.rfind("feature extraction failed: camera '", 0), 0u) << r.reason;
+}
+
 TEST(VisualKeypointsPlugin, ProcessReturnsReprojectionConstraintsWhenLocalized) {
   const SensorRig rig = testing::SurroundRig();
   testing::InMemoryMap map;
   for (const auto& lm : testing::StreetLandmarks(4000, 5)) map.AddLandmark(lm);
   VisualKeypointsPlugin plugin;
   std::string error;
+  VisualKeypointsOptions options;
+  options.graph.cost = "reprojection";
+  ASSERT_TRUE(plugin.SetOptions(options, &error)) << error;
   ASSERT_TRUE(plugin.SetRig(rig, &error)) << error;
   const Pose truth = Pose::FromXYZYaw(2.0, -1.0, 0.0, 0.3);
   std::vector<CameraFrame> frames;

@@ -17,10 +17,15 @@ namespace mozard::visual {
 struct FeatureOptions {
   std::string detector = "orb";  ///< "orb" or "brisk"
   int max_features = 1000;       ///< per image (ORB: nfeatures; BRISK: strongest kept)
-  int pyramid_levels = 8;        ///< ORB levels (BRISK: octaves = levels / 2)
-  double scale_factor = 1.2;     ///< ORB pyramid scale
+  int pyramid_levels = 4;        ///< ORB levels (BRISK: octaves = levels / 2)
+  double scale_factor = 1.4;     ///< ORB pyramid scale (4 levels x 1.4: a 2.7x scale range)
   int fast_threshold = 20;       ///< ORB FAST threshold / BRISK AGAST threshold
   int edge_threshold = 19;       ///< ORB border without features [px]
+  /// Spread over the image: with both > 0, the detector keeps 4 x max_features candidates and
+  /// each of the grid_cols x grid_rows cells of the image keeps its strongest share of
+  /// max_features (the rest filled with the strongest leftovers); 0 x 0: the detector's own choice.
+  int grid_cols = 0;
+  int grid_rows = 0;
 
   bool IsValid(std::string* error) const;
 };

@@ -60,6 +60,12 @@ struct TrackingSummary {
   int ransac_iterations = 0;
   bool seeded = false;   ///< the seed stage found a pose (small windows for all landmarks)
   double final_rms_px = 0.0;  ///< RMS reprojection error of the inliers [px]
+  /// Information of T_MB (pose.h's [rho phi] convention) from all inliers at the estimate: the
+  /// Huber-weighted Gauss-Newton Hessian of their reprojection errors / pixel_sigma^2, i.e. the
+  /// landmarks marginalized (they are fixed map points). Zero when not successful.
+  Matrix6d information = Matrix6d::Zero();
+  double match_cpu_ms = 0.0;  ///< thread CPU time of projection + descriptor matching [ms]
+  double pose_cpu_ms = 0.0;   ///< thread CPU time of RANSAC + refinement + information [ms]
   std::vector<LandmarkMatch> matches;         ///< all matches
   std::vector<LandmarkMatch> inlier_matches;  ///< the inliers
   std::string BriefReport() const;

@@ -1,7 +1,7 @@
 #pragma once
 /// \file The visual keypoint modality plugin (the VIZARD baseline): consumes camera frames (all
 /// cameras of the rig at one stamp), tracks them against the map's landmarks (MapTracker) and
-/// returns reprojection cost constraints on T_MB; builds the landmark layer from sessions with
+/// returns constraints on T_MB for the host's graph (GraphCostOptions); builds the landmark layer from sessions with
 /// known poses (LandmarkMapBuilder). Exported as `visual_keypoints`.
 
 #include <memory>
@@ -14,17 +14,45 @@
 #include "mozard/visual/map_tracker.h"
 
 namespace mozard::visual {
+namespace internal {
+class WorkerPool;
+}
+
+/// What a localized camera frame puts into the host's pose graph (docs/visual.md, "Graph cost").
+struct GraphCostOptions {
+  /// "pose": one pose constraint per frame, the tracker's estimate with the information of all
+  ///   its inliers (landmarks marginalized; the graph cost does not grow with the inliers);
+  /// "reprojection_subset": at most `factors_per_camera` reprojection factors per camera,
+  ///   spread over the image; "reprojection": one reprojection factor per inlier.
+  std::string cost = "pose";
+  int factors_per_camera = 40;  ///< "reprojection_subset": factors per camera image, >= 4
+
+  bool IsValid(std::string* error) const;
+};
+void ReadOptions(config::Section& section, GraphCostOptions* options);
+
+/// At most `per_camera` of `matches` per camera, spread over its image: the image is cut into
+/// about `per_camera` square cells, and each cell gives its best match (smallest descriptor
+/// distance), then its second best, ... `frame_of_camera[c]` holds the keypoints of camera c.
+std::vector<LandmarkMatch> SpreadSubset(const std::vector<LandmarkMatch>& matches,
+                                        const std::vector<const CameraFrame*>& frame_of_camera,
+                                        const std::vector<Camera>& cameras, int per_camera);
 
 struct VisualKeypointsOptions {
   double landmark_radius_m = 60.0;  ///< radius of the landmark query around the prior [m]
   double max_pose_gap_s = 0.25;     ///< map building: images farther from a pose are skipped [s]
+  /// Threads that extract features of one frame's images in parallel (one image per thread),
+  /// the calling thread included; 1: one after the other in the calling thread.
+  int extraction_threads = 2;
+  GraphCostOptions graph;           ///< YAML block `graph`
   FeatureOptions features;          ///< YAML block `features` (used when frames have no keypoints)
   TrackerOptions tracker;           ///< YAML block `tracker`
   MapBuilderOptions mapping;        ///< YAML block `mapping`
 
   bool IsValid(std::string* error) const;
 };
-/// Reads the plugin's block: landmark_radius_m, max_pose_gap_s, features{}, tracker{}, mapping{}.
+/// Reads the plugin's block: landmark_radius_m, max_pose_gap_s, extraction_threads, graph{},
+/// features{}, tracker{}, mapping{}.
 void ReadOptions(config::Section& section, VisualKeypointsOptions* options);
 
 class VisualKeypointsPlugin : public plugin::ModalityPlugin {
@@ -59,7 +87,9 @@ class VisualKeypointsPlugin : public plugin::ModalityPlugin {
  private:
   VisualKeypointsOptions options_;
   SensorRig rig_;
-  std::unique_ptr<FeatureExtractor> extractor_;
+  std::unique_ptr<FeatureExtractor> extractor_;  ///< map building
+  std::vector<std::unique_ptr<FeatureExtractor>> frame_extractors_;  ///< one per image of a frame
+  std::unique_ptr<internal::WorkerPool> pool_;
   std::unique_ptr<MapTracker> tracker_;
   TrackingSummary last_summary_;
   MapBuildSummary last_build_;
