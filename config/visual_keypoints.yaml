@@ -9,12 +9,15 @@ visual_keypoints:
 
   # What a localized frame puts into the pose graph (docs/visual.md, "Graph cost"):
   #   pose                 one pose constraint: the tracker's pose with the information of all its
-  #                        inliers (landmarks marginalized); cost independent of the inlier count
+  #                        inliers (landmarks marginalized); cost independent of the inlier count.
+  #                        A frame with fewer than pose_min_inliers inliers gets reprojection
+  #                        factors instead (a pose from few points is a poor linearization point)
   #   reprojection_subset  at most factors_per_camera reprojection factors per camera, spread
   #                        over the image (one per cell, best descriptor first)
   #   reprojection         one reprojection factor per inlier (before issue 21)
   graph:
     cost: pose
+    pose_min_inliers: 40         # pose only: fewer inliers -> one reprojection factor each; 0: always pose
     factors_per_camera: 40       # reprojection_subset only; >= 4
 
   # Feature extraction when frames carry images (not precomputed keypoints).

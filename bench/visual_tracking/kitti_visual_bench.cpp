@@ -80,6 +80,11 @@ std::vector<Variant> Variants() {
   }
   v.push_back({"pose", "one pose constraint per frame (PnP estimate + information)",
                [](VisualKeypointsOptions* o, server::PoseGraphOptions*) { o->graph.cost = "pose"; }});
+  v.push_back({"pose_always", "one pose constraint per frame, also with few inliers (pose_min_inliers 0)",
+               [](VisualKeypointsOptions* o, server::PoseGraphOptions*) {
+                 o->graph.cost = "pose";
+                 o->graph.pose_min_inliers = 0;
+               }});
   v.push_back({"all", "every inlier a reprojection factor",
                [](VisualKeypointsOptions* o, server::PoseGraphOptions*) { o->graph.cost = "reprojection"; }});
   for (const char* solver : {"dense_normal_cholesky", "dense_schur", "dense_qr"}) {

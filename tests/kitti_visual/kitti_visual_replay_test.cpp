@@ -61,38 +61,49 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
             << "\n";
   ASSERT_GT(added.elements, 500);
 
-  // 2. mozard replay of the odd frames against the map, with only this plugin (VIZARD mode).
-  server::LocalizerConfig config;
-  ASSERT_TRUE(server::ParseLocalizerConfig(kPluginYaml, "kitti.yaml", {"visual_keypoints"}, &config, &error))
-      << error;
-  server::ReplayOptions replay;
-  replay.session_dir = (tmp / "query").string();
-  replay.plugins = {"visual_keypoints"};
-  const mapdb::StoreMapAccess access(&store);
-  int camera_frames = 0, localized = 0;
-  std::vector<double> errors;
-  server::ReplaySummary summary;
-  const auto& truth = query_session.ground_truth();
-  ASSERT_TRUE(server::RunReplay(
-      replay, config, access, &summary, &error, [&](const server::FrameReport& report) {
-        if (report.type != plugin::MeasurementType::kCameraFrames) return;
-        ++camera_frames;
-        if (!report.localized || !report.has_pose) return;
-        ++localized;
-        Pose T_true;
-        if (InterpolatePose(truth, report.stamp, 0.25, &T_true))
-          errors.push_back((report.T_MB.pose.translation() - T_true.translation()).norm());
-      }))
-      << error;
-  std::sort(errors.begin(), errors.end());
-  const double median = errors.empty() ? 1e9 : errors[errors.size() / 2];
-  const double recall = camera_frames ? static_cast<double>(localized) / camera_frames : 0.0;
-  std::cout << "replay: " << summary.BriefReport() << "\nKITTI visual (replay): " << localized << "/"
-            << camera_frames << " camera frames localized (recall " << 100 * recall
-            << " %), median position error " << median << " m\n";
-  EXPECT_GE(camera_frames, 55);
-  EXPECT_GE(recall, 0.95);
-  EXPECT_LE(median, 0.3);
+  // 2. mozard replay of the odd frames against the map, with only this plugin (VIZARD mode), with
+  //    the default graph cost (one pose constraint per frame) and with one factor per inlier.
+  for (const std::string cost : {"pose", "reprojection"}) {
+    SCOPED_TRACE("graph cost " + cost);
+    server::LocalizerConfig config;
+    const std::string yaml = std::string(kPluginYaml) + "    graph: {cost: " + cost + "}\n";
+    ASSERT_TRUE(server::ParseLocalizerConfig(yaml, "kitti.yaml", {"visual_keypoints"}, &config, &error))
+        << error;
+    server::ReplayOptions replay;
+    replay.session_dir = (tmp / "query").string();
+    replay.plugins = {"visual_keypoints"};
+    const mapdb::StoreMapAccess access(&store);
+    int camera_frames = 0, localized = 0;
+    std::vector<double> errors, planar_errors;
+    server::ReplaySummary summary;
+    const auto& truth = query_session.ground_truth();
+    ASSERT_TRUE(server::RunReplay(
+        replay, config, access, &summary, &error, [&](const server::FrameReport& report) {
+          if (report.type != plugin::MeasurementType::kCameraFrames) return;
+          ++camera_frames;
+          if (!report.localized || !report.has_pose) return;
+          ++localized;
+          Pose T_true;
+          if (InterpolatePose(truth, report.stamp, 0.25, &T_true)) {
+            errors.push_back((report.T_MB.pose.translation() - T_true.translation()).norm());
+            planar_errors.push_back((report.T_MB.pose.translation() - T_true.translation()).head<2>().norm());
+          }
+        }))
+        << error;
+    std::sort(errors.begin(), errors.end());
+    std::sort(planar_errors.begin(), planar_errors.end());
+    const double median = errors.empty() ? 1e9 : errors[errors.size() / 2];
+    const double planar_median = planar_errors.empty() ? 1e9 : planar_errors[planar_errors.size() / 2];
+    const double recall = camera_frames ? static_cast<double>(localized) / camera_frames : 0.0;
+    std::cout << "replay: " << summary.BriefReport() << "\nKITTI visual (replay, graph cost " << cost
+              << "): " << localized << "/"
+              << camera_frames << " camera frames localized (recall " << 100 * recall
+              << " %), median position error " << median << " m, planar " << planar_median << " m\n";
+    EXPECT_GE(camera_frames, 55);
+    EXPECT_GE(recall, 0.95);
+    EXPECT_LE(median, 0.3);
+    EXPECT_LE(planar_median, 0.05);
+  }
   fs::remove_all(tmp);
 }
 

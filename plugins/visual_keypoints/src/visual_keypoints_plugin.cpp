@@ -62,11 +62,14 @@ bool GraphCostOptions::IsValid(std::string* error) const {
     return (*error = "cost: must be 'pose', 'reprojection_subset' or 'reprojection', got '" + cost + "'",
             false);
   if (factors_per_camera < 4) return (*error = "factors_per_camera: must be >= 4", false);
+  if (pose_min_inliers < 0 || pose_min_inliers > 10000)
+    return (*error = "pose_min_inliers: must be in [0, 10000]", false);
   return true;
 }
 
 void ReadOptions(config::Section& s, GraphCostOptions* o) {
   s.Get("cost", &o->cost);
+  s.Get("pose_min_inliers", &o->pose_min_inliers);
   s.Get("factors_per_camera", &o->factors_per_camera);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
 }
@@ -250,7 +253,8 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
   // 4. The graph's cost (GraphCostOptions).
   const internal::StageClock constraint_clock;
   const TrackerOptions& o = options_.tracker;
-  if (options_.graph.cost == "pose") {
+  const GraphCostOptions& g = options_.graph;
+  if (g.cost == "pose" && s.inliers >= g.pose_min_inliers) {
     // The reprojection factors' robust loss in the large: a Huber on |S delta| at the value a
     // shift of every inlier's projection by huber_px reaches, sqrt(inliers) * huber_px / sigma.
     plugin::CostConstraint c;
@@ -265,10 +269,9 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
     std::vector<const CameraFrame*> frame_of_camera(tracker_->cameras().size(), nullptr);
     for (size_t f = 0; f < frames.size(); ++f) frame_of_camera[camera_of_frame[f]] = frames[f];
     const std::vector<LandmarkMatch> factors =
-        options_.graph.cost == "reprojection"
+        g.cost != "reprojection_subset"
             ? s.inlier_matches
-            : SpreadSubset(s.inlier_matches, frame_of_camera, tracker_->cameras(),
-                           options_.graph.factors_per_camera);
+            : SpreadSubset(s.inlier_matches, frame_of_camera, tracker_->cameras(), g.factors_per_camera);
     for (const LandmarkMatch& m : factors) {
       const Camera& camera = tracker_->cameras()[m.camera];
       const Keypoint& kp = frame_of_camera[m.camera]->keypoints[m.keypoint];

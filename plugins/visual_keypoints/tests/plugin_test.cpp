@@ -59,6 +59,7 @@ TEST(VisualKeypointsPlugin, ConfigureRejectsBadGraphCostAndThreads) {
   } cases[] = {
       {"vk:\n  graph:\n    cost: everything\n", "cost"},
       {"vk:\n  graph:\n    factors_per_camera: 2\n", "factors_per_camera"},
+      {"vk:\n  graph:\n    pose_min_inliers: -1\n", "pose_min_inliers"},
       {"vk:\n  graph:\n    factor_per_camera: 20\n", "factor_per_camera"},
       {"vk:\n  extraction_threads: 0\n", "extraction_threads"},
       {"vk:\n  features:\n    grid_cols: 4\n", "grid_cols"},
@@ -99,6 +100,7 @@ TEST(VisualKeypointsPlugin, ConfigFileHoldsTheDefaults) {
   EXPECT_EQ(read.extraction_threads, defaults.extraction_threads);
   EXPECT_EQ(read.graph.cost, defaults.graph.cost);
   EXPECT_EQ(read.graph.factors_per_camera, defaults.graph.factors_per_camera);
+  EXPECT_EQ(read.graph.pose_min_inliers, defaults.graph.pose_min_inliers);
   EXPECT_EQ(read.features.max_features, defaults.features.max_features);
   EXPECT_EQ(read.features.pyramid_levels, defaults.features.pyramid_levels);
   EXPECT_EQ(read.features.scale_factor, defaults.features.scale_factor);
@@ -131,10 +133,12 @@ struct LocalizedFrame {
     prior.T_MB.covariance.bottomRightCorner<3, 3>() = Eigen::Matrix3d::Identity() * 1e-3;
     prior.valid = true;
   }
-  plugin::FrameResult Process(VisualKeypointsPlugin* plugin, const std::string& cost, int per_camera = 40) {
+  plugin::FrameResult Process(VisualKeypointsPlugin* plugin, const std::string& cost, int per_camera = 40,
+                              int pose_min_inliers = 40) {
     VisualKeypointsOptions options;
     options.graph.cost = cost;
     options.graph.factors_per_camera = per_camera;
+    options.graph.pose_min_inliers = pose_min_inliers;
     std::string error;
     EXPECT_TRUE(plugin->SetOptions(options, &error)) << error;
     EXPECT_TRUE(plugin->SetRig(rig, &error)) << error;
@@ -202,6 +206,16 @@ TEST(VisualKeypointsPlugin, PoseConstraintCarriesTheInformationOfTheReprojection
   }
   EXPECT_LT((information - H).norm(), 1e-4 * H.norm()) << "plugin:\n" << information << "\nnumerical:\n" << H;
   EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(information).eigenvalues().minCoeff(), 0.0);
+
+  // A frame with fewer inliers than pose_min_inliers gets reprojection factors instead.
+  const int inliers = static_cast<int>(pose.stats.at("inliers"));
+  const plugin::FrameResult few = f.Process(&plugin, "pose", 40, inliers + 1);
+  ASSERT_TRUE(few.accepted) << few.reason;
+  ASSERT_EQ(few.constraints.costs.size(), static_cast<size_t>(inliers));
+  EXPECT_EQ(few.constraints.costs[0].kind, "reprojection");
+  const plugin::FrameResult enough = f.Process(&plugin, "pose", 40, inliers);
+  ASSERT_EQ(enough.constraints.costs.size(), 1u);
+  EXPECT_EQ(enough.constraints.costs[0].kind, "visual_pose");
 }
 
 TEST(VisualKeypointsPlugin, ReprojectionSubsetIsBoundedPerCameraAndSpread) {

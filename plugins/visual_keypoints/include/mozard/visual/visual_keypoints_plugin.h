@@ -21,10 +21,14 @@ class WorkerPool;
 /// What a localized camera frame puts into the host's pose graph (docs/visual.md, "Graph cost").
 struct GraphCostOptions {
   /// "pose": one pose constraint per frame, the tracker's estimate with the information of all
-  ///   its inliers (landmarks marginalized; the graph cost does not grow with the inliers);
+  ///   its inliers (landmarks marginalized; the graph cost does not grow with the inliers), for
+  ///   frames with at least `pose_min_inliers` inliers; a frame with fewer gets one reprojection
+  ///   factor per inlier (fewer than pose_min_inliers: the cost stays bounded), because a pose
+  ///   from few points is a poor point to linearize at;
   /// "reprojection_subset": at most `factors_per_camera` reprojection factors per camera,
   ///   spread over the image; "reprojection": one reprojection factor per inlier.
   std::string cost = "pose";
+  int pose_min_inliers = 40;    ///< "pose": fewer inliers give reprojection factors; 0: never
   int factors_per_camera = 40;  ///< "reprojection_subset": factors per camera image, >= 4
 
   bool IsValid(std::string* error) const;
