@@ -24,8 +24,8 @@ visual_keypoints:
   features:
     detector: orb                # orb | brisk
     max_features: 1000           # per image
-    pyramid_levels: 4            # ORB levels (BRISK: octaves = levels / 2); 4 x 1.4 measured on
-    scale_factor: 1.4            #   KITTI: 5.3 ms per image instead of 8.6 for 8 x 1.2 (docs/visual.md)
+    pyramid_levels: 5            # ORB levels (BRISK: octaves = levels / 2); 5 x 1.3 measured on
+    scale_factor: 1.3            #   KITTI: ~7 ms per image instead of ~9-11 for 8 x 1.2 (docs/visual.md)
     fast_threshold: 20           # ORB FAST / BRISK AGAST threshold
     edge_threshold: 19           # ORB border without features [px]
     grid_cols: 0                 # both > 0: keypoints spread over a grid_cols x grid_rows grid

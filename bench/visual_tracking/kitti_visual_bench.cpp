@@ -112,7 +112,7 @@ std::vector<Variant> Variants() {
     double scale;
     int grid_cols, grid_rows;
   };
-  for (const Orb& orb : {Orb{"orbL8s12", 8, 1.2, 0, 0}, Orb{"orbL6s12", 6, 1.2, 0, 0}, Orb{"orbL4s14", 4, 1.4, 0, 0},
+  for (const Orb& orb : {Orb{"orbL8s12", 8, 1.2, 0, 0}, Orb{"orbL6s12", 6, 1.2, 0, 0}, Orb{"orbL4s14", 4, 1.4, 0, 0}, Orb{"orbL5s13grid", 5, 1.3, 12, 4},
                          Orb{"orbL5s13", 5, 1.3, 0, 0}, Orb{"orbL3s15", 3, 1.5, 0, 0},
                          Orb{"orbL8s12grid", 8, 1.2, 12, 4}, Orb{"orbL4s14grid", 4, 1.4, 12, 4},
                          Orb{"orbL4s14grid6x2", 4, 1.4, 6, 2}}) {

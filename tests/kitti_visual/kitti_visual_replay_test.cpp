@@ -4,6 +4,7 @@
 // odometry and the plugin's reprojection factors) for the odd frames. Recall and median position
 // error against OXTS over the camera frames.
 #include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 
@@ -87,6 +88,12 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
           if (InterpolatePose(truth, report.stamp, 0.25, &T_true)) {
             errors.push_back((report.T_MB.pose.translation() - T_true.translation()).norm());
             planar_errors.push_back((report.T_MB.pose.translation() - T_true.translation()).head<2>().norm());
+            if (std::getenv("MOZARD_KITTI_FRAMES")) {  // one line per frame
+              std::cout << "  frame " << report.stamp.ToSeconds() << " planar "
+                        << (report.T_MB.pose.translation() - T_true.translation()).head<2>().norm();
+              for (const auto& p : report.plugins) std::cout << " " << p.plugin << ": " << p.reason;
+              std::cout << "\n";
+            }
           }
         }))
         << error;

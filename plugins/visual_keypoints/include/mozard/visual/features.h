@@ -17,8 +17,8 @@ namespace mozard::visual {
 struct FeatureOptions {
   std::string detector = "orb";  ///< "orb" or "brisk"
   int max_features = 1000;       ///< per image (ORB: nfeatures; BRISK: strongest kept)
-  int pyramid_levels = 4;        ///< ORB levels (BRISK: octaves = levels / 2)
-  double scale_factor = 1.4;     ///< ORB pyramid scale (4 levels x 1.4: a 2.7x scale range)
+  int pyramid_levels = 5;        ///< ORB levels (BRISK: octaves = levels / 2)
+  double scale_factor = 1.3;     ///< ORB pyramid scale (5 levels x 1.3: a 2.9x scale range)
   int fast_threshold = 20;       ///< ORB FAST threshold / BRISK AGAST threshold
   int edge_threshold = 19;       ///< ORB border without features [px]
   /// Spread over the image: with both > 0, the detector keeps 4 x max_features candidates and
