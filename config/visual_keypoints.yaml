@@ -17,7 +17,7 @@ visual_keypoints:
   #   reprojection         one reprojection factor per inlier (before issue 21)
   graph:
     cost: pose
-    pose_min_inliers: 40         # pose only: fewer inliers -> one reprojection factor each; 0: always pose
+    pose_min_inliers: 80         # pose only: fewer inliers -> one reprojection factor each; 0: always pose
     factors_per_camera: 40       # reprojection_subset only; >= 4
 
   # Feature extraction when frames carry images (not precomputed keypoints).

@@ -85,6 +85,11 @@ std::vector<Variant> Variants() {
                  o->graph.cost = "pose";
                  o->graph.pose_min_inliers = 0;
                }});
+  v.push_back({"pose40", "pose constraint from 40 inliers on (pose_min_inliers 40)",
+               [](VisualKeypointsOptions* o, server::PoseGraphOptions*) {
+                 o->graph.cost = "pose";
+                 o->graph.pose_min_inliers = 40;
+               }});
   v.push_back({"all", "every inlier a reprojection factor",
                [](VisualKeypointsOptions* o, server::PoseGraphOptions*) { o->graph.cost = "reprojection"; }});
   for (const char* solver : {"dense_normal_cholesky", "dense_schur", "dense_qr"}) {

@@ -28,7 +28,7 @@ struct GraphCostOptions {
   /// "reprojection_subset": at most `factors_per_camera` reprojection factors per camera,
   ///   spread over the image; "reprojection": one reprojection factor per inlier.
   std::string cost = "pose";
-  int pose_min_inliers = 40;    ///< "pose": fewer inliers give reprojection factors; 0: never
+  int pose_min_inliers = 80;    ///< "pose": fewer inliers give reprojection factors; 0: never
   int factors_per_camera = 40;  ///< "reprojection_subset": factors per camera image, >= 4
 
   bool IsValid(std::string* error) const;
