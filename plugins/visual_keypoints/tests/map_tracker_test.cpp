@@ -27,6 +27,26 @@ PoseWithCovariance Prior(const Pose& truth, double sigma_m, double sigma_rad) {
   return prior;
 }
 
+// A pose as the graph's two parameter blocks p_MB (3) and q_MB (4, x y z w).
+struct PoseParameters {
+  double p[3], q[4];
+  double* blocks[2] = {p, q};
+  explicit PoseParameters(const Pose& T)
+      : p{T.translation().x(), T.translation().y(), T.translation().z()},
+        q{T.rotation().x(), T.rotation().y(), T.rotation().z(), T.rotation().w()} {}
+};
+
+// ceres::GradientChecker on the two blocks, without manifolds (the raw quaternion's Jacobian).
+bool JacobiansMatchNumerical(const ceres::CostFunction* cost, PoseParameters* params, std::string* log) {
+  std::vector<const ceres::Manifold*> manifolds = {nullptr, nullptr};
+  ceres::NumericDiffOptions numeric;
+  ceres::GradientChecker checker(cost, &manifolds, numeric);
+  ceres::GradientChecker::ProbeResults results;
+  const bool ok = checker.Probe(params->blocks, 1e-6, &results);
+  *log = results.error_log;
+  return ok;
+}
+
 struct Scene {
   SensorRig rig = testing::SurroundRig();
   std::vector<VisualLandmark> landmarks = testing::StreetLandmarks(4000, 7);
@@ -125,22 +145,17 @@ TEST(ReprojectionError, JacobiansMatchNumericalDifferences) {
   ASSERT_TRUE(camera.Project(p_C, &uv));
   std::unique_ptr<ceres::CostFunction> cost(internal::ReprojectionError::Create(
       camera.intrinsics(), camera.T_BC(), p_M, uv + Eigen::Vector2d(1.5, -0.5), 1.0));
-  double p[3] = {T_MB.translation().x(), T_MB.translation().y(), T_MB.translation().z()};
-  double q[4] = {T_MB.rotation().x(), T_MB.rotation().y(), T_MB.rotation().z(), T_MB.rotation().w()};
-  std::vector<const ceres::Manifold*> manifolds = {nullptr, nullptr};
-  ceres::NumericDiffOptions numeric;
-  ceres::GradientChecker checker(cost.get(), &manifolds, numeric);
-  ceres::GradientChecker::ProbeResults results;
-  std::vector<double*> params = {p, q};
-  EXPECT_TRUE(checker.Probe(params.data(), 1e-6, &results)) << results.error_log;
+  PoseParameters params(T_MB);
+  std::string log;
+  EXPECT_TRUE(JacobiansMatchNumerical(cost.get(), &params, &log)) << log;
   double residual[2];
-  ASSERT_TRUE(cost->Evaluate(params.data(), residual, nullptr));
+  ASSERT_TRUE(cost->Evaluate(params.blocks, residual, nullptr));
   EXPECT_NEAR(residual[0], -1.5, 1e-9);
   EXPECT_NEAR(residual[1], 0.5, 1e-9);
   // Behind the camera the cost still evaluates (large and finite), so a graph solve goes on.
   std::unique_ptr<ceres::CostFunction> behind(internal::ReprojectionError::Create(
       camera.intrinsics(), camera.T_BC(), T_MB * (camera.T_BC() * Eigen::Vector3d(0.5, 0.2, -3.0)), uv, 1.0));
-  ASSERT_TRUE(behind->Evaluate(params.data(), residual, nullptr));
+  ASSERT_TRUE(behind->Evaluate(params.blocks, residual, nullptr));
   EXPECT_TRUE(std::isfinite(residual[0]) && std::isfinite(residual[1]));
   EXPECT_GT(std::hypot(residual[0], residual[1]), 50.0);
 }
@@ -161,17 +176,12 @@ TEST(PoseError, JacobiansMatchNumericalDifferencesAndTheSquareRootIsExact) {
 
   std::unique_ptr<ceres::CostFunction> cost(internal::PoseError::Create(T_est, H));
   const Pose T = T_est.Boxplus((Vector6d() << 0.1, -0.2, 0.05, 0.01, -0.03, 0.02).finished());
-  double p[3] = {T.translation().x(), T.translation().y(), T.translation().z()};
-  double q[4] = {T.rotation().x(), T.rotation().y(), T.rotation().z(), T.rotation().w()};
-  std::vector<const ceres::Manifold*> manifolds = {nullptr, nullptr};
-  ceres::NumericDiffOptions numeric;
-  ceres::GradientChecker checker(cost.get(), &manifolds, numeric);
-  ceres::GradientChecker::ProbeResults results;
-  std::vector<double*> params = {p, q};
-  EXPECT_TRUE(checker.Probe(params.data(), 1e-6, &results)) << results.error_log;
+  PoseParameters params(T);
+  std::string log;
+  EXPECT_TRUE(JacobiansMatchNumerical(cost.get(), &params, &log)) << log;
   // The residual is S * (T boxminus T_est).
   Eigen::Matrix<double, 6, 1> r;
-  ASSERT_TRUE(cost->Evaluate(params.data(), r.data(), nullptr));
+  ASSERT_TRUE(cost->Evaluate(params.blocks, r.data(), nullptr));
   EXPECT_LT((r - S * T.Boxminus(T_est)).norm(), 1e-9);
 }
 
