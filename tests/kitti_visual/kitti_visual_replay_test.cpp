@@ -30,6 +30,12 @@ const char* kPluginYaml =
     "localizer: {estimator: {init_heading: map_vertex}}\n"
     "plugins:\n  visual_keypoints:\n    features:\n      max_features: 2000\n";
 
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
 TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
   if (!fs::exists(kDrive + "/image_00/data")) GTEST_SKIP() << "KITTI data absent: " << kDrive;
   const fs::path tmp = fs::temp_directory_path() / ("mozard_kitti_replay_" + std::to_string(::getpid()));
@@ -75,13 +81,16 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
     replay.plugins = {"visual_keypoints"};
     const mapdb::StoreMapAccess access(&store);
     int camera_frames = 0, localized = 0;
-    std::vector<double> errors, planar_errors;
+    std::vector<double> errors, planar_errors, frame_ms, graph_ms, plugin_ms;
     server::ReplaySummary summary;
     const auto& truth = query_session.ground_truth();
     ASSERT_TRUE(server::RunReplay(
         replay, config, access, &summary, &error, [&](const server::FrameReport& report) {
           if (report.type != plugin::MeasurementType::kCameraFrames) return;
           ++camera_frames;
+          frame_ms.push_back(report.total_ms);
+          graph_ms.push_back(report.graph.solve_ms + report.graph.covariance_ms);
+          for (const auto& p : report.plugins) plugin_ms.push_back(p.milliseconds);
           if (!report.localized || !report.has_pose) return;
           ++localized;
           Pose T_true;
@@ -105,7 +114,9 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
     std::cout << "replay: " << summary.BriefReport() << "\nKITTI visual (replay, graph cost " << cost
               << "): " << localized << "/"
               << camera_frames << " camera frames localized (recall " << 100 * recall
-              << " %), median position error " << median << " m, planar " << planar_median << " m\n";
+              << " %), median position error " << median << " m, planar " << planar_median
+              << " m; per camera frame (wall, median): " << Median(frame_ms) << " ms, plugin "
+              << Median(plugin_ms) << " ms, graph " << Median(graph_ms) << " ms\n";
     EXPECT_GE(camera_frames, 55);
     EXPECT_GE(recall, 0.95);
     EXPECT_LE(median, 0.3);
