@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <map>
 
 #include <gtest/gtest.h>
 
@@ -82,6 +83,7 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
     const mapdb::StoreMapAccess access(&store);
     int camera_frames = 0, localized = 0;
     std::vector<double> errors, planar_errors, frame_ms, graph_ms, plugin_ms;
+    std::map<std::string, std::vector<double>> stage_ms;  // the plugin's stage times
     server::ReplaySummary summary;
     const auto& truth = query_session.ground_truth();
     ASSERT_TRUE(server::RunReplay(
@@ -90,7 +92,11 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
           ++camera_frames;
           frame_ms.push_back(report.total_ms);
           graph_ms.push_back(report.graph.solve_ms + report.graph.covariance_ms);
-          for (const auto& p : report.plugins) plugin_ms.push_back(p.milliseconds);
+          for (const auto& p : report.plugins) {
+            plugin_ms.push_back(p.milliseconds);
+            for (const char* key : {"extract_wall_ms", "query_cpu_ms", "after_extraction_cpu_ms"})
+              if (p.stats.count(key)) stage_ms[key].push_back(p.stats.at(key));
+          }
           if (!report.localized || !report.has_pose) return;
           ++localized;
           Pose T_true;
@@ -116,7 +122,9 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
               << camera_frames << " camera frames localized (recall " << 100 * recall
               << " %), median position error " << median << " m, planar " << planar_median
               << " m; per camera frame (wall, median): " << Median(frame_ms) << " ms, plugin "
-              << Median(plugin_ms) << " ms, graph " << Median(graph_ms) << " ms\n";
+              << Median(plugin_ms) << " ms, graph " << Median(graph_ms) << " ms; plugin stages:";
+    for (const auto& [key, v] : stage_ms) std::cout << " " << key << " " << Median(v);
+    std::cout << "\n";
     EXPECT_GE(camera_frames, 55);
     EXPECT_GE(recall, 0.95);
     EXPECT_LE(median, 0.3);
