@@ -31,3 +31,17 @@ if(MOZARD_BUILD_BENCHMARKS AND TARGET mozard_visual AND TARGET mozard_server)
   target_compile_definitions(kitti_visual_bench PRIVATE MOZARD_SHARED_DIR="${MOZARD_SHARED_DIR}")
   mozard_target_warnings(kitti_visual_bench)
 endif()
+
+# The benchmark's command line: wrong arguments are named (it exits 2 before loading any data).
+if(MOZARD_BUILD_BENCHMARKS AND MOZARD_BUILD_TESTS AND TARGET kitti_visual_bench)
+  add_test(NAME kitti_visual_bench_unknown_variant COMMAND kitti_visual_bench --variants default,nope)
+  set_tests_properties(kitti_visual_bench_unknown_variant PROPERTIES
+    PASS_REGULAR_EXPRESSION "--variants: unknown variant 'nope' \\(--list shows them\\)")
+  add_test(NAME kitti_visual_bench_bad_repeat COMMAND kitti_visual_bench --repeat 0)
+  set_tests_properties(kitti_visual_bench_bad_repeat PROPERTIES PASS_REGULAR_EXPRESSION "--repeat: must be >= 1")
+  add_test(NAME kitti_visual_bench_unknown_argument COMMAND kitti_visual_bench --frobnicate)
+  set_tests_properties(kitti_visual_bench_unknown_argument PROPERTIES
+    PASS_REGULAR_EXPRESSION "unknown or incomplete argument '--frobnicate'")
+  add_test(NAME kitti_visual_bench_list COMMAND kitti_visual_bench --list)
+  set_tests_properties(kitti_visual_bench_list PROPERTIES PASS_REGULAR_EXPRESSION "baseline .*today")
+endif()
