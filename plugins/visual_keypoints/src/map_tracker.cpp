@@ -435,7 +435,7 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
     summary.reason = "no map landmarks near the prior";
     return summary;
   }
-  internal::StageClock match_clock;
+  const internal::StageClock match_clock;
   std::vector<Pose> T_CB(cameras_.size());
   for (size_t c = 0; c < cameras_.size(); ++c) T_CB[c] = cameras_[c].T_BC().inverse();
   std::vector<KeypointGrid> grids;
