@@ -4,8 +4,10 @@
 // odometry and the plugin's reprojection factors) for the odd frames. Recall and median position
 // error against OXTS over the camera frames.
 #include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <iostream>
+#include <map>
 
 #include <gtest/gtest.h>
 
@@ -28,6 +30,12 @@ const std::string kDrive = std::string(MOZARD_SHARED_DIR) + "/data/kitti-raw-201
 const char* kPluginYaml =
     "localizer: {estimator: {init_heading: map_vertex}}\n"
     "plugins:\n  visual_keypoints:\n    features:\n      max_features: 2000\n";
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
 
 TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
   if (!fs::exists(kDrive + "/image_00/data")) GTEST_SKIP() << "KITTI data absent: " << kDrive;
@@ -61,38 +69,67 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
             << "\n";
   ASSERT_GT(added.elements, 500);
 
-  // 2. mozard replay of the odd frames against the map, with only this plugin (VIZARD mode).
-  server::LocalizerConfig config;
-  ASSERT_TRUE(server::ParseLocalizerConfig(kPluginYaml, "kitti.yaml", {"visual_keypoints"}, &config, &error))
-      << error;
-  server::ReplayOptions replay;
-  replay.session_dir = (tmp / "query").string();
-  replay.plugins = {"visual_keypoints"};
-  const mapdb::StoreMapAccess access(&store);
-  int camera_frames = 0, localized = 0;
-  std::vector<double> errors;
-  server::ReplaySummary summary;
-  const auto& truth = query_session.ground_truth();
-  ASSERT_TRUE(server::RunReplay(
-      replay, config, access, &summary, &error, [&](const server::FrameReport& report) {
-        if (report.type != plugin::MeasurementType::kCameraFrames) return;
-        ++camera_frames;
-        if (!report.localized || !report.has_pose) return;
-        ++localized;
-        Pose T_true;
-        if (InterpolatePose(truth, report.stamp, 0.25, &T_true))
-          errors.push_back((report.T_MB.pose.translation() - T_true.translation()).norm());
-      }))
-      << error;
-  std::sort(errors.begin(), errors.end());
-  const double median = errors.empty() ? 1e9 : errors[errors.size() / 2];
-  const double recall = camera_frames ? static_cast<double>(localized) / camera_frames : 0.0;
-  std::cout << "replay: " << summary.BriefReport() << "\nKITTI visual (replay): " << localized << "/"
-            << camera_frames << " camera frames localized (recall " << 100 * recall
-            << " %), median position error " << median << " m\n";
-  EXPECT_GE(camera_frames, 55);
-  EXPECT_GE(recall, 0.95);
-  EXPECT_LE(median, 0.3);
+  // 2. mozard replay of the odd frames against the map, with only this plugin (VIZARD mode), with
+  //    the default graph cost (one pose constraint per frame) and with one factor per inlier.
+  for (const std::string cost : {"pose", "reprojection"}) {
+    SCOPED_TRACE("graph cost " + cost);
+    server::LocalizerConfig config;
+    const std::string yaml = std::string(kPluginYaml) + "    graph: {cost: " + cost + "}\n";
+    ASSERT_TRUE(server::ParseLocalizerConfig(yaml, "kitti.yaml", {"visual_keypoints"}, &config, &error))
+        << error;
+    server::ReplayOptions replay;
+    replay.session_dir = (tmp / "query").string();
+    replay.plugins = {"visual_keypoints"};
+    const mapdb::StoreMapAccess access(&store);
+    int camera_frames = 0, localized = 0;
+    std::vector<double> errors, planar_errors, frame_ms, graph_ms, plugin_ms;
+    std::map<std::string, std::vector<double>> stage_ms;  // the plugin's stage times
+    server::ReplaySummary summary;
+    const auto& truth = query_session.ground_truth();
+    ASSERT_TRUE(server::RunReplay(
+        replay, config, access, &summary, &error, [&](const server::FrameReport& report) {
+          if (report.type != plugin::MeasurementType::kCameraFrames) return;
+          ++camera_frames;
+          frame_ms.push_back(report.total_ms);
+          graph_ms.push_back(report.graph.solve_ms + report.graph.covariance_ms);
+          for (const auto& p : report.plugins) {
+            plugin_ms.push_back(p.milliseconds);
+            for (const char* key : {"extract_wall_ms", "query_cpu_ms", "after_extraction_cpu_ms"})
+              if (p.stats.count(key)) stage_ms[key].push_back(p.stats.at(key));
+          }
+          if (!report.localized || !report.has_pose) return;
+          ++localized;
+          Pose T_true;
+          if (InterpolatePose(truth, report.stamp, 0.25, &T_true)) {
+            errors.push_back((report.T_MB.pose.translation() - T_true.translation()).norm());
+            planar_errors.push_back((report.T_MB.pose.translation() - T_true.translation()).head<2>().norm());
+            if (std::getenv("MOZARD_KITTI_FRAMES")) {  // one line per frame
+              std::cout << "  frame " << report.stamp.ToSeconds() << " planar "
+                        << (report.T_MB.pose.translation() - T_true.translation()).head<2>().norm();
+              for (const auto& p : report.plugins) std::cout << " " << p.plugin << ": " << p.reason;
+              std::cout << "\n";
+            }
+          }
+        }))
+        << error;
+    std::sort(errors.begin(), errors.end());
+    std::sort(planar_errors.begin(), planar_errors.end());
+    const double median = errors.empty() ? 1e9 : errors[errors.size() / 2];
+    const double planar_median = planar_errors.empty() ? 1e9 : planar_errors[planar_errors.size() / 2];
+    const double recall = camera_frames ? static_cast<double>(localized) / camera_frames : 0.0;
+    std::cout << "replay: " << summary.BriefReport() << "\nKITTI visual (replay, graph cost " << cost
+              << "): " << localized << "/"
+              << camera_frames << " camera frames localized (recall " << 100 * recall
+              << " %), median position error " << median << " m, planar " << planar_median
+              << " m; per camera frame (wall, median): " << Median(frame_ms) << " ms, plugin "
+              << Median(plugin_ms) << " ms, graph " << Median(graph_ms) << " ms; plugin stages:";
+    for (const auto& [key, v] : stage_ms) std::cout << " " << key << " " << Median(v);
+    std::cout << "\n";
+    EXPECT_GE(camera_frames, 55);
+    EXPECT_GE(recall, 0.95);
+    EXPECT_LE(median, 0.3);
+    EXPECT_LE(planar_median, 0.05);
+  }
   fs::remove_all(tmp);
 }
 
