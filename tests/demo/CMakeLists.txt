@@ -1,5 +1,18 @@
+# The demo's parts on their own: report.html, the lost stretches, the console progress, the logs.
+# (mozard_add_test without its helper: the prefix "demo." lets `ctest -R demo` run them too.)
+if(NOT MOZARD_BUILD_TESTS)
+  return()
+endif()
+add_executable(demo_unit_tests report_test.cpp progress_test.cpp demo_log_test.cpp)
+target_link_libraries(demo_unit_tests PRIVATE mozard_demo nlohmann_json::nlohmann_json spdlog::spdlog
+  GTest::gtest GTest::gtest_main)
+mozard_target_warnings(demo_unit_tests)
+gtest_discover_tests(demo_unit_tests TEST_PREFIX "demo." DISCOVERY_TIMEOUT 60
+  PROPERTIES TIMEOUT 120 LABELS "demo")
+
 # The main job in its quick form, end to end: simulate, build the map, localize, evaluate, report.
-# `mozard demo` exits non-zero when any step fails; the check script asserts the report's content.
+# `mozard demo` exits non-zero when any step fails; the check script asserts the report's content,
+# the console output (one line per run, no localizer log line) and demo.log.
 add_test(NAME demo_quick
   COMMAND ${CMAKE_COMMAND} -E env bash ${CMAKE_CURRENT_SOURCE_DIR}/check_demo.sh
           $<TARGET_FILE:mozard> ${CMAKE_CURRENT_BINARY_DIR}/demo-quick)

@@ -20,8 +20,11 @@
 #include "mozard/server/localizer.h"
 #include "mozard/server/replay.h"
 #include "mozard/sim/simulator.h"
+#include "demo_log.h"
 #include "pipeline.h"
+#include "progress.h"
 #include "report.h"
+#include "svg.h"
 
 namespace fs = std::filesystem;
 
@@ -80,20 +83,47 @@ struct System {
   server::LocalizerConfig config;
 };
 
-// One replay + evaluation.
+std::string RunLabel(const std::string& system, int map_sessions, const std::string& session) {
+  return system + " " + MapLabel(map_sessions) + " on " + session;
+}
+
+// One line for the console when a run is done.
+std::string RunLine(const RunResult& r) {
+  double lost_m = 0;
+  for (const auto& l : r.lost) lost_m += l.length_m;
+  return RunLabel(r.system, r.map_sessions, r.session_name) + (r.route == "standard" ? "" : " (" + r.route + ")") +
+         ": recall " + Fmt("%.2f %%", 100 * r.eval.recall) + ", planar " +
+         Fmt("%.3f m", r.eval.planar_m.median) + ", lateral " + Fmt("%.3f m", r.eval.lateral_m.median) +
+         " (medians), " + std::to_string(r.lost.size()) + " stretches lost (" + Fmt("%.0f m", lost_m) + "), " +
+         Fmt("%.0f s", r.replay_wall_s);
+}
+
+// One replay + evaluation; `progress_id` is advanced with the share of the drive replayed.
 bool Localize(const System& system, const mapdb::TileCache& map, const session::SessionReader& session,
-              int map_sessions, int session_number, const fs::path& run_dir, RunResult* run,
-              RunTrace* trace, std::string* error) {
+              int map_sessions, int session_number, const fs::path& run_dir, Progress* progress,
+              int progress_id, RunResult* run, RunTrace* trace, std::string* error) {
   server::ReplayOptions ro;
   ro.session_dir = session.directory();
   ro.tum_path = (run_dir / (system.name + ".tum")).string();
   ro.frames_path = (run_dir / (system.name + ".frames.jsonl")).string();
   std::vector<eval::FrameStatus> frames, curb_frames, visual_frames;
   std::map<std::string, std::vector<double>> module_ms;
+  std::vector<FrameOutcome> outcomes;
   trace->system = system.name;
   trace->frames.clear();
+  const auto& reference = session.ground_truth();
+  const Stamp drive_start = reference.empty() ? Stamp() : reference.front().stamp;
+  const double drive_s = reference.empty() ? 0.0 : (reference.back().stamp - drive_start).ToSeconds();
   auto on_frame = [&](const server::FrameReport& r) {
     frames.push_back({r.stamp, r.localized});
+    FrameOutcome outcome{r.stamp, r.localized, server::ToString(r.state), {}};
+    if (!r.localized) {
+      for (const auto& p : r.plugins)
+        if (!p.accepted && !p.reason.empty()) outcome.reasons.push_back(p.plugin + ": " + p.reason);
+      if (outcome.reasons.empty() && !r.event.empty()) outcome.reasons.push_back(r.event);
+    }
+    outcomes.push_back(std::move(outcome));
+    if (drive_s > 0) progress->Advance(progress_id, (r.stamp - drive_start).ToSeconds() / drive_s);
     bool curb = false, visual = false;
     for (const auto& p : r.plugins) {
       module_ms[p.plugin].push_back(p.milliseconds);
@@ -129,7 +159,6 @@ bool Localize(const System& system, const mapdb::TileCache& map, const session::
   run->session_name = session.info().name;
   run->replay_wall_s = rs.wall_s;
   run->frames_per_s = rs.frames_per_s();
-  const auto& reference = session.ground_truth();
   eval::EvalOptions eo;
   if (!eval::Evaluate(estimate, reference, &frames, eo, &run->eval, error)) return false;
   eval::EvalResult part;
@@ -137,6 +166,9 @@ bool Localize(const System& system, const mapdb::TileCache& map, const session::
   if (eval::Evaluate(estimate, reference, &visual_frames, eo, &part, error)) run->visual_recall = part.recall;
   run->timings.clear();
   for (auto& [module, ms] : module_ms) run->timings.push_back(Timing(module, ms));
+  std::stable_sort(outcomes.begin(), outcomes.end(),
+                   [](const FrameOutcome& a, const FrameOutcome& b) { return a.stamp < b.stamp; });
+  run->lost = FindLostStretches(outcomes, reference, eo.max_frame_hold_s, kMinLostStretchM);
   trace->reference = reference;
   trace->estimate = estimate;
   spdlog::info("demo: {:6} map {} on {}: {}", system.name, run->map_label, run->session_name,
@@ -153,12 +185,15 @@ bool DemoOptions::IsValid(std::string* error) const {
   return true;
 }
 
-bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error) {
+bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result, std::string* error) {
   if (!options.IsValid(error)) return false;
   const auto t0 = std::chrono::steady_clock::now();
   const fs::path out(options.out_dir);
   if (!PrepareOutput(out, error)) return false;
   *result = DemoResult();
+  result->log_path = (out / "demo.log").string();
+  ScopedDemoLog log;
+  if (!log.Open(result->log_path, options.verbose, progress, error)) return false;
 
   // 1. The city.
   sim::CityOptions co;
@@ -170,6 +205,11 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
   co.sessions = standard_sessions + co.reversed_sessions + co.turnaround_sessions;
   std::string why;
   if (!co.IsValid(&why)) return Fail(error, "city options: " + why);
+  // Runs: every later session on the base map, then each standard session on the maps before it.
+  int total_runs = co.sessions - 1;
+  for (int m = 2; m < standard_sessions; ++m) total_runs += standard_sessions - m;
+  progress->SetTotal(total_runs * 2);
+  progress->Stage("simulation", Fmt("%.1f km, ", co.km) + std::to_string(co.sessions) + " sessions");
   const sim::City city = sim::GenerateCity(co);
   sim::SimSummary sim_summary;
   if (!sim::WriteCity(city, (out / "city").string(), &sim_summary, error)) return false;
@@ -192,6 +232,7 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
   if (!MakeBuilders(systems[0].config, sessions[0].info().rig, &builders, error)) return false;
 
   // 3. The base map from session 1 with its reference poses.
+  progress->Stage("mapping", "the base map from s1");
   const auto tm = std::chrono::steady_clock::now();
   const std::string map_path = (out / "map.db").string();
   {
@@ -217,6 +258,7 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
     for (auto& cache : caches)
       if (!cache.Open(map_path, cache_options, error)) return false;
     std::vector<session::StampedPose> next_poses;
+    progress->Stage("localization", "on the map " + MapLabel(m));
     const int last = m == 1 ? co.sessions : standard_sessions;
     for (int k = m + 1; k <= last; ++k) {
       const fs::path run_dir = out / "runs" / ("map" + std::to_string(m)) / ("s" + std::to_string(k));
@@ -226,18 +268,21 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
       std::vector<RunTrace> run_traces(systems.size());
       std::vector<std::string> errors(systems.size());
       std::vector<std::future<bool>> jobs;
+      std::vector<int> ids;
       for (size_t i = 0; i < systems.size(); ++i) {
+        ids.push_back(progress->Begin(RunLabel(systems[i].name, m, sessions[k - 1].info().name)));
         jobs.push_back(std::async(std::launch::async, [&, i] {
-          return Localize(systems[i], caches[i], sessions[k - 1], m, k, run_dir, &runs[i],
-                          &run_traces[i], &errors[i]);
+          return Localize(systems[i], caches[i], sessions[k - 1], m, k, run_dir, progress, ids[i],
+                          &runs[i], &run_traces[i], &errors[i]);
         }));
       }
       for (size_t i = 0; i < systems.size(); ++i)
-        if (!jobs[i].get()) return Fail(error, errors[i]);
+        if (!jobs[i].get()) return Fail(error, errors[i]);  // the other job's future waits for it
       result->localization_s += Seconds(tl);
       for (size_t i = 0; i < systems.size(); ++i) {
         if (systems[i].name == "MOZARD" && k == m + 1) next_poses = run_traces[i].localized;
         runs[i].route = sim::ToString(city.sessions[k - 1].route);
+        progress->End(ids[i], RunLine(runs[i]));
         run_traces[i].map_sessions = m;
         run_traces[i].session = k;
         // Keep the traces the plots need: every run on the base map.
@@ -248,6 +293,7 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
     for (auto& cache : caches) cache.Close();
     if (m + 1 < standard_sessions) {
       const auto ta = std::chrono::steady_clock::now();
+      progress->Stage("mapping", sessions[m].info().name + " joins the map");
       if (!AddToMap(map_path, sessions[m], next_poses, builders, error)) return false;
       result->mapping_s += Seconds(ta);
     }
@@ -255,7 +301,9 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
   result->total_s = Seconds(t0);
 
   // 5. Report.
+  progress->Stage("report");
   result->report_path = (out / "report.md").string();
+  result->html_path = (out / "report.html").string();
   result->json_path = (out / "report.json").string();
   if (!WriteReport(*result, city, traces, out.string(), error)) return false;
   std::ofstream(result->json_path) << result->ToJson() << "\n";
@@ -264,6 +312,8 @@ bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error)
     if (!j) return Fail(error, options.json_path + ": cannot write");
     j << result->ToJson() << "\n";
   }
+  if (log.repeated_warnings() > 0)
+    progress->Print(std::to_string(log.repeated_warnings()) + " repeated warnings only in " + result->log_path);
   return true;
 }
 

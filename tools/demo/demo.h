@@ -7,7 +7,10 @@
 ///   3. for each map (S1), (S1;S2), ...: localize every later session with MOZARD and with VIZARD
 ///      (replay, the daemon's code), evaluate against the RTK reference, then add the next session
 ///      to the map with the poses MOZARD estimated for it;
-///   4. print the table in the paper's layout and write report.md with plots and report.json.
+///   4. print the table in the paper's layout and write report.md and report.html with plots, and
+///      report.json.
+/// While it runs, the logs go to out_dir/demo.log (demo_log.h) and the console shows the
+/// progress (progress.h).
 /// Two more sessions, localized against the base map only and never joining it, get their own
 /// Table I columns: one driving the routes the other way (reversed) and one turning around at
 /// the roundabout (sim::CityOptions::reversed_sessions, turnaround_sessions).
@@ -28,6 +31,7 @@ struct DemoOptions {
   std::uint64_t seed = 1;
   double km = 0;                     ///< 0 = the mode's default (3 km; quick 0.8 km)
   int sessions = 0;                  ///< 0 = the mode's default (5; quick 3)
+  bool verbose = false;              ///< info logs on the console too (always in demo.log)
 
   bool IsValid(std::string* error) const;
 };
@@ -37,6 +41,21 @@ struct ModuleTiming {
   std::string module;
   std::int64_t calls = 0;
   double mean_ms = 0, p50_ms = 0, p99_ms = 0;
+};
+
+/// A stretch of a drive without localization: reference travel not covered by a localized
+/// frame (as the recall counts it: a localized frame covers EvalOptions::max_frame_hold_s).
+struct LostStretch {
+  double start_m = 0, length_m = 0;    ///< along the reference drive [m]
+  double start_s = 0, duration_s = 0;  ///< since the reference's first pose [s]
+  std::int64_t frames = 0;             ///< frames in it (none localized)
+  std::string state;                   ///< the estimator's most frequent state in it
+  /// The most frequent reason of its frames ("plugin: reason" of a rejection, or the frame's
+  /// event), with numbers and parenthesized details left out so that like counts with like;
+  /// "" when no frame gave one.
+  std::string cause;
+  std::string cause_example;           ///< one full reason of that kind
+  std::int64_t cause_frames = 0;       ///< frames that gave it
 };
 
 /// One localization run: a system on a session against a map.
@@ -52,16 +71,24 @@ struct RunResult {
   std::vector<ModuleTiming> timings;
   double replay_wall_s = 0;
   double frames_per_s = 0;
+  /// The stretches without localization of at least kMinLostStretchM, in drive order.
+  std::vector<LostStretch> lost;
 };
+
+/// Shorter stretches without localization are not listed (a camera frame missed while standing).
+inline constexpr double kMinLostStretchM = 1.0;
 
 struct DemoResult {
   std::vector<RunResult> runs;
   double sim_s = 0, mapping_s = 0, localization_s = 0, total_s = 0;
-  std::string report_path, json_path;
+  std::string report_path, html_path, json_path, log_path;
   std::string Table() const;  ///< the paper's layout, as text
   std::string ToJson() const;
 };
 
-bool RunDemo(const DemoOptions& options, DemoResult* result, std::string* error);
+class Progress;
+
+/// Runs the demo; `progress` (not null) shows how far it is.
+bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result, std::string* error);
 
 }  // namespace mozard::demo

@@ -1,13 +1,29 @@
 // `mozard demo`: the main job (see demo.h).
+#include <sys/ioctl.h>
+#include <unistd.h>
+
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <iostream>
 #include <memory>
 
 #include "demo.h"
 #include "mozard/core/command.h"
+#include "progress.h"
 #include "sweep.h"
 
 namespace {
+
+// A live progress block on a terminal that can move the cursor; one line per step elsewhere.
+mozard::demo::ProgressOptions ConsoleProgress() {
+  mozard::demo::ProgressOptions p;
+  const char* term = std::getenv("TERM");
+  p.live = isatty(STDOUT_FILENO) != 0 && !(term && std::strcmp(term, "dumb") == 0);
+  winsize size{};
+  if (p.live && ioctl(STDOUT_FILENO, TIOCGWINSZ, &size) == 0 && size.ws_col > 0) p.width = size.ws_col;
+  return p;
+}
 
 struct Args {
   mozard::demo::DemoOptions options;
@@ -21,14 +37,20 @@ int RunSweep(const Args& args) {
   if (args.out_given) o.out_dir = args.options.out_dir;
   o.config_path = args.options.config_path;
   o.seed = args.options.seed;
+  o.verbose = args.options.verbose;
   if (args.options.km > 0) o.km = args.options.km;
   mozard::demo::SweepResult result;
   std::string error;
-  if (!mozard::demo::RunSweep(o, &result, &error)) {
+  mozard::demo::Progress progress(std::cout, ConsoleProgress());
+  const bool ok = mozard::demo::RunSweep(o, &progress, &result, &error);
+  progress.Close();
+  if (!ok) {
     std::cerr << "mozard demo --sweep: " << error << "\n";
+    if (!result.log_path.empty()) std::cerr << "log: " << result.log_path << "\n";
     return mozard::cli::kExitFailed;
   }
-  std::cout << "\n" << result.Table() << "report: " << result.report_path << "\n";
+  std::cout << "\n" << result.Table() << "\nreport: " << result.report_path << "\nlog:    " << result.log_path
+            << "\n";
   return mozard::cli::kExitOk;
 }
 
@@ -36,12 +58,17 @@ int Run(const Args& args) {
   if (args.sweep) return RunSweep(args);
   mozard::demo::DemoResult result;
   std::string error;
-  if (!mozard::demo::RunDemo(args.options, &result, &error)) {
+  mozard::demo::Progress progress(std::cout, ConsoleProgress());
+  const bool ok = mozard::demo::RunDemo(args.options, &progress, &result, &error);
+  progress.Close();
+  if (!ok) {
     std::cerr << "mozard demo: " << error << "\n";
+    if (!result.log_path.empty()) std::cerr << "log: " << result.log_path << "\n";
     return mozard::cli::kExitFailed;
   }
   std::cout << "\n" << result.Table();
-  std::cout << "report: " << result.report_path << "\njson:   " << result.json_path << "\n";
+  std::cout << "report: " << result.html_path << "\n        " << result.report_path << "\njson:   " << result.json_path
+            << "\nlog:    " << result.log_path << "\n";
   return mozard::cli::kExitOk;
 }
 
@@ -52,6 +79,8 @@ MOZARD_COMMAND(demo, "Run the multi-session experiment (Table I) on the syntheti
   app.add_option("--out", args->options.out_dir, "Output folder (replaced when written by an earlier demo)")
       ->capture_default_str();
   app.add_flag("--quick", args->options.quick, "A small city (about a minute; CI runs this)");
+  app.add_flag("-v,--verbose", args->options.verbose,
+               "The localizer's info logs on the console too (they always go to OUT/demo.log)");
   app.add_option("--json", args->options.json_path, "Also write the report's JSON here");
   app.add_option("--config", args->options.config_path,
                  "Localizer config (default: config/localizer.yaml when present, else built-in defaults)");

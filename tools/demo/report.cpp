@@ -1,5 +1,6 @@
 #include "report.h"
 
+#include "demo_log.h"
 #include "svg.h"
 
 #include <algorithm>
@@ -18,7 +19,20 @@ namespace {
 
 const char* kColorBoth = "#1a9850", *kColorCurb = "#f28e2b", *kColorVisual = "#4e79a7", *kColorNone = "#d62728";
 
-bool TrajectoryPlot(const sim::City& city, const RunTrace& trace, const std::string& path, std::string* error) {
+// Writes `svg` to out_dir/name and keeps its text for the HTML report.
+bool SavePlot(const Svg& svg, const std::string& out_dir, const std::string& name, const std::string& title,
+              std::vector<HtmlPlot>* plots, std::string* error) {
+  std::ofstream f(out_dir + "/" + name);
+  f << svg.Document();
+  if (!f) {
+    if (error) *error = out_dir + "/" + name + ": cannot write";
+    return false;
+  }
+  plots->push_back({title, svg.Document()});
+  return true;
+}
+
+Svg TrajectoryPlot(const sim::City& city, const RunTrace& trace) {
   double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
   for (const auto& p : trace.reference) {
     x0 = std::min(x0, p.pose.translation().x()), x1 = std::max(x1, p.pose.translation().x());
@@ -48,7 +62,7 @@ bool TrajectoryPlot(const sim::City& city, const RunTrace& trace, const std::str
   svg.Text(250, 38, "visual only", "start", kColorVisual);
   svg.Text(350, 38, "not localized", "start", kColorNone);
   svg.Text(470, 38, "grey: curbs (thin) and buildings of the world");
-  return svg.Save(path, error);
+  return svg;
 }
 
 // Planar error of each estimated pose against the reference pose nearest in time, over distance.
@@ -70,7 +84,7 @@ std::vector<std::pair<double, double>> ErrorOverDistance(const RunTrace& t) {
   return out;
 }
 
-bool ErrorPlot(const std::vector<const RunTrace*>& traces, const std::string& path, std::string* error) {
+Svg ErrorPlot(const std::vector<const RunTrace*>& traces) {
   double xmax = 1, ymax = 0.5;
   std::vector<std::vector<std::pair<double, double>>> series;
   for (const auto* t : traces) {
@@ -88,10 +102,10 @@ bool ErrorPlot(const std::vector<const RunTrace*>& traces, const std::string& pa
     svg.Text(70 + 200.0 * i, 20, traces[i]->system + " s" + std::to_string(traces[i]->session) + " on (s1)", "start",
              colors[i % 4]);
   }
-  return svg.Save(path, error);
+  return svg;
 }
 
-bool RecallPlot(const DemoResult& r, const std::string& path, std::string* error) {
+Svg RecallPlot(const DemoResult& r) {
   const int n = static_cast<int>(r.runs.size());
   double ymin = 100;
   for (const auto& run : r.runs) ymin = std::min(ymin, 100 * run.eval.recall);
@@ -103,10 +117,306 @@ bool RecallPlot(const DemoResult& r, const std::string& path, std::string* error
     svg.Rect(i + 0.1, ymin, 0.8, 100 * run.eval.recall - ymin, run.system == "MOZARD" ? kColorBoth : kColorVisual);
     svg.Text(svg.X(i + 0.5), 395, run.map_label + ":s" + std::to_string(run.session), "middle");
   }
-  return svg.Save(path, error);
+  return svg;
+}
+
+// Runtime per module over all runs of `system`: calls-weighted mean, p99 = the worst run's p99.
+std::map<std::string, ModuleTiming> AggregateTimings(const std::vector<RunResult>& runs, const std::string& system) {
+  std::map<std::string, ModuleTiming> agg;
+  for (const auto& r : runs) {
+    if (r.system != system) continue;
+    for (const auto& t : r.timings) {
+      auto& a = agg[t.module];
+      a.module = t.module;
+      a.mean_ms = (a.mean_ms * a.calls + t.mean_ms * t.calls) / std::max<std::int64_t>(1, a.calls + t.calls);
+      a.calls += t.calls;
+      a.p99_ms = std::max(a.p99_ms, t.p99_ms);
+    }
+  }
+  return agg;
+}
+
+// Planar distance travelled along a reference at a stamp (linear between its poses); steps over
+// a second (gaps between routes) are not travel, as in the evaluation.
+class Travel {
+ public:
+  explicit Travel(const std::vector<session::StampedPose>& reference) : reference_(reference) {
+    distance_.assign(reference.size(), 0.0);
+    for (std::size_t i = 1; i < reference.size(); ++i) {
+      const bool gap = (reference[i].stamp - reference[i - 1].stamp).ToSeconds() > 1.0;
+      const double step =
+          (reference[i].pose.translation() - reference[i - 1].pose.translation()).head<2>().norm();
+      distance_[i] = distance_[i - 1] + (gap ? 0.0 : step);
+    }
+  }
+  double At(Stamp t) const {
+    if (reference_.empty()) return 0.0;
+    if (t <= reference_.front().stamp) return 0.0;
+    if (t >= reference_.back().stamp) return distance_.back();
+    const auto it = std::upper_bound(reference_.begin(), reference_.end(), t,
+                                     [](Stamp a, const session::StampedPose& p) { return a < p.stamp; });
+    const std::size_t i = static_cast<std::size_t>(it - reference_.begin());  // reference_[i - 1] <= t < [i]
+    const double span = (reference_[i].stamp - reference_[i - 1].stamp).ToSeconds();
+    const double f = span > 0 ? (t - reference_[i - 1].stamp).ToSeconds() / span : 0.0;
+    return distance_[i - 1] + f * (distance_[i] - distance_[i - 1]);
+  }
+
+ private:
+  const std::vector<session::StampedPose>& reference_;
+  std::vector<double> distance_;
+};
+
+template <typename Count>
+std::string MostFrequent(const std::map<std::string, Count>& counts, Count* count) {
+  std::string best;
+  *count = 0;
+  for (const auto& [key, n] : counts)
+    if (n > *count) best = key, *count = n;
+  return best;
+}
+
+// ---- report.html --------------------------------------------------------------------------
+
+const char* kCss = R"(body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;padding:0 1em;color:#222}
+h1{font-size:1.5em}h2{font-size:1.2em;margin-top:2em;border-bottom:1px solid #ccc}
+table{border-collapse:collapse;margin:0.5em 0 1em 0;font-size:0.9em}
+th,td{border:1px solid #ccc;padding:3px 8px;text-align:right;vertical-align:top}
+th{background:#f3f3f3}td.text,th.text{text-align:left}
+td span{display:block;white-space:nowrap}.mozard{color:#1a9850;font-weight:600}.vizard{color:#4e79a7}
+.none{color:#999}figure{margin:1em 0}figcaption{font-weight:600;margin-bottom:0.3em}
+svg{max-width:100%;height:auto;border:1px solid #eee}.note{color:#555;font-size:0.9em})";
+
+std::string H(const std::string& text) { return EscapeXml(text); }
+
+std::string SessionHeader(const DemoResult& r, int session) {
+  for (const auto& run : r.runs)
+    if (run.session == session)
+      return run.session_name + (run.route == "standard" ? "" : " (" + run.route + ")");
+  return "s" + std::to_string(session);
+}
+
+// One table in the paper's layout: a row per map, a column per session, in each cell the
+// MOZARD and the VIZARD figure (`cell` of the run), "-" where the map does not meet the session.
+template <typename Cell>
+std::string LayoutTable(const DemoResult& r, const std::string& id, const std::string& corner, Cell cell) {
+  std::set<int> session_set, map_set;
+  for (const auto& run : r.runs) session_set.insert(run.session), map_set.insert(run.map_sessions);
+  auto find = [&](const std::string& system, int map, int session) -> const RunResult* {
+    for (const auto& run : r.runs)
+      if (run.system == system && run.map_sessions == map && run.session == session) return &run;
+    return nullptr;
+  };
+  std::ostringstream h;
+  h << "<table id=\"" << H(id) << "\">\n<thead><tr><th class=\"text\">" << H(corner) << "</th>";
+  for (int k : session_set) h << "<th>" << H(SessionHeader(r, k)) << "</th>";
+  h << "</tr></thead>\n<tbody>\n";
+  for (int m : map_set) {
+    h << "<tr><th class=\"text\">" << H(MapLabel(m)) << "</th>";
+    for (int k : session_set) {
+      const RunResult* mozard = find("MOZARD", m, k);
+      const RunResult* vizard = find("VIZARD", m, k);
+      if (!mozard && !vizard) {
+        h << "<td class=\"none\">-</td>";
+        continue;
+      }
+      h << "<td data-map=\"" << H(MapLabel(m)) << "\" data-session=\"" << H((mozard ? mozard : vizard)->session_name)
+        << "\">";
+      h << "<span class=\"mozard\">MOZARD " << H(mozard ? cell(*mozard) : "-") << "</span>";
+      h << "<span class=\"vizard\">VIZARD " << H(vizard ? cell(*vizard) : "-") << "</span></td>";
+    }
+    h << "</tr>\n";
+  }
+  h << "</tbody></table>\n";
+  return h.str();
+}
+
+std::string ModalityTable(const DemoResult& r) {
+  std::ostringstream h;
+  h << "<table id=\"modality\">\n<thead><tr><th class=\"text\">map</th><th class=\"text\">session</th>"
+       "<th>MOZARD recall</th><th>curbs</th><th>visual</th><th>VIZARD recall</th></tr></thead>\n<tbody>\n";
+  for (const auto& run : r.runs) {
+    if (run.system != "MOZARD") continue;
+    std::string viz = "-";
+    for (const auto& v : r.runs)
+      if (v.system == "VIZARD" && v.map_sessions == run.map_sessions && v.session == run.session)
+        viz = Fmt("%.2f %%", 100 * v.eval.recall);
+    h << "<tr><td class=\"text\">" << H(run.map_label) << "</td><td class=\"text\">"
+      << H(run.session_name + (run.route == "standard" ? "" : " (" + run.route + ")")) << "</td><td>"
+      << H(Fmt("%.2f %%", 100 * run.eval.recall)) << "</td><td>" << H(Fmt("%.2f %%", 100 * run.curb_recall))
+      << "</td><td>" << H(Fmt("%.2f %%", 100 * run.visual_recall)) << "</td><td>" << H(viz) << "</td></tr>\n";
+  }
+  h << "</tbody></table>\n";
+  return h.str();
+}
+
+std::string RuntimeTable(const DemoResult& r) {
+  const auto mozard = AggregateTimings(r.runs, "MOZARD"), vizard = AggregateTimings(r.runs, "VIZARD");
+  std::set<std::string> modules;
+  for (const auto& [name, t] : mozard) modules.insert(name);
+  for (const auto& [name, t] : vizard) modules.insert(name);
+  std::ostringstream h;
+  h << "<table id=\"runtime\">\n<thead><tr><th class=\"text\">module</th><th>MOZARD mean</th><th>MOZARD p99</th>"
+       "<th>MOZARD calls</th><th>VIZARD mean</th><th>VIZARD p99</th><th>VIZARD calls</th></tr></thead>\n<tbody>\n";
+  auto cells = [&](const std::map<std::string, ModuleTiming>& agg, const std::string& name) {
+    const auto it = agg.find(name);
+    if (it == agg.end()) return std::string("<td>-</td><td>-</td><td>-</td>");
+    return "<td>" + H(Fmt("%.2f", it->second.mean_ms)) + "</td><td>" + H(Fmt("%.2f", it->second.p99_ms)) +
+           "</td><td>" + std::to_string(it->second.calls) + "</td>";
+  };
+  for (const auto& name : modules)
+    h << "<tr><td class=\"text\">" << H(name) << "</td>" << cells(mozard, name) << cells(vizard, name) << "</tr>\n";
+  h << "</tbody></table>\n";
+  return h.str();
+}
+
+// Per run: the stretches without localization, the longest kMaxStretchesShown in drive order.
+constexpr std::size_t kMaxStretchesShown = 12;
+
+std::string LostTable(const DemoResult& r) {
+  std::ostringstream h;
+  h << "<table id=\"lost-summary\">\n<thead><tr><th class=\"text\">system</th><th class=\"text\">map</th>"
+       "<th class=\"text\">session</th><th>stretches</th><th>not localized [m]</th><th>longest [m]</th>"
+       "<th class=\"text\">cause of most of the lost distance</th></tr></thead>\n<tbody>\n";
+  for (const auto& run : r.runs) {
+    double total = 0, longest = 0;
+    std::map<std::string, double> by_cause;
+    for (const auto& l : run.lost) {
+      total += l.length_m, longest = std::max(longest, l.length_m);
+      by_cause[l.cause.empty() ? "(no reason given)" : l.cause] += l.length_m;
+    }
+    double cause_m = 0;
+    const std::string cause = MostFrequent(by_cause, &cause_m);
+    h << "<tr><td class=\"text\">" << H(run.system) << "</td><td class=\"text\">" << H(run.map_label)
+      << "</td><td class=\"text\">" << H(run.session_name) << "</td><td>" << run.lost.size() << "</td><td>"
+      << H(Fmt("%.1f", total)) << "</td><td>" << H(Fmt("%.1f", longest)) << "</td><td class=\"text\">"
+      << (cause.empty() ? "-" : H(cause) + " " + H(Fmt("(%.0f m)", cause_m))) << "</td></tr>\n";
+  }
+  h << "</tbody></table>\n";
+  h << "<table id=\"lost\">\n<thead><tr><th class=\"text\">run</th><th>from [m]</th><th>length [m]</th>"
+       "<th>duration [s]</th><th>frames</th><th class=\"text\">state</th><th class=\"text\">most frequent "
+       "reason of its frames</th><th>frames with it</th></tr></thead>\n<tbody>\n";
+  for (const auto& run : r.runs) {
+    std::vector<const LostStretch*> shown;
+    for (const auto& l : run.lost) shown.push_back(&l);
+    std::stable_sort(shown.begin(), shown.end(),
+                     [](const LostStretch* a, const LostStretch* b) { return a->length_m > b->length_m; });
+    const std::size_t hidden = shown.size() > kMaxStretchesShown ? shown.size() - kMaxStretchesShown : 0;
+    shown.resize(std::min(shown.size(), kMaxStretchesShown));
+    std::sort(shown.begin(), shown.end(),
+              [](const LostStretch* a, const LostStretch* b) { return a->start_m < b->start_m; });
+    const std::string label = run.system + " " + run.map_label + " on " + run.session_name;
+    for (const auto* l : shown) {
+      h << "<tr><td class=\"text\">" << H(label) << "</td><td>" << H(Fmt("%.1f", l->start_m)) << "</td><td>"
+        << H(Fmt("%.1f", l->length_m)) << "</td><td>" << H(Fmt("%.1f", l->duration_s)) << "</td><td>" << l->frames
+        << "</td><td class=\"text\">" << H(l->state) << "</td><td class=\"text\" title=\"" << H(l->cause_example)
+        << "\">" << H(l->cause.empty() ? "-" : l->cause) << "</td><td>" << l->cause_frames << "</td></tr>\n";
+    }
+    if (hidden > 0)
+      h << "<tr><td class=\"text\">" << H(label) << "</td><td class=\"text\" colspan=\"7\">and " << hidden
+        << " shorter stretches (all in report.json)</td></tr>\n";
+  }
+  h << "</tbody></table>\n";
+  return h.str();
 }
 
 }  // namespace
+
+std::vector<LostStretch> FindLostStretches(const std::vector<FrameOutcome>& frames,
+                                           const std::vector<session::StampedPose>& reference,
+                                           double hold_s, double min_length_m) {
+  std::vector<LostStretch> out;
+  if (reference.size() < 2) return out;
+  const Travel travel(reference);
+  const Duration hold = Duration::FromSeconds(hold_s);
+  const Stamp drive_start = reference.front().stamp;
+  // The frames strictly between two localized frames (or the drive's ends) are the failed ones;
+  // the travel from the first one's hold to the next localized frame is not localized.
+  auto emit = [&](Stamp begin, Stamp end, std::size_t first, std::size_t last) {
+    if (!(begin < end)) return;
+    LostStretch l;
+    l.start_m = travel.At(begin);
+    l.length_m = travel.At(end) - l.start_m;
+    if (l.length_m < min_length_m) return;
+    l.start_s = (begin - drive_start).ToSeconds();
+    l.duration_s = (end - begin).ToSeconds();
+    std::map<std::string, std::int64_t> states, causes;
+    std::map<std::string, std::string> examples;
+    for (std::size_t i = first; i < last; ++i) {
+      ++l.frames;
+      ++states[frames[i].state];
+      std::set<std::string> kinds;  // a frame counts once per kind
+      for (const auto& reason : frames[i].reasons) {
+        const std::string kind = MessageKind(reason);
+        if (!kinds.insert(kind).second) continue;
+        ++causes[kind];
+        examples.emplace(kind, reason);
+      }
+    }
+    std::int64_t n = 0;
+    l.state = MostFrequent(states, &n);
+    l.cause = MostFrequent(causes, &l.cause_frames);
+    if (!l.cause.empty()) l.cause_example = examples[l.cause];
+    out.push_back(std::move(l));
+  };
+  std::size_t previous = frames.size();  // the last localized frame, none yet
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    if (!frames[i].localized) continue;
+    const Stamp begin = previous < frames.size() ? frames[previous].stamp + hold : drive_start;
+    emit(begin, std::min(frames[i].stamp, reference.back().stamp), previous < frames.size() ? previous + 1 : 0, i);
+    previous = i;
+  }
+  const Stamp begin = previous < frames.size() ? frames[previous].stamp + hold : drive_start;
+  emit(std::max(begin, drive_start), reference.back().stamp, previous < frames.size() ? previous + 1 : 0,
+       frames.size());
+  return out;
+}
+
+std::string HtmlReport(const DemoResult& result, const std::vector<HtmlPlot>& plots) {
+  std::ostringstream h;
+  h << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+       "<title>MOZARD demo: Table I on the synthetic city</title>\n<style>\n"
+    << kCss << "\n</style>\n</head>\n<body>\n";
+  h << "<h1>MOZARD demo: the multi-session experiment (Table I) on the synthetic city</h1>\n";
+  h << "<p>Each map is evaluated against every later session; then the next session, localized by MOZARD, "
+       "joins the map. Errors are against the session's RTK reference. Recall is the share of the travelled "
+       "distance with a successful localization (visual: at least 10 inliers after optimization; MOZARD also: "
+       "an accepted curb alignment). MOZARD = visual keypoints + curbstones + odometry, VIZARD = visual "
+       "keypoints + odometry.</p>\n";
+  h << "<p class=\"note\">Time: simulation " << H(Fmt("%.1f s", result.sim_s)) << ", mapping "
+    << H(Fmt("%.1f s", result.mapping_s)) << ", localization " << H(Fmt("%.1f s", result.localization_s))
+    << ", total " << H(Fmt("%.1f s", result.total_s)) << ".</p>\n";
+  h << "<h2>Table I: recall [%]</h2>\n"
+    << LayoutTable(result, "table1-recall", "map \\ session",
+                   [](const RunResult& r) { return Fmt("%.2f", 100 * r.eval.recall); });
+  h << "<h2>Table I: planar median [p90], lateral median [p90] [m]</h2>\n"
+    << LayoutTable(result, "table1-planar-lateral", "map \\ session", [](const RunResult& r) {
+         return Fmt2("%.3f [%.3f], ", r.eval.planar_m.median, r.eval.planar_m.p90) +
+                Fmt2("%.3f [%.3f]", r.eval.lateral_m.median, r.eval.lateral_m.p90);
+       });
+  h << "<h2>Table I: orientation median [p90] [deg]</h2>\n"
+    << LayoutTable(result, "table1-orientation", "map \\ session", [](const RunResult& r) {
+         return Fmt2("%.2f [%.2f]", r.eval.orientation_deg.median, r.eval.orientation_deg.p90);
+       });
+  h << "<h2>Recall by modality</h2>\n<p class=\"note\">MOZARD runs: the share of the distance each modality "
+       "localized (alone or with the other).</p>\n"
+    << ModalityTable(result);
+  h << "<h2>Runtime per call [ms]</h2>\n<p class=\"note\">Calls-weighted mean over all runs of a system; p99 = "
+       "the worst run's p99. A plugin's <code>Process</code> per call; pose_graph: solve + covariance per "
+       "frame; frame_total: the whole frame in the Localizer.</p>\n"
+    << RuntimeTable(result);
+  h << "<h2>What was lost where</h2>\n<p class=\"note\">Stretches of at least " << H(Fmt("%.0f m", kMinLostStretchM))
+    << " of the drive that no localized frame covers (as the recall counts them), with the estimator's "
+       "state and the most frequent reason its frames give (numbers and details left out; hover for one "
+       "full reason). Distances along the reference drive.</p>\n"
+    << LostTable(result);
+  h << "<h2>Plots</h2>\n";
+  for (const auto& plot : plots)
+    h << "<figure>\n<figcaption>" << H(plot.title) << "</figcaption>\n" << plot.svg << "</figure>\n";
+  h << "<p class=\"note\">Files beside this report: report.md, report.json, demo.log (the logs of the run), "
+       "runs/map*/s*/ (each run's trajectory and frame reports), the plots as .svg.</p>\n";
+  h << "</body>\n</html>\n";
+  return h.str();
+}
 
 std::string DemoResult::Table() const {
   std::set<int> session_set, map_set;
@@ -161,18 +471,7 @@ std::string DemoResult::Table() const {
   // Runtime per module, over all runs of each system.
   out += "Runtime per call [ms] (calls-weighted mean; p99 = worst run's p99)\n";
   for (const char* system : {"MOZARD", "VIZARD"}) {
-    std::map<std::string, ModuleTiming> agg;
-    for (const auto& r : runs) {
-      if (r.system != system) continue;
-      for (const auto& t : r.timings) {
-        auto& a = agg[t.module];
-        a.module = t.module;
-        a.mean_ms = (a.mean_ms * a.calls + t.mean_ms * t.calls) / std::max<std::int64_t>(1, a.calls + t.calls);
-        a.calls += t.calls;
-        a.p99_ms = std::max(a.p99_ms, t.p99_ms);
-      }
-    }
-    for (const auto& [name, t] : agg) {
+    for (const auto& [name, t] : AggregateTimings(runs, system)) {
       char buf[160];
       std::snprintf(buf, sizeof(buf), "  %-7s %-18s mean %7.2f  p99 %7.2f  (%lld calls)\n", system, name.c_str(),
                     t.mean_ms, t.p99_ms, static_cast<long long>(t.calls));
@@ -200,6 +499,11 @@ std::string DemoResult::ToJson() const {
     run["frames_per_s"] = r.frames_per_s;
     for (const auto& t : r.timings)
       run["timings_ms"][t.module] = {{"calls", t.calls}, {"mean", t.mean_ms}, {"p50", t.p50_ms}, {"p99", t.p99_ms}};
+    run["lost"] = nlohmann::json::array();
+    for (const auto& l : r.lost)
+      run["lost"].push_back({{"start_m", l.start_m}, {"length_m", l.length_m}, {"start_s", l.start_s},
+                             {"duration_s", l.duration_s}, {"frames", l.frames}, {"state", l.state},
+                             {"cause", l.cause}, {"cause_example", l.cause_example}, {"cause_frames", l.cause_frames}});
     j["runs"].push_back(run);
   }
   return j.dump(2);
@@ -214,13 +518,30 @@ bool WriteReport(const DemoResult& result, const sim::City& city, const std::vec
   for (const auto& t : traces)
     if (t.session == last) last_runs.push_back(&t);
   std::vector<std::string> images;
+  std::vector<HtmlPlot> plots;
   for (const auto* t : last_runs) {
     const std::string name = "trajectory_" + t->system + "_s" + std::to_string(t->session) + ".svg";
-    if (!TrajectoryPlot(city, *t, out_dir + "/" + name, error)) return false;
+    if (!SavePlot(TrajectoryPlot(city, *t), out_dir, name,
+                  "Trajectory of " + t->system + " on s" + std::to_string(t->session) +
+                      " against the map (s1), coloured by the modality that localized it",
+                  &plots, error))
+      return false;
     images.push_back(name);
   }
-  if (!ErrorPlot(last_runs, out_dir + "/error_over_distance.svg", error)) return false;
-  if (!RecallPlot(result, out_dir + "/recall.svg", error)) return false;
+  if (!SavePlot(ErrorPlot(last_runs), out_dir, "error_over_distance.svg",
+                "Planar error over the distance travelled", &plots, error))
+    return false;
+  if (!SavePlot(RecallPlot(result), out_dir, "recall.svg", "Recall per run (MOZARD green, VIZARD blue)", &plots,
+                error))
+    return false;
+  {
+    std::ofstream html(out_dir + "/report.html");
+    html << HtmlReport(result, plots);
+    if (!html) {
+      if (error) *error = out_dir + "/report.html: cannot write";
+      return false;
+    }
+  }
 
   std::ofstream md(out_dir + "/report.md");
   md << "# MOZARD demo: the multi-session experiment (Table I) on the synthetic city\n\n";

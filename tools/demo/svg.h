@@ -1,6 +1,7 @@
 #pragma once
 /// \file A minimal SVG canvas for the demo's and the sweep's plots (self-contained files that a
-/// browser or the report opens), and printf-style formatting of one or two numbers.
+/// browser or the report opens), printf-style formatting of one or two numbers, and the escaping
+/// of text for XML and HTML.
 
 #include <algorithm>
 #include <cstdio>
@@ -21,6 +22,23 @@ inline std::string Fmt2(const char* format, double a, double b) {
   char buf[96];
   std::snprintf(buf, sizeof(buf), format, a, b);
   return buf;
+}
+
+/// `text` with & < > " ' replaced by entities: safe in XML/HTML text and quoted attributes.
+inline std::string EscapeXml(const std::string& text) {
+  std::string out;
+  out.reserve(text.size());
+  for (char c : text) {
+    switch (c) {
+      case '&': out += "&amp;"; break;
+      case '<': out += "&lt;"; break;
+      case '>': out += "&gt;"; break;
+      case '"': out += "&quot;"; break;
+      case '\'': out += "&#39;"; break;
+      default: out += c;
+    }
+  }
+  return out;
 }
 
 // A minimal SVG canvas with a data-to-pixel transform.
@@ -57,7 +75,7 @@ class Svg {
   void Text(double px, double py, const std::string& text, const std::string& anchor = "start",
             const std::string& color = "black") {
     out_ << Fmt2("<text x='%.1f' y='%.1f' ", px, py) << "text-anchor='" << anchor << "' fill='" << color << "'>"
-         << text << "</text>\n";
+         << EscapeXml(text) << "</text>\n";
   }
   void Axes(const std::string& xlabel, const std::string& ylabel, double x0, double x1, double y0, double y1) {
     out_ << Fmt2("<line x1='%.1f' y1='%.1f' ", X(x0), Y(y0)) << Fmt2("x2='%.1f' y2='%.1f' stroke='black'/>\n", X(x1), Y(y0));
@@ -69,8 +87,10 @@ class Svg {
     }
     Text((X(x0) + X(x1)) / 2, h_ - 10, xlabel, "middle");
     out_ << "<text x='14' y='" << h_ / 2 << "' transform='rotate(-90 14 " << h_ / 2 << ")' text-anchor='middle'>"
-         << ylabel << "</text>\n";
+         << EscapeXml(ylabel) << "</text>\n";
   }
+  /// The document as it is so far, closed.
+  std::string Document() const { return out_.str() + "</svg>\n"; }
   bool Save(const std::string& path, std::string* error) {
     std::ofstream f(path);
     f << out_.str() << "</svg>\n";

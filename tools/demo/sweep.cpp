@@ -18,7 +18,9 @@
 #include "mozard/mapdb/tile_cache.h"
 #include "mozard/server/replay.h"
 #include "mozard/sim/simulator.h"
+#include "demo_log.h"
 #include "pipeline.h"
+#include "progress.h"
 #include "svg.h"
 
 namespace fs = std::filesystem;
@@ -62,9 +64,11 @@ std::string PointDir(const SweepPoint& p) {
   return p.is_default ? "default" : p.knob + "=" + Fmt("%g", p.value);
 }
 
-/// One setting: city, map from s1, s2 localized with MOZARD, evaluated.
+/// One setting: city, map from s1, s2 localized with MOZARD, evaluated; `progress_id` is
+/// advanced with the share of s2 replayed.
 bool RunPoint(const SweepOptions& options, const std::string& config_path, const fs::path& dir,
-              const sim::NoiseOptions& noise, SweepPoint* point, std::string* error) {
+              const sim::NoiseOptions& noise, Progress* progress, int progress_id, SweepPoint* point,
+              std::string* error) {
   const auto t0 = std::chrono::steady_clock::now();
   sim::CityOptions co;
   co.seed = options.seed;
@@ -108,8 +112,12 @@ bool RunPoint(const SweepOptions& options, const std::string& config_path, const
   ro.tum_path = (dir / "MOZARD.tum").string();
   ro.frames_path = (dir / "MOZARD.frames.jsonl").string();
   std::vector<eval::FrameStatus> frames, curb_frames;
+  const auto& reference = s2.ground_truth();
+  const Stamp drive_start = reference.empty() ? Stamp() : reference.front().stamp;
+  const double drive_s = reference.empty() ? 0.0 : (reference.back().stamp - drive_start).ToSeconds();
   auto on_frame = [&](const server::FrameReport& r) {
     frames.push_back({r.stamp, r.localized});
+    if (drive_s > 0) progress->Advance(progress_id, (r.stamp - drive_start).ToSeconds() / drive_s);
     bool curb = false;
     for (const auto& p : r.plugins) curb = curb || (p.plugin == kCurbPlugin && p.accepted);
     curb_frames.push_back({r.stamp, curb});
@@ -234,12 +242,15 @@ std::string SweepResult::Table() const {
   return out;
 }
 
-bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* error) {
+bool RunSweep(const SweepOptions& options, Progress* progress, SweepResult* result, std::string* error) {
   if (!options.IsValid(error)) return false;
   const auto t0 = std::chrono::steady_clock::now();
   const fs::path out(options.out_dir);
   if (!PrepareOutput(out, error)) return false;
   *result = SweepResult();
+  result->log_path = (out / "sweep.log").string();
+  ScopedDemoLog log;
+  if (!log.Open(result->log_path, options.verbose, progress, error)) return false;
   std::string config_path = options.config_path;
   if (config_path.empty() && fs::exists("config/localizer.yaml")) config_path = "config/localizer.yaml";
 
@@ -273,23 +284,27 @@ bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* err
     }
   }
 
+  progress->SetTotal(static_cast<int>(points.size()));
+  progress->Stage("sweep", std::to_string(points.size()) + " settings, " + Fmt("%.1f km", options.km) + " each");
   std::atomic<std::size_t> next{0};
-  std::atomic<int> done{0};
   std::mutex mutex;
   std::string first_error;
   auto worker = [&]() {
     for (std::size_t i = next++; i < points.size(); i = next++) {
       std::string why;
-      if (!RunPoint(options, config_path, out / PointDir(points[i]), settings[i], &points[i], &why)) {
+      const int id = progress->Begin(PointDir(points[i]));
+      if (!RunPoint(options, config_path, out / PointDir(points[i]), settings[i], progress, id, &points[i],
+                    &why)) {
         std::lock_guard<std::mutex> lock(mutex);
         if (first_error.empty()) first_error = PointDir(points[i]) + ": " + why;
         next = points.size();
         return;
       }
-      std::printf("sweep %2d/%zu  %-34s recall %6.2f %%  curbs %6.2f %%  lateral p50 %.3f m  (%.0f s)\n",
-                  ++done, points.size(), PointDir(points[i]).c_str(), 100 * points[i].recall,
-                  100 * points[i].curb_recall, points[i].lateral_p50_m, points[i].seconds);
-      std::fflush(stdout);
+      char line[200];
+      std::snprintf(line, sizeof(line), "%-34s recall %6.2f %%  curbs %6.2f %%  lateral p50 %.3f m  (%.0f s)",
+                    PointDir(points[i]).c_str(), 100 * points[i].recall, 100 * points[i].curb_recall,
+                    points[i].lateral_p50_m, points[i].seconds);
+      progress->End(id, line);
     }
   };
   std::vector<std::thread> pool;
@@ -342,6 +357,8 @@ bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* err
   std::ofstream(out / "sweep.json") << j.dump(1) << "\n";
   if (!md) return Fail(error, (out / "sweep.md").string() + ": cannot write");
   result->report_path = (out / "sweep.md").string();
+  if (log.repeated_warnings() > 0)
+    progress->Print(std::to_string(log.repeated_warnings()) + " repeated warnings only in " + result->log_path);
   return true;
 }
 

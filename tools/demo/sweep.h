@@ -3,7 +3,8 @@
 /// simulated cities whose sensor settings are varied one knob at a time (curb detection density,
 /// range, dropout, position noise, clutter, clutter near curbs, GNSS noise). For each setting:
 /// a city with two sessions, the map from session 1 with its reference poses, session 2
-/// localized and evaluated. Writes sweep.md (a table and one SVG plot per knob) and sweep.json.
+/// localized and evaluated. Writes sweep.md (a table and one SVG plot per knob) and sweep.json;
+/// the logs go to sweep.log (demo_log.h), the console shows the progress (progress.h).
 
 #include <cstdint>
 #include <string>
@@ -21,6 +22,7 @@ struct SweepOptions {
   /// `mozard sim --sensors` file.
   std::string sensors_path;
   int threads = 2;                    ///< settings run in parallel
+  bool verbose = false;               ///< info logs on the console too (always in sweep.log)
 
   bool IsValid(std::string* error) const;
 };
@@ -47,11 +49,14 @@ struct SweepPoint {
 
 struct SweepResult {
   std::vector<SweepPoint> points;
-  std::string report_path;
+  std::string report_path, log_path;
   double total_s = 0;
   std::string Table() const;
 };
 
-bool RunSweep(const SweepOptions& options, SweepResult* result, std::string* error);
+class Progress;
+
+/// Runs the sweep; `progress` (not null) shows how far it is.
+bool RunSweep(const SweepOptions& options, Progress* progress, SweepResult* result, std::string* error);
 
 }  // namespace mozard::demo
