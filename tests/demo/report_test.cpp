@@ -310,6 +310,32 @@ TEST(FindLostStretches, NeverLocalizedIsOneStretchOverTheDrive) {
   EXPECT_EQ(lost[0].state, "initializing");
 }
 
+TEST(Svg, RoundTicks) {
+  EXPECT_DOUBLE_EQ(NiceStep(1164.8, 5), 200.0);
+  EXPECT_DOUBLE_EQ(NiceStep(1.0, 5), 0.2);
+  EXPECT_DOUBLE_EQ(NiceStep(30.0, 5), 5.0);
+  EXPECT_DOUBLE_EQ(NiceStep(35.0, 5), 10.0);
+  EXPECT_DOUBLE_EQ(NiceStep(3000.0, 5), 500.0);
+  const auto ticks = TickValues(-31.4, 1133.4, NiceStep(1164.8, 5));
+  EXPECT_EQ(ticks, (std::vector<double>{0, 200, 400, 600, 800, 1000}));
+  // Each label is a round number, never 291.2 / 582.3.
+  for (double t : TickValues(0, 1, 0.2)) EXPECT_EQ(Fmt("%g", t).size() <= 3, true) << t;
+}
+
+TEST(Svg, EqualAxesCentreTheDataInThePlotArea) {
+  // A drive 1000 m wide and 200 m high on a 1100 x 600 canvas (margin 60, band 64 at the top):
+  // the width decides the scale, the data sit in the middle of the plot area's height.
+  Svg svg(1100, 600, 0, 1000, 0, 200, true, 60, 64);
+  EXPECT_NEAR(svg.X(0), 60, 1e-9);
+  EXPECT_NEAR(svg.X(1000), 1040, 1e-9);
+  const double top = svg.Y(200), bottom = svg.Y(0);
+  EXPECT_NEAR(bottom - top, 200 * 0.98, 1e-9);  // 980 px for 1000 m
+  EXPECT_NEAR((top - 64) - (600 - 60 - bottom), 0, 1e-9);  // as much room above as below
+  // Text is escaped in the SVG too.
+  svg.Text(1, 1, "a<b&c");
+  EXPECT_NE(svg.Document().find("a&lt;b&amp;c"), std::string::npos);
+}
+
 TEST(EscapeXml, ReplacesTheFiveCharacters) {
   EXPECT_EQ(EscapeXml("a<b>&\"c\"'d'"), "a&lt;b&gt;&amp;&quot;c&quot;&#39;d&#39;");
   EXPECT_EQ(EscapeXml("plain"), "plain");

@@ -38,8 +38,12 @@ Svg TrajectoryPlot(const sim::City& city, const RunTrace& trace) {
     x0 = std::min(x0, p.pose.translation().x()), x1 = std::max(x1, p.pose.translation().x());
     y0 = std::min(y0, p.pose.translation().y()), y1 = std::max(y1, p.pose.translation().y());
   }
-  x0 -= 40, x1 += 40, y0 -= 40, y1 += 40;
-  Svg svg(1100, 800, x0, x1, y0, y1, true, 30);
+  x0 -= 30, x1 += 30, y0 -= 30, y1 += 30;
+  // The canvas takes the drive's shape: 1100 px wide, as high as the extent needs at equal scale.
+  const int width = 1100, margin = 60, top = 64;
+  const double aspect = (y1 - y0) / std::max(1.0, x1 - x0);
+  const int height = std::clamp(static_cast<int>(top + margin + (width - 2 * margin) * aspect), 300, 1500);
+  Svg svg(width, height, x0, x1, y0, y1, true, margin, top);
   for (const auto& b : city.world.buildings) {
     std::vector<std::pair<double, double>> pts;
     for (const auto& c : b.footprint) pts.push_back({c.x(), c.y()});
@@ -56,12 +60,20 @@ Svg TrajectoryPlot(const sim::City& city, const RunTrace& trace) {
     const char* color = f.curb && f.visual ? kColorBoth : f.curb ? kColorCurb : f.visual ? kColorVisual : kColorNone;
     svg.Dot(f.x, f.y, f.localized ? 1.6 : 2.4, color);
   }
-  svg.Text(40, 20, trace.system + " on s" + std::to_string(trace.session) + " against the map (s1): ");
-  svg.Text(40, 38, "both modalities", "start", kColorBoth);
-  svg.Text(160, 38, "curbs only", "start", kColorCurb);
-  svg.Text(250, 38, "visual only", "start", kColorVisual);
-  svg.Text(350, 38, "not localized", "start", kColorNone);
-  svg.Text(470, 38, "grey: curbs (thin) and buildings of the world");
+  // Legend and scale in the band above the plot area, never over the data.
+  svg.Mask();
+  svg.Axes("east [m]", "north [m]", x0, x1, y0, y1);
+  svg.Text(margin, 22, trace.system + " on s" + std::to_string(trace.session) + " against the map (s1), each frame coloured by what localized it:");
+  double lx = margin;
+  for (const auto& [label, color] : std::vector<std::pair<std::string, const char*>>{
+           {"both modalities", kColorBoth}, {"curbs only", kColorCurb}, {"visual only", kColorVisual},
+           {"not localized", kColorNone}}) {
+    svg.Text(lx, 44, "\u25CF " + label, "start", color);
+    lx += 24 + 7.0 * static_cast<double>(label.size());
+  }
+  svg.Text(lx + 10, 44, "grey: curbs (thin) and buildings of the world");
+  const double bar = NiceStep(x1 - x0, 5);
+  svg.ScaleBar(bar, width - margin, 44, Fmt("%g m", bar));
   return svg;
 }
 
@@ -111,7 +123,7 @@ Svg RecallPlot(const DemoResult& r) {
   for (const auto& run : r.runs) ymin = std::min(ymin, 100 * run.eval.recall);
   ymin = std::max(0.0, std::floor(ymin / 5) * 5 - 5);
   Svg svg(std::max(500, 60 + 45 * n), 420, 0, n, ymin, 100, false);
-  svg.Axes("map / session (MOZARD green, VIZARD blue)", "recall [%]", 0, n, ymin, 100);
+  svg.Axes("map / session (MOZARD green, VIZARD blue)", "recall [%]", 0, n, ymin, 100, /*x_ticks=*/false);
   for (int i = 0; i < n; ++i) {
     const auto& run = r.runs[i];
     svg.Rect(i + 0.1, ymin, 0.8, 100 * run.eval.recall - ymin, run.system == "MOZARD" ? kColorBoth : kColorVisual);

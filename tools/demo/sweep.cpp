@@ -169,7 +169,8 @@ bool KnobPlot(const SweepKnob& knob, const std::vector<SweepPoint>& points, cons
   }
   const int n = static_cast<int>(mine.size());
   Svg svg(620, 360, 0, std::max(1, n), 0, 100, false, 60);
-  svg.Axes(knob.label, "recall [%] (green: MOZARD, orange: curbs accepted)", 0, std::max(1, n), 0, 100);
+  svg.Axes(knob.label, "recall [%] (green: MOZARD, orange: curbs accepted)", 0, std::max(1, n), 0, 100,
+           /*x_ticks=*/false);
   double worst_lateral = 0.05;
   for (const auto* p : mine) worst_lateral = std::max(worst_lateral, p->lateral_p50_m);
   std::vector<std::pair<double, double>> recall, curb, lateral;
