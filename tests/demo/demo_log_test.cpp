@@ -30,24 +30,31 @@ fs::path TempLog(const std::string& name) {
   return dir / name;
 }
 
+// Logs `lines` through a ScopedDemoLog to `path` and a line-mode console; returns the console.
+template <typename Lines>
+std::string LogThrough(const fs::path& path, bool verbose, Lines lines) {
+  std::ostringstream console;
+  Progress progress(console, {});
+  ScopedDemoLog log;
+  std::string error;
+  EXPECT_TRUE(log.Open(path.string(), verbose, &progress, &error)) << error;
+  lines(log);
+  return console.str();
+}
+
 TEST(ScopedDemoLog, FileGetsEverythingConsoleOnlyWarningsOnce) {
   const fs::path path = TempLog("quiet.log");
-  std::ostringstream console;
   const auto before = spdlog::default_logger();
-  {
-    Progress progress(console, {});
-    ScopedDemoLog log;
-    std::string error;
-    ASSERT_TRUE(log.Open(path.string(), false, &progress, &error)) << error;
+  const std::string text = LogThrough(path, false, [](const ScopedDemoLog& log) {
     spdlog::info("localizer 1782205210.300: tracking -> dead_reckoning: no map constraint for 0.6 s");
     spdlog::warn("localizer 1782205200.000: cannot initialize: heading from motion: 1 of 4 GNSS fixes");
     spdlog::warn("localizer 1787302800.000: cannot initialize: heading from motion: 1 of 4 GNSS fixes");
     spdlog::warn("localizer 1787302801.500: cannot initialize: heading from motion: 4 fixes over 0.0 m");
     spdlog::error("mapdb: broken");
     EXPECT_EQ(log.repeated_warnings(), 1);
-  }
+  });
   EXPECT_EQ(spdlog::default_logger(), before);  // restored
-  const std::string file = Read(path), text = console.str();
+  const std::string file = Read(path);
   EXPECT_NE(file.find("tracking -> dead_reckoning"), std::string::npos) << file;
   EXPECT_NE(file.find("1787302800.000: cannot initialize"), std::string::npos);
   EXPECT_NE(file.find("mapdb: broken"), std::string::npos);
@@ -65,18 +72,13 @@ TEST(ScopedDemoLog, FileGetsEverythingConsoleOnlyWarningsOnce) {
 
 TEST(ScopedDemoLog, VerboseShowsInfoOnTheConsole) {
   const fs::path path = TempLog("verbose.log");
-  std::ostringstream console;
-  {
-    Progress progress(console, {});
-    ScopedDemoLog log;
-    std::string error;
-    ASSERT_TRUE(log.Open(path.string(), true, &progress, &error)) << error;
+  const std::string console = LogThrough(path, true, [](const ScopedDemoLog&) {
     spdlog::info("localizer 12.300: tracking -> dead_reckoning: test");
     spdlog::warn("w 1");
     spdlog::warn("w 2");
-  }
-  EXPECT_NE(console.str().find("info: localizer 12.300: tracking -> dead_reckoning: test"), std::string::npos);
-  EXPECT_NE(console.str().find("w 2"), std::string::npos);  // no repeats dropped with -v
+  });
+  EXPECT_NE(console.find("info: localizer 12.300: tracking -> dead_reckoning: test"), std::string::npos);
+  EXPECT_NE(console.find("w 2"), std::string::npos);  // no repeats dropped with -v
   EXPECT_NE(Read(path).find("tracking -> dead_reckoning"), std::string::npos);
 }
 

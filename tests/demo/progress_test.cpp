@@ -20,6 +20,15 @@ std::vector<std::string> Lines(const std::string& text) {
   return lines;
 }
 
+// A terminal of `width` columns, redrawn every 10 ms.
+ProgressOptions Terminal(int width) {
+  ProgressOptions options;
+  options.live = true;
+  options.redraw_s = 0.01;
+  options.width = width;
+  return options;
+}
+
 TEST(Progress, WithoutTerminalOneLinePerRunAndStage) {
   std::ostringstream out;
   {
@@ -49,11 +58,7 @@ TEST(Progress, WithoutTerminalOneLinePerRunAndStage) {
 
 TEST(Progress, OnTerminalRedrawsOneBlockInPlace) {
   std::ostringstream out;
-  ProgressOptions options;
-  options.live = true;
-  options.redraw_s = 0.01;
-  options.width = 200;
-  Progress p(out, options);
+  Progress p(out, Terminal(200));
   p.SetTotal(4);
   p.Stage("localization", "on the map (s1)");
   const int a = p.Begin("MOZARD (s1) on s2");
@@ -79,11 +84,7 @@ TEST(Progress, OnTerminalRedrawsOneBlockInPlace) {
 
 TEST(Progress, LiveLinesAreCutToTheTerminalWidth) {
   std::ostringstream out;
-  ProgressOptions options;
-  options.live = true;
-  options.redraw_s = 0.01;
-  options.width = 40;
-  Progress p(out, options);
+  Progress p(out, Terminal(40));
   p.SetTotal(1);
   p.Begin(std::string(100, 'x'));
   std::this_thread::sleep_for(std::chrono::milliseconds(50));
