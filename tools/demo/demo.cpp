@@ -270,9 +270,10 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
       std::vector<std::future<bool>> jobs;
       std::vector<int> ids;
       for (size_t i = 0; i < systems.size(); ++i) {
-        ids.push_back(progress->Begin(RunLabel(systems[i].name, m, sessions[k - 1].info().name)));
-        jobs.push_back(std::async(std::launch::async, [&, i] {
-          return Localize(systems[i], caches[i], sessions[k - 1], m, k, run_dir, progress, ids[i],
+        const int id = progress->Begin(RunLabel(systems[i].name, m, sessions[k - 1].info().name));
+        ids.push_back(id);
+        jobs.push_back(std::async(std::launch::async, [&, i, id] {  // id by value: `ids` grows
+          return Localize(systems[i], caches[i], sessions[k - 1], m, k, run_dir, progress, id,
                           &runs[i], &run_traces[i], &errors[i]);
         }));
       }

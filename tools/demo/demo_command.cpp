@@ -41,7 +41,9 @@ int RunSweep(const Args& args) {
   if (args.options.km > 0) o.km = args.options.km;
   mozard::demo::SweepResult result;
   std::string error;
-  mozard::demo::Progress progress(std::cout, ConsoleProgress());
+  mozard::demo::ProgressOptions po = ConsoleProgress();
+  po.title = "mozard demo --sweep";
+  mozard::demo::Progress progress(std::cout, po);
   const bool ok = mozard::demo::RunSweep(o, &progress, &result, &error);
   progress.Close();
   if (!ok) {

@@ -92,7 +92,8 @@ void Progress::End(int id, const std::string& line) {
   active_.erase(id);
   ++done_;
   char count[32];
-  std::snprintf(count, sizeof(count), "[%*d/%d] ", total_ >= 10 ? 2 : 1, done_, total_);
+  const int digits = static_cast<int>(std::to_string(total_).size());
+  std::snprintf(count, sizeof(count), "[%*d/%d] ", digits, done_, total_);
   Erase();
   out_ << count << line << "\n";
   if (options_.live && !closed_) Draw();
@@ -125,7 +126,7 @@ std::string Progress::Block() const {
   double done = done_;
   for (const auto& [id, a] : active_) done += a.share;
   std::ostringstream s;
-  s << "mozard demo: " << (stage_.empty() ? "starting" : stage_);
+  s << options_.title << ": " << (stage_.empty() ? "starting" : stage_);
   if (!stage_detail_.empty()) s << " (" << stage_detail_ << ")";
   if (total_ > 0) s << " | runs " << done_ << "/" << total_;
   s << " | elapsed " << Clock(Seconds(start_));

@@ -31,6 +31,7 @@ struct ProgressOptions {
   bool live = false;      ///< redraw a status block in place (the stream is a terminal)
   double redraw_s = 0.25; ///< at most one redraw per this time [s]
   int width = 100;        ///< terminal columns: longer lines of the block are cut (no wrap)
+  std::string title = "mozard demo";  ///< the block's first word
 };
 
 class Progress {

@@ -117,18 +117,35 @@ Svg ErrorPlot(const std::vector<const RunTrace*>& traces) {
   return svg;
 }
 
+// Table I as a chart: one group per map and session, MOZARD's bar beside VIZARD's, the recall
+// written on each bar.
 Svg RecallPlot(const DemoResult& r) {
-  const int n = static_cast<int>(r.runs.size());
+  std::vector<std::pair<int, int>> groups;  // (map sessions, session) in the runs' order
+  for (const auto& run : r.runs)
+    if (std::find(groups.begin(), groups.end(), std::make_pair(run.map_sessions, run.session)) == groups.end())
+      groups.push_back({run.map_sessions, run.session});
+  const int n = std::max(1, static_cast<int>(groups.size()));
   double ymin = 100;
   for (const auto& run : r.runs) ymin = std::min(ymin, 100 * run.eval.recall);
   ymin = std::max(0.0, std::floor(ymin / 5) * 5 - 5);
-  Svg svg(std::max(500, 60 + 45 * n), 420, 0, n, ymin, 100, false);
-  svg.Axes("map / session (MOZARD green, VIZARD blue)", "recall [%]", 0, n, ymin, 100, /*x_ticks=*/false);
-  for (int i = 0; i < n; ++i) {
-    const auto& run = r.runs[i];
-    svg.Rect(i + 0.1, ymin, 0.8, 100 * run.eval.recall - ymin, run.system == "MOZARD" ? kColorBoth : kColorVisual);
-    svg.Text(svg.X(i + 0.5), 395, run.map_label + ":s" + std::to_string(run.session), "middle");
+  Svg svg(std::max(560, 120 + 110 * n), 440, 0, n, ymin, 100, false, 60, 50);
+  svg.Axes("", "recall [%]", 0, n, ymin, 100, /*x_ticks=*/false);
+  for (int g = 0; g < static_cast<int>(groups.size()); ++g) {
+    for (const auto& run : r.runs) {
+      if (run.map_sessions != groups[g].first || run.session != groups[g].second) continue;
+      const bool mozard = run.system == "MOZARD";
+      const double x = g + (mozard ? 0.1 : 0.5), value = 100 * run.eval.recall;
+      svg.Rect(x, ymin, 0.4, value - ymin, mozard ? kColorBoth : kColorVisual);
+      svg.Text(svg.X(x + 0.2), svg.Y(value) - 4, Fmt("%.1f", value), "middle");
+      if (!mozard) continue;
+      svg.Text(svg.X(g + 0.5), svg.Y(ymin) + 16, "map " + run.map_label, "middle");
+      svg.Text(svg.X(g + 0.5), svg.Y(ymin) + 30,
+               run.session_name + (run.route == "standard" ? "" : " " + run.route), "middle");
+    }
   }
+  svg.Text(60, 22, "Recall per run", "start");
+  svg.Text(170, 22, "\u25A0 MOZARD (visual + curbs)", "start", kColorBoth);
+  svg.Text(360, 22, "\u25A0 VIZARD (visual only)", "start", kColorVisual);
   return svg;
 }
 
@@ -543,8 +560,8 @@ bool WriteReport(const DemoResult& result, const sim::City& city, const std::vec
   if (!SavePlot(ErrorPlot(last_runs), out_dir, "error_over_distance.svg",
                 "Planar error over the distance travelled", &plots, error))
     return false;
-  if (!SavePlot(RecallPlot(result), out_dir, "recall.svg", "Recall per run (MOZARD green, VIZARD blue)", &plots,
-                error))
+  if (!SavePlot(RecallPlot(result), out_dir, "recall.svg", "Table I as a chart: recall per run, MOZARD beside VIZARD",
+                &plots, error))
     return false;
   {
     std::ofstream html(out_dir + "/report.html");
