@@ -9,6 +9,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 
@@ -18,6 +19,22 @@ namespace mozard::demo {
 namespace {
 
 const char* kColorBoth = "#1a9850", *kColorCurb = "#f28e2b", *kColorVisual = "#4e79a7", *kColorNone = "#d62728";
+
+// The colour of each frame of `t` by what localized the drive there: a modality counts from an
+// accepted frame of it for the recall's hold (0.15 s), so curb and camera frames, which take
+// turns, give "both" when both modalities are accepted.
+std::vector<const char*> ModalityColors(const RunTrace& t) {
+  const Duration hold = Duration::FromSeconds(eval::EvalOptions().max_frame_hold_s);
+  std::vector<const char*> colors;
+  std::optional<Stamp> curb, visual;  // the newest accepted frame of each
+  for (const auto& f : t.frames) {
+    if (f.curb) curb = f.stamp;
+    if (f.visual) visual = f.stamp;
+    const bool c = curb && f.stamp - *curb <= hold, v = visual && f.stamp - *visual <= hold;
+    colors.push_back(!f.localized && !c && !v ? kColorNone : c && v ? kColorBoth : c ? kColorCurb : v ? kColorVisual : kColorNone);
+  }
+  return colors;
+}
 
 // Writes `svg` to out_dir/name and keeps its text for the HTML report.
 bool SavePlot(const Svg& svg, const std::string& out_dir, const std::string& name, const std::string& title,
@@ -56,9 +73,10 @@ Svg TrajectoryPlot(const sim::City& city, const RunTrace& trace) {
     for (const auto& p : c.points) pts.push_back({p.x(), p.y()});
     svg.Polyline(pts, "#555555", 0.8);
   }
-  for (const auto& f : trace.frames) {
-    const char* color = f.curb && f.visual ? kColorBoth : f.curb ? kColorCurb : f.visual ? kColorVisual : kColorNone;
-    svg.Dot(f.x, f.y, f.localized ? 1.6 : 2.4, color);
+  const std::vector<const char*> colors = ModalityColors(trace);
+  for (std::size_t i = 0; i < trace.frames.size(); ++i) {
+    const auto& f = trace.frames[i];
+    svg.Dot(f.x, f.y, f.localized ? 1.6 : 2.4, colors[i]);
   }
   // Legend and scale in the band above the plot area, never over the data.
   svg.Mask();
@@ -77,13 +95,19 @@ Svg TrajectoryPlot(const sim::City& city, const RunTrace& trace) {
   return svg;
 }
 
-// Planar error of each estimated pose against the reference pose nearest in time, over distance.
-std::vector<std::pair<double, double>> ErrorOverDistance(const RunTrace& t) {
+// Distance travelled at each reference pose (jumps of 5 m or more between routes left out).
+std::vector<double> ReferenceDistances(const RunTrace& t) {
   std::vector<double> dist(t.reference.size(), 0.0);
   for (size_t i = 1; i < t.reference.size(); ++i) {
     const double step = (t.reference[i].pose.translation() - t.reference[i - 1].pose.translation()).head<2>().norm();
     dist[i] = dist[i - 1] + (step < 5.0 ? step : 0.0);
   }
+  return dist;
+}
+
+// Planar error of each estimated pose against the reference pose nearest in time, over distance.
+std::vector<std::pair<double, double>> ErrorOverDistance(const RunTrace& t) {
+  const std::vector<double> dist = ReferenceDistances(t);
   std::vector<std::pair<double, double>> out;
   size_t j = 0;
   for (const auto& e : t.estimate) {
@@ -104,15 +128,46 @@ Svg ErrorPlot(const std::vector<const RunTrace*>& traces) {
     for (const auto& [d, e] : series.back()) xmax = std::max(xmax, d);
   }
   ymax = 1.0;
-  Svg svg(1000, 420, 0, xmax, 0, ymax, false);
+  // Above the plot: per run a strip of what localized each stretch (the modality colours of the
+  // trajectory plot); the error lines take colours of their own.
+  const int strip = 14, top = 44 + strip * static_cast<int>(traces.size()), margin = 80;
+  Svg svg(1000, 400 + top, 0, xmax, 0, ymax, false, margin, top);
   svg.Axes("distance travelled [m]", "planar error [m] (clipped at 1 m)", 0, xmax, 0, ymax);
-  const char* colors[] = {kColorBoth, kColorVisual, kColorCurb, kColorNone};
+  const char* colors[] = {"#222222", "#9467bd", "#8c564b", "#17becf"};
   for (size_t i = 0; i < series.size(); ++i) {
     std::vector<std::pair<double, double>> clipped;
     for (const auto& [d, e] : series[i]) clipped.push_back({d, std::min(e, ymax)});
     svg.Polyline(clipped, colors[i % 4], 1.0, 0.8);
-    svg.Text(70 + 200.0 * i, 20, traces[i]->system + " s" + std::to_string(traces[i]->session) + " on (s1)", "start",
-             colors[i % 4]);
+    const std::string label = traces[i]->system + " s" + std::to_string(traces[i]->session);
+    svg.Text(margin + 170.0 * i, 18, "\u2014 error of " + label, "start", colors[i % 4]);
+    // The strip: runs of frames with one colour, from the distance of the first to the next.
+    const RunTrace& t = *traces[i];
+    const std::vector<double> dist = ReferenceDistances(t);
+    const double y = 30 + strip * static_cast<double>(i);
+    svg.Text(margin - 6, y + 9, label, "end");
+    std::size_t j = 0;
+    double from = -1;
+    const char* color = nullptr;
+    auto flush = [&](double to) {
+      if (color && to > from)
+        svg.PixelRect(svg.X(from), y, std::max(0.5, svg.X(to) - svg.X(from)), strip - 4, color);
+    };
+    const std::vector<const char*> frame_colors = ModalityColors(t);
+    for (std::size_t k = 0; k < t.frames.size(); ++k) {
+      while (j + 1 < t.reference.size() && t.reference[j + 1].stamp <= t.frames[k].stamp) ++j;
+      if (dist.empty()) break;
+      const char* c = frame_colors[k];
+      if (c == color) continue;
+      flush(dist[j]);
+      from = dist[j], color = c;
+    }
+    if (!dist.empty()) flush(dist.back());
+  }
+  double lx = margin + 170.0 * static_cast<double>(series.size()) + 20;
+  for (const auto& [label, color] : std::vector<std::pair<std::string, const char*>>{
+           {"both", kColorBoth}, {"curbs", kColorCurb}, {"visual", kColorVisual}, {"none", kColorNone}}) {
+    svg.Text(lx, 18, "\u25A0 " + label, "start", color);
+    lx += 30 + 7.0 * static_cast<double>(label.size());
   }
   return svg;
 }
@@ -558,7 +613,7 @@ bool WriteReport(const DemoResult& result, const sim::City& city, const std::vec
     images.push_back(name);
   }
   if (!SavePlot(ErrorPlot(last_runs), out_dir, "error_over_distance.svg",
-                "Planar error over the distance travelled", &plots, error))
+                "Planar error over the distance travelled, with what localized each stretch above it", &plots, error))
     return false;
   if (!SavePlot(RecallPlot(result), out_dir, "recall.svg", "Table I as a chart: recall per run, MOZARD beside VIZARD",
                 &plots, error))

@@ -100,6 +100,10 @@ class Svg {
     out_ << Fmt2("<rect x='%.1f' y='%.1f' ", X(x), Y(y + h)) << Fmt2("width='%.1f' height='%.1f' ", w * sx_, h * sy_)
          << "fill='" << color << "'/>\n";
   }
+  void PixelRect(double px, double py, double w, double h, const std::string& color) {  // pixels
+    out_ << Fmt2("<rect x='%.1f' y='%.1f' ", px, py) << Fmt2("width='%.1f' height='%.1f' ", w, h) << "fill='"
+         << color << "'/>\n";
+  }
   void Text(double px, double py, const std::string& text, const std::string& anchor = "start",
             const std::string& color = "black") {
     out_ << Fmt2("<text x='%.1f' y='%.1f' ", px, py) << "text-anchor='" << anchor << "' fill='" << color << "'>"
@@ -130,7 +134,7 @@ class Svg {
       out_ << Fmt2("<line x1='%.1f' y1='%.1f' ", X(x0) - 4, Y(v)) << Fmt2("x2='%.1f' y2='%.1f' stroke='black'/>\n", X(x0), Y(v));
       Text(X(x0) - 6, Y(v) + 4, Fmt("%g", v), "end");
     }
-    Text((X(x0) + X(x1)) / 2, h_ - 10, xlabel, "middle");
+    if (!xlabel.empty()) Text((X(x0) + X(x1)) / 2, h_ - 10, xlabel, "middle");
     out_ << "<text x='14' y='" << h_ / 2 << "' transform='rotate(-90 14 " << h_ / 2 << ")' text-anchor='middle'>"
          << EscapeXml(ylabel) << "</text>\n";
   }
