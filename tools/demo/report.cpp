@@ -629,6 +629,8 @@ bool WriteReport(const DemoResult& result, const sim::City& city, const std::vec
 
   std::ofstream md(out_dir + "/report.md");
   md << "# MOZARD demo: the multi-session experiment (Table I) on the synthetic city\n\n";
+  md << "The same in one page for a browser, with the stretches without localization and their causes: "
+        "[report.html](report.html).\n\n";
   md << "Each map is evaluated against every later session; then the next session, localized by "
         "MOZARD, joins the map. Errors are against the session's RTK reference (ground_truth.tum). "
         "Recall is the fraction of travelled distance with a successful localization (visual: at "
