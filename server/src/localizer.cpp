@@ -703,8 +703,9 @@ struct Localizer::Impl {
         Transition(EstimatorState::kTracking, data.stamp,
                    std::string(reinit ? "re-initialized " : "initialized ") + reason, &r);
       } else if (kind != last_init_failure) {
-        // Once per kind of failure (the numbers change with every fix).
-        spdlog::warn("localizer {:.3f}: cannot initialize: {}", data.stamp.ToSeconds(), reason);
+        // Once per kind of failure (the numbers change with every fix); info, not a warning:
+        // waiting for enough fixes is the normal start (the frame report carries it too).
+        spdlog::info("localizer {:.3f}: cannot initialize: {}", data.stamp.ToSeconds(), reason);
         last_init_failure = kind;
         r.event += (r.event.empty() ? "" : "; ") + std::string("cannot initialize: ") + reason;
       }
