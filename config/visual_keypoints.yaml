@@ -69,12 +69,12 @@ visual_keypoints:
   # host's position hint (the latest GNSS fix) instead of a prior.
   global:
     enabled: true
-    min_radius_m: 30             # landmarks within max(this, 3 x the hint's sigma) ...
-    max_radius_m: 100            # ... at most this of the hint [m]
+    min_radius_m: 30             # landmarks within landmark_radius_m + 3 x the hint's sigma of
+    max_radius_m: 150            #   the hint, clamped to [min_radius_m, max_radius_m] [m]
     max_hamming: 50              # largest descriptor distance of a global match [bits]
     ratio: 0.8                   # best / second best over all landmarks
-    ransac_iterations: 2000      # PnP RANSAC per camera
+    ransac_iterations: 2000      # multi-camera RANSAC iterations at most
     ransac_threshold_px: 4
-    min_inliers: 30              # tracked inliers from the global pose to accept (3x the tracker's)
-    max_rival_ratio: 0.6         # another camera's different pose with more of the best's inliers: ambiguous
+    min_inliers: 20              # tracked inliers from the global pose to accept (2x the tracker's)
+    max_rival_ratio: 0.6         # a second pose of the other matches with more of the best's inliers: ambiguous
     min_interval_s: 1            # at most one attempt per this interval [s]

@@ -4,8 +4,6 @@
 #include <cmath>
 #include <cstdio>
 
-#include <opencv2/calib3d.hpp>
-
 #include "mozard/core/config.h"
 #include "mozard/visual/features.h"
 
@@ -40,57 +38,6 @@ void ReadOptions(config::Section& s, GlobalMatchOptions* o) {
 }
 
 namespace {
-
-struct CameraHypothesis {
-  bool found = false;
-  Pose T_MB;
-  int inliers = 0;
-};
-
-/// PnP RANSAC of one camera's descriptor matches, on undistorted normalized coordinates.
-CameraHypothesis SolveCamera(const GlobalMatchOptions& o, const Camera& camera,
-                             const CameraFrame& frame, const std::vector<VisualLandmark>& landmarks,
-                             const std::vector<std::pair<int, int>>& matches /* keypoint, landmark */) {
-  CameraHypothesis h;
-  if (matches.size() < 6) return h;
-  std::vector<cv::Point3d> object;
-  std::vector<cv::Point2d> image;
-  // Conditioning: object points relative to the first landmark.
-  const Eigen::Vector3d origin = landmarks[matches.front().second].position;
-  for (const auto& [k, l] : matches) {
-    Eigen::Vector3d bearing;
-    const Keypoint& kp = frame.keypoints[k];
-    if (!camera.Unproject(Eigen::Vector2d(kp.x, kp.y), &bearing) || bearing.z() < 0.2) continue;
-    const Eigen::Vector3d p = landmarks[l].position - origin;
-    object.emplace_back(p.x(), p.y(), p.z());
-    image.emplace_back(bearing.x() / bearing.z(), bearing.y() / bearing.z());
-  }
-  if (object.size() < 6) return h;
-  const double f = std::max(camera.intrinsics().fx, 1.0);
-  cv::Mat rvec, tvec;
-  std::vector<int> inliers;
-  bool ok = false;
-  try {
-    ok = cv::solvePnPRansac(object, image, cv::Matx33d::eye(), cv::noArray(), rvec, tvec, false,
-                            o.ransac_iterations, o.ransac_threshold_px / f, 0.999, inliers,
-                            cv::SOLVEPNP_AP3P);
-  } catch (const cv::Exception&) {
-    return h;
-  }
-  if (!ok || inliers.size() < 6) return h;
-  cv::Matx33d R;
-  cv::Rodrigues(rvec, R);
-  Eigen::Matrix3d R_CO;
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) R_CO(r, c) = R(r, c);
-  const Eigen::Vector3d t_CO(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-  if (!R_CO.allFinite() || !t_CO.allFinite()) return h;
-  const Pose T_CM(Eigen::Quaterniond(R_CO).normalized(), t_CO - R_CO * origin);
-  h.T_MB = T_CM.inverse() * camera.T_BC().inverse();
-  h.inliers = static_cast<int>(inliers.size());
-  h.found = true;
-  return h;
-}
 
 /// sum J^T J / sigma^2 of the inlier observations at T_MB, with J the pixel's derivative w.r.t.
 /// the body pose in the pose.h convention (as MapTracker's search windows project the prior).
@@ -128,12 +75,13 @@ GlobalMatchResult MatchWithoutPose(const GlobalMatchOptions& o, const MapTracker
     return result;
   }
   const std::vector<Camera>& cameras = tracker.cameras();
-  // 1. Per camera: each keypoint's best landmark by descriptor alone (ratio test), then PnP.
-  std::vector<CameraHypothesis> hypotheses;
+  // 1. Each keypoint's best landmark by descriptor alone (ratio test over all of them).
+  std::vector<const CameraFrame*> by_camera(cameras.size(), nullptr);
+  std::vector<LandmarkMatch> matches;
   for (size_t f = 0; f < frames.size(); ++f) {
     const CameraFrame& frame = *frames[f];
+    by_camera[camera_of_frame[f]] = &frame;
     const int bytes = frame.descriptor_bytes;
-    std::vector<std::pair<int, int>> matches;
     for (size_t k = 0; k < frame.keypoints.size(); ++k) {
       const std::uint8_t* d = frame.descriptors.data() + k * static_cast<size_t>(bytes);
       int best = 1 << 20, second = 1 << 20, best_l = -1;
@@ -153,39 +101,51 @@ GlobalMatchResult MatchWithoutPose(const GlobalMatchOptions& o, const MapTracker
         }
       }
       if (best_l < 0 || best > o.max_hamming || (second < (1 << 20) && best >= o.ratio * second)) continue;
-      matches.push_back({static_cast<int>(k), best_l});
+      matches.push_back({camera_of_frame[f], static_cast<int>(k), best_l, best});
     }
-    result.matches += static_cast<int>(matches.size());
-    CameraHypothesis h = SolveCamera(o, cameras[camera_of_frame[f]], frame, landmarks, matches);
-    if (h.found) hypotheses.push_back(h);
   }
-  if (hypotheses.empty()) {
-    result.reason = "no camera's descriptor matches give a pose (" + std::to_string(result.matches) +
+  result.matches = static_cast<int>(matches.size());
+  // 2. Multi-camera RANSAC (P3P in one camera, scored on all), without a prior.
+  Pose best_pose;
+  std::vector<int> inliers;
+  if (!tracker.EstimateFromMatches(by_camera, landmarks, matches, Pose(), o.ransac_iterations,
+                                   &best_pose, &inliers) ||
+      static_cast<int>(inliers.size()) < 6) {
+    result.reason = "the descriptor matches give no pose (" + std::to_string(result.matches) +
                     " matches)";
     return result;
   }
-  std::sort(hypotheses.begin(), hypotheses.end(),
-            [](const CameraHypothesis& a, const CameraHypothesis& b) { return a.inliers > b.inliers; });
-  const CameraHypothesis& best = hypotheses.front();
-  result.ransac_inliers = best.inliers;
-  for (size_t i = 1; i < hypotheses.size(); ++i) {
-    const Pose d = best.T_MB.inverse() * hypotheses[i].T_MB;
-    const double angle = 2.0 * std::acos(std::min(1.0, std::abs(d.rotation().w())));
-    if (d.translation().norm() > 2.0 || angle > 10.0 * M_PI / 180.0) {
-      result.rival_inliers = std::max(result.rival_inliers, hypotheses[i].inliers);
+  result.ransac_inliers = static_cast<int>(inliers.size());
+  // A rival: the best pose of the matches the first one does not explain.
+  {
+    std::vector<char> used(matches.size(), 0);
+    for (int i : inliers) used[i] = 1;
+    std::vector<LandmarkMatch> rest;
+    for (size_t i = 0; i < matches.size(); ++i)
+      if (!used[i]) rest.push_back(matches[i]);
+    Pose rival_pose;
+    std::vector<int> rival_inliers;
+    if (rest.size() >= 6 && tracker.EstimateFromMatches(by_camera, landmarks, rest, Pose(),
+                                                        o.ransac_iterations, &rival_pose,
+                                                        &rival_inliers)) {
+      const Pose d = best_pose.inverse() * rival_pose;
+      const double angle = 2.0 * std::acos(std::min(1.0, std::abs(d.rotation().w())));
+      if (d.translation().norm() > 2.0 || angle > 10.0 * M_PI / 180.0) {
+        result.rival_inliers = static_cast<int>(rival_inliers.size());
+      }
     }
   }
   char text[200];
-  if (result.rival_inliers > o.max_rival_ratio * best.inliers) {
+  if (result.rival_inliers > o.max_rival_ratio * result.ransac_inliers) {
     std::snprintf(text, sizeof(text),
-                  "ambiguous: another camera's pose has %d RANSAC inliers against the best's %d",
-                  result.rival_inliers, best.inliers);
+                  "ambiguous: a second pose explains %d of the matches the best one (%d) does not",
+                  result.rival_inliers, result.ransac_inliers);
     result.reason = text;
     return result;
   }
   // 2. The windowed multi-camera tracking from that pose decides.
   PoseWithCovariance seed;
-  seed.pose = best.T_MB;
+  seed.pose = best_pose;
   Vector6d sigma;
   sigma << 0.5, 0.5, 0.5, 0.035, 0.035, 0.035;
   seed.covariance = sigma.cwiseAbs2().asDiagonal();
@@ -193,7 +153,7 @@ GlobalMatchResult MatchWithoutPose(const GlobalMatchOptions& o, const MapTracker
   const TrackingSummary& t = result.tracking;
   if (!t.success || t.inliers < o.min_inliers) {
     std::snprintf(text, sizeof(text), "the global pose (%d RANSAC inliers) tracks %d inliers < %d%s%s",
-                  best.inliers, t.inliers, o.min_inliers, t.reason.empty() ? "" : ": ",
+                  result.ransac_inliers, t.inliers, o.min_inliers, t.reason.empty() ? "" : ": ",
                   t.reason.c_str());
     result.reason = text;
     return result;
@@ -203,9 +163,10 @@ GlobalMatchResult MatchWithoutPose(const GlobalMatchOptions& o, const MapTracker
                                    tracker.options().pixel_sigma);
   result.success = true;
   std::snprintf(text, sizeof(text),
-                "global match: %d landmarks, %d descriptor matches, best camera %d RANSAC inliers "
-                "(rival %d), %d inliers tracked",
-                result.landmarks, result.matches, best.inliers, result.rival_inliers, t.inliers);
+                "global match: %d landmarks, %d descriptor matches, %d RANSAC inliers (rival %d), "
+                "%d inliers tracked",
+                result.landmarks, result.matches, result.ransac_inliers, result.rival_inliers,
+                t.inliers);
   result.reason = text;
   return result;
 }

@@ -328,7 +328,10 @@ bool EstimatePose(const TrackerOptions& o, const std::vector<Camera>& cameras,
     if (score >= static_cast<int>(subset.size())) return 0;  // all consistent: nothing to gain
     const double w = static_cast<double>(score) / std::max<size_t>(1, subset.size());
     const double p_good = std::clamp(w * w * w, 1e-9, 1.0 - 1e-9);
-    return static_cast<int>(std::ceil(std::log(1.0 - o.ransac_confidence) / std::log(1.0 - p_good)));
+    // Clamped before the cast: with no inlier yet the quotient is ~7e9, beyond int (the cast was
+    // undefined and came out negative: no iteration ran when the start explained nothing).
+    const double n = std::ceil(std::log(1.0 - o.ransac_confidence) / std::log(1.0 - p_good));
+    return static_cast<int>(std::min(n, 1e9));
   };
   Pose best_pose = initial;
   int best_score = CountInliers(cameras, T_CB, initial, corr, subset, threshold2);
@@ -422,6 +425,32 @@ bool EstimatePose(const TrackerOptions& o, const std::vector<Camera>& cameras,
 }
 
 }  // namespace
+
+bool MapTracker::EstimateFromMatches(const std::vector<const CameraFrame*>& frames,
+                                     const std::vector<VisualLandmark>& landmarks,
+                                     const std::vector<LandmarkMatch>& matches, const Pose& initial,
+                                     int ransac_iterations, Pose* T_MB,
+                                     std::vector<int>* inliers) const {
+  inliers->clear();
+  if (matches.size() < 4) return false;
+  std::vector<Pose> T_CB(cameras_.size());
+  for (size_t c = 0; c < cameras_.size(); ++c) T_CB[c] = cameras_[c].T_BC().inverse();
+  // `frames` is indexed by camera here: frames[m.camera] holds m's keypoint.
+  std::vector<Correspondence> corr;
+  corr.reserve(matches.size());
+  for (const LandmarkMatch& m : matches) {
+    Correspondence c;
+    c.camera = m.camera;
+    c.p_M = landmarks[m.landmark].position;
+    const Keypoint& kp = frames[m.camera]->keypoints[m.keypoint];
+    c.uv = Eigen::Vector2d(kp.x, kp.y);
+    corr.push_back(c);
+  }
+  TrackerOptions o = options_;
+  o.ransac_max_iterations = ransac_iterations;
+  int iterations = 0;
+  return EstimatePose(o, cameras_, T_CB, corr, initial, T_MB, inliers, &iterations);
+}
 
 TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
                                   const std::vector<int>& camera_of_frame,

@@ -240,8 +240,9 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
   if (global) {
     // Without a pose: every landmark around the host's position hint (global_match.h).
     const GlobalMatchOptions& g = options_.global;
-    const double radius =
-        std::clamp(3.0 * prior.position_hint_sigma_m, g.min_radius_m, g.max_radius_m);
+    // The landmarks the tracker would query around a pose anywhere within 3 sigma of the hint.
+    const double radius = std::clamp(options_.landmark_radius_m + 3.0 * prior.position_hint_sigma_m,
+                                     g.min_radius_m, g.max_radius_m);
     const Eigen::Vector3d& h = prior.position_hint_M;
     const std::vector<VisualLandmark> around = map.Landmarks(Disc{h.x(), h.y(), radius});
     const GlobalMatchResult gm = MatchWithoutPose(g, *tracker_, frames, camera_of_frame, around);

@@ -2,11 +2,12 @@
 /// \file Visual localization without a pose (issue 20: the fallback where GNSS cannot initialize
 /// the estimator): the frame's keypoints are matched by descriptor alone against every map
 /// landmark around a rough position (the host's position hint: the latest GNSS fix with its
-/// sigma), a pose is found per camera by PnP RANSAC (OpenCV, on undistorted bearings: no
-/// search window, no heading needed), and the best camera's pose seeds the windowed multi-camera
-/// map tracking (MapTracker::Track with a tight prior), whose inliers decide. A global match is a
-/// riskier claim than a tracked one: it needs `min_inliers` (30, three times the tracker's) and
-/// the winning camera's RANSAC inliers must clearly outnumber a second, different pose's.
+/// sigma), a pose is found by the tracker's multi-camera RANSAC (P3P in one camera, scored on
+/// all; no search window, no heading needed), and it seeds the windowed multi-camera map
+/// tracking (MapTracker::Track with a tight prior), whose inliers decide. A global match is a
+/// riskier claim than a tracked one: it needs `min_inliers` (20, twice the tracker's) and its
+/// RANSAC inliers must clearly outnumber those of a second, different pose found among the
+/// matches the first does not explain.
 
 #include <string>
 #include <vector>
@@ -24,15 +25,17 @@ namespace mozard::visual {
 
 struct GlobalMatchOptions {
   bool enabled = true;
-  double min_radius_m = 30.0;   ///< landmarks within max(this, 3 x the hint's sigma) ...
-  double max_radius_m = 100.0;  ///< ... but at most this [m] of the hint
+  /// Landmarks within landmark_radius_m (the tracker's query) + 3 x the hint's sigma of the
+  /// hint, clamped to [min_radius_m, max_radius_m].
+  double min_radius_m = 30.0;
+  double max_radius_m = 150.0;
   int max_hamming = 50;         ///< largest descriptor distance of a global match [bits]
   double ratio = 0.8;           ///< best / second best distance over all landmarks
-  int ransac_iterations = 2000;  ///< PnP RANSAC per camera
+  int ransac_iterations = 2000;  ///< multi-camera RANSAC iterations at most
   double ransac_threshold_px = 4.0;
-  int min_inliers = 30;         ///< final inliers (after the windowed tracking) to accept
-  /// The second-best camera hypothesis, when it is a different pose (> 2 m or > 10 deg away),
-  /// must have at most this fraction of the best one's RANSAC inliers.
+  int min_inliers = 20;         ///< final inliers (after the windowed tracking) to accept
+  /// A second pose from the remaining matches, when different (> 2 m or > 10 deg away), must have
+  /// at most this fraction of the best one's RANSAC inliers.
   double max_rival_ratio = 0.6;
   /// [s] at most one attempt per this interval (a global match costs 0.1-0.3 s of CPU; the
   /// frames between wait for the next attempt or for the host's pose).
@@ -49,8 +52,8 @@ struct GlobalMatchResult {
   std::string reason;            ///< why not, or what was found
   int landmarks = 0;             ///< landmarks around the hint
   int matches = 0;               ///< descriptor matches over all cameras
-  int ransac_inliers = 0;        ///< of the best camera
-  int rival_inliers = 0;         ///< of the best different pose of another camera (0: none)
+  int ransac_inliers = 0;        ///< of the RANSAC pose
+  int rival_inliers = 0;         ///< of a different pose of the remaining matches (0: none)
   TrackingSummary tracking;      ///< the windowed tracking from the global pose
   Pose T_MB;
   /// Information of the pose (pose.h [rho; phi] convention) from the final inliers' reprojection

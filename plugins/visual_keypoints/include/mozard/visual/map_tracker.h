@@ -87,6 +87,15 @@ class MapTracker {
                         const std::vector<int>& camera_of_frame, const PoseWithCovariance& prior,
                         const std::vector<VisualLandmark>& landmarks) const;
 
+  /// The multi-camera RANSAC and refinement of Track on given matches, without a prior (the
+  /// first hypothesis is `initial`, usually far off): for global matches (global_match.h).
+  /// `ransac_iterations` replaces ransac_max_iterations. Writes the pose and the indices into
+  /// `matches` of the inliers; false when degenerate or with fewer than 4 matches.
+  bool EstimateFromMatches(const std::vector<const CameraFrame*>& frames,
+                           const std::vector<VisualLandmark>& landmarks,
+                           const std::vector<LandmarkMatch>& matches, const Pose& initial,
+                           int ransac_iterations, Pose* T_MB, std::vector<int>* inliers) const;
+
  private:
   TrackerOptions options_;
   std::vector<Camera> cameras_;
