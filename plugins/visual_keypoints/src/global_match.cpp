@@ -88,10 +88,8 @@ GlobalMatchResult MatchWithoutPose(const GlobalMatchOptions& o, const MapTracker
       for (size_t l = 0; l < landmarks.size(); ++l) {
         const VisualLandmark& lm = landmarks[l];
         if (lm.descriptor_bytes != bytes || lm.descriptors.empty()) continue;
-        int dist = 1 << 20;
-        const int n = static_cast<int>(lm.descriptors.size()) / bytes;
-        for (int j = 0; j < n; ++j)
-          dist = std::min(dist, HammingDistance(d, lm.descriptors.data() + j * bytes, bytes));
+        const int dist = MinHammingDistance(
+            d, lm.descriptors.data(), static_cast<int>(lm.descriptors.size()) / bytes, bytes);
         if (dist < best) {
           second = best;
           best = dist;

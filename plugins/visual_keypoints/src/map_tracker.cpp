@@ -281,9 +281,7 @@ void MatchLandmarks(const TrackerOptions& o, const std::vector<Camera>& cameras,
       grid.ForEachWithin(static_cast<float>(uv.x()), static_cast<float>(uv.y()),
                          static_cast<float>(radius), [&](int k) {
         const std::uint8_t* d = frame.descriptors.data() + static_cast<size_t>(k) * bytes;
-        int dist = 1 << 20;
-        for (int j = 0; j < n_desc; ++j)
-          dist = std::min(dist, HammingDistance(d, lm.descriptors.data() + j * bytes, bytes));
+        const int dist = MinHammingDistance(d, lm.descriptors.data(), n_desc, bytes);
         if (dist < best) {
           second = best;
           best = dist;

@@ -2,6 +2,7 @@
 /// \file Keypoints with binary descriptors: OpenCV ORB (default) or BRISK on grey images, and the
 /// Hamming distance the matchers use.
 
+#include <algorithm>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -72,6 +73,14 @@ inline int HammingDistance(const std::uint8_t* a, const std::uint8_t* b, int byt
   }
   for (; i < bytes; ++i) d += __builtin_popcount(static_cast<unsigned>(a[i] ^ b[i]));
   return d;
+}
+
+/// Smallest Hamming distance of descriptor `d` to the `count` descriptors of `set` (a landmark's,
+/// `bytes` each, row-major); 1 << 20 when there are none.
+inline int MinHammingDistance(const std::uint8_t* d, const std::uint8_t* set, int count, int bytes) {
+  int best = 1 << 20;
+  for (int j = 0; j < count; ++j) best = std::min(best, HammingDistance(d, set + j * bytes, bytes));
+  return best;
 }
 
 }  // namespace mozard::visual
