@@ -3,8 +3,10 @@
 // (binary) on anything malformed.
 #include <cmath>
 #include <cstdint>
+#include <charconv>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <limits>
 #include <sstream>
 
@@ -430,6 +432,76 @@ bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& point
     std::memcpy(&out[i * 16], v, 16);
   }
   return WriteBinary(path, out, error);
+}
+
+bool ReadKittiText(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
+  points->clear();
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return (*error = path + ": cannot open", false);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (in.bad()) return (*error = path + ": read error", false);
+  auto is_space = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
+  const char* p = bytes.data();
+  const char* const end = p + bytes.size();
+  int line = 0;
+  while (p < end) {
+    ++line;
+    const char* eol = static_cast<const char*>(std::memchr(p, '\n', static_cast<size_t>(end - p)));
+    if (!eol) eol = end;
+    double v[4];
+    int columns = 0;
+    const char* q = p;
+    while (true) {
+      while (q < eol && is_space(*q)) ++q;
+      if (q >= eol) break;
+      if (columns == 4)
+        return (*error = path + ":" + std::to_string(line) + ": more than 4 columns (expected 'x y z reflectance')",
+                false);
+      if (*q == '+') ++q;  // from_chars does not take a leading '+'
+      const auto [next, ec] = std::from_chars(q, eol, v[columns]);
+      if (ec == std::errc::result_out_of_range ||
+          (ec == std::errc() && std::isfinite(v[columns]) && !std::isfinite(static_cast<float>(v[columns])))) {
+        const char* token_end = q;
+        while (token_end < eol && !is_space(*token_end)) ++token_end;
+        return (*error = path + ":" + std::to_string(line) + ": column " + std::to_string(columns + 1) + ": '" +
+                         std::string(q, token_end) + "' is out of the range of a float",
+                false);
+      }
+      if (ec != std::errc() || (next < eol && !is_space(*next))) {
+        const char* token_end = q;
+        while (token_end < eol && !is_space(*token_end)) ++token_end;
+        return (*error = path + ":" + std::to_string(line) + ": column " + std::to_string(columns + 1) +
+                         ": '" + std::string(q, token_end) + "' is not a number",
+                false);
+      }
+      if (!std::isfinite(v[columns]))
+        return (*error = path + ":" + std::to_string(line) + ": column " + std::to_string(columns + 1) +
+                         " is not finite (NaN or Inf)",
+                false);
+      ++columns;
+      q = next;
+    }
+    if (columns != 0 && columns != 4)
+      return (*error = path + ":" + std::to_string(line) + ": " + std::to_string(columns) +
+                       " columns, expected 4 ('x y z reflectance')",
+              false);
+    if (columns == 4)
+      points->push_back({static_cast<float>(v[0]), static_cast<float>(v[1]), static_cast<float>(v[2]),
+                         static_cast<float>(v[3])});
+    p = eol + 1;
+  }
+  if (points->empty()) return (*error = path + ": no points (an empty scan file)", false);
+  return true;
+}
+
+bool ReadScanFile(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
+  auto ends_with = [&](const char* suffix) {
+    const std::size_t n = std::strlen(suffix);
+    return path.size() >= n && path.compare(path.size() - n, n, suffix) == 0;
+  };
+  if (ends_with(".bin")) return ReadKittiBin(path, points, error);
+  if (ends_with(".txt")) return ReadKittiText(path, points, error);
+  return Fail(error, path + ": unknown scan format (KITTI .bin or the raw extract's ASCII .txt)");
 }
 
 // ---- keypoints ------------------------------------------------------------------------------------

@@ -183,7 +183,7 @@ TEST(KittiScanFile, ReadsAsciiAndNamesTheBadLine) {
   EXPECT_FLOAT_EQ(pts[1].y, 5.0f);
   EXPECT_FALSE(
       ReadKittiScanFile(WriteFile("mozard_scan_bad.txt", "1 2 3 0.5\n4 5\n"), &pts, &error));
-  EXPECT_NE(error.find(":2: expected 'x y z reflectance'"), std::string::npos) << error;
+  EXPECT_NE(error.find(":2: 2 columns, expected 4 ('x y z reflectance')"), std::string::npos) << error;
   EXPECT_FALSE(ReadKittiScanFile("scan.pcd", &pts, &error));
   EXPECT_NE(error.find("unknown scan format"), std::string::npos) << error;
 }

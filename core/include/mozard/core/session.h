@@ -66,6 +66,13 @@ bool WritePcd(const std::string& path, const std::vector<Eigen::Vector3f>& point
 /// not a multiple of 16 bytes or holds a NaN/Inf is refused (and an empty scan is not written).
 bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
 bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& points, std::string* error);
+/// A Velodyne scan of KITTI's raw extract: ASCII, one point per line "x y z reflectance" (metres,
+/// Velodyne frame). Errors name the file and line: not a number, not 4 columns, NaN/Inf, out of
+/// the range of a float, no points.
+bool ReadKittiText(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
+/// A scan file by its extension: `.bin` (ReadKittiBin) or `.txt` (ReadKittiText); anything else is
+/// refused ("unknown scan format").
+bool ReadScanFile(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
 
 /// .kpt: "MZKP" magic, uint32 version (1), uint32 count, uint32 descriptor_bytes, then per
 /// keypoint float32 x y size angle response and int32 octave, then count * descriptor_bytes bytes.
