@@ -8,6 +8,7 @@ extractor:
   max_range_m: 30.0
   ground_cell_m: 0.5              # lowest-point ground grid [m]
   ground_tolerance_m: 0.08        # a ground point lies at most this above its cell's lowest [m]
+  max_cell_height_range_m: 0.2    # a cell whose points span more has a wall, car or pole in it: no ground [m]
   ground_plane_tolerance_m: 0.3   # a cell's lowest point this far from the fitted plane: no ground [m]
   background_cell_m: 2.0          # intensity background cells (median over 3 x 3 of them) [m]
   min_contrast_sigmas: 4.0        # above the local median by this many robust sigmas (IQR / 1.349) ...
@@ -42,7 +43,7 @@ tracking:
   map_radius_m: 40.0              # map markings queried around the prior [m]
   downsample_m: 0.3               # one input point per cell of this size (their mean) [m]
   blur_m: [0.6, 0.3, 0.12]        # blur of the painted mask per level, coarse to fine [m]
-  max_iterations: 6               # per level
+  max_iterations: 8               # Newton iterations per level
   outlier_weight: 0.1             # likelihood of a point off every marking (vs. on one)
   information_scale: 0.2          # neighbouring points are not independent
   degeneracy_ratio: 0.02          # weaker directions (relative) get no information

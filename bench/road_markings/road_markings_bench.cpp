@@ -281,7 +281,8 @@ int main(int argc, char** argv) {
     {
       std::map<std::pair<int, int>, std::pair<Eigen::Vector3d, int>> grid;
       for (const MarkingPoint& m : points) {
-        auto& c = grid[{static_cast<int>(std::floor(m.p_B.x() / 0.3)), static_cast<int>(std::floor(m.p_B.y() / 0.3))}];
+        auto& c = grid.try_emplace({static_cast<int>(std::floor(m.p_B.x() / 0.3)), static_cast<int>(std::floor(m.p_B.y() / 0.3))},
+                                   Eigen::Vector3d::Zero(), 0).first->second;
         c.first += m.p_B.cast<double>(), ++c.second;
       }
       for (const auto& [k, c] : grid) cells.push_back(c.first / c.second);

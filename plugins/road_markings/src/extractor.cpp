@@ -59,6 +59,8 @@ bool MarkingExtractorOptions::IsValid(std::string* error) const {
   if (!(max_range_m <= 200)) return Fail(error, "max_range_m: must be <= 200");
   if (!(ground_cell_m >= 0.05 && ground_cell_m <= 5)) return Fail(error, "ground_cell_m: must be in [0.05, 5]");
   if (!(ground_tolerance_m > 0)) return Fail(error, "ground_tolerance_m: must be > 0");
+  if (!(max_cell_height_range_m >= ground_tolerance_m))
+    return Fail(error, "max_cell_height_range_m: must be >= ground_tolerance_m");
   if (!(ground_plane_tolerance_m > 0)) return Fail(error, "ground_plane_tolerance_m: must be > 0");
   if (!(background_cell_m >= ground_cell_m && background_cell_m <= 20))
     return Fail(error, "background_cell_m: must be in [ground_cell_m, 20]");
@@ -73,6 +75,7 @@ void ReadOptions(config::Section& s, MarkingExtractorOptions* o) {
   s.Get("max_range_m", &o->max_range_m);
   s.Get("ground_cell_m", &o->ground_cell_m);
   s.Get("ground_tolerance_m", &o->ground_tolerance_m);
+  s.Get("max_cell_height_range_m", &o->max_cell_height_range_m);
   s.Get("ground_plane_tolerance_m", &o->ground_plane_tolerance_m);
   s.Get("background_cell_m", &o->background_cell_m);
   s.Get("min_contrast_sigmas", &o->min_contrast_sigmas);
@@ -103,7 +106,7 @@ struct MarkingExtractor::Buffers {
   std::vector<float> intensity;
   std::vector<int> fine, coarse;
   std::vector<std::uint8_t> ground;
-  std::vector<float> fine_min;
+  std::vector<float> fine_min, fine_max;
   std::vector<int> fine_touched;
   std::vector<std::uint32_t> hist;  // coarse cells x kBins
   std::vector<float> threshold, median, sigma;
@@ -133,6 +136,7 @@ void MarkingExtractor::Extract(const LidarScan& scan, const Pose& T_BL, MarkingE
   // 1. Points in range, in B around the sensor; the lowest point per ground cell.
   b.p.clear(), b.intensity.clear(), b.fine.clear(), b.coarse.clear();
   b.fine_min.assign(static_cast<std::size_t>(nf) * nf, kEmpty);
+  b.fine_max.assign(b.fine_min.size(), -kEmpty);
   b.fine_touched.clear();
   for (const LidarPoint& q : scan.points_L) {
     const Eigen::Vector3f p_B = R * Eigen::Vector3f(q.x, q.y, q.z) + t;
@@ -145,6 +149,7 @@ void MarkingExtractor::Extract(const LidarScan& scan, const Pose& T_BL, MarkingE
     float& lowest = b.fine_min[cell];
     if (lowest == kEmpty) b.fine_touched.push_back(cell);
     lowest = std::min(lowest, p_B.z());
+    b.fine_max[cell] = std::max(b.fine_max[cell], p_B.z());
     b.p.emplace_back(dx, dy, p_B.z());
     b.intensity.push_back(q.intensity);
     b.fine.push_back(cell);
@@ -166,15 +171,17 @@ void MarkingExtractor::Extract(const LidarScan& scan, const Pose& T_BL, MarkingE
   Eigen::Vector3d plane(heights[heights.size() / 2], 0, 0);
   for (double band : {1.0, 0.5, o.ground_plane_tolerance_m}) plane = FitPlane(b.cells, plane, band);
 
-  // 3. Ground points: near their cell's lowest point, and that near the plane.
+  // 3. Ground points: near their cell's lowest point, in a cell without anything standing in it
+  //    (the foot of a wall or a car is as low as the road beside it), near the plane.
   const float tol = static_cast<float>(o.ground_tolerance_m);
+  const float spread = static_cast<float>(o.max_cell_height_range_m);
   const float plane_tol = static_cast<float>(o.ground_plane_tolerance_m);
   b.ground.assign(b.p.size(), 0);
   float brightest = 0;
   for (std::size_t i = 0; i < b.p.size(); ++i) {
     const int cell = b.fine[i];
     const float lowest = b.fine_min[cell];
-    if (b.p[i].z() - lowest > tol) continue;
+    if (b.p[i].z() - lowest > tol || b.fine_max[cell] - lowest > spread) continue;
     const float cx = ((cell % nf) + 0.5f) / inv_fine - r_max, cy = ((cell / nf) + 0.5f) / inv_fine - r_max;
     const float expected = static_cast<float>(plane[0] + plane[1] * cx + plane[2] * cy);
     if (std::abs(lowest - expected) > plane_tol) continue;

@@ -271,29 +271,49 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
     if (mean) *mean = points.empty() ? 0.0 : sum / static_cast<double>(points.size());
     return cost;
   };
-  for (double sigma : levels) {
-    double mu = 1e-3;
-    Eigen::Vector3d g;
+  // Newton on the cost with its Hessian from differences of the analytic gradient, made
+  // positive definite (absolute eigenvalues: saddle-free), damped, with a decrease test.
+  auto hessian = [&](const Pose& pose, double sigma, const Eigen::Vector3d& g0) {
     Eigen::Matrix3d H;
-    double cost = evaluate(T, sigma, &g, &H, nullptr);
+    const double h[3] = {0.05 * sigma, 0.05 * sigma, 0.05 * sigma / options_.degeneracy_length_m};
+    for (int k = 0; k < 3; ++k) {
+      Eigen::Vector3d d = Eigen::Vector3d::Zero();
+      d[k] = h[k];
+      Eigen::Vector3d gk;
+      evaluate(Apply(pose, d), sigma, &gk, nullptr, nullptr);
+      H.col(k) = (gk - g0) / h[k];
+    }
+    H = 0.5 * (H + H.transpose()).eval();
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(H);
+    const Eigen::Vector3d lambda = eig.eigenvalues().cwiseAbs();
+    const double floor = 1e-6 * std::max(1e-12, lambda.maxCoeff());
+    return Eigen::Matrix3d(eig.eigenvectors() * lambda.cwiseMax(floor).asDiagonal() * eig.eigenvectors().transpose());
+  };
+  for (double sigma : levels) {
+    double mu = 1e-4;
+    Eigen::Vector3d g;
+    double cost = evaluate(T, sigma, &g, nullptr, nullptr);
     for (int it = 0; it < options_.max_iterations; ++it) {
       ++out.iterations;
+      const Eigen::Matrix3d H = hessian(T, sigma, g);
       bool improved = false;
-      for (int attempt = 0; attempt < 4 && !improved; ++attempt) {
-        const double scale = mu * std::max(1e-9, H.diagonal().maxCoeff());
-        const Eigen::Vector3d step = -(H + scale * Eigen::Matrix3d::Identity()).ldlt().solve(g);
+      for (int attempt = 0; attempt < 5 && !improved; ++attempt) {
+        const double scale = mu * H.diagonal().maxCoeff();
+        Eigen::Vector3d step = -(H + scale * Eigen::Matrix3d::Identity()).ldlt().solve(g);
         if (!step.allFinite()) break;
+        // At most a blur width (and a tenth of a radian) per step: the cost is shaped at that scale.
+        const double limit = std::max(step.head<2>().norm() / (1.5 * sigma), std::abs(step[2]) / 0.1);
+        if (limit > 1) step /= limit;
         const Pose candidate = Apply(T, step);
         Eigen::Vector3d g2;
-        Eigen::Matrix3d H2;
-        const double c2 = evaluate(candidate, sigma, &g2, &H2, nullptr);
+        const double c2 = evaluate(candidate, sigma, &g2, nullptr, nullptr);
         if (c2 < cost) {
           improved = true;
-          T = candidate, cost = c2, g = g2, H = H2;
-          mu = std::max(1e-6, mu / 3);
+          T = candidate, cost = c2, g = g2;
+          mu = std::max(1e-6, mu / 4);
           if (step.head<2>().norm() < 1e-3 && std::abs(step[2]) < 1e-4) it = options_.max_iterations;
         } else {
-          mu *= 8;
+          mu = std::max(mu * 10, 1e-3);
         }
       }
       if (!improved) break;
@@ -320,7 +340,7 @@ plugin::FrameResult MarkingTracker::Track(const std::vector<MarkingPoint>& point
   };
   for (const MarkingPoint& m : points_B) {
     const Eigen::Vector3d p = m.p_B.cast<double>();
-    auto& c = cells[key(p.x(), p.y(), o.downsample_m)];
+    auto& c = cells.try_emplace(key(p.x(), p.y(), o.downsample_m), Eigen::Vector3d::Zero(), 0).first->second;
     c.first += p, ++c.second;
     length_cells.insert(key(p.x(), p.y(), o.length_cell_m));
   }

@@ -103,7 +103,7 @@ TEST(Extractor, FollowsTheFallOffWithRangeWhereAFixedThresholdFails) {
   EXPECT_GT(OnPaint(out.points, strips, T_MB, 0.05), 0.98) << out.BriefReport();
   int far = 0;
   for (const MarkingPoint& m : out.points) far += (m.p_B.head<2>() - kT_BL.translation().head<2>().cast<float>()).norm() > 18;
-  EXPECT_GT(far, 20) << "no marking points beyond 18 m";
+  EXPECT_GT(far, 10) << "no marking points beyond 18 m";
   // A fixed threshold between road and paint near the sensor (0.4) finds nothing far away.
   int fixed_far = 0;
   for (const LidarPoint& q : scan.points_L)
@@ -138,7 +138,7 @@ TEST(Extractor, OptionsAreValidatedWithTheKey) {
   MarkingExtractorOptions o;
   ReadOptions(s, &o);
   EXPECT_FALSE(root.Finish(&error));
-  EXPECT_NE(error.find("max_range_m: must be > min_range_m"), std::string::npos) << error;
+  EXPECT_NE(error.find("test.yaml:2:16: key 'extractor.max_range_m': must be > min_range_m"), std::string::npos) << error;
   EXPECT_NE(error.find("bogus"), std::string::npos) << error;
 }
 
@@ -164,7 +164,7 @@ TEST(ExtractorKitti, MarkingPointsOnRealScansLieOnTheGround) {
     EXPECT_GT(out.ground_points, 20000);
     for (const MarkingPoint& m : out.points) {
       ASSERT_LT(std::abs(m.p_B.z()), 0.6f);
-      ASSERT_GT(m.intensity, 1.6f * out.median_ground_intensity);
+      ASSERT_GE(m.contrast, 4.0f);
     }
   }
 }

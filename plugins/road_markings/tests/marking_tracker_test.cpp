@@ -19,17 +19,17 @@ Matrix6d Covariance(double sx, double sy, double syaw_deg) {
   return c;
 }
 
-struct Run {
+struct TrackRun {
   plugin::FrameResult result;
   Vector6d error = Vector6d::Zero();  ///< estimate (-) truth, body frame
 };
 
-Run Track(const std::vector<Strip>& strips, const Pose& truth, const Pose& prior, const Matrix6d* cov,
+TrackRun Track(const std::vector<Strip>& strips, const Pose& truth, const Pose& prior, const Matrix6d* cov,
           MarkingTracker* tracker = nullptr) {
   MarkingTracker local;
   MarkingTracker& t = tracker ? *tracker : local;
   testing::MemoryMap map(testing::TrueMap(strips));
-  Run run;
+  TrackRun run;
   run.result = t.Track(testing::PaintedPoints(strips, truth), Stamp(42), prior, cov, map);
   if (!run.result.constraints.poses.empty()) run.error = run.result.constraints.poses[0].T_MB.Boxminus(truth);
   return run;
@@ -45,7 +45,7 @@ TEST(MarkingMask, ValueAndGradient) {
   EXPECT_NEAR(mask.Value({0.0, 0}, 0.1, nullptr), 0.5, 0.01);  // at a closed end: half
   EXPECT_LT(mask.Value({1.5, 0.6}, 0.1, nullptr), 1e-4);
   EXPECT_EQ(mask.Value({50, 50}, 0.1, nullptr), 0.0);
-  for (const Eigen::Vector2d p : {Eigen::Vector2d(0.05, 0.03), Eigen::Vector2d(2.9, -0.1), Eigen::Vector2d(1.0, 0.12)}) {
+  for (const Eigen::Vector2d& p : {Eigen::Vector2d(0.05, 0.03), Eigen::Vector2d(2.9, -0.1), Eigen::Vector2d(1.0, 0.12)}) {
     Eigen::Vector2d g;
     mask.Value(p, 0.1, &g);
     const double h = 1e-4;
@@ -67,7 +67,7 @@ TEST(MarkingTracker, SolidLinesFixLateralAndYawButNotAlong) {
   const Pose truth = Pose::FromXYZYaw(0, -1.75, 0, 0);
   const Pose prior = Pose::FromXYZYaw(0.6, -1.45, 0, 1.0 * M_PI / 180);
   const Matrix6d cov = Covariance(1.0, 0.5, 2.0);
-  const Run run = Track(strips, truth, prior, &cov);
+  const TrackRun run = Track(strips, truth, prior, &cov);
   ASSERT_TRUE(run.result.accepted) << run.result.reason;
   EXPECT_LT(std::abs(run.error[1]), 0.02);
   EXPECT_LT(std::abs(run.error[5]), 0.1 * M_PI / 180);
@@ -85,7 +85,7 @@ TEST(MarkingTracker, DashesAndStopLinesFixAlongTheRoad) {
   for (const double along : {-0.8, 0.5, 1.0}) {
     const Pose prior = truth * Pose::FromXYZYaw(along, 0.2, 0, -0.5 * M_PI / 180);
     const Matrix6d cov = Covariance(0.6, 0.3, 1.0);
-    const Run run = Track(strips, truth, prior, &cov);
+    const TrackRun run = Track(strips, truth, prior, &cov);
     ASSERT_TRUE(run.result.accepted) << along << ": " << run.result.reason;
     EXPECT_LT(std::abs(run.error[0]), 0.05) << along << ": " << run.result.reason;
     EXPECT_LT(std::abs(run.error[1]), 0.02) << along;
@@ -103,14 +103,14 @@ TEST(MarkingTracker, RepeatedDashesUnderALoosePriorGiveNoAlongTrack) {
   const Pose truth = Pose::FromXYZYaw(0, -1.75, 0, 0);
   const Pose prior = truth * Pose::FromXYZYaw(0.3, 0.1, 0, 0);
   const Matrix6d loose = Covariance(4.0, 0.3, 1.0);
-  const Run run = Track(strips, truth, prior, &loose);
+  const TrackRun run = Track(strips, truth, prior, &loose);
   ASSERT_TRUE(run.result.accepted) << run.result.reason;
   EXPECT_NE(run.result.reason.find("along-track ambiguous"), std::string::npos) << run.result.reason;
   EXPECT_LT(run.result.constraints.poses[0].information(0, 0), 1e-6 * run.result.constraints.poses[0].information(1, 1));
   EXPECT_LT(std::abs(run.error[1]), 0.02);
   // With a tracked prior (0.3 m) the rivals are excluded and the dashes inform along the road.
   const Matrix6d tight = Covariance(0.3, 0.3, 1.0);
-  const Run tracked = Track(strips, truth, prior, &tight);
+  const TrackRun tracked = Track(strips, truth, prior, &tight);
   ASSERT_TRUE(tracked.result.accepted) << tracked.result.reason;
   EXPECT_EQ(tracked.result.stats.at("along_observed"), 1.0) << tracked.result.reason;
   EXPECT_LT(std::abs(tracked.error[0]), 0.05);
@@ -122,7 +122,7 @@ TEST(MarkingTracker, SanityCheckAndGate) {
   // The gate: a confident prior 0.8 m off along the road.
   const Pose off = truth * Pose::FromXYZYaw(0.8, 0, 0, 0);
   const Matrix6d confident = Covariance(0.05, 0.05, 0.2);
-  Run run = Track(strips, truth, off, &confident);
+  TrackRun run = Track(strips, truth, off, &confident);
   EXPECT_FALSE(run.result.accepted);
   EXPECT_NE(run.result.reason.find("disagrees with the prior"), std::string::npos) << run.result.reason;
   EXPECT_EQ(run.result.stats.at("prior_disagreement"), 1.0);

@@ -29,6 +29,8 @@ struct MarkingExtractorOptions {
   double max_range_m = 30.0;           ///< [m] farther: ignored (grazing rays, sparse rings)
   double ground_cell_m = 0.5;          ///< [m] cell of the lowest-point ground grid
   double ground_tolerance_m = 0.08;    ///< [m] a ground point lies at most this above its cell's lowest
+  double max_cell_height_range_m = 0.2;  ///< [m] a cell whose points span more has something
+                                         ///< standing in it (wall, car, pole): none is ground
   double ground_plane_tolerance_m = 0.3;  ///< [m] a cell's lowest point this far from the fitted
                                           ///< ground plane is no ground (cars, walls, vegetation)
   double background_cell_m = 2.0;      ///< [m] cells of the intensity background (3 x 3 of them)
