@@ -20,13 +20,14 @@ map:
   max_time_offset_s: 0.1          # a scan this far from the nearest vertex (not interpolated) is dropped
   max_interpolation_gap_s: 0.5    # scans between two vertices this close get the interpolated pose
   cell_m: 0.1                     # accumulation grid in M [m]
-  min_observations: 2             # cells seen bright in fewer scans are dropped (frames)
-  cluster_gap_m: 0.25             # cells this close belong to one marking [m]
+  min_observations: 2             # cells whose surroundings fewer scans saw bright are dropped (frames)
+  observation_cell_m: 0.5         # ... counted in cells of this size (rings sample paint sparsely) [m]
+  cluster_gap_m: 0.3              # cells this close form one group (< the 0.5 m between zebra bars) [m]
   stroke_inlier_m: 0.2            # half width of a straight stroke's band [m]
-  stroke_gap_m: 0.3               # a gap this long along a stroke ends it [m]
+  stroke_gap_m: 0.4               # a gap this long along a stroke ends it (< the 0.5 m between zebra bars) [m]
   min_stroke_length_m: 0.3        # shorter remainders are dropped [m]
   max_stroke_width_m: 1.0         # [m]
-  min_fill: 0.5                   # painted share of a stroke's rectangle
+  min_fill: 0.2                   # share of a stroke's rectangle with cells
   line_length_m: 6.0              # chains at least this long are lines, shorter ones patches [m]
   chain_distance_m: 0.5           # strokes whose ends are this close ... [m]
   chain_angle_deg: 15.0           # ... and turn at most this much form one polyline

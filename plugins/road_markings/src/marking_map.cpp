@@ -81,8 +81,8 @@ void ExtractStrokes(const std::vector<const MarkingCell*>& group, const MarkingM
   const double cell = o.cell_m;
   const std::size_t min_cells = 3;
   while (remaining.size() >= min_cells) {
-    // 1. RANSAC: the line through two cells with the most cells within half the widest stroke.
-    const double band0 = 0.5 * o.max_stroke_width_m;
+    // 1. RANSAC: the line through two cells with the most cells within stroke_inlier_m.
+    const double band0 = o.stroke_inlier_m;
     Eigen::Vector2d best_p = remaining[0]->mean.head<2>(), best_u(1, 0);
     int best_count = -1;
     std::uniform_int_distribution<std::size_t> pick(0, remaining.size() - 1);
@@ -379,6 +379,7 @@ bool MarkingMapOptions::IsValid(std::string* error) const {
   if (!(max_interpolation_gap_s >= 0)) return Fail(error, "max_interpolation_gap_s: must be >= 0");
   if (!(cell_m >= 0.02 && cell_m <= 1)) return Fail(error, "cell_m: must be in [0.02, 1]");
   if (min_observations < 1) return Fail(error, "min_observations: must be >= 1");
+  if (!(observation_cell_m >= cell_m)) return Fail(error, "observation_cell_m: must be >= cell_m");
   if (!(cluster_gap_m >= cell_m)) return Fail(error, "cluster_gap_m: must be >= cell_m");
   if (!(stroke_inlier_m > 0)) return Fail(error, "stroke_inlier_m: must be > 0");
   if (!(stroke_gap_m >= cell_m)) return Fail(error, "stroke_gap_m: must be >= cell_m");
@@ -401,6 +402,7 @@ void ReadOptions(config::Section& s, MarkingMapOptions* o) {
   s.Get("max_interpolation_gap_s", &o->max_interpolation_gap_s);
   s.Get("cell_m", &o->cell_m);
   s.Get("min_observations", &o->min_observations);
+  s.Get("observation_cell_m", &o->observation_cell_m);
   s.Get("cluster_gap_m", &o->cluster_gap_m);
   s.Get("stroke_inlier_m", &o->stroke_inlier_m);
   s.Get("stroke_gap_m", &o->stroke_gap_m);
@@ -456,13 +458,27 @@ std::vector<MarkingElement> ParameterizeMarkings(const std::vector<MarkingCell>&
       }
     }
   }
-  // 2. Groups: cluster x block, processed in a fixed order (deterministic output).
-  std::map<std::pair<int, CellKey>, std::vector<const MarkingCell*>> groups;
+  // 2. Groups: each cluster cut into pieces of block_m along its own main axis (a cut across a
+  //    stroke would make two half-width strokes of it), processed in a fixed order.
+  std::map<int, std::vector<const MarkingCell*>> clusters;
   std::unordered_map<int, int> cluster_ids;
   for (std::size_t i = 0; i < cells.size(); ++i) {
     const int root = FindRoot(&parent, static_cast<int>(i));
     const int id = cluster_ids.emplace(root, static_cast<int>(cluster_ids.size())).first->second;
-    groups[{id, KeyOf(cells[i].mean, o.block_m)}].push_back(&cells[i]);
+    clusters[id].push_back(&cells[i]);
+  }
+  std::map<std::pair<int, int>, std::vector<const MarkingCell*>> groups;
+  for (const auto& [id, members] : clusters) {
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    for (const MarkingCell* c : members) mean += c->mean.head<2>();
+    mean /= static_cast<double>(members.size());
+    Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+    for (const MarkingCell* c : members) cov += (c->mean.head<2>() - mean) * (c->mean.head<2>() - mean).transpose();
+    const Eigen::Vector2d axis = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(cov).eigenvectors().col(1);
+    double lo = 1e300;
+    for (const MarkingCell* c : members) lo = std::min(lo, axis.dot(c->mean.head<2>() - mean));
+    for (const MarkingCell* c : members)
+      groups[{id, static_cast<int>((axis.dot(c->mean.head<2>() - mean) - lo) / o.block_m)}].push_back(c);
   }
   if (summary) summary->clusters = static_cast<int>(cluster_ids.size());
   std::mt19937_64 rng(static_cast<std::uint64_t>(o.seed));
@@ -564,7 +580,7 @@ bool BuildMarkingLayer(const plugin::MapBuildInput& input, const SensorRig& rig,
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
     int points = 0, observations = 0, last_scan = -1;
   };
-  std::unordered_map<CellKey, Accumulator> grid;
+  std::unordered_map<CellKey, Accumulator> grid, coarse;
   MarkingExtractor extractor(extractor_options);
   int scan_index = 0;
   for (const Stamp stamp : input.session->lidar_stamps()) {
@@ -587,14 +603,18 @@ bool BuildMarkingLayer(const plugin::MapBuildInput& input, const SensorRig& rig,
       a.sum += p_M;
       ++a.points;
       if (a.last_scan != scan_index) ++a.observations, a.last_scan = scan_index;
+      Accumulator& c = coarse[KeyOf(p_M, o.observation_cell_m)];
+      if (c.last_scan != scan_index) ++c.observations, c.last_scan = scan_index;
     }
   }
   s.cells = static_cast<std::int64_t>(grid.size());
   // 2. Cells seen in enough scans, in a fixed order.
   std::vector<std::pair<CellKey, MarkingCell>> kept;
   for (const auto& [key, a] : grid) {
-    if (a.observations < o.min_observations) continue;
-    kept.push_back({key, MarkingCell{a.sum / a.points, a.observations}});
+    const Eigen::Vector3d mean = a.sum / a.points;
+    const int seen = coarse[KeyOf(mean, o.observation_cell_m)].observations;
+    if (seen < o.min_observations) continue;
+    kept.push_back({key, MarkingCell{mean, seen}});
   }
   std::sort(kept.begin(), kept.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
   s.cells_kept = static_cast<std::int64_t>(kept.size());

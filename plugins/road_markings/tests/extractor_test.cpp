@@ -163,7 +163,7 @@ TEST(ExtractorKitti, MarkingPointsOnRealScansLieOnTheGround) {
     EXPECT_LT(static_cast<double>(out.points.size()), 0.05 * out.ground_points);
     EXPECT_GT(out.ground_points, 20000);
     for (const MarkingPoint& m : out.points) {
-      ASSERT_LT(std::abs(m.p_B.z()), 0.6f);
+      ASSERT_LT(std::abs(m.p_B.z()), 1.0f);  // the road rises and falls by up to 3 % within 30 m
       ASSERT_GE(m.contrast, 4.0f);
     }
   }

@@ -48,13 +48,15 @@ struct MarkingMapOptions {
   double max_time_offset_s = 0.1;  ///< [s] a scan farther from every vertex (no interpolation) is dropped
   double max_interpolation_gap_s = 0.5;  ///< [s] scans between two vertices this close are interpolated
   double cell_m = 0.1;             ///< [m] accumulation grid in M
-  int min_observations = 2;        ///< cells seen bright in fewer scans are dropped (frames, not points)
-  double cluster_gap_m = 0.25;     ///< [m] cells this close belong to one marking
+  int min_observations = 2;        ///< cells whose surroundings (observation_cell_m) fewer scans
+                                   ///< saw bright are dropped (frames, not points)
+  double observation_cell_m = 0.5;  ///< [m] where the scans are counted (rings sample the paint sparsely)
+  double cluster_gap_m = 0.3;      ///< [m] cells this close belong to one group (< the 0.5 m between zebra bars)
   double stroke_inlier_m = 0.2;    ///< [m] half width of a straight stroke's band (RANSAC inliers)
-  double stroke_gap_m = 0.3;       ///< [m] a gap along a stroke this long ends it
+  double stroke_gap_m = 0.4;       ///< [m] a gap along a stroke this long ends it (< the 0.5 m between zebra bars)
   double min_stroke_length_m = 0.3;   ///< [m] shorter remainders are dropped
   double max_stroke_width_m = 1.0;    ///< [m] strokes are at most this wide
-  double min_fill = 0.5;           ///< painted share of a stroke's rectangle, below: dropped
+  double min_fill = 0.2;           ///< share of a stroke's rectangle with cells, below: dropped
   double line_length_m = 6.0;      ///< [m] strokes at least this long are lines, shorter ones patches
   double chain_distance_m = 0.5;   ///< [m] line pieces whose ends are this close ...
   double chain_angle_deg = 15.0;   ///< ... and turn by at most this are one polyline
