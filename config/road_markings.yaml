@@ -47,7 +47,7 @@ tracking:
   max_iterations: 8               # Newton iterations per level
   outlier_weight: 0.1             # likelihood of a point off every marking (vs. on one)
   information_scale: 0.2          # neighbouring points are not independent
-  degeneracy_ratio: 0.02          # weaker directions (relative) get no information
+  degeneracy_ratio: 0.002         # weaker directions (relative) get no information (as curbs)
   degeneracy_length_m: 10.0       # lever arm that makes yaw comparable to metres [m]
   length_cell_m: 0.5              # cells that measure metres of marking [m]
   min_input_marking_m: 4.0        # marking observed in the frame [m]

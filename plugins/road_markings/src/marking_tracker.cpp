@@ -235,7 +235,7 @@ double MarkingMask::Value(const Eigen::Vector2d& p, double sigma, Eigen::Vector2
 
 struct MarkingTracker::Alignment {
   Pose T_MB;
-  Eigen::Matrix3d information = Eigen::Matrix3d::Zero();  ///< Fisher, (rho_x, rho_y, phi_z)
+  Eigen::Matrix3d information = Eigen::Matrix3d::Zero();  ///< cost Hessian, (rho_x, rho_y, phi_z)
   double explained = 0;  ///< mean mask value at the finest level
   int iterations = 0;
 };
@@ -265,7 +265,7 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
       if (g) {
         const Eigen::Vector3d gi = -(J.transpose() * grad) / (eps + m);
         *g += gi;
-        *H += gi * gi.transpose();
+        if (H) *H += gi * gi.transpose();
       }
     }
     if (mean) *mean = points.empty() ? 0.0 : sum / static_cast<double>(points.size());
@@ -319,9 +319,12 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
       if (!improved) break;
     }
   }
+  // The information is the cost's Hessian at the solution (the observed information): a point on
+  // a strip's centre line has no gradient but curvature across the strip.
   out.T_MB = T;
   Eigen::Vector3d g;
-  evaluate(T, levels.back(), &g, &out.information, &out.explained);
+  evaluate(T, levels.back(), &g, nullptr, &out.explained);
+  out.information = hessian(T, levels.back(), g);
   return out;
 }
 

@@ -4,9 +4,9 @@
 /// The map's markings near the prior are a painted mask in the plane, blurred by a Gaussian of
 /// `blur_m` (coarse to fine). The frame's marking points (body frame) are aligned to it by
 /// maximizing sum_i log(outlier_weight + mask(T * p_i)) over the planar correction (x, y, yaw in
-/// B). The information is the Fisher information of that likelihood at the solution: a point
-/// inside a long line only sees the mask fall off across it, so a continuous line informs lateral
-/// position and yaw and nothing along it; the closed ends of dashes, stop lines and crossing bars
+/// B). The information is the Hessian of that negative log-likelihood at the solution (observed
+/// information): a point on a long line only sees the mask fall off across it, so a continuous line
+/// informs lateral position and yaw and nothing along it; the closed ends of dashes, stop lines and crossing bars
 /// inform along the road. Directions weaker than `degeneracy_ratio` of the strongest get no
 /// information and are named in the report.
 
@@ -34,7 +34,7 @@ struct MarkingTrackerOptions {
   int max_iterations = 8;        ///< per level
   double outlier_weight = 0.1;   ///< likelihood of a point off every marking (relative to on one)
   double information_scale = 0.2;  ///< neighbouring points are not independent: information x this
-  double degeneracy_ratio = 0.02;  ///< directions weaker than this (relative) get no information
+  double degeneracy_ratio = 0.002;  ///< directions weaker than this (relative) get no information
   double degeneracy_length_m = 10.0;  ///< lever arm that makes yaw comparable to metres
   // sanity check
   double length_cell_m = 0.5;        ///< [m] cells that measure metres of marking
