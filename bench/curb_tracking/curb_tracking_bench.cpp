@@ -27,6 +27,7 @@
 #include <pcl/point_types.h>
 #include <pcl/registration/ndt.h>
 
+#include "bench_clock.h"
 #include "mozard/curbstones/curb_tracker.h"
 #include "mozard/curbstones/ndt.h"
 #include "synthetic_curbs.h"
@@ -37,26 +38,8 @@ using mozard::Pose;
 using namespace mozard::curbstones;
 using Clock = std::chrono::steady_clock;
 
-/// CPU time of this thread [ms]: the machine is shared (load ~10 on 2 cores), so wall time would
-/// measure the other processes; the budget is per frame on one core.
-double CpuMs() {
-  timespec t{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return t.tv_sec * 1e3 + t.tv_nsec * 1e-6;
-}
-
-/// The load average (first three fields of /proc/loadavg), printed beside the numbers.
-std::string LoadAverage() {
-  std::FILE* f = std::fopen("/proc/loadavg", "r");
-  if (!f) return "unknown";
-  double a = 0, b = 0, c = 0;
-  const int n = std::fscanf(f, "%lf %lf %lf", &a, &b, &c);
-  std::fclose(f);
-  if (n != 3) return "unknown";
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.2f %.2f %.2f", a, b, c);
-  return buffer;
-}
+using mozard::bench::CpuMs;
+using mozard::bench::LoadAverage;
 
 struct Stats {
   std::vector<double> ms, wall_ms, iterations, along, lateral, yaw_deg;

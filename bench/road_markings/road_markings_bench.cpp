@@ -25,10 +25,12 @@
 #include <string>
 #include <vector>
 
+#include <CLI/CLI.hpp>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 #include <pcl/registration/icp.h>
 
+#include "bench_clock.h"
 #include "mozard/core/session.h"
 #include "mozard/road_markings/extractor.h"
 #include "mozard/road_markings/marking_tracker.h"
@@ -40,23 +42,8 @@ using namespace mozard;
 using namespace mozard::road_markings;
 namespace fs = std::filesystem;
 
-double CpuMs() {
-  timespec t{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return t.tv_sec * 1e3 + t.tv_nsec * 1e-6;
-}
-
-std::string LoadAverage() {
-  std::FILE* f = std::fopen("/proc/loadavg", "r");
-  if (!f) return "unknown";
-  double a = 0, b = 0, c = 0;
-  const int n = std::fscanf(f, "%lf %lf %lf", &a, &b, &c);
-  std::fclose(f);
-  if (n != 3) return "unknown";
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.2f %.2f %.2f", a, b, c);
-  return buffer;
-}
+using mozard::bench::CpuMs;
+using mozard::bench::LoadAverage;
 
 double Quantile(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
@@ -173,24 +160,12 @@ int main(int argc, char** argv) {
   int trials = 5;
   int session_scans = 20;
   std::string kitti = std::string(MOZARD_SHARED_DIR) + "/data/kitti-00-first6/velodyne", session_dir;
-  for (int i = 1; i < argc; ++i) {
-    const std::string a = argv[i];
-    auto next = [&]() -> std::string {
-      if (i + 1 >= argc) {
-        std::fprintf(stderr, "%s needs a value\n", a.c_str());
-        std::exit(2);
-      }
-      return argv[++i];
-    };
-    if (a == "--trials") trials = std::max(1, std::atoi(next().c_str()));
-    else if (a == "--kitti") kitti = next();
-    else if (a == "--session") session_dir = next();
-    else if (a == "--scans") session_scans = std::max(1, std::atoi(next().c_str()));
-    else {
-      std::fprintf(stderr, "usage: bench_road_markings [--trials N] [--kitti DIR] [--session DIR [--scans K]]\n");
-      return 2;
-    }
-  }
+  CLI::App app("bench_road_markings: marking extraction and tracking, each beside a baseline");
+  app.add_option("--trials", trials, "repetitions")->check(CLI::PositiveNumber);
+  app.add_option("--kitti", kitti, "KITTI 00 velodyne folder");
+  app.add_option("--session", session_dir, "a simulated session directory (its lidar/)");
+  app.add_option("--scans", session_scans, "scans of the session")->check(CLI::PositiveNumber);
+  CLI11_PARSE(app, argc, argv);
   std::printf("bench_road_markings: thread CPU time per call [ms], one core; load average %s\n\n",
               LoadAverage().c_str());
 

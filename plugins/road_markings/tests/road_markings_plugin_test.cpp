@@ -43,7 +43,8 @@ TEST(RoadMarkingsPlugin, ContractAndTheShippedConfig) {
   config::Section bad;
   ASSERT_TRUE(config::Section::LoadString("tracking:\n  min_explained: 2\n  blur: [1]\n", "p.yaml", &bad, &error));
   EXPECT_FALSE(plugin.p->Configure(bad, &error));
-  EXPECT_NE(error.find("min_explained: must be in [0, 1]"), std::string::npos) << error;
+  EXPECT_NE(error.find("p.yaml:2:18: key 'tracking.min_explained': must be in [0, 1]"), std::string::npos) << error;
+  EXPECT_NE(error.find("unknown key 'tracking.blur'"), std::string::npos) << error;
   EXPECT_NE(error.find("p.yaml"), std::string::npos) << error;
 }
 
@@ -116,7 +117,9 @@ TEST(RoadMarkingsPlugin, BuildsTheMapFromOneDriveAndTracksAnother) {
     const Vector6d e = r.constraints.poses[0].T_MB.Boxminus(truth);
     EXPECT_LT(std::abs(e[1]), 0.03);
     EXPECT_LT(std::abs(e[5]), 0.2 * M_PI / 180);
-    if (r.stats.at("along_observed") > 0) EXPECT_LT(std::abs(e[0]), 0.08);
+    if (r.stats.at("along_observed") > 0) {
+      EXPECT_LT(std::abs(e[0]), 0.08);
+    }
     EXPECT_GT(r.milliseconds, 0.0);
   }
   EXPECT_EQ(accepted, 3);

@@ -31,7 +31,7 @@ struct MarkingTrackerOptions {
   double map_radius_m = 40.0;    ///< [m] map elements queried around the prior
   double downsample_m = 0.3;     ///< [m] input points: the mean of each cell of this size
   std::vector<double> blur_m = {0.6, 0.3, 0.12};  ///< [m] mask blur per level, coarse to fine
-  int max_iterations = 8;        ///< per level
+  int max_iterations = 8;        ///< Newton iterations per level
   double outlier_weight = 0.1;   ///< likelihood of a point off every marking (relative to on one)
   double information_scale = 0.2;  ///< neighbouring points are not independent: information x this
   double degeneracy_ratio = 0.002;  ///< directions weaker than this (relative) get no information
