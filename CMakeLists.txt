@@ -15,9 +15,10 @@ option(MOZARD_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitiz
 option(MOZARD_NATIVE "Compile with -march=native (host and plugins must agree; off by default)" OFF)
 option(MOZARD_BUILD_TESTS "Build the tests" ON)
 option(MOZARD_BUILD_BENCHMARKS "Build the benchmarks" ON)
+option(MOZARD_UNITY_TESTS "Compile each test binary as one translation unit (faster clean builds)" ON)
 
 find_program(CCACHE_PROGRAM ccache)
-if(CCACHE_PROGRAM)
+if(CCACHE_PROGRAM AND NOT CMAKE_CXX_COMPILER_LAUNCHER)  # a launcher given with -D wins
   set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
 endif()

@@ -5,6 +5,12 @@ include(GoogleTest)
 function(mozard_add_test)
   cmake_parse_arguments(T "" "NAME;TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
+  # A test binary's sources are compiled as one unity translation unit (MOZARD_UNITY_TESTS):
+  # they share the same heavy headers (GoogleTest, Eigen, often Ceres), which then are parsed
+  # once per binary instead of once per file. docs/benchmarks.md "Clean build".
+  if(MOZARD_UNITY_TESTS)
+    set_target_properties(${T_NAME} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
+  endif()
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
   target_compile_definitions(${T_NAME} PRIVATE
     MOZARD_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

@@ -13,7 +13,7 @@ namespace {
 /// A drive on a circle arc (curvature `k`, 1/m) or a line (k = 0) at 10 m/s, heading `yaw0` in M,
 /// GNSS at 1 Hz with white noise `noise` per axis and a constant bias; the odometry frame O is
 /// rotated by `o_yaw` and shifted against M (it starts anywhere).
-struct Drive {
+struct HeadingDrive {
   double yaw0 = 0.0, k = 0.0, noise = 1.0, o_yaw = 1.0;
   Eigen::Vector2d bias{1.5, -1.0};
   unsigned seed = 1;
@@ -43,7 +43,7 @@ struct Drive {
 TEST(MotionHeading, DecidesTheHeadingOfAStraightDriveEitherWay) {
   for (double yaw0 : {0.3, 0.3 + M_PI, -2.0}) {
     MotionHeading m;
-    Drive d;
+    HeadingDrive d;
     d.yaw0 = yaw0;
     d.Feed(&m, 3);
     MotionFit fit = m.Fit();
@@ -62,7 +62,7 @@ TEST(MotionHeading, DecidesTheHeadingOfAStraightDriveEitherWay) {
 
 TEST(MotionHeading, CurvedPathInARotatedOdometryFrame) {
   MotionHeading m;
-  Drive d;
+  HeadingDrive d;
   d.yaw0 = 1.0;
   d.k = 1.0 / 60.0;  // a 60 m radius bend
   d.o_yaw = -2.5;
@@ -77,7 +77,7 @@ TEST(MotionHeading, OverstatedFixSigmasAreScaledToTheResiduals) {
   // heading is decided; with 2.5 m of real noise it is not.
   for (double noise : {0.3, 2.5}) {
     MotionHeading m;
-    Drive d;
+    HeadingDrive d;
     d.noise = noise;
     d.Feed(&m, 6, /*speed=*/4.0);
     const MotionFit fit = m.Fit();
@@ -94,7 +94,7 @@ TEST(MotionHeading, OverstatedFixSigmasAreScaledToTheResiduals) {
 
 TEST(MotionHeading, StandingStillOrCreepingIsNotEnough) {
   MotionHeading m;
-  Drive d;
+  HeadingDrive d;
   d.Feed(&m, 40, /*speed=*/0.0);
   MotionFit fit = m.Fit();
   EXPECT_FALSE(fit.decided);
@@ -108,7 +108,7 @@ TEST(MotionHeading, StandingStillOrCreepingIsNotEnough) {
 }
 
 TEST(MotionHeading, AnOldOutlierIsDroppedANewOneBlocks) {
-  Drive d;
+  HeadingDrive d;
   d.noise = 0.5;
   MotionHeading m;
   std::mt19937 rng(3);
@@ -136,7 +136,7 @@ TEST(MotionHeading, TheWindowKeepsTheRecentPath) {
   MotionHeadingOptions o;
   o.window_m = 50.0;
   MotionHeading m(o);
-  Drive d;
+  HeadingDrive d;
   d.Feed(&m, 30);
   EXPECT_LE(m.size(), 6);
   EXPECT_GE(m.size(), 5);

@@ -26,7 +26,7 @@ using internal::LidarScene;
 using internal::Prism;
 using internal::Ray;
 
-std::string TempDir(const std::string& name) {
+std::string LidarTempDir(const std::string& name) {
   const std::string dir = (std::filesystem::temp_directory_path() /
                            ("mozard_lidar_" + name + "_" + std::to_string(::getpid()))).string();
   std::filesystem::remove_all(dir);
@@ -320,7 +320,7 @@ std::map<std::string, std::string> Files(const std::string& dir) {
 }
 
 TEST(LidarSession, ScansAreTheSameWhateverTheThreadCountAndOtherStreamsUnchanged) {
-  const std::string dir = TempDir("threads");
+  const std::string dir = LidarTempDir("threads");
   const City city = GenerateCity(ScanCity());
   std::string error;
   SessionSummary one, two;
@@ -360,7 +360,7 @@ TEST(LidarSession, ScansAreTheSameWhateverTheThreadCountAndOtherStreamsUnchanged
 }
 
 TEST(LidarSession, ScansOnlyWithoutCurbsAndTheSettingsInWorldJson) {
-  const std::string dir = TempDir("nocurbs");
+  const std::string dir = LidarTempDir("nocurbs");
   CityOptions o = ScanCity();
   o.curbs = false;
   const City city = GenerateCity(o);
@@ -413,7 +413,7 @@ TEST(LidarSession, ScansOnlyWithoutCurbsAndTheSettingsInWorldJson) {
 }
 
 TEST(WorldJson, PolesAndMarkingsReadBackAndOlderFilesStillRead) {
-  const std::string dir = TempDir("poles");
+  const std::string dir = LidarTempDir("poles");
   CityOptions o;
   o.km = 1.5;
   o.sessions = 1;
@@ -463,7 +463,7 @@ TEST(WorldJson, PolesAndMarkingsReadBackAndOlderFilesStillRead) {
 }
 
 TEST(LidarSettings, PresetsFilesAndBrokenKeysRefusedWithFileAndLine) {
-  const std::string dir = TempDir("settings");
+  const std::string dir = LidarTempDir("settings");
   LidarOptions o;
   std::string error;
   EXPECT_TRUE(o.IsValid(&error)) << error;

@@ -25,9 +25,10 @@ namespace {
 using synthetic::FakeMap;
 using synthetic::Polyline;
 using synthetic::Scene;
+using synthetic::kDeg;
+using synthetic::MapOf;
 using synthetic::Segment;
 
-constexpr double kDeg = M_PI / 180.0;
 constexpr double kLane = 3.5;
 
 Matrix6d Covariance(double sigma_xy, double sigma_yaw) {
@@ -86,13 +87,6 @@ void Print(const char* name, const Tally& t) {
   std::printf("[ failure  ] %-58s %2d frames: %2d accepted, %2d more than 0.5 m off (worst %.2f m), "
               "%2d ambiguous\n",
               name, t.frames, t.accepted, t.wrong, t.worst_m, t.ambiguous);
-}
-
-FakeMap MapOf(const Scene& s) {
-  FakeMap map;
-  map.AddVertices(s.T_MB);
-  map.AddSplines(s);
-  return map;
 }
 
 /// The vehicle in the right lane of a symmetric street (curbs at +-3.5 m).

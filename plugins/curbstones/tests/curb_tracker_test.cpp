@@ -17,19 +17,10 @@ namespace {
 
 using synthetic::FakeMap;
 using synthetic::Scene;
+using synthetic::kDeg;
+using synthetic::MapOf;
+using synthetic::Report;
 
-constexpr double kDeg = M_PI / 180.0;
-
-FakeMap MapOf(const Scene& s, bool raw = false) {
-  FakeMap map;
-  map.AddVertices(s.T_MB);
-  if (raw) {
-    map.AddRawPoints(s);
-  } else {
-    map.AddSplines(s);
-  }
-  return map;
-}
 
 CurbObservation Observe(const Scene& s, int count = 2000, std::uint32_t seed = 11,
                         const std::vector<synthetic::Polyline>* curbs = nullptr) {
@@ -66,12 +57,6 @@ void PrintVerdict(const char* name, const plugin::FrameResult& r) {
   std::printf("[ verdict  ] %-28s accepted=%d score=%.3f input=%.0f map=%.0f inliers=%.2f | %s\n",
               name, r.accepted ? 1 : 0, get("score"), get("input_points"), get("map_points"),
               get("inlier_ratio"), r.reason.c_str());
-}
-
-std::string Report(const plugin::FrameResult& r) {
-  std::string text = r.reason;
-  for (const auto& [k, v] : r.stats) text += "\n  " + k + " = " + std::to_string(v);
-  return text;
 }
 
 Eigen::Vector3d ErrorOf(const Scene& s, const plugin::FrameResult& r) {

@@ -20,8 +20,11 @@ namespace {
 using synthetic::FakeMap;
 using synthetic::Polyline;
 using synthetic::Scene;
+using synthetic::kDeg;
+using synthetic::MapOf;
+using synthetic::Report;
+const std::vector<std::string> kReportKeys = {"input_points", "input_curb_m", "map_curb_m", "score", "overlap"};
 
-constexpr double kDeg = M_PI / 180.0;
 constexpr int kDensities[] = {40, 120, 500, 2000};
 
 /// A frame of curb points (sigma 3 cm) of `seen` (default: the scene's curbs) within 30 m, as
@@ -44,25 +47,10 @@ CurbObservation Frame(const Scene& s, int count, std::uint32_t seed,
   return o;
 }
 
-FakeMap MapOf(const Scene& s) {
-  FakeMap map;
-  map.AddVertices(s.T_MB);
-  map.AddSplines(s);
-  return map;
-}
-
 plugin::FrameResult Track(const Scene& s, const FakeMap& map, const CurbObservation& o, double x,
                           double y, double yaw) {
   CurbTracker tracker;
   return tracker.Track(o, synthetic::OffsetPrior(s.T_MB, x, y, yaw), map);
-}
-
-std::string Report(const plugin::FrameResult& r) {
-  std::string text = r.reason;
-  for (const char* k : {"input_points", "input_curb_m", "map_curb_m", "score", "overlap"}) {
-    if (r.stats.count(k)) text += std::string("\n  ") + k + " = " + std::to_string(r.stats.at(k));
-  }
-  return text;
 }
 
 TEST(CurbDensity, SceneAlignmentsAreAcceptedAtEveryDensityWithComparableErrors) {
@@ -72,17 +60,17 @@ TEST(CurbDensity, SceneAlignmentsAreAcceptedAtEveryDensityWithComparableErrors) 
     for (int count : kDensities) {
       const CurbObservation o = Frame(s, count, 17);
       const plugin::FrameResult r = Track(s, map, o, 0.0, 0.4, 2 * kDeg);
-      ASSERT_TRUE(r.accepted) << s.name << " at " << count << " points: " << Report(r);
+      ASSERT_TRUE(r.accepted) << s.name << " at " << count << " points: " << Report(r, kReportKeys);
       const Eigen::Vector3d e = synthetic::PlanarError(s.T_MB, r.constraints.poses.at(0).T_MB);
       std::printf("[ density  ] %-12s %4d points (%5.1f m of curb): lateral %6.3f m, yaw %6.3f deg, "
                   "score %.2f\n",
                   s.name.c_str(), static_cast<int>(r.stats.at("input_points")),
                   r.stats.at("input_curb_m"), e.y(), e.z() / kDeg,
                   r.stats.at("score"));
-      EXPECT_LT(std::abs(e.y()), 0.05) << s.name << " at " << count << ": " << Report(r);
-      EXPECT_LT(std::abs(e.z()), 0.3 * kDeg) << s.name << " at " << count << ": " << Report(r);
+      EXPECT_LT(std::abs(e.y()), 0.05) << s.name << " at " << count << ": " << Report(r, kReportKeys);
+      EXPECT_LT(std::abs(e.z()), 0.3 * kDeg) << s.name << " at " << count << ": " << Report(r, kReportKeys);
       if (s.name != "straight") {
-        EXPECT_LT(std::abs(e.x()), 0.15) << s.name << " at " << count << ": " << Report(r);
+        EXPECT_LT(std::abs(e.x()), 0.15) << s.name << " at " << count << ": " << Report(r, kReportKeys);
       }
     }
   }
@@ -121,9 +109,9 @@ TEST(CurbDensity, FailureScenesAreRejectedAtEveryDensity) {
                   static_cast<int>(r.stats.at("input_points")),
                   r.stats.count("input_curb_m") ? r.stats.at("input_curb_m") : -1.0,
                   r.accepted ? 1 : 0, r.reason.c_str());
-      EXPECT_FALSE(r.accepted) << c.name << " at " << count << ": " << Report(r);
+      EXPECT_FALSE(r.accepted) << c.name << " at " << count << ": " << Report(r, kReportKeys);
       EXPECT_NE(r.reason.find(c.reason), std::string::npos)
-          << c.name << " at " << count << ": " << Report(r);
+          << c.name << " at " << count << ": " << Report(r, kReportKeys);
     }
   }
 }

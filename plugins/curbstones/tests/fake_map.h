@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <limits>
+#include <string>
 #include <vector>
 
 #include "mozard/curbstones/bspline.h"
@@ -124,5 +125,28 @@ class FakeMap : public plugin::MapAccess {
     return best;
   }
 };
+
+/// A fake map of a scene: its vertex, and its curbs as splines (or as raw points).
+inline FakeMap MapOf(const Scene& s, bool raw = false) {
+  FakeMap map;
+  map.AddVertices(s.T_MB);
+  if (raw) {
+    map.AddRawPoints(s);
+  } else {
+    map.AddSplines(s);
+  }
+  return map;
+}
+
+/// A frame's reason and its stats (all of them, or only `keys`), one per line: for failure messages.
+inline std::string Report(const plugin::FrameResult& r, const std::vector<std::string>& keys = {}) {
+  std::string text = r.reason;
+  for (const auto& [k, v] : r.stats) {
+    if (keys.empty() || std::find(keys.begin(), keys.end(), k) != keys.end()) {
+      text += "\n  " + k + " = " + std::to_string(v);
+    }
+  }
+  return text;
+}
 
 }  // namespace mozard::curbstones::synthetic

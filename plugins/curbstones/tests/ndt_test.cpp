@@ -10,8 +10,8 @@ namespace mozard::curbstones {
 namespace {
 
 using synthetic::Scene;
+using synthetic::kDeg;
 
-constexpr double kDeg = M_PI / 180.0;
 
 struct Case {
   Scene scene;

@@ -31,7 +31,7 @@ class CurbMap : public synthetic::FakeMap {
 };
 
 /// A straight curb spline along x from x0 to x1 at lateral offset y (a control point every 4 m).
-CurbSpline Straight(double x0, double x1, double y, double z = 0.1) {
+CurbSpline StraightSpline(double x0, double x1, double y, double z = 0.1) {
   CurbSpline s;
   const int n = std::max(4, int(std::round((x1 - x0) / 4.0)) + 1);
   for (int i = 0; i < n; ++i) s.control_points.emplace_back(x0 + (x1 - x0) * i / (n - 1), y, z);
@@ -57,14 +57,14 @@ double Coverage(const std::vector<Eigen::Vector3d>& points, const plugin::MapAcc
 
 TEST(CurbMerge, PointsAlongExistingCurbsAreCovered) {
   CurbMap map;
-  map.splines.push_back(Straight(0, 40, 4.0));
-  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(2, 38, 4.05)), map, 0.2), 1.0);
-  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(2, 38, 5.0)), map, 0.2), 0.0);  // moved 1 m
-  EXPECT_NEAR(Coverage(Samples(Straight(20, 60, 4.0)), map, 0.2), 0.5, 0.03);  // half beyond
+  map.splines.push_back(StraightSpline(0, 40, 4.0));
+  EXPECT_DOUBLE_EQ(Coverage(Samples(StraightSpline(2, 38, 4.05)), map, 0.2), 1.0);
+  EXPECT_DOUBLE_EQ(Coverage(Samples(StraightSpline(2, 38, 5.0)), map, 0.2), 0.0);  // moved 1 m
+  EXPECT_NEAR(Coverage(Samples(StraightSpline(20, 60, 4.0)), map, 0.2), 0.5, 0.03);  // half beyond
   // Heights count too: a curb 0.5 m above (another level) is not the same curb.
-  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(2, 38, 4.0, 0.6)), map, 0.2), 0.0);
+  EXPECT_DOUBLE_EQ(Coverage(Samples(StraightSpline(2, 38, 4.0, 0.6)), map, 0.2), 0.0);
   // Chunking does not change the answer (chunks of 3 m: many small queries).
-  const auto along = Samples(Straight(-30, 70, 4.1));
+  const auto along = Samples(StraightSpline(-30, 70, 4.1));
   EXPECT_EQ(CoveredByExisting(along, map, 0.2, 3.0), CoveredByExisting(along, map, 0.2, 50.0));
   EXPECT_GT(map.queries, 20);
   // Raw fallback points are existing curbs as well; an empty map covers nothing.
@@ -72,8 +72,8 @@ TEST(CurbMerge, PointsAlongExistingCurbsAreCovered) {
   CurbPoints set;
   for (double x = 0; x <= 10; x += 0.3) set.points.emplace_back(float(x), 4.f, 0.1f);
   raw.point_sets.push_back(set);
-  EXPECT_GT(Coverage(Samples(Straight(1, 9, 4.1)), raw, 0.2), 0.95);
-  EXPECT_DOUBLE_EQ(Coverage(Samples(Straight(1, 9, 4.1)), CurbMap(), 0.2), 0.0);
+  EXPECT_GT(Coverage(Samples(StraightSpline(1, 9, 4.1)), raw, 0.2), 0.95);
+  EXPECT_DOUBLE_EQ(Coverage(Samples(StraightSpline(1, 9, 4.1)), CurbMap(), 0.2), 0.0);
   EXPECT_TRUE(CoveredByExisting({}, raw, 0.2).empty());
   // A non-finite point is never covered (and breaks nothing).
   const std::vector<bool> nan = CoveredByExisting(
@@ -83,7 +83,7 @@ TEST(CurbMerge, PointsAlongExistingCurbsAreCovered) {
   // 150 km from the map's origin it works the same (float samples: ~1 cm steps there), and an
   // absurd coordinate (cell indices beyond int) is simply not covered.
   CurbMap far;
-  far.splines.push_back(Straight(1.5e5, 1.5e5 + 40, -1e5));
+  far.splines.push_back(StraightSpline(1.5e5, 1.5e5 + 40, -1e5));
   EXPECT_DOUBLE_EQ(Coverage({Eigen::Vector3d(1.5e5 + 20, -1e5 + 0.1, 0.1)}, far, 0.2), 1.0);
   EXPECT_DOUBLE_EQ(Coverage({Eigen::Vector3d(1.5e5 + 20, -1e5 + 1, 0.1)}, far, 0.2), 0.0);
   EXPECT_DOUBLE_EQ(Coverage({Eigen::Vector3d(1e12, -1e12, 0.1)}, far, 0.2), 0.0);

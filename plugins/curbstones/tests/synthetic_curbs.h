@@ -14,6 +14,8 @@
 
 namespace mozard::curbstones::synthetic {
 
+inline constexpr double kDeg = M_PI / 180.0;
+
 using Polyline = std::vector<Eigen::Vector2d>;
 
 /// A scene: curb polylines in M (z = curb_z) and the vehicle pose T_MB inside it.

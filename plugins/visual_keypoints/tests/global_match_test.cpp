@@ -14,33 +14,16 @@
 namespace mozard::visual {
 namespace {
 
-std::vector<Camera> Cameras(const SensorRig& rig) {
-  std::vector<Camera> cameras;
-  for (const auto& m : rig.cameras) cameras.emplace_back(m);
-  return cameras;
+using testing::Cameras;
+
+/// Heading 160 deg: far from anything a map vertex or the prior could have suggested.
+testing::RenderedScene FarHeadingScene(int keypoints_per_camera = 600) {
+  return testing::RenderedScene(Pose::FromXYZRPY(6.0, -1.0, 0.1, 0.01, -0.02, 160.0 * M_PI / 180.0), 11,
+                                keypoints_per_camera, 0.7, 300);
 }
 
-struct Scene {
-  SensorRig rig = testing::SurroundRig();
-  std::vector<VisualLandmark> landmarks = testing::StreetLandmarks(4000, 11);
-  // Heading 160 deg: far from anything a map vertex or the prior could have suggested.
-  Pose truth = Pose::FromXYZRPY(6.0, -1.0, 0.1, 0.01, -0.02, 160.0 * M_PI / 180.0);
-  std::vector<CameraFrame> frames;
-  std::vector<const CameraFrame*> frame_ptrs;
-  std::vector<int> camera_of_frame;
-  explicit Scene(int keypoints_per_camera = 600) {
-    for (size_t c = 0; c < rig.cameras.size(); ++c)
-      frames.push_back(testing::RenderFrame(rig.cameras[c], truth, landmarks, keypoints_per_camera,
-                                            0.7, 300 + c));
-    for (size_t c = 0; c < frames.size(); ++c) {
-      frame_ptrs.push_back(&frames[c]);
-      camera_of_frame.push_back(static_cast<int>(c));
-    }
-  }
-};
-
 TEST(GlobalMatch, LocalizesWithoutAPoseAndGivesAFullRankInformation) {
-  Scene scene;
+  const auto scene = FarHeadingScene();
   const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
   const GlobalMatchResult r = MatchWithoutPose(GlobalMatchOptions(), tracker, scene.frame_ptrs,
                                                scene.camera_of_frame, scene.landmarks);
@@ -59,7 +42,7 @@ TEST(GlobalMatch, LocalizesWithoutAPoseAndGivesAFullRankInformation) {
 }
 
 TEST(GlobalMatch, AMapOfOtherLandmarksGivesNoPose) {
-  Scene scene;
+  const auto scene = FarHeadingScene();
   const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
   // Same places, other descriptors: no descriptor matches, or none consistent.
   const std::vector<VisualLandmark> strangers = testing::StreetLandmarks(4000, 99);
@@ -74,7 +57,7 @@ TEST(GlobalMatch, AMapOfOtherLandmarksGivesNoPose) {
 }
 
 TEST(GlobalMatch, ThePluginLocalizesFromTheHostsPositionHintWhileInitializing) {
-  Scene scene;
+  const auto scene = FarHeadingScene();
   testing::InMemoryMap map;
   for (const auto& lm : scene.landmarks) map.AddLandmark(lm);
   VisualKeypointsPlugin plugin;

@@ -50,11 +50,7 @@ const VisualLandmark& Truth(const std::vector<VisualLandmark>& truth, const Visu
   return truth[arg];
 }
 
-std::vector<Camera> Cameras(const SensorRig& rig) {
-  std::vector<Camera> c;
-  for (const auto& m : rig.cameras) c.emplace_back(m);
-  return c;
-}
+using testing::Cameras;
 
 TEST(LandmarkMapBuilder, TriangulatesTracksFromKnownPoses) {
   const SensorRig rig = StereoRig();

@@ -10,11 +10,7 @@
 namespace mozard::visual {
 namespace {
 
-std::vector<Camera> Cameras(const SensorRig& rig) {
-  std::vector<Camera> cameras;
-  for (const auto& m : rig.cameras) cameras.emplace_back(m);
-  return cameras;
-}
+using testing::Cameras;
 
 PoseWithCovariance Prior(const Pose& truth, double sigma_m, double sigma_rad) {
   Vector6d delta;
@@ -47,26 +43,14 @@ bool JacobiansMatchNumerical(const ceres::CostFunction* cost, PoseParameters* pa
   return ok;
 }
 
-struct Scene {
-  SensorRig rig = testing::SurroundRig();
-  std::vector<VisualLandmark> landmarks = testing::StreetLandmarks(4000, 7);
-  Pose truth = Pose::FromXYZRPY(3.0, 0.5, 0.1, 0.01, -0.02, 0.15);
-  std::vector<CameraFrame> frames;
-  std::vector<const CameraFrame*> frame_ptrs;
-  std::vector<int> camera_of_frame;
-  explicit Scene(int keypoints_per_camera = 1000, double noise = 0.7) {
-    for (size_t c = 0; c < rig.cameras.size(); ++c)
-      frames.push_back(testing::RenderFrame(rig.cameras[c], truth, landmarks, keypoints_per_camera,
-                                            noise, 100 + c));
-    for (size_t c = 0; c < frames.size(); ++c) {
-      frame_ptrs.push_back(&frames[c]);
-      camera_of_frame.push_back(static_cast<int>(c));
-    }
-  }
-};
+/// The tracker tests' scene: the surround rig near the origin, landmarks of seed 7.
+testing::RenderedScene TrackerScene(int keypoints_per_camera = 1000, double noise = 0.7) {
+  return testing::RenderedScene(Pose::FromXYZRPY(3.0, 0.5, 0.1, 0.01, -0.02, 0.15), 7,
+                                keypoints_per_camera, noise, 100);
+}
 
 TEST(MapTracker, LocalizesASurroundRigFromAnOffsetPrior) {
-  Scene scene;
+  const auto scene = TrackerScene();
   const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
   const auto prior = Prior(scene.truth, 0.5, 2.0 * M_PI / 180.0);
   const TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, scene.landmarks);
@@ -85,7 +69,7 @@ TEST(MapTracker, LocalizesASurroundRigFromAnOffsetPrior) {
 }
 
 TEST(MapTracker, RansacRejectsWrongLandmarkPositions) {
-  Scene scene;
+  const auto scene = TrackerScene();
   // Move 30 % of the map landmarks by metres: their matches must become outliers, the pose stay.
   auto corrupted = scene.landmarks;
   for (size_t i = 0; i < corrupted.size(); i += 3) corrupted[i].position += Eigen::Vector3d(0.0, 0.0, 1.5);
@@ -109,7 +93,7 @@ TEST(MapTracker, RansacRejectsWrongLandmarkPositions) {
 }
 
 TEST(MapTracker, ReportsWhyItFails) {
-  Scene scene;
+  const auto scene = TrackerScene();
   const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
   const auto prior = Prior(scene.truth, 0.3, 0.01);
   TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, {});
@@ -248,7 +232,7 @@ TEST(ReprojectionError, AnalyticJacobiansEqualAutoDiff) {
 }
 
 TEST(ReprojectionError, CeresOnTheConstraintsAgreesWithTheTracker) {
-  Scene scene(600, 0.5);
+  const auto scene = TrackerScene(600, 0.5);
   const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
   const auto prior = Prior(scene.truth, 0.3, 1.0 * M_PI / 180.0);
   const TrackingSummary s = tracker.Track(scene.frame_ptrs, scene.camera_of_frame, prior, scene.landmarks);

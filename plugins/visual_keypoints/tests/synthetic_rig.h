@@ -110,4 +110,37 @@ inline CameraFrame RenderFrame(const CameraModel& model, const Pose& T_MB,
   return frame;
 }
 
+/// The cameras of a rig, as the tracker takes them.
+inline std::vector<Camera> Cameras(const SensorRig& rig) {
+  std::vector<Camera> cameras;
+  for (const auto& m : rig.cameras) cameras.emplace_back(m);
+  return cameras;
+}
+
+/// The surround rig at a true pose in a street of landmarks, with each camera's rendered frame
+/// (frame_ptrs point into frames: the scene moves but does not copy).
+struct RenderedScene {
+  SensorRig rig = SurroundRig();
+  std::vector<VisualLandmark> landmarks;
+  Pose truth;
+  std::vector<CameraFrame> frames;
+  std::vector<const CameraFrame*> frame_ptrs;
+  std::vector<int> camera_of_frame;
+
+  RenderedScene(const Pose& truth_MB, unsigned landmark_seed, int keypoints_per_camera, double noise_px,
+                unsigned frame_seed)
+      : landmarks(StreetLandmarks(4000, landmark_seed)), truth(truth_MB) {
+    for (size_t c = 0; c < rig.cameras.size(); ++c)
+      frames.push_back(RenderFrame(rig.cameras[c], truth, landmarks, keypoints_per_camera, noise_px,
+                                   frame_seed + static_cast<unsigned>(c)));
+    for (size_t c = 0; c < frames.size(); ++c) {
+      frame_ptrs.push_back(&frames[c]);
+      camera_of_frame.push_back(static_cast<int>(c));
+    }
+  }
+  RenderedScene(const RenderedScene&) = delete;
+  RenderedScene& operator=(const RenderedScene&) = delete;
+  RenderedScene(RenderedScene&&) = default;
+};
+
 }  // namespace mozard::visual::testing
