@@ -27,9 +27,17 @@ add_library(mozard::mapdb_import ALIAS mozard_mapdb_import)
 target_link_libraries(mozard_mapdb_import PUBLIC mozard::mapdb mozard::core)
 mozard_target_warnings(mozard_mapdb_import)
 
-add_executable(mozard-map tools/mozard_map.cpp tools/export.cpp)
-target_link_libraries(mozard-map PRIVATE mozard::mapdb_import CLI11::CLI11
-  nlohmann_json::nlohmann_json)
+# GeoJSON/PLY export and spline sampling (mozard-map export, the web view's curb polylines).
+add_library(mozard_mapdb_export STATIC tools/export.cpp)
+target_link_libraries(mozard_mapdb_export PUBLIC mozard::mapdb PRIVATE nlohmann_json::nlohmann_json)
+mozard_target_warnings(mozard_mapdb_export)
+
+# The web view of a map (mozard-map view, and mozardd's page).
+add_subdirectory(web)
+
+add_executable(mozard-map tools/mozard_map.cpp)
+target_link_libraries(mozard-map PRIVATE mozard::mapdb_import mozard_mapdb_export mozard_mapdb_web
+  CLI11::CLI11 nlohmann_json::nlohmann_json)
 mozard_link_builtin_plugins(mozard-map)
 mozard_target_warnings(mozard-map)
 

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "export.h"
+#include "map_web.h"
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
 #include "mozard/mapdb/add_session.h"
@@ -517,6 +518,16 @@ int RunVacuum(const Common& c) {
   return kOk;
 }
 
+int RunView(const Common& c, web::ViewOptions view) {
+  view.map = c.map;
+  OpenStatus status = OpenStatus::kOk;
+  std::string error;
+  if (web::ServeMapView(view, &status, &error) != 0) {
+    return Fail(status == OpenStatus::kOk ? kFailed : ExitCodeOf(status), error);
+  }
+  return kOk;
+}
+
 int Main(int argc, char** argv) {
   CLI::App app{"mozard-map: create, inspect, query, export and maintain MOZARD map files"};
   app.require_subcommand(1);
@@ -605,6 +616,13 @@ int Main(int argc, char** argv) {
   auto* c_vacuum = app.add_subcommand("vacuum", "Compact the file (and migrate an old schema)");
   add_map(c_vacuum);
 
+  web::ViewOptions view;
+  auto* c_view = app.add_subcommand("view", "Serve the map's web view (a page to pan and zoom)");
+  add_map(c_view);
+  c_view->add_option("--port", view.port, "Port (0: any free port, printed)")
+      ->check(CLI::Range(0, 65535));
+  c_view->add_option("--bind", view.bind, "Listen address (default loopback 127.0.0.1)");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -626,6 +644,7 @@ int Main(int argc, char** argv) {
   if (c_export->parsed()) return RunExport(common, exp);
   if (c_check->parsed()) return RunCheck(common);
   if (c_vacuum->parsed()) return RunVacuum(common);
+  if (c_view->parsed()) return RunView(common, view);
   return Fail(kUsage, "no command (see --help)");
 }
 

@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include "map_web.h"
 #include "wire.h"
 
 // Last, and without its DNS macros: <arpa/nameser_compat.h> (pulled in by httplib) defines T_MB.
@@ -88,6 +89,7 @@ struct ApiServer::Impl {
   std::atomic<bool> stopping{false};
   std::atomic<int> streams{0};
   std::set<std::string> routes;
+  mapdb::web::MapWebRoutes web;  ///< the page and the map endpoints it reads, own connection
   std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
 
   using Fn = std::function<void(const httplib::Request&, httplib::Response&)>;
@@ -558,6 +560,14 @@ struct ApiServer::Impl {
     http.Post("/v1/initialize", Timed("/v1/initialize", [this](R q, S s) { PostInitialize(q, s); }));
     http.Post("/v1/flush", Timed("/v1/flush", [this](R q, S s) { PostFlush(q, s); }));
     http.Post("/v1/reload", Timed("/v1/reload", [this](R q, S s) { PostReload(q, s); }));
+    // The web view (docs/api.md, "Web view"): the page at /, its files, and the map endpoints it
+    // reads, on a read-only connection of its own (the tile cache stays the localizer's).
+    std::string web_error;
+    if (web.Open(service->config().daemon.map, &web_error)) {
+      for (const auto& r : web.Routes()) http.Get(r.path, Timed(r.path, r.handler));
+    } else {
+      spdlog::error("web view disabled: {}", web_error);
+    }
 
     // Responses httplib makes itself (unknown route, oversized body, bad request line) get the
     // same JSON shape.
