@@ -23,3 +23,8 @@ target_include_directories(mozard_mapdb_web PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(mozard_mapdb_web PUBLIC mozard::mapdb
   PRIVATE mozard_mapdb_export PkgConfig::HTTPLIB nlohmann_json::nlohmann_json Threads::Threads)
 mozard_target_warnings(mozard_mapdb_web)
+
+if(MOZARD_BUILD_TESTS)
+  mozard_add_test(NAME mapdb_web_tests SOURCES map_web_test.cpp
+    LIBS mozard_mapdb_web mozard::mapdb PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+endif()

@@ -39,3 +39,23 @@ add_test(NAME daemon_determinism_test COMMAND daemon_determinism_test)
 set_tests_properties(daemon_determinism_test PROPERTIES
   FIXTURES_REQUIRED daemon_world TIMEOUT 900 LABELS integration
   ENVIRONMENT "MOZARD_DAEMON_WORLD=${DAEMON_WORLD}")
+
+# The web view (docs/api.md, "Web view"), python3 standard library only: mozard-map view's errors
+# and map endpoints; then mozardd's page in headless Chromium while `mozard feed` streams a
+# session, and the map-only page (skipped, exit 77, when Chromium is absent).
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME web_view_cli_test
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/web_view_test.py cli
+            --mozard-map $<TARGET_FILE:mozard-map> --world ${DAEMON_WORLD})
+  set_tests_properties(web_view_cli_test PROPERTIES
+    FIXTURES_REQUIRED daemon_world TIMEOUT 120 LABELS integration)
+  add_test(NAME web_view_browser_test
+    COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/web_view_test.py browser
+            --mozard-map $<TARGET_FILE:mozard-map> --mozardd $<TARGET_FILE:mozardd>
+            --mozard $<TARGET_FILE:mozard> --world ${DAEMON_WORLD}
+            --localizer ${CMAKE_CURRENT_SOURCE_DIR}/localizer.yaml
+            --out ${CMAKE_CURRENT_BINARY_DIR}/web_view)
+  set_tests_properties(web_view_browser_test PROPERTIES
+    FIXTURES_REQUIRED daemon_world TIMEOUT 180 SKIP_RETURN_CODE 77 LABELS integration)
+endif()
