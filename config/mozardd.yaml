@@ -13,7 +13,7 @@ daemon:
   max_json_bytes: 65536      # JSON bodies, 64 KiB
   ingest_queue: 1024         # measurements waiting for the localizer
   ingest_wait_ms: 10000      # a full queue holds the request this long, then 503
-  http_threads: 8            # request threads; each SSE stream holds one
+  http_threads: 16           # request threads; each SSE stream and keep-alive connection holds one
   max_streams: 4             # concurrent /v1/pose/stream clients
   trajectory_capacity: 200000  # poses kept for /v1/trajectory (~11 MB at most)
   tile_cache_mib: 256        # tile cache budget

@@ -13,6 +13,7 @@
 #include <limits>
 #include <set>
 #include <thread>
+#include <unordered_set>
 
 #include <nlohmann/json.hpp>
 
@@ -69,6 +70,33 @@ struct Box {
   }
 };
 
+/// Thinning for drawing: one point per `resolution` x `resolution` cell (per key, e.g. a session),
+/// the first one met. Resolution 0 keeps everything.
+class Thinning {
+ public:
+  explicit Thinning(double resolution) : resolution_(resolution) {}
+  bool Keep(double x, double y, std::int64_t key = 0) {
+    if (resolution_ <= 0) return true;
+    const Cell cell{static_cast<std::int64_t>(std::floor(x / resolution_)),
+                    static_cast<std::int64_t>(std::floor(y / resolution_)), key};
+    return taken_.insert(cell).second;
+  }
+
+ private:
+  struct Cell {
+    std::int64_t ix, iy, key;
+    bool operator==(const Cell& o) const { return ix == o.ix && iy == o.iy && key == o.key; }
+  };
+  struct CellHash {
+    std::size_t operator()(const Cell& c) const {
+      const auto u = [](std::int64_t v) { return static_cast<std::uint64_t>(v); };
+      return std::hash<std::uint64_t>()(u(c.ix) * 73856093u ^ u(c.iy) * 19349663u ^ u(c.key) * 83492791u);
+    }
+  };
+  double resolution_;
+  std::unordered_set<Cell, CellHash> taken_;
+};
+
 /// Query parameters: only the allowed ones, numbers finite. False after answering 400.
 class Params {
  public:
@@ -110,6 +138,15 @@ class Params {
     return true;
   }
 
+  /// Optional `resolution` [m], in [0, 100]; 0 when absent.
+  bool Resolution(double* resolution) {
+    *resolution = 0;
+    if (!req_.has_param("resolution")) return true;
+    if (!Number("resolution", resolution)) return false;
+    if (*resolution < 0 || *resolution > 100) return Refuse("resolution: must be in [0, 100] metres");
+    return true;
+  }
+
   bool Refuse(const std::string& message) {
     Reply(res_, 400, message);
     return false;
@@ -137,8 +174,10 @@ json Polyline(const std::vector<Eigen::Vector3d>& points) {
   return out;
 }
 
-/// Elements of `r` (one layer) whose bounding box meets `box`, at most kMaxItems.
-json ElementsInBox(const QueryResult& r, const Box& box, bool* truncated) {
+/// Elements of `r` (one layer) whose bounding box meets `box`, at most kMaxItems; raw curb points
+/// thinned across the answer (an element left without points is left out).
+json ElementsInBox(const QueryResult& r, const Box& box, double resolution, bool* truncated) {
+  Thinning thinning(resolution);
   json list = json::array();
   auto keep = [&](const double b[6]) {
     if (!box.Meets(b[0], b[1], b[3], b[4])) return false;
@@ -156,8 +195,12 @@ json ElementsInBox(const QueryResult& r, const Box& box, bool* truncated) {
   for (const auto& p : r.curb_points) {
     if (BoundingBox(p, b), keep(b)) {
       json points = json::array();
-      for (const auto& q : p.points) points.push_back(Xy(q.cast<double>()));
-      list.push_back({{"id", p.id.value}, {"session", p.session.value}, {"points", points}});
+      for (const auto& q : p.points) {
+        if (thinning.Keep(q.x(), q.y())) points.push_back(Xy(q.cast<double>()));
+      }
+      if (!points.empty()) {
+        list.push_back({{"id", p.id.value}, {"session", p.session.value}, {"points", points}});
+      }
     }
   }
   for (const auto& l : r.landmarks) {
@@ -228,7 +271,8 @@ void MapWebRoutes::GetInfo(const httplib::Request& req, httplib::Response& res) 
            {"altitude_m", info.geo_reference->altitude_m}};
   }
   Reply(res, 200, "map '" + info.name + "', " + std::to_string(sessions.size()) + " sessions",
-        json{{"name", info.name},
+        json{{"live", live_},
+             {"name", info.name},
              {"created", info.created},
              {"schema_version", info.schema_version},
              {"tile_size_m", info.tile_size_m},
@@ -254,10 +298,11 @@ void MapWebRoutes::GetLayers(const httplib::Request& req, httplib::Response& res
 void MapWebRoutes::GetElements(const httplib::Request& req, httplib::Response& res) {
   Params params(req, res);
   Box box;
-  if (!params.OnlyKnown({"layer", "min_x", "min_y", "max_x", "max_y"})) return;
+  double resolution = 0;
+  if (!params.OnlyKnown({"layer", "min_x", "min_y", "max_x", "max_y", "resolution"})) return;
   const std::string layer = req.has_param("layer") ? req.get_param_value("layer") : "";
   if (layer.empty()) return (void)params.Refuse("layer: required (one of GET /v1/map/layers)");
-  if (!params.ReadBox(&box)) return;
+  if (!params.ReadBox(&box) || !params.Resolution(&resolution)) return;
   std::lock_guard<std::mutex> lock(mutex_);
   std::vector<std::string> names;
   std::string error;
@@ -273,7 +318,7 @@ void MapWebRoutes::GetElements(const httplib::Request& req, httplib::Response& r
   QueryResult result;
   if (!store_.Query(query, &result, &error)) return Reply(res, 500, "map query failed: " + error);
   bool truncated = false;
-  json list = ElementsInBox(result, box, &truncated);
+  json list = ElementsInBox(result, box, resolution, &truncated);
   const std::size_t n = list.size();
   Reply(res, 200, CountMessage(n, "elements", truncated),
         json{{"layer", layer}, {"kind", KindOf(layer)}, {"truncated", truncated},
@@ -283,7 +328,12 @@ void MapWebRoutes::GetElements(const httplib::Request& req, httplib::Response& r
 void MapWebRoutes::GetVertices(const httplib::Request& req, httplib::Response& res) {
   Params params(req, res);
   Box box;
-  if (!params.OnlyKnown({"min_x", "min_y", "max_x", "max_y"}) || !params.ReadBox(&box)) return;
+  double resolution = 0;
+  if (!params.OnlyKnown({"min_x", "min_y", "max_x", "max_y", "resolution"}) ||
+      !params.ReadBox(&box) || !params.Resolution(&resolution)) {
+    return;
+  }
+  Thinning thinning(resolution);
   std::vector<MapVertex> vertices;
   std::string error;
   {
@@ -296,7 +346,7 @@ void MapWebRoutes::GetVertices(const httplib::Request& req, httplib::Response& r
   bool truncated = false;
   for (const auto& v : vertices) {
     const Eigen::Vector3d& t = v.T_MB.translation();
-    if (!box.Contains(t.x(), t.y())) continue;
+    if (!box.Contains(t.x(), t.y()) || !thinning.Keep(t.x(), t.y(), v.session.value)) continue;
     if (list.size() >= kMaxItems) {
       truncated = true;
       break;
@@ -346,7 +396,7 @@ int ServeMapView(const ViewOptions& options, OpenStatus* status, std::string* er
   sigaddset(&signals, SIGINT);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
-  MapWebRoutes routes;
+  MapWebRoutes routes(/*live=*/false);
   if (!routes.Open(options.map, error)) {
     *status = routes.status();
     return -1;
@@ -364,7 +414,8 @@ int ServeMapView(const ViewOptions& options, OpenStatus* status, std::string* er
                                 : "request refused");
         return httplib::Server::HandlerResponse::Handled;
       }));
-  http.new_task_queue = [] { return new httplib::ThreadPool(4); };
+  // A browser keeps up to 6 connections open, each holding a thread while it is kept alive.
+  http.new_task_queue = [] { return new httplib::ThreadPool(16); };
 
   errno = 0;
   const int port = options.port == 0 ? http.bind_to_any_port(options.bind)

@@ -31,6 +31,9 @@ inline constexpr double kSplineStepM = 0.5;      ///< curb spline sampling [m]
 
 class MapWebRoutes {
  public:
+  /// `live`: the server also has the pose endpoints (mozardd); /v1/map/info says so to the page.
+  explicit MapWebRoutes(bool live) : live_(live) {}
+
   using Handler = std::function<void(const httplib::Request&, httplib::Response&)>;
   struct Route {
     std::string path;  ///< exact path, GET only
@@ -53,6 +56,7 @@ class MapWebRoutes {
   void GetElements(const httplib::Request& req, httplib::Response& res);
   void GetVertices(const httplib::Request& req, httplib::Response& res);
 
+  bool live_;
   MapStore store_;
   std::mutex mutex_;  ///< one request at a time on the connection
 };

@@ -60,7 +60,7 @@ class MapWebTest : public ::testing::Test {
   }
 
   test::TempDir dir_;
-  MapWebRoutes routes_;
+  MapWebRoutes routes_{/*live=*/false};
   std::map<std::string, MapWebRoutes::Handler> handlers_;
 };
 
@@ -115,6 +115,13 @@ TEST_F(MapWebTest, VerticesInTheBox) {
     EXPECT_GE(v["position"][0].get<double>(), 10.5);
     EXPECT_LE(v["position"][0].get<double>(), 20.5);
   }
+  // Thinned to one per 5 m cell: x 11..14, 15..19, 20 are three cells.
+  auto params = Box("", 10.5, -1, 20.5, 1);
+  params.emplace_back("resolution", "5");
+  const json thin = Get("/v1/map/vertices", params, &status);
+  ASSERT_EQ(status, 200);
+  ASSERT_EQ(thin["vertices"].size(), 3u);
+  EXPECT_EQ(thin["vertices"][0]["position"], json({11.0, 0.0}));
 }
 
 TEST_F(MapWebTest, InfoHasTheExtentAndTheSessions) {

@@ -1,7 +1,8 @@
 // The MOZARD web view (docs/api.md, "Web view"): the map from the /v1/map endpoints, drawn with
 // Leaflet in the map's metric frame M (L.CRS.Simple: one unit = one metre, lat = y, lng = x), and,
 // when mozardd serves the page, the pose, its covariance, the trajectory and the modalities'
-// verdicts live from the SSE pose stream. Map-only (mozard-map view) when /v1/status is absent.
+// verdicts live from the SSE pose stream. Map-only when /v1/map/info says it is not live
+// (mozard-map view).
 'use strict';
 
 const PALETTE = ['#8e44ad', '#16a085', '#c0392b', '#2c3e50', '#d35400', '#7f8c8d'];
@@ -56,7 +57,7 @@ function addOverlay(group, label, color) {
 }
 
 function addLayer(name, kind, color) {
-  const layer = {name, kind, color, group: L.layerGroup(), box: null, request: 0};
+  const layer = {name, kind, color, group: L.layerGroup(), box: null, resolution: 0, request: 0};
   const label = (STYLE[kind] && kind !== 'generic') ? STYLE[kind].label : name;
   addOverlay(layer.group, label, color);
   const item = document.createElement('li');
@@ -131,9 +132,15 @@ function queryBox() {
   return box;
 }
 
-async function loadLayer(layer, box) {
+// Raw curb points and vertices are thinned by the server to about two pixels.
+function resolution() {
+  return Math.max(0.05, 2 / Math.pow(2, map.getZoom()));
+}
+
+async function loadLayer(layer, box, res) {
   const request = ++layer.request;
-  const q = ['min_x', 'min_y', 'max_x', 'max_y'].map((k) => `${k}=${box[k].toFixed(2)}`).join('&');
+  const q = ['min_x', 'min_y', 'max_x', 'max_y'].map((k) => `${k}=${box[k].toFixed(2)}`).join('&') +
+            `&resolution=${res.toFixed(3)}`;
   const url = layer.kind === 'vertex' ? `/v1/map/vertices?${q}`
       : `/v1/map/elements?layer=${encodeURIComponent(layer.name)}&${q}`;
   const body = await getJson(url);
@@ -144,6 +151,7 @@ async function loadLayer(layer, box) {
     layer.group.addLayer(layer.kind === 'vertex' ? drawVertex(layer, item) : drawElement(layer, item));
   }
   layer.box = box;
+  layer.resolution = res;
   const count = document.querySelector(`#layer-counts li[data-layer="${layer.name}"] .count`);
   count.textContent = items.length + (body.truncated ? ' (truncated: zoom in)' : '');
   count.parentElement.dataset.count = items.length;
@@ -157,10 +165,12 @@ async function refreshLayers() {
   $('note').textContent = tooWide
       ? `The view is wider than ${limits.max_box_edge_m} m: zoom in to load map elements.` : '';
   if (tooWide) return;
-  const box = queryBox();
-  const stale = layers.filter((l) => map.hasLayer(l.group) && !(l.box && contains(l.box, view)));
+  const box = queryBox(), res = resolution();
+  // Stale: the view left the loaded box, or zooming in asks for finer points than were loaded.
+  const stale = layers.filter((l) => map.hasLayer(l.group) &&
+      !(l.box && contains(l.box, view) && l.resolution <= 1.5 * res));
   try {
-    await Promise.all(stale.map((l) => loadLayer(l, box)));
+    await Promise.all(stale.map((l) => loadLayer(l, box, res)));
     showError('');
   } catch (err) {
     showError(err.message);
@@ -324,10 +334,8 @@ function render() {
   }
 }
 
-async function startLive() {
-  const status = await fetch('/v1/status');
-  if (status.status === 404) return false;  // mozard-map view: the map only
-  if (!status.ok) throw new Error('/v1/status: ' + status.status);
+async function startLive(info) {
+  if (!info.live) return false;  // mozard-map view: the map only
   $('live').hidden = false;
   // The pose first, then the trajectory (which holds it), then the stream after it.
   const pose = await getJson('/v1/pose');
@@ -351,8 +359,7 @@ function setConnection(text, cls) {
 
 async function main() {
   try {
-    await loadMap();
-    const isLive = await startLive();
+    const isLive = await startLive(await loadMap());
     document.body.dataset.mode = isLive ? 'live' : 'map';
     $('sessions').hidden = isLive;
     if (!isLive) setConnection('map only', 'map');

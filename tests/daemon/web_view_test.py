@@ -17,6 +17,7 @@ import argparse
 import base64
 import fcntl
 import json
+import math
 import os
 import shutil
 import signal
@@ -156,6 +157,16 @@ def run_cli(args):
     check(status == 200 and len(ids_all) > 0 and all_points["kind"] == "curb_points" and
           all(len(e["points"]) > 0 for e in all_points["elements"]),
           "/v1/map/elements: %d raw curb point sets in the extent" % len(ids_all))
+    # Thinning for drawing: one point per 1 m cell, and every cell of the full set still has one.
+    status, thin = get_json(url + "/v1/map/elements?layer=curb_points&resolution=1&" + whole)
+    cells = lambda elements: {(math.floor(x), math.floor(y)) for e in elements for x, y in e["points"]}
+    thin_points = sum(len(e["points"]) for e in thin["elements"])
+    all_cells, thin_cells = cells(all_points["elements"]), cells(thin["elements"])
+    check(status == 200 and thin_points <= 1.01 * len(all_cells) + 5 and
+          len(thin_cells) >= 0.99 * len(all_cells),
+          "resolution=1 thins %d raw curb points to %d, covering %d of %d occupied 1 m cells" %
+          (sum(len(e["points"]) for e in all_points["elements"]), thin_points, len(thin_cells),
+           len(all_cells)))
     status, part = get_json(url + "/v1/map/elements?layer=curb_points&" +
                             box_query(info["extent"], 0.3))
     ids_part = {e["id"] for e in part["elements"]}
@@ -183,6 +194,8 @@ def run_cli(args):
          "the box is empty"),
         ("/v1/map/elements?layer=curb_points&min_x=0&min_y=0&max_x=2001&max_y=1", 400,
          "larger than 2000 m"),
+        ("/v1/map/vertices?min_x=0&min_y=0&max_x=1&max_y=1&resolution=-1", 400,
+         "resolution: must be in [0, 100]"),
         ("/v1/map/vertices?min_x=0&min_y=0&max_x=1&max_y=1&session=1", 400,
          "unknown query parameter 'session'"),
         ("/v1/map/layers?x=1", 400, "unknown query parameter 'x'"),

@@ -89,7 +89,7 @@ struct ApiServer::Impl {
   std::atomic<bool> stopping{false};
   std::atomic<int> streams{0};
   std::set<std::string> routes;
-  mapdb::web::MapWebRoutes web;  ///< the page and the map endpoints it reads, own connection
+  mapdb::web::MapWebRoutes web{/*live=*/true};  ///< the page and its map endpoints
   std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
 
   using Fn = std::function<void(const httplib::Request&, httplib::Response&)>;

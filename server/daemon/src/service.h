@@ -40,7 +40,7 @@ struct DaemonOptions {
   std::int64_t max_json_bytes = 64ll << 10;  ///< JSON bodies [bytes]
   int ingest_queue = 1024;      ///< measurements waiting for the worker, >= 1
   int ingest_wait_ms = 10000;   ///< a full queue makes the request wait this long, then 503
-  int http_threads = 8;         ///< request threads (SSE streams hold one each), >= 2
+  int http_threads = 16;        ///< request threads (SSE streams and a browser's keep-alive connections hold one each), >= 2
   int max_streams = 4;          ///< concurrent /v1/pose/stream clients, >= 0
   int trajectory_capacity = 200000;  ///< poses kept for /v1/trajectory (oldest dropped), >= 1
   double tile_cache_mib = 256;  ///< tile cache byte budget [MiB], > 0
