@@ -13,7 +13,7 @@
 #include <limits>
 #include <set>
 #include <thread>
-#include <unordered_set>
+#include <unordered_map>
 
 #include <nlohmann/json.hpp>
 
@@ -71,16 +71,25 @@ struct Box {
 };
 
 /// Thinning for drawing: one point per `resolution` x `resolution` cell (per key, e.g. a session),
-/// the first one met. Resolution 0 keeps everything.
+/// the first one met, which stands for (weighs) all the cell's points. Resolution 0 keeps all.
 class Thinning {
  public:
   explicit Thinning(double resolution) : resolution_(resolution) {}
-  bool Keep(double x, double y, std::int64_t key = 0) {
-    if (resolution_ <= 0) return true;
+  bool active() const { return resolution_ > 0; }
+
+  /// True when the point is the first of its cell; `*slot` is the cell's number.
+  bool Keep(double x, double y, std::int64_t key = 0, std::size_t* slot = nullptr) {
+    if (!active()) return true;
     const Cell cell{static_cast<std::int64_t>(std::floor(x / resolution_)),
                     static_cast<std::int64_t>(std::floor(y / resolution_)), key};
-    return taken_.insert(cell).second;
+    const auto [it, added] = slots_.emplace(cell, weights_.size());
+    if (added) weights_.push_back(0);
+    ++weights_[it->second];
+    if (slot) *slot = it->second;
+    return added;
   }
+  /// How many points the cell's kept point stands for.
+  int Weight(std::size_t slot) const { return weights_[slot]; }
 
  private:
   struct Cell {
@@ -94,7 +103,8 @@ class Thinning {
     }
   };
   double resolution_;
-  std::unordered_set<Cell, CellHash> taken_;
+  std::unordered_map<Cell, std::size_t, CellHash> slots_;
+  std::vector<int> weights_;  ///< per slot
 };
 
 /// Query parameters: only the allowed ones, numbers finite. False after answering 400.
@@ -192,16 +202,28 @@ json ElementsInBox(const QueryResult& r, const Box& box, double resolution, bool
                       {"points", Polyline(SampleSpline(s, kSplineStepM))}});
     }
   }
+  std::vector<std::pair<std::size_t, std::vector<std::size_t>>> slots;  // list index, per point
   for (const auto& p : r.curb_points) {
     if (BoundingBox(p, b), keep(b)) {
       json points = json::array();
+      std::vector<std::size_t> point_slots;
       for (const auto& q : p.points) {
-        if (thinning.Keep(q.x(), q.y())) points.push_back(Xy(q.cast<double>()));
+        std::size_t slot = 0;
+        if (!thinning.Keep(q.x(), q.y(), 0, &slot)) continue;
+        points.push_back(Xy(q.cast<double>()));
+        point_slots.push_back(slot);
       }
-      if (!points.empty()) {
-        list.push_back({{"id", p.id.value}, {"session", p.session.value}, {"points", points}});
-      }
+      if (points.empty()) continue;
+      slots.emplace_back(list.size(), std::move(point_slots));
+      list.push_back({{"id", p.id.value}, {"session", p.session.value}, {"points", points}});
     }
+  }
+  // Weights are final once every point was met.
+  for (const auto& [index, point_slots] : slots) {
+    if (!thinning.active()) break;
+    json weights = json::array();
+    for (std::size_t s : point_slots) weights.push_back(thinning.Weight(s));
+    list[index]["weights"] = std::move(weights);
   }
   for (const auto& l : r.landmarks) {
     if (BoundingBox(l, b), keep(b)) {

@@ -8,7 +8,7 @@
 const PALETTE = ['#8e44ad', '#16a085', '#c0392b', '#2c3e50', '#d35400', '#7f8c8d'];
 const STYLE = {
   curb_spline: {color: '#e67e22', label: 'curb splines'},
-  curb_points: {color: '#555555', label: 'raw curb points'},
+  curb_points: {color: '#3d3d3d', label: 'raw curb points'},
   landmark: {color: '#2980b9', label: 'landmarks'},
   vertex: {color: '#27ae60', label: 'vertices'},
 };
@@ -84,9 +84,10 @@ function drawElement(layer, e) {
   switch (layer.kind) {
     case 'curb_spline':
       return L.polyline(e.points.map(xy), {...style, weight: 2.5});
-    case 'curb_points':
-      return L.layerGroup(e.points.map((p) => L.circleMarker(xy(p), {
-        ...style, radius: 1.5, weight: 0, fillOpacity: 0.8})));
+    case 'curb_points':  // a thinned point is darker the more points it stands for
+      return L.layerGroup(e.points.map((p, i) => L.circleMarker(xy(p), {
+        ...style, radius: 1.5, weight: 0,
+        fillOpacity: Math.min(0.9, 0.1 + 0.08 * (e.weights ? e.weights[i] : 8))})));
     case 'landmark':
       return L.circleMarker(xy(e.position), {...style, radius: 2, weight: 0, fillOpacity: 0.7,
                                               info: info + ` · ${e.observations} observations`});
@@ -175,14 +176,16 @@ async function refreshLayers() {
   } catch (err) {
     showError(err.message);
   }
-  document.body.dataset.ready = '1';
+  // Ready (for a reader of the DOM, such as the browser test) once every shown layer is drawn.
+  if (layers.every((l) => !map.hasLayer(l.group) || l.box)) document.body.dataset.ready = '1';
 }
 
 async function loadMap() {
   const info = await getJson('/v1/map/info');
   limits = info.limits;
   sessionNames = Object.fromEntries(info.sessions.map((s) => [s.id, s.name]));
-  $('map-name').textContent = `map “${info.name}” · ${info.sessions.length} sessions` +
+  const n = info.sessions.length;
+  $('map-name').textContent = `map “${info.name}” · ${n} session${n === 1 ? '' : 's'}` +
       (info.geo_reference ? ` · origin ${info.geo_reference.latitude_deg.toFixed(5)}°, ` +
                             `${info.geo_reference.longitude_deg.toFixed(5)}°` : '');
   const rows = $('sessions').querySelector('tbody');
@@ -272,28 +275,38 @@ function headingPoints(pose) {
 
 const fmt = (v, digits) => (v === undefined || v === null) ? '–' : Number(v).toFixed(digits);
 
-function statsText(stats) {
-  return Object.entries(stats || {}).map(([k, v]) =>
+function statsText(entries) {
+  return entries.map(([k, v]) =>
       `${k} ${typeof v === 'number' && !Number.isInteger(v) ? v.toPrecision(3) : v}`).join(', ');
 }
 
+// One card per plugin: its newest verdict, the reason, the score and inlier numbers, and every
+// other number of its stats folded away.
 function renderModalities(newest) {
-  const body = $('modalities').querySelector('tbody');
-  body.replaceChildren();
+  const list = $('modalities');
+  list.replaceChildren();
   for (const name of Object.keys(live.modalities).sort()) {
     const m = live.modalities[name];
-    const tr = body.insertRow();
-    tr.dataset.plugin = name;
-    tr.dataset.accepted = m.accepted;
-    tr.className = (m.accepted ? 'accepted' : 'rejected') + (m.stamp_ns === newest ? ' newest' : '');
+    const card = document.createElement('div');
+    card.dataset.plugin = name;
+    card.dataset.accepted = m.accepted;
+    card.className = 'modality ' + (m.accepted ? 'accepted' : 'rejected') +
+                     (m.stamp_ns === newest ? ' newest' : '');
     const age = (newest - m.stamp_ns) / 1e9;
-    tr.insertCell().textContent = name + (age > 0 ? ` (${age.toFixed(1)} s ago)` : '');
-    const verdict = tr.insertCell();
-    verdict.innerHTML = '<b></b><br><span class="reason"></span>';
-    verdict.firstChild.textContent = m.accepted ? 'accepted' : 'rejected';
-    verdict.querySelector('.reason').textContent = m.reason;
-    tr.insertCell().textContent = statsText(m.stats);
-    tr.insertCell().textContent = fmt(m.milliseconds, 2);
+    card.innerHTML = '<div class="head"><b class="name"></b> <span class="verdict"></span>' +
+                     '<span class="ms"></span></div><div class="reason"></div>' +
+                     '<div class="key-stats"></div><details><summary>all stats</summary>' +
+                     '<div class="all-stats"></div></details>';
+    card.querySelector('.name').textContent = name;
+    card.querySelector('.verdict').textContent = (m.accepted ? 'accepted' : 'rejected') +
+                                                 (age > 0 ? ` · ${age.toFixed(1)} s ago` : '');
+    card.querySelector('.ms').textContent = fmt(m.milliseconds, 2) + ' ms';
+    card.querySelector('.reason').textContent = m.reason;
+    const entries = Object.entries(m.stats || {});
+    card.querySelector('.key-stats').textContent =
+        statsText(entries.filter(([k]) => /score|inlier|match/.test(k)));
+    card.querySelector('.all-stats').textContent = statsText(entries);
+    list.appendChild(card);
   }
 }
 

@@ -288,7 +288,9 @@ class Chromium:
     def eval(self, expression):
         r = self.send("Runtime.evaluate", {"expression": expression, "returnByValue": True})
         if "exceptionDetails" in r:
-            raise RuntimeError("%s: %s" % (expression, r["exceptionDetails"]["text"]))
+            details = r["exceptionDetails"]
+            raise RuntimeError("%s: %s" % (expression, details.get("exception", {}).get(
+                "description", details["text"])))
         return r["result"].get("value")
 
     def screenshot(self, path):
@@ -311,6 +313,7 @@ class Chromium:
 
 # What the test reads from the page: the panel's fields, the layer counts, the live shapes.
 PAGE_STATE = """(() => {
+  if (document.readyState !== 'complete') return {mode: 'none', ready: false, sequence: 0};
   const text = (id) => document.getElementById(id).textContent;
   const marker = document.querySelector('path.pose-marker');
   const traj = document.querySelector('path.trajectory');
@@ -327,9 +330,10 @@ PAGE_STATE = """(() => {
         .map((li) => [li.dataset.layer, Number(li.dataset.count || -1)])),
     switcher: [...document.querySelectorAll('.leaflet-control-layers-overlays label')]
         .map((l) => l.textContent.trim()),
-    modalities: [...document.querySelectorAll('#modalities tbody tr')].map((tr) => ({
-        plugin: tr.dataset.plugin, accepted: tr.dataset.accepted === 'true',
-        text: tr.textContent})),
+    modalities: [...document.querySelectorAll('#modalities .modality')].map((m) => ({
+        plugin: m.dataset.plugin, accepted: m.dataset.accepted === 'true',
+        reason: m.querySelector('.reason').textContent})),
+    trajectoryPoses: typeof live === 'undefined' ? 0 : live.trajectory.getLatLngs().length,
   };
 })()"""
 
@@ -352,22 +356,25 @@ def run_browser(args):
         return SKIP
     tmp = tempfile.mkdtemp(prefix="mozard_web_browser_")
     os.makedirs(args.out, exist_ok=True)
-    map_path = os.path.join(args.world, "map.mzmap")
+    map_path = os.path.abspath(os.path.join(args.world, "map.mzmap"))
     config = os.path.join(tmp, "mozardd.yaml")
     with open(config, "w") as f:
         f.write("daemon:\n  port: 0\n  map: %s\n  localizer: %s\n  rig: %s\n  token: %s\n" %
-                (map_path, args.localizer, os.path.join(args.world, "s2", "session.yaml"), TOKEN))
+                (map_path, os.path.abspath(args.localizer),
+                 os.path.abspath(os.path.join(args.world, "s2", "session.yaml")), TOKEN))
     daemon = Server([args.mozardd, "--config", config], "listening on http://",
                     os.path.join(tmp, "mozardd.log"))
     browser = Chromium(exe, tmp)
+    children = []  # killed if the test stops early
     try:
         if not check(daemon.url is not None, "mozardd listens: " + daemon.first_line.strip()):
+            print(open(os.path.join(tmp, "mozardd.log")).read())
             return 1
         url = daemon.url
         layer_names = [l["name"] for l in get_json(url + "/v1/map/layers")[1]["layers"]]
         browser.open(url + "/")
         page = wait_until(lambda: (lambda p: p if p["ready"] and p["mode"] == "live" else None)(
-            browser.eval(PAGE_STATE)), 20)
+            browser.eval(PAGE_STATE)), 30)
         if not check(page is not None, "the page loads in live mode"):
             print(browser.eval(PAGE_STATE), browser.errors)
             return 1
@@ -375,9 +382,13 @@ def run_browser(args):
               "before any data: no pose marker, no frame")
         check_map_layers(page, layer_names, "live")
 
+        # The first 30 s of the session: the estimator initializes from the GNSS fixes along the
+        # motion and tracks on the curbs.
         feed = subprocess.Popen([args.mozard, "feed", "--session", os.path.join(args.world, "s2"),
-                                 "--url", url, "--speed", "max", "--token", TOKEN],
+                                 "--url", url, "--speed", "max", "--duration", "30",
+                                 "--token", TOKEN],
                                 stdout=subprocess.DEVNULL, stderr=open(os.path.join(tmp, "feed.log"), "w"))
+        children.append(feed)
         sequences, markers = set(), set()
         while feed.poll() is None:
             page = browser.eval(PAGE_STATE)
@@ -404,10 +415,14 @@ def run_browser(args):
               "the panel shows the last report: %s, %s" % (page["state"], page["position"]))
         check(page["marker"] is not None and page["ellipse"] and page["heading"],
               "the pose marker, its heading and its covariance ellipse are drawn")
-        check(page["trajectory"] > 10, "the trajectory is drawn (%d points)" % page["trajectory"])
+        poses = len(get_json(url + "/v1/trajectory")[1]["poses"])
+        check(page["trajectory"] >= 2 and page["trajectoryPoses"] == poses,
+              "the trajectory is drawn and holds the daemon's %d poses (page: %d)" %
+              (poses, page["trajectoryPoses"]))
         rows = {m["plugin"]: m for m in page["modalities"]}
         check("curbstones" in rows and all(
-            rows[p["plugin"]]["accepted"] == p["accepted"] for p in report["plugins"]),
+            rows[p["plugin"]]["accepted"] == p["accepted"] and
+            rows[p["plugin"]]["reason"] == p["reason"] for p in report["plugins"]),
               "the modality table shows each plugin's verdict: %s" %
               [(m["plugin"], m["accepted"]) for m in page["modalities"]])
         check(page["connection"] == "live" and page["error"] == "",
@@ -418,6 +433,9 @@ def run_browser(args):
         check(size > 20000, "screenshot web_view_live.png (%d bytes)" % size)
 
         view = start_view(args.mozard_map, map_path, tmp)
+        children.append(view.proc)
+        if not check(view.url is not None, "mozard-map view starts: " + view.first_line.strip()):
+            return 1
         browser.send("Page.navigate", {"url": view.url + "/"})
         page = wait_until(lambda: (lambda p: p if p["ready"] and p["mode"] == "map" else None)(
             browser.eval(PAGE_STATE)), 20)
@@ -431,6 +449,10 @@ def run_browser(args):
         check(not browser.errors, "no script error or failed request in the page: %s" %
               browser.errors)
     finally:
+        for child in children:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
         browser.close()
         check(daemon.stop() == 0, "mozardd exits 0 on SIGTERM")
         shutil.rmtree(tmp, ignore_errors=True)

@@ -34,6 +34,7 @@ struct FeedArgs {
   std::string token;
   std::string out;
   double time_offset_s = 0.0;  ///< added to every stamp sent (a second lap of the same session)
+  double duration_s = 0.0;     ///< only the first this many seconds of the session (0: all)
   std::vector<std::string> streams = {"odometry", "gnss", "curbs", "lidar", "keypoints", "images"};
 };
 
@@ -162,6 +163,11 @@ int RunFeed(const FeedArgs& args) {
       return cli::kExitUsage;
     }
   }
+  if (!(args.duration_s >= 0.0 && args.duration_s <= 1e7)) {
+    std::fprintf(stderr, "mozard feed: --duration: seconds >= 0 (0: the whole session), got %g\n",
+                 args.duration_s);
+    return cli::kExitUsage;
+  }
   if (!(args.time_offset_s >= 0.0 && args.time_offset_s <= 1e6)) {
     std::fprintf(stderr, "mozard feed: --time-offset: seconds in [0, 1e6], got %g\n",
                  args.time_offset_s);
@@ -230,6 +236,12 @@ int RunFeed(const FeedArgs& args) {
   std::stable_sort(events.begin(), events.end(), [](const Event& a, const Event& b) {
     return std::tie(a.stamp.ns, a.order, a.camera) < std::tie(b.stamp.ns, b.order, b.camera);
   });
+  if (args.duration_s > 0.0 && !events.empty()) {
+    const Stamp end = events.front().stamp + Duration::FromSeconds(args.duration_s);
+    events.erase(std::find_if(events.begin(), events.end(),
+                              [&](const Event& e) { return e.stamp >= end; }),
+                 events.end());
+  }
 
   const auto wall0 = std::chrono::steady_clock::now();
   std::map<int, std::int64_t> rejected;  // by HTTP status
@@ -295,6 +307,8 @@ MOZARD_COMMAND(feed, "Stream a recorded session into a running mozardd", [](CLI:
   app.add_option("--out", args->out, "Write the daemon's trajectory (TUM) here after the feed");
   app.add_option("--time-offset", args->time_offset_s,
                  "Seconds added to every stamp (feed a session again as a second lap)");
+  app.add_option("--duration", args->duration_s,
+                 "Only the first this many seconds of the session (default 0: all of it)");
   app.add_option("--streams", args->streams,
                  "Streams to send (default: odometry gnss curbs lidar keypoints images)")
       ->delimiter(',');
