@@ -384,6 +384,7 @@ def run_browser(args):
 
         # The first 30 s of the session: the estimator initializes from the GNSS fixes along the
         # motion and tracks on the curbs.
+        feed_start = time.time()
         feed = subprocess.Popen([args.mozard, "feed", "--session", os.path.join(args.world, "s2"),
                                  "--url", url, "--speed", "max", "--duration", "30",
                                  "--token", TOKEN],
@@ -397,7 +398,8 @@ def run_browser(args):
             if page["marker"]:
                 markers.add(page["marker"])
             time.sleep(0.05)
-        check(feed.returncode == 0, "mozard feed sends the session (exit %d)" % feed.returncode)
+        check(feed.returncode == 0, "mozard feed sends 30 s of the session (exit %d, %.1f s)" %
+              (feed.returncode, time.time() - feed_start))
         check(len(sequences) >= 3 and len(markers) >= 3,
               "while the feed runs the panel and the marker update live: %d frame numbers, "
               "%d marker positions seen" % (len(sequences), len(markers)))
@@ -460,6 +462,7 @@ def run_browser(args):
 
 
 def main():
+    start = time.time()
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("part", choices=["cli", "browser"])
     parser.add_argument("--mozard-map", required=True)
@@ -475,7 +478,8 @@ def main():
     code = run_cli(args) if args.part == "cli" else run_browser(args)
     if code == SKIP:
         return SKIP
-    print("%d failed" % len(failures) if failures else "all checks passed")
+    print(("%d failed" % len(failures) if failures else "all checks passed") +
+          " (%.1f s)" % (time.time() - start))
     return 1 if failures or code else 0
 
 
