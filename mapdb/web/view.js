@@ -29,6 +29,13 @@ let limits = {max_box_edge_m: 2000};
 let sessionNames = {};
 const layers = [];  // {name, kind, color, group, box, request}
 
+// Layer and session names come from the map: never markup.
+function escapeHtml(text) {
+  const div = document.createElement('div');
+  div.textContent = text;
+  return div.innerHTML;
+}
+
 function showError(message) {
   $('error').textContent = message ? message : '';
 }
@@ -57,8 +64,8 @@ function addOverlay(group, label, color) {
 }
 
 function addLayer(name, kind, color) {
-  const layer = {name, kind, color, group: L.layerGroup(), box: null, resolution: 0, request: 0};
-  const label = (STYLE[kind] && kind !== 'generic') ? STYLE[kind].label : name;
+  const layer = {name, kind, color, group: L.featureGroup(), box: null, resolution: 0, request: 0};
+  const label = escapeHtml((STYLE[kind] && kind !== 'generic') ? STYLE[kind].label : name);
   addOverlay(layer.group, label, color);
   const item = document.createElement('li');
   item.dataset.layer = name;
@@ -68,7 +75,10 @@ function addLayer(name, kind, color) {
   paintSwatches();
   layer.group.on('click', (e) => {
     const info = e.layer.options.info;
-    if (info) L.popup().setLatLng(e.latlng).setContent(info).openOn(map);
+    if (!info) return;
+    const text = document.createElement('div');
+    text.textContent = info;
+    L.popup().setLatLng(e.latlng).setContent(text).openOn(map);
   });
   layers.push(layer);
 }
@@ -85,7 +95,7 @@ function drawElement(layer, e) {
     case 'curb_spline':
       return L.polyline(e.points.map(xy), {...style, weight: 2.5});
     case 'curb_points':  // a thinned point is darker the more points it stands for
-      return L.layerGroup(e.points.map((p, i) => L.circleMarker(xy(p), {
+      return L.featureGroup(e.points.map((p, i) => L.circleMarker(xy(p), {
         ...style, radius: 1.5, weight: 0,
         fillOpacity: Math.min(0.9, 0.1 + 0.08 * (e.weights ? e.weights[i] : 8))})));
     case 'landmark':

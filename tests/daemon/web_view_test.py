@@ -293,6 +293,9 @@ class Chromium:
                 "description", details["text"])))
         return r["result"].get("value")
 
+    def mouse(self, kind, x, y, **extra):
+        self.send("Input.dispatchMouseEvent", dict(type=kind, x=x, y=y, **extra))
+
     def screenshot(self, path):
         data = base64.b64decode(self.send("Page.captureScreenshot", {"format": "png"})["data"])
         with open(path, "wb") as f:
@@ -346,6 +349,57 @@ def check_map_layers(page, layer_names, what):
           "%s: every layer is loaded; raw curb points and vertices are drawn" % what)
     check(len(page["switcher"]) >= len(page["layers"]),
           "%s: the layer switch has an entry per layer: %s" % (what, page["switcher"]))
+
+
+def check_interaction(browser):
+    """Leaflet's own pan, zoom and popups, by mouse events as a user makes them."""
+    view = lambda: browser.eval("({zoom: map.getZoom(), x: map.getCenter().lng, "
+                                "y: map.getCenter().lat})")
+    before = view()
+    browser.mouse("mouseMoved", 500, 400)
+    browser.mouse("mouseWheel", 500, 400, deltaX=0, deltaY=-300)
+    zoomed = wait_until(lambda: (lambda v: v if v["zoom"] > before["zoom"] else None)(view()), 5)
+    check(zoomed is not None, "the mouse wheel zooms in (zoom %.2f -> %s)" %
+          (before["zoom"], zoomed and "%.2f" % zoomed["zoom"]))
+    time.sleep(0.5)
+    start = view()
+    browser.mouse("mousePressed", 500, 400, button="left", clickCount=1)
+    for step in range(1, 11):
+        browser.mouse("mouseMoved", 500 - 20 * step, 400, button="left")
+    browser.mouse("mouseReleased", 300, 400, button="left", clickCount=1)
+    moved = wait_until(lambda: (lambda v: v if v["x"] > start["x"] + 1 else None)(view()), 5)
+    check(moved is not None, "dragging the map to the left pans it east (x %.1f -> %s)" %
+          (start["x"], moved and "%.1f" % moved["x"]))
+    # A click on a drawn vertex opens its popup.
+    point = browser.eval("""(() => {
+      const group = layers.find((l) => l.kind === 'vertex').group;
+      const size = map.getSize();
+      for (const v of group.getLayers()) {
+        const p = map.latLngToContainerPoint(v.getLatLng());
+        if (p.x > 250 && p.y > 250 && p.x < size.x - 50 && p.y < size.y - 50) return [p.x, p.y];
+      }
+      return null;
+    })()""")
+    if check(point is not None, "a vertex is in view to click"):
+        browser.mouse("mousePressed", point[0], point[1], button="left", clickCount=1)
+        browser.mouse("mouseReleased", point[0], point[1], button="left", clickCount=1)
+        popup = wait_until(lambda: browser.eval(
+            "(document.querySelector('.leaflet-popup-content') || {}).textContent"), 5)
+        check(popup is not None and popup.startswith("vertex · s1"),
+              "clicking a vertex opens its popup: %s" % popup)
+    # The layer switch: clicking "vertices" takes the layer off the map.
+    box = browser.eval("""(() => {
+      const label = [...document.querySelectorAll('.leaflet-control-layers-overlays label')]
+          .find((l) => l.textContent.trim() === 'vertices');
+      const r = label.querySelector('input').getBoundingClientRect();
+      return [r.x + r.width / 2, r.y + r.height / 2];
+    })()""")
+    shown = "map.hasLayer(layers.find((l) => l.kind === 'vertex').group)"
+    was_shown = browser.eval(shown)
+    browser.mouse("mousePressed", box[0], box[1], button="left", clickCount=1)
+    browser.mouse("mouseReleased", box[0], box[1], button="left", clickCount=1)
+    hidden = wait_until(lambda: browser.eval("!" + shown), 5)
+    check(was_shown and hidden, "the layer switch hides the vertices")
 
 
 def run_browser(args):
@@ -447,6 +501,7 @@ def run_browser(args):
                   "map-only: no live pose")
             size = browser.screenshot(os.path.join(args.out, "web_view_map.png"))
             check(size > 20000, "screenshot web_view_map.png (%d bytes)" % size)
+            check_interaction(browser)
         view.stop()
         check(not browser.errors, "no script error or failed request in the page: %s" %
               browser.errors)
