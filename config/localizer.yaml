@@ -59,3 +59,4 @@ localizer:
 plugins:
   curbstones: {}
   visual_keypoints: {}       # every key with its default: config/visual_keypoints.yaml
+  poles: {}                  # LiDAR scans only; every key with its default: config/poles.yaml

@@ -422,6 +422,35 @@ bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std:
   return true;
 }
 
+bool ReadKittiScan(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
+  auto ends_with = [&path](const char* suffix) {
+    const std::string s(suffix);
+    return path.size() >= s.size() && path.compare(path.size() - s.size(), s.size(), s) == 0;
+  };
+  if (ends_with(".bin")) return ReadKittiBin(path, points, error);
+  if (!ends_with(".txt"))
+    return Fail(error, path + ": unknown scan format (KITTI .bin or the raw extract's ASCII .txt)");
+  std::ifstream in(path);
+  if (!in) return Fail(error, path + ": cannot open");
+  std::vector<LidarPoint> out;
+  std::string line;
+  int number = 0;
+  while (std::getline(in, line)) {
+    ++number;
+    if (line.empty() || line == "\r") continue;
+    LidarPoint p;
+    std::istringstream ss(line);
+    if (!(ss >> p.x >> p.y >> p.z >> p.intensity))
+      return Fail(error, path + ":" + std::to_string(number) + ": expected 'x y z reflectance'");
+    if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z) || !std::isfinite(p.intensity))
+      return Fail(error, path + ":" + std::to_string(number) + ": point is not finite");
+    out.push_back(p);
+  }
+  if (out.empty()) return Fail(error, path + ": no points (an empty scan file)");
+  *points = std::move(out);
+  return true;
+}
+
 bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& points, std::string* error) {
   if (points.empty()) return Fail(error, path + ": refusing to write a scan without points (readers refuse it)");
   std::string out(points.size() * 16, '\0');

@@ -189,7 +189,7 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
 
   // Association and pose errors.
   const std::int64_t tol = Duration::FromSeconds(options.max_time_difference_s).ns;
-  std::vector<double> planar, lateral, orientation, full;
+  std::vector<double> planar, lateral, along, orientation, full;
   struct Pair {
     std::size_t est, ref;  // ref: the nearest reference pose (for travel)
     Pose T_ref;            // the reference at the estimate's stamp (interpolated or nearest)
@@ -225,7 +225,9 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
     const Pose& E = estimate[i].pose;
     const Eigen::Vector3d d = E.translation() - R.translation();
     planar.push_back(d.head<2>().norm());
-    lateral.push_back(std::abs((R.rotation().conjugate() * d).y()));
+    const Eigen::Vector3d d_R = R.rotation().conjugate() * d;
+    lateral.push_back(std::abs(d_R.y()));
+    along.push_back(std::abs(d_R.x()));
     r.wrong_lateral += lateral.back() > options.wrong_lateral_m ? 1 : 0;
     orientation.push_back(RotationAngleDeg(R.rotation().conjugate() * E.rotation()));
     full.push_back(d.norm());
@@ -234,6 +236,7 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
   r.evaluated = static_cast<std::int64_t>(pairs.size());
   r.planar_m = ComputeStats(planar);
   r.lateral_m = ComputeStats(lateral);
+  r.along_m = ComputeStats(along);
   r.orientation_deg = ComputeStats(orientation);
   r.ate_rmse_m = ComputeStats(full).rmse;
   r.ate_planar_rmse_m = r.planar_m.rmse;
@@ -284,6 +287,7 @@ std::string EvalResult::FullReport() const {
                     localized_distance_m, reference_distance_m);
   line("planar error", planar_m, "m");
   line("lateral error", lateral_m, "m");
+  line("along-track", along_m, "m");
   os << fmt::format("  wrong lateral    {} localized poses more than {:.2f} m off laterally\n",
                     wrong_lateral, options.wrong_lateral_m);
   line("orientation", orientation_deg, "deg");
@@ -307,6 +311,7 @@ std::string EvalResult::ToJson() const {
   j["recall"] = recall;
   j["planar_m"] = StatsJson(planar_m);
   j["lateral_m"] = StatsJson(lateral_m);
+  j["along_m"] = StatsJson(along_m);
   j["wrong_lateral"] = wrong_lateral;
   j["wrong_lateral_m"] = options.wrong_lateral_m;
   j["orientation_deg"] = StatsJson(orientation_deg);

@@ -62,6 +62,9 @@ TEST(Evaluate, ErrorsMatchHandComputedValues) {
   EXPECT_NEAR(r.lateral_m.median, 0.1, 1e-9);
   EXPECT_NEAR(r.lateral_m.p90, 0.26, 1e-9);
   EXPECT_EQ(r.wrong_lateral, 0);  // none beyond 0.5 m
+  // along-track (north) sorted 0 0 0 0.3 0.4: median 0, p90 0.3 + 0.6 * 0.1 = 0.36
+  EXPECT_NEAR(r.along_m.median, 0.0, 1e-9);
+  EXPECT_NEAR(r.along_m.p90, 0.36, 1e-9);
   // orientation sorted 0 0 1 2 4 deg: median 1, p90 2 + 0.6 * 2 = 3.2
   EXPECT_NEAR(r.orientation_deg.median, 1.0, 1e-9);
   EXPECT_NEAR(r.orientation_deg.p90, 3.2, 1e-9);

@@ -8,6 +8,7 @@
 #include <future>
 #include <map>
 #include <sstream>
+#include <unordered_map>
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
@@ -77,6 +78,37 @@ ModuleTiming Timing(const std::string& module, std::vector<double> ms) {
   return t;
 }
 
+// Per reference pose: whether it lies on a trunk stretch without facades (zones park, field and
+// bare: no buildings on either side). The nearest trunk point within 20 m decides; elsewhere false.
+std::vector<char> OpenStretches(const sim::World& world, const std::vector<session::StampedPose>& reference) {
+  constexpr double kCell = 10.0, kMaxDistance = 20.0;
+  const auto& trunk = world.trunk;
+  std::unordered_map<std::int64_t, std::vector<std::size_t>> grid;
+  auto key = [](std::int64_t x, std::int64_t y) { return x * 1000003LL + y; };
+  auto cell = [&](double v) { return static_cast<std::int64_t>(std::floor(v / kCell)); };
+  for (std::size_t i = 0; i < trunk.points.size(); ++i)
+    grid[key(cell(trunk.points[i].x()), cell(trunk.points[i].y()))].push_back(i);
+  std::vector<char> open(reference.size(), 0);
+  for (std::size_t k = 0; k < reference.size(); ++k) {
+    const Eigen::Vector2d p = reference[k].pose.translation().head<2>();
+    double best = kMaxDistance * kMaxDistance;
+    long nearest = -1;
+    for (std::int64_t dy = -2; dy <= 2; ++dy)
+      for (std::int64_t dx = -2; dx <= 2; ++dx) {
+        const auto it = grid.find(key(cell(p.x()) + dx, cell(p.y()) + dy));
+        if (it == grid.end()) continue;
+        for (std::size_t i : it->second) {
+          const double d2 = (trunk.points[i] - p).squaredNorm();
+          if (d2 < best) best = d2, nearest = static_cast<long>(i);
+        }
+      }
+    if (nearest < 0) continue;
+    const sim::ZoneType zone = world.ZoneAt(trunk.s[nearest]);
+    open[k] = zone == sim::ZoneType::kPark || zone == sim::ZoneType::kField || zone == sim::ZoneType::kBare;
+  }
+  return open;
+}
+
 struct System {
   std::string name;
   std::vector<std::string> plugins;
@@ -100,8 +132,9 @@ std::string RunLine(const RunResult& r) {
 
 // One replay + evaluation; `progress_id` is advanced with the share of the drive replayed.
 bool Localize(const System& system, const mapdb::TileCache& map, const session::SessionReader& session,
-              int map_sessions, int session_number, const fs::path& run_dir, Progress* progress,
-              int progress_id, RunResult* run, RunTrace* trace, std::string* error) {
+              const std::vector<char>& open_stretch, int map_sessions, int session_number,
+              const fs::path& run_dir, Progress* progress, int progress_id, RunResult* run, RunTrace* trace,
+              std::string* error) {
   server::ReplayOptions ro;
   ro.session_dir = session.directory();
   ro.tum_path = (run_dir / (system.name + ".tum")).string();
@@ -162,8 +195,22 @@ bool Localize(const System& system, const mapdb::TileCache& map, const session::
   eval::EvalOptions eo;
   if (!eval::Evaluate(estimate, reference, &frames, eo, &run->eval, error)) return false;
   eval::EvalResult part;
+  std::string why_not;  // a modality's or a stretch's evaluation may have nothing to evaluate
   if (eval::Evaluate(estimate, reference, &curb_frames, eo, &part, error)) run->curb_recall = part.recall;
   if (eval::Evaluate(estimate, reference, &visual_frames, eo, &part, error)) run->visual_recall = part.recall;
+  // The stretches without facades: the reference poses there and the estimates at them.
+  std::vector<session::StampedPose> open_reference, open_estimate;
+  for (std::size_t i = 0; i < reference.size() && i < open_stretch.size(); ++i)
+    if (open_stretch[i]) open_reference.push_back(reference[i]);
+  for (const auto& e : estimate) {
+    const auto it = std::lower_bound(reference.begin(), reference.end(), e.stamp,
+                                     [](const session::StampedPose& p, Stamp s) { return p.stamp < s; });
+    const std::size_t i = static_cast<std::size_t>(it - reference.begin());
+    if (i < open_stretch.size() && it->stamp == e.stamp && open_stretch[i]) open_estimate.push_back(e);
+  }
+  run->open_eval = eval::EvalResult();
+  if (!open_reference.empty() && !open_estimate.empty())
+    eval::Evaluate(open_estimate, open_reference, &frames, eo, &run->open_eval, &why_not);
   run->timings.clear();
   for (auto& [module, ms] : module_ms) run->timings.push_back(Timing(module, ms));
   std::stable_sort(outcomes.begin(), outcomes.end(),
@@ -182,6 +229,8 @@ bool DemoOptions::IsValid(std::string* error) const {
   if (out_dir.empty()) return Fail(error, "out: must not be empty");
   if (km < 0) return Fail(error, "km: must be >= 0 (0 = default)");
   if (sessions != 0 && (sessions < 2 || sessions > 10)) return Fail(error, "sessions: must be 2..10 (0 = default)");
+  if (lidar.empty()) return Fail(error, "lidar: must be hdl64, vlp32, a YAML file or none");
+  if (!(lidar_rate_hz >= 0)) return Fail(error, "lidar_rate: must be >= 0 (0 = the preset's)");
   return true;
 }
 
@@ -203,17 +252,28 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
   co.reversed_sessions = 1;    // the routes driven the other way
   co.turnaround_sessions = 1;  // turns around at the roundabout
   co.sessions = standard_sessions + co.reversed_sessions + co.turnaround_sessions;
+  const bool with_lidar = options.lidar != "none" && !kLidarPlugins.empty();
+  if (with_lidar) {
+    sim::LidarOptions lidar;
+    if (!sim::LoadLidarOptions(options.lidar, &lidar, error)) return false;
+    if (options.lidar_rate_hz > 0) lidar.scan_rate_hz = options.lidar_rate_hz;
+    std::string bad;
+    if (!lidar.IsValid(&bad)) return Fail(error, "--lidar-rate: " + bad);
+    co.noise.lidar = lidar;
+  }
   std::string why;
   if (!co.IsValid(&why)) return Fail(error, "city options: " + why);
   // Runs: every later session on the base map, then each standard session on the maps before it.
   int total_runs = co.sessions - 1;
   for (int m = 2; m < standard_sessions; ++m) total_runs += standard_sessions - m;
-  progress->SetTotal(total_runs * 2);
+  const int system_count = with_lidar ? 3 : 2;
+  progress->SetTotal(total_runs * system_count);
   progress->Stage("simulation", Fmt("%.1f km, ", co.km) + std::to_string(co.sessions) + " sessions");
   const sim::City city = sim::GenerateCity(co);
   sim::SimSummary sim_summary;
-  if (!sim::WriteCity(city, (out / "city").string(), &sim_summary, error)) return false;
+  if (!sim::WriteCity(city, (out / "city").string(), &sim_summary, error, 2)) return false;
   result->sim_s = Seconds(t0);
+  for (const auto& s : sim_summary.sessions) result->lidar_scans += s.lidar_scans;
   spdlog::info("demo: city of {:.1f} km with {} sessions in {:.1f} s", sim_summary.trunk_length_m / 1000,
                co.sessions, result->sim_s);
 
@@ -226,10 +286,18 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
   if (config_path.empty() && fs::exists("config/localizer.yaml")) config_path = "config/localizer.yaml";
   std::vector<System> systems = {{"MOZARD", {kVisualPlugin, kCurbPlugin}, {}},
                                  {"VIZARD", {kVisualPlugin}, {}}};
+  if (with_lidar) {
+    System lidar_system{"MOZARD", {kVisualPlugin, kCurbPlugin}, {}};
+    for (const auto& name : kLidarPlugins) lidar_system.name += "+" + name, lidar_system.plugins.push_back(name);
+    systems.push_back(lidar_system);
+  }
   for (auto& s : systems)
     if (!LoadConfig(config_path, s.plugins, &s.config, error)) return false;
+  // The map gets the layers of every plugin of the run (the last system has them all).
   std::vector<plugin::PluginHandle> builders;
-  if (!MakeBuilders(systems[0].config, sessions[0].info().rig, &builders, error)) return false;
+  if (!MakeBuilders(systems.back().config, sessions[0].info().rig, &builders, error)) return false;
+  std::vector<std::vector<char>> open_stretches;
+  for (const auto& s : sessions) open_stretches.push_back(OpenStretches(city.world, s.ground_truth()));
 
   // 3. The base map from session 1 with its reference poses.
   progress->Stage("mapping", "the base map from s1");
@@ -273,8 +341,8 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
         const int id = progress->Begin(RunLabel(systems[i].name, m, sessions[k - 1].info().name));
         ids.push_back(id);
         jobs.push_back(std::async(std::launch::async, [&, i, id] {  // id by value: `ids` grows
-          return Localize(systems[i], caches[i], sessions[k - 1], m, k, run_dir, progress, id,
-                          &runs[i], &run_traces[i], &errors[i]);
+          return Localize(systems[i], caches[i], sessions[k - 1], open_stretches[k - 1], m, k, run_dir, progress,
+                          id, &runs[i], &run_traces[i], &errors[i]);
         }));
       }
       for (size_t i = 0; i < systems.size(); ++i)

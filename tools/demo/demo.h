@@ -32,9 +32,18 @@ struct DemoOptions {
   double km = 0;                     ///< 0 = the mode's default (3 km; quick 0.8 km)
   int sessions = 0;                  ///< 0 = the mode's default (5; quick 3)
   bool verbose = false;              ///< info logs on the console too (always in demo.log)
+  /// The sessions' LiDAR (sim::LoadLidarOptions: "hdl64", "vlp32" or a YAML file; "none": no
+  /// scans and no MOZARD run with the LiDAR plugins, kLidarPlugins).
+  std::string lidar = "vlp32";
+  double lidar_rate_hz = 1.0;        ///< scans per second written (10 / n); the preset's when 0
 
   bool IsValid(std::string* error) const;
 };
+
+/// The plugins that need the sessions' LiDAR scans. With scans, the demo runs a third system,
+/// "MOZARD+<names joined by +>": MOZARD's plugins and these; its map layers are built into the
+/// map for all. A LiDAR plugin joins the run by adding its name here (e.g. "road_markings").
+inline const std::vector<std::string> kLidarPlugins = {"poles"};
 
 /// Runtime of one module over a run [ms per call].
 struct ModuleTiming {
@@ -67,6 +76,9 @@ struct RunResult {
   std::string session_name;
   std::string route = "standard";  ///< sim::Route of the session: standard, reversed, turnaround
   eval::EvalResult eval;
+  /// The same on the stretches without facades (trunk zones park, field and bare: no buildings
+  /// on either side), where the visual modality sees no landmarks.
+  eval::EvalResult open_eval;
   double curb_recall = 0, visual_recall = 0;  ///< recall counting one modality's frames only
   std::vector<ModuleTiming> timings;
   double replay_wall_s = 0;
@@ -81,6 +93,7 @@ inline constexpr double kMinLostStretchM = 1.0;
 struct DemoResult {
   std::vector<RunResult> runs;
   double sim_s = 0, mapping_s = 0, localization_s = 0, total_s = 0;
+  std::int64_t lidar_scans = 0;  ///< scans the simulation wrote (0: none)
   std::string report_path, html_path, json_path, log_path;
   std::string Table() const;  ///< the paper's layout, as text
   std::string ToJson() const;

@@ -89,6 +89,12 @@ MOZARD_COMMAND(demo, "Run the multi-session experiment (Table I) on the syntheti
   app.add_option("--seed", args->options.seed, "City seed")->capture_default_str();
   app.add_option("--km", args->options.km, "Road length [km] (default 3, quick 0.8)");
   app.add_option("--sessions", args->options.sessions, "Sessions, 2..10 (default 5, quick 3)");
+  app.add_option("--lidar", args->options.lidar,
+                 "The sessions' LiDAR: hdl64, vlp32 or a YAML file (docs/simulation.md); none: no scans and "
+                 "no MOZARD run with poles")
+      ->capture_default_str();
+  app.add_option("--lidar-rate", args->options.lidar_rate_hz, "LiDAR scans per second written (10 / n)")
+      ->capture_default_str();
   app.add_flag("--sweep", args->sweep,
                "Robustness sweep instead of Table I: MOZARD against each sensor knob of the "
                "simulator (1 km cities; report in sweep-out/ unless --out)");

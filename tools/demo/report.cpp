@@ -188,6 +188,7 @@ Svg RecallPlot(const DemoResult& r) {
   for (int g = 0; g < static_cast<int>(groups.size()); ++g) {
     for (const auto& run : r.runs) {
       if (run.map_sessions != groups[g].first || run.session != groups[g].second) continue;
+      if (run.system != "MOZARD" && run.system != "VIZARD") continue;  // the LiDAR system: in the tables
       const bool mozard = run.system == "MOZARD";
       const double x = g + (mozard ? 0.1 : 0.5), value = 100 * run.eval.recall;
       svg.Rect(x, ymin, 0.4, value - ymin, mozard ? kColorBoth : kColorVisual);
@@ -503,6 +504,11 @@ std::string HtmlReport(const DemoResult& result, const std::vector<HtmlPlot>& pl
 }
 
 std::string DemoResult::Table() const {
+  std::vector<std::string> systems;  // in the order of the runs: MOZARD, VIZARD, MOZARD+poles
+  for (const auto& r : runs)
+    if (std::find(systems.begin(), systems.end(), r.system) == systems.end()) systems.push_back(r.system);
+  std::size_t name_width = 7;
+  for (const auto& s : systems) name_width = std::max(name_width, s.size());
   std::set<int> session_set, map_set;
   for (const auto& r : runs) session_set.insert(r.session), map_set.insert(r.map_sessions);
   const std::vector<int> sessions(session_set.begin(), session_set.end());
@@ -514,8 +520,7 @@ std::string DemoResult::Table() const {
   auto block = [&](const std::string& title, int width, auto cell) {
     std::string s = title + "\n";
     char buf[64];
-    std::snprintf(buf, sizeof(buf), "%-24s", "");
-    s += buf;
+    s += std::string(name_width + 17, ' ');
     for (int k : sessions) {
       std::string label = "s" + std::to_string(k);
       for (const auto& r : runs) {
@@ -528,9 +533,10 @@ std::string DemoResult::Table() const {
       s += buf;
     }
     s += "\n";
-    for (const char* system : {"MOZARD", "VIZARD"}) {
+    for (const auto& system : systems) {
       for (int m : map_set) {
-        std::snprintf(buf, sizeof(buf), "%-7s %-16s", m == *map_set.begin() ? system : "", MapLabel(m).c_str());
+        const std::string name = m == *map_set.begin() ? system : "";
+        std::snprintf(buf, sizeof(buf), "%-*s %-16s", static_cast<int>(name_width), name.c_str(), MapLabel(m).c_str());
         s += buf;
         for (int k : sessions) {
           const RunResult* r = find(system, m, k);
@@ -552,13 +558,23 @@ std::string DemoResult::Table() const {
   out += block("Orientation median [p90] [deg]", 16, [](const RunResult& r) {
     return Fmt2("%.2f [%.2f]", r.eval.orientation_deg.median, r.eval.orientation_deg.p90);
   });
+  out += block("Along-track median [p90] [m]", 16, [](const RunResult& r) {
+    return Fmt2("%.3f [%.3f]", r.eval.along_m.median, r.eval.along_m.p90);
+  });
+  out += block("Without facades (park, field, bare): recall [%], along-track median [p90] [m]", 26,
+               [](const RunResult& r) {
+                 if (r.open_eval.reference_poses == 0) return std::string("-");
+                 return Fmt("%.2f, ", 100 * r.open_eval.recall) +
+                        Fmt2("%.3f [%.3f]", r.open_eval.along_m.median, r.open_eval.along_m.p90);
+               });
   // Runtime per module, over all runs of each system.
   out += "Runtime per call [ms] (calls-weighted mean; p99 = worst run's p99)\n";
-  for (const char* system : {"MOZARD", "VIZARD"}) {
+  for (const auto& system : systems) {
     for (const auto& [name, t] : AggregateTimings(runs, system)) {
-      char buf[160];
-      std::snprintf(buf, sizeof(buf), "  %-7s %-18s mean %7.2f  p99 %7.2f  (%lld calls)\n", system, name.c_str(),
-                    t.mean_ms, t.p99_ms, static_cast<long long>(t.calls));
+      char buf[200];
+      std::snprintf(buf, sizeof(buf), "  %-*s %-18s mean %7.2f  p99 %7.2f  (%lld calls)\n",
+                    static_cast<int>(name_width), system.c_str(), name.c_str(), t.mean_ms, t.p99_ms,
+                    static_cast<long long>(t.calls));
       out += buf;
     }
   }
@@ -568,6 +584,7 @@ std::string DemoResult::Table() const {
 std::string DemoResult::ToJson() const {
   nlohmann::json j;
   j["timing_s"] = {{"simulation", sim_s}, {"mapping", mapping_s}, {"localization", localization_s}, {"total", total_s}};
+  j["lidar_scans"] = lidar_scans;
   j["runs"] = nlohmann::json::array();
   for (const auto& r : runs) {
     nlohmann::json run;
@@ -577,6 +594,7 @@ std::string DemoResult::ToJson() const {
     run["session"] = r.session_name;
     run["route"] = r.route;
     run["eval"] = nlohmann::json::parse(r.eval.ToJson());
+    if (r.open_eval.reference_poses > 0) run["eval_without_facades"] = nlohmann::json::parse(r.open_eval.ToJson());
     run["curb_recall"] = r.curb_recall;
     run["visual_recall"] = r.visual_recall;
     run["replay_wall_s"] = r.replay_wall_s;
@@ -648,7 +666,8 @@ bool WriteReport(const DemoResult& result, const sim::City& city, const std::vec
        << Fmt("%.2f %%", 100 * r.curb_recall) << " | " << Fmt("%.2f %%", 100 * r.visual_recall) << " | "
        << Fmt("%.2f %%", 100 * viz) << " |\n";
   }
-  md << "\nTime: simulation " << Fmt("%.1f s", result.sim_s) << ", mapping " << Fmt("%.1f s", result.mapping_s)
+  md << "\nTime: simulation " << Fmt("%.1f s", result.sim_s)
+     << (result.lidar_scans > 0 ? " (" + std::to_string(result.lidar_scans) + " LiDAR scans)" : std::string()) << ", mapping " << Fmt("%.1f s", result.mapping_s)
      << ", localization " << Fmt("%.1f s", result.localization_s) << ", total " << Fmt("%.1f s", result.total_s)
      << ".\n\n";
   md << "## Plots\n\n";

@@ -31,11 +31,6 @@ double PolylineDistance(const Eigen::Vector2d& p, const LabelledCurb& curb) {
   return best;
 }
 
-bool EndsWith(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() &&
-         s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
 }  // namespace
 
 bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, std::string* error) {
@@ -118,32 +113,7 @@ bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, s
 
 bool ReadKittiScanFile(const std::string& path, std::vector<LidarPoint>* points,
                        std::string* error) {
-  if (EndsWith(path, ".bin")) return session::ReadKittiBin(path, points, error);
-  if (!EndsWith(path, ".txt")) {
-    if (error) *error = path + ": unknown scan format (KITTI .bin or the raw extract's ASCII .txt)";
-    return false;
-  }
-  std::ifstream in(path);
-  if (!in) {
-    if (error) *error = path + ": cannot open";
-    return false;
-  }
-  std::vector<LidarPoint> out;
-  std::string line;
-  int number = 0;
-  while (std::getline(in, line)) {
-    ++number;
-    if (line.empty() || line == "\r") continue;
-    LidarPoint p;
-    std::istringstream ss(line);
-    if (!(ss >> p.x >> p.y >> p.z >> p.intensity)) {
-      if (error) *error = fmt::format("{}:{}: expected 'x y z reflectance'", path, number);
-      return false;
-    }
-    out.push_back(p);
-  }
-  *points = std::move(out);
-  return true;
+  return session::ReadKittiScan(path, points, error);
 }
 
 void CurbScore::Add(const CurbScore& o) {

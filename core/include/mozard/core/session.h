@@ -65,6 +65,10 @@ bool WritePcd(const std::string& path, const std::vector<Eigen::Vector3f>& point
 /// KITTI Velodyne .bin: float32 x y z intensity, little endian, no header. A file that is empty,
 /// not a multiple of 16 bytes or holds a NaN/Inf is refused (and an empty scan is not written).
 bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
+/// A KITTI scan by its extension: `.bin` (ReadKittiBin) or the raw extract's ASCII `.txt`
+/// (`x y z reflectance` per line). False with "<file>:<line>: ..." on a malformed or non-finite
+/// line, an empty file or another extension.
+bool ReadKittiScan(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
 bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& points, std::string* error);
 
 /// .kpt: "MZKP" magic, uint32 version (1), uint32 count, uint32 descriptor_bytes, then per

@@ -6,6 +6,7 @@
 ///                 localized successfully
 ///   planar error  |(p_est - p_ref)_xy|                            median, p90, RMSE (= planar ATE)
 ///   lateral error |y of R_ref^T (p_est - p_ref)|  (reference body frame)       median, p90
+///   along-track   |x of R_ref^T (p_est - p_ref)|  (along the driving direction) median, p90
 ///   orientation   angle of R_ref^T R_est [deg]                                 median, p90
 ///   ATE           RMSE of |p_est - p_ref| (3D) with NO alignment: the map frame is shared
 ///   RPE           over `rpe_distance_m` of reference travel: translation [m] and rotation [deg]
@@ -79,6 +80,7 @@ struct EvalResult {
   double localized_distance_m = 0;
   double recall = 0;                   ///< localized_distance_m / reference_distance_m, in [0, 1]
   ErrorStats planar_m, lateral_m, orientation_deg;
+  ErrorStats along_m;  ///< |x of R_ref^T (p_est - p_ref)|: what curbs on a straight street leave open
   /// Evaluated (localized) poses laterally more than options.wrong_lateral_m off.
   std::int64_t wrong_lateral = 0;
   double ate_rmse_m = 0;               ///< 3D, no alignment

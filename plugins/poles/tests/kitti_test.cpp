@@ -1,0 +1,189 @@
+// Pole extraction on real KITTI scans (docs/poles.md, "Real scans"). Skips when the data in
+// ../shared/data is absent (KITTI: non-commercial licence, never copied into the repository).
+//
+// Sequence 00, scans 0-5, against poles_gt_00.csv (the PRBonn pole map of the whole sequence,
+// x = z, y = -x of the camera-0 world frame). A ground-truth pole counts for the recall of a scan
+// when it is within the extractor's range [min_range_m, max_range_m] of the LiDAR and in its line
+// of sight: the scan has a return within 0.5 m (horizontally) of the pole between 0.3 and 1.9 m
+// above the road (the extractor's slab; the LiDAR is 1.73 m above the road). A detection is
+// correct when a ground-truth pole (any, seen or not) lies within 1 m (the repository's own
+// matching tolerance); precision counts the detections within range.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "mozard/core/session.h"
+#include "mozard/poles/pole_extractor.h"
+
+namespace mozard::poles {
+namespace {
+
+namespace fs = std::filesystem;
+constexpr double kLidarHeightM = 1.73;  // KITTI's Velodyne above the road
+constexpr double kMatchM = 1.0;
+
+std::string DataDir() { return std::string(MOZARD_SHARED_DIR) + "/data"; }
+
+// Rows of 12 numbers (3x4 row-major) as 4x4 matrices; `prefix` selects lines of calib.txt.
+std::vector<Eigen::Matrix4d> ReadMatrices(const std::string& path, const std::string& prefix = "") {
+  std::vector<Eigen::Matrix4d> out;
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (!prefix.empty()) {
+      if (line.rfind(prefix, 0) != 0) continue;
+      line = line.substr(prefix.size());
+    }
+    std::istringstream s(line);
+    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) s >> m(r, c);
+    if (s) out.push_back(m);
+  }
+  return out;
+}
+
+std::vector<Eigen::Vector2d> ReadGroundTruth(const std::string& path) {
+  std::vector<Eigen::Vector2d> out;
+  std::ifstream in(path);
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    double x = 0, y = 0;
+    if (std::sscanf(line.c_str(), "%lf,%lf", &x, &y) == 2) out.push_back({x, y});
+  }
+  return out;
+}
+
+struct Score {
+  int visible = 0, found = 0, detections = 0, correct = 0;
+};
+
+TEST(PolesKitti, Sequence00PrecisionAndRecallAtOneMetre) {
+  const std::string dir = DataDir() + "/kitti-00-first6";
+  if (!fs::exists(dir + "/poles_gt_00.csv")) GTEST_SKIP() << dir << " is absent";
+  const auto calib = ReadMatrices(dir + "/calib.txt", "Tr: ");
+  const auto poses = ReadMatrices(dir + "/poses_first6.txt");
+  const auto gt = ReadGroundTruth(dir + "/poles_gt_00.csv");
+  ASSERT_EQ(calib.size(), 1u);
+  ASSERT_EQ(poses.size(), 6u);
+  ASSERT_EQ(gt.size(), 598u);
+  PoleExtractor extractor;
+  const PoleExtractorOptions& o = extractor.options();
+  const Pose T_BL = Pose::FromXYZYaw(0, 0, kLidarHeightM, 0);
+  Score total;
+  for (int i = 0; i < 6; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "/velodyne/%06d.bin", i);
+    std::vector<LidarPoint> scan;
+    std::string error;
+    ASSERT_TRUE(session::ReadKittiBin(dir + name, &scan, &error)) << error;
+    const std::vector<PoleDetection> poles = extractor.Extract(scan, T_BL);
+    // The velodyne frame of scan i in the ground truth's frame (x = z, y = -x of camera-0 world).
+    const Eigen::Matrix4d T_WV = poses[i] * calib[0];
+    auto to_gt = [&](const Eigen::Vector3d& p_V) {
+      const Eigen::Vector4d w = T_WV * p_V.homogeneous();
+      return Eigen::Vector2d(w.z(), -w.x());
+    };
+    const Eigen::Vector2d sensor = to_gt(Eigen::Vector3d::Zero());
+    Score s;
+    for (const auto& d : poles) {
+      const Eigen::Vector2d p = to_gt(d.position_B - T_BL.translation());
+      ++s.detections;
+      if (std::getenv("MOZARD_POLES_DEBUG")) {
+        double nearest = 1e9;
+        Eigen::Vector2d ng;
+        for (const auto& g : gt)
+          if ((g - p).norm() < nearest) nearest = (g - p).norm(), ng = g;
+        std::printf("  det B (%.1f, %.1f) gt-frame (%.1f, %.1f) nearest gt (%.1f, %.1f) at %.2f m\n", d.position_B.x(),
+                    d.position_B.y(), p.x(), p.y(), ng.x(), ng.y(), nearest);
+      }
+      for (const auto& g : gt)
+        if ((g - p).norm() <= kMatchM) {
+          ++s.correct;
+          break;
+        }
+    }
+    // The scan's slab points in the ground-truth frame, for the line of sight.
+    std::vector<Eigen::Vector2d> slab;
+    for (const auto& q : scan) {
+      const double h = q.z + kLidarHeightM;
+      if (h >= o.slab_min_m && h <= o.slab_max_m) slab.push_back(to_gt(Eigen::Vector3d(q.x, q.y, q.z)));
+    }
+    // MOZARD_POLES_DEBUG=DIR: the ground-truth poles in the scan's body frame, for
+    // `mozard extract-poles --scan ... --truth DIR/00_<scan>_truth.csv --png ...`.
+    const char* debug_dir = std::getenv("MOZARD_POLES_DEBUG");
+    std::ofstream truth_csv;
+    if (debug_dir) truth_csv.open(std::string(debug_dir) + "/00_" + std::to_string(i) + "_truth.csv");
+    const Eigen::Matrix4d T_VW = T_WV.inverse();
+    for (const auto& g : gt) {
+      if (truth_csv) {
+        const Eigen::Vector4d w(-g.y(), T_WV(1, 3), g.x(), 1.0);
+        const Eigen::Vector4d v = T_VW * w;
+        truth_csv << v.x() << "," << v.y() << "\n";
+      }
+      const double range = (g - sensor).norm();
+      if (range < o.min_range_m || range > o.max_range_m) continue;
+      bool seen = false;
+      for (const auto& q : slab)
+        if ((q - g).squaredNorm() <= 0.25) {
+          seen = true;
+          break;
+        }
+      if (!seen) continue;
+      ++s.visible;
+      for (const auto& d : poles)
+        if ((to_gt(d.position_B - T_BL.translation()) - g).norm() <= kMatchM) {
+          ++s.found;
+          break;
+        }
+    }
+    std::printf("00/%06d: %d poles detected, %d correct; %d ground-truth poles in range and sight, %d found\n", i,
+                s.detections, s.correct, s.visible, s.found);
+    total.visible += s.visible, total.found += s.found, total.detections += s.detections, total.correct += s.correct;
+  }
+  const double recall = static_cast<double>(total.found) / std::max(1, total.visible);
+  const double precision = static_cast<double>(total.correct) / std::max(1, total.detections);
+  std::printf("sequence 00, 6 scans: recall %.3f (%d/%d), precision %.3f (%d/%d) at %.1f m\n", recall, total.found,
+              total.visible, precision, total.correct, total.detections, kMatchM);
+  ASSERT_GT(total.visible, 20);
+  // Floors below the figures measured on 2026-12-21 (recall 0.096, precision 0.632, docs/poles.md):
+  // most of sequence 00's poles stand against facades, hedges and parked cars, which the
+  // isolation test refuses.
+  EXPECT_GE(recall, 0.08);
+  EXPECT_GE(precision, 0.55);
+}
+
+TEST(PolesKitti, Raw20110926CountsPerScan) {
+  const std::string dir = DataDir() + "/kitti-raw-2011-09-26-part1/velodyne_points/data";
+  if (!fs::exists(dir)) GTEST_SKIP() << dir << " is absent";
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(dir))
+    if (e.path().extension() == ".txt") files.push_back(e.path().string());
+  std::sort(files.begin(), files.end());
+  ASSERT_EQ(files.size(), 19u);
+  PoleExtractor extractor;
+  const Pose T_BL = Pose::FromXYZYaw(0, 0, kLidarHeightM, 0);
+  int total = 0;
+  for (const auto& f : files) {
+    std::vector<LidarPoint> scan;
+    std::string error;
+    ASSERT_TRUE(session::ReadKittiScan(f, &scan, &error)) << error;
+    PoleExtractionSummary summary;
+    const auto poles = extractor.Extract(scan, T_BL, &summary);
+    std::printf("%s: %s\n", fs::path(f).filename().c_str(), summary.BriefReport().c_str());
+    total += static_cast<int>(poles.size());
+  }
+  std::printf("2011-09-26: %d poles in 19 scans (%.1f per scan)\n", total, total / 19.0);
+  EXPECT_GT(total, 0);
+}
+
+}  // namespace
+}  // namespace mozard::poles

@@ -1,0 +1,199 @@
+// PolesPlugin as the host sees it: the contract, configuration errors, bad scans refused with a
+// reason, and the vertical slice on simulated scans: a map built from one session of a small
+// simulated city, then every scan of the next session tracked from a prior 0.8 m off along the
+// road, against the exact trajectory.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <unistd.h>
+
+#include "mozard/core/session.h"
+#include "mozard/mapdb/add_session.h"
+#include "mozard/mapdb/map_store.h"
+#include "mozard/sim/simulator.h"
+#include "mozard/poles/pole_map.h"
+#include "plugin_ptr.h"
+#include "synthetic_scan.h"
+
+namespace mozard::poles {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::PluginPtr;
+
+class NoMap : public plugin::MapAccess {
+ public:
+  std::vector<MapVertex> Vertices(const Disc&) const override { return {}; }
+  std::vector<CurbSpline> CurbSplines(const Disc&) const override { return {}; }
+  std::vector<CurbPoints> CurbPointSets(const Disc&) const override { return {}; }
+  std::vector<VisualLandmark> Landmarks(const Disc&) const override { return {}; }
+  std::vector<GenericElement> Generic(const std::string&, const Disc&) const override { return {}; }
+  bool GetGeoReference(GeoReference*) const override { return false; }
+};
+
+SensorRig LidarRig() {
+  SensorRig rig;
+  rig.has_lidar = true;
+  rig.T_BL = Pose::FromXYZYaw(1.2, 0, 1.9, 0);
+  return rig;
+}
+
+TEST(PolesPlugin, Contract) {
+  PluginPtr plugin;
+  EXPECT_STREQ(plugin.d->name, "poles");
+  EXPECT_EQ(plugin.d->abi_version, plugin::kAbiVersion);
+  ASSERT_EQ(plugin.p->consumes().size(), 1u);
+  EXPECT_EQ(plugin.p->consumes()[0], plugin::MeasurementType::kLidarScan);
+  ASSERT_EQ(plugin.p->map_layers().size(), 1u);
+  EXPECT_EQ(plugin.p->map_layers()[0].layer, kPoleLayer);
+  EXPECT_EQ(plugin.p->owned_layers(), std::vector<std::string>{kPoleLayer});
+}
+
+TEST(PolesPlugin, ConfigurationErrorsNameTheKey) {
+  PluginPtr plugin;
+  std::string error;
+  EXPECT_TRUE(plugin.Configure("extractor: {max_range_m: 35}\ntracking: {min_inliers: 3}\n", &error)) << error;
+  EXPECT_FALSE(plugin.Configure("tracking: {min_inlier: 3}\n", &error));
+  EXPECT_NE(error.find("min_inlier"), std::string::npos) << error;
+  EXPECT_FALSE(plugin.Configure("extractor: {cell_m: -1}\n", &error));
+  EXPECT_NE(error.find("poles.yaml:1"), std::string::npos) << error;
+  EXPECT_NE(error.find("cell_m"), std::string::npos) << error;
+  EXPECT_FALSE(plugin.Configure("map: {merge_radius_m: 0}\n", &error));
+  EXPECT_NE(error.find("merge_radius_m"), std::string::npos) << error;
+  // config/poles.yaml lists every key with its default and loads as it is.
+  config::Section root;
+  ASSERT_TRUE(config::Section::LoadFile(std::string(MOZARD_SOURCE_DIR) + "/config/poles.yaml", &root, &error))
+      << error;
+  EXPECT_TRUE(plugin.p->Configure(root, &error)) << error;
+}
+
+TEST(PolesPlugin, RefusesBadScansWithAReason) {
+  PluginPtr plugin;
+  std::string error;
+  ASSERT_TRUE(plugin.Configure("", &error)) << error;
+  ASSERT_TRUE(plugin.p->SetRig(LidarRig(), &error)) << error;
+  NoMap map;
+  plugin::Prior prior;
+  prior.valid = true;
+  LidarScan scan;
+  scan.stamp = Stamp(42);
+  plugin::Measurement m;
+  m.type = plugin::MeasurementType::kLidarScan;
+  m.stamp = scan.stamp;
+  m.scan = &scan;
+  auto r = plugin.p->Process(m, prior, map);
+  EXPECT_FALSE(r.accepted);
+  EXPECT_NE(r.reason.find("has no points"), std::string::npos) << r.reason;
+  testing::Scene scene;
+  scene.poles = {{10, 5, 0.1, 6}};
+  scan.points_L = testing::CastScan(scene, LidarRig().T_BL, 16, 1.0);
+  scan.points_L[3].z = std::numeric_limits<float>::quiet_NaN();
+  scan.points_L[7].intensity = std::numeric_limits<float>::infinity();
+  r = plugin.p->Process(m, prior, map);
+  EXPECT_FALSE(r.accepted);
+  EXPECT_NE(r.reason.find("2 points that are not finite"), std::string::npos) << r.reason;
+  scan.points_L[3].z = 0, scan.points_L[7].intensity = 0;
+  ASSERT_TRUE(plugin.p->SetRig(SensorRig(), &error)) << error;  // no lidar: the frame is refused
+  r = plugin.p->Process(m, prior, map);
+  EXPECT_FALSE(r.accepted);
+  EXPECT_NE(r.reason.find("has no lidar"), std::string::npos) << r.reason;
+  m.type = plugin::MeasurementType::kCurbs;
+  r = plugin.p->Process(m, prior, map);
+  EXPECT_NE(r.reason.find("consumes LiDAR scans"), std::string::npos) << r.reason;
+}
+
+TEST(PolesPlugin, ScanFilesOfTheWrongSizeOrWithNaNAreRefusedByTheReader) {
+  const fs::path dir = fs::temp_directory_path() / ("mozard_poles_bad_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  std::string error;
+  std::vector<LidarPoint> points;
+  {
+    std::ofstream(dir / "short.bin", std::ios::binary).write("0123456789abcdefXYZ", 19);
+    std::ofstream(dir / "empty.bin", std::ios::binary);
+    const float nan[4] = {1, std::numeric_limits<float>::quiet_NaN(), 0, 0};
+    std::ofstream(dir / "nan.bin", std::ios::binary).write(reinterpret_cast<const char*>(nan), 16);
+    std::ofstream(dir / "bad.txt") << "1 2 3 0.5\n1 2 nan 0.5\n";
+  }
+  EXPECT_FALSE(session::ReadKittiScan((dir / "short.bin").string(), &points, &error));
+  EXPECT_NE(error.find("short.bin"), std::string::npos);
+  EXPECT_NE(error.find("not a multiple of 16"), std::string::npos) << error;
+  EXPECT_FALSE(session::ReadKittiScan((dir / "empty.bin").string(), &points, &error));
+  EXPECT_NE(error.find("no points"), std::string::npos) << error;
+  EXPECT_FALSE(session::ReadKittiScan((dir / "nan.bin").string(), &points, &error));
+  EXPECT_NE(error.find("not finite"), std::string::npos) << error;
+  EXPECT_FALSE(session::ReadKittiScan((dir / "bad.txt").string(), &points, &error));
+  EXPECT_NE(error.find("bad.txt:2"), std::string::npos) << error;
+  fs::remove_all(dir);
+}
+
+// The vertical slice on simulated scans.
+TEST(PolesPlugin, TracksSimulatedScansAgainstAMapOfAnotherSession) {
+  const fs::path dir = fs::temp_directory_path() / ("mozard_poles_sim_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  sim::CityOptions co;
+  co.seed = 3;
+  co.km = 0.3;
+  co.sessions = 2;
+  co.curbs = false;
+  sim::LidarOptions lidar;
+  ASSERT_TRUE(sim::LidarPreset("vlp32", &lidar));
+  lidar.scan_rate_hz = 1;
+  co.noise.lidar = lidar;
+  const sim::City city = sim::GenerateCity(co);
+  std::string error;
+  sim::SimSummary sim_summary;
+  ASSERT_TRUE(sim::WriteCity(city, dir.string(), &sim_summary, &error, 2)) << error;
+  session::SessionReader s1, s2;
+  ASSERT_TRUE(s1.Open((dir / "s1").string(), &error)) << error;
+  ASSERT_TRUE(s2.Open((dir / "s2").string(), &error)) << error;
+
+  PluginPtr plugin;
+  ASSERT_TRUE(plugin.Configure("", &error)) << error;
+  ASSERT_TRUE(plugin.p->SetRig(s2.info().rig, &error)) << error;
+  mapdb::MapStore store;
+  ASSERT_TRUE(store.Create((dir / "map.db").string(), {}, &error)) << error;
+  mapdb::AddSessionSummary added;
+  ASSERT_TRUE(mapdb::AddSessionToMap(store, s1, s1.ground_truth(), {plugin.p}, {}, &added, &error)) << error;
+  std::printf("map from s1: %s\n", plugin.p->MapBuildReport().c_str());
+
+  const auto exact = sim::ExactTrajectory(city, 2);
+  mapdb::StoreMapAccess map(&store);
+  int frames = 0, accepted = 0, close = 0;
+  double worst = 0;
+  for (Stamp stamp : s2.lidar_stamps()) {
+    const auto it = std::lower_bound(exact.begin(), exact.end(), stamp,
+                                     [](const session::StampedPose& p, Stamp s) { return p.stamp < s; });
+    if (it == exact.end() || it->stamp != stamp) continue;
+    LidarScan scan;
+    ASSERT_TRUE(s2.ReadLidar(stamp, &scan, &error)) << error;
+    plugin::Prior prior;
+    prior.valid = true;
+    prior.T_MB.pose = it->pose * Pose::FromXYZYaw(0.8, -0.2, 0, 0.01);
+    prior.T_MB.covariance = Covariance6d::Identity() * 1e-4;
+    prior.T_MB.covariance(0, 0) = 1.0, prior.T_MB.covariance(1, 1) = 0.25, prior.T_MB.covariance(5, 5) = 0.001;
+    plugin::Measurement m;
+    m.type = plugin::MeasurementType::kLidarScan;
+    m.stamp = stamp;
+    m.scan = &scan;
+    const auto r = plugin.p->Process(m, prior, map);
+    ++frames;
+    if (!r.accepted) continue;
+    ++accepted;
+    const Pose& est = r.constraints.poses.at(0).T_MB;
+    const Eigen::Vector3d e_B = it->pose.rotation().inverse() * (est.translation() - it->pose.translation());
+    worst = std::max(worst, e_B.head<2>().norm());
+    if (e_B.head<2>().norm() < 0.2) ++close;
+  }
+  std::printf("s2: %d of %d scans accepted, %d within 0.2 m of the exact pose (worst %.2f m)\n", accepted, frames,
+              close, worst);
+  ASSERT_GT(frames, 30);
+  EXPECT_GE(accepted, frames / 2);
+  EXPECT_GE(close, accepted * 95 / 100);
+  EXPECT_LT(worst, 0.5);
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace mozard::poles
