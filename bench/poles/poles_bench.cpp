@@ -83,7 +83,7 @@ std::size_t PclPoles(const std::vector<LidarPoint>& scan, const Pose& T_BL, cons
     for (int y = std::max(0, cy - 1); y <= std::min(n - 1, cy + 1); ++y)
       for (int x = std::max(0, cx - 1); x <= std::min(n - 1, cx + 1); ++x) g = std::min(g, low[y * n + x]);
     const float height = pts[i].z() - g;
-    if (height >= o.slab_min_m && height <= o.slab_max_m) cloud->push_back({pts[i].x(), pts[i].y(), 0.0f});
+    if (height >= o.slab_min_m && height <= o.slab_max_m) cloud->push_back({pts[i].x(), pts[i].y(), pts[i].z()});
   }
   pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
   tree->setInputCloud(cloud);
