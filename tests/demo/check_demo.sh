@@ -33,11 +33,15 @@ for (system, m, s), r in by.items():
     if system == "MOZARD":
         v = by[("VIZARD", m, s)]["eval"]["recall"]
         assert rec + 1e-9 >= v - 0.02, f"MOZARD recall {rec} below VIZARD {v} on {m} {s}"
+    if system.startswith("MOZARD+"):  # with the LiDAR plugins (poles): not worse than MOZARD
+        v = by[("MOZARD", m, s)]["eval"]["recall"]
+        assert rec + 1e-9 >= v - 0.02, f"{system} recall {rec} below MOZARD {v} on {m} {s}"
+        assert "along_m" in r["eval"], "no along-track error"
     for l in r["lost"]:
         assert l["length_m"] >= 1.0 and l["frames"] >= 0, l
 
 # Without a terminal: one line per finished run, numbered.
-lines = [l for l in open(sys.argv[2]) if re.match(r"^\[ *\d+/\d+\] (MOZARD|VIZARD) ", l)]
+lines = [l for l in open(sys.argv[2]) if re.match(r"^\[ *\d+/\d+\] (MOZARD|VIZARD)\S* ", l)]
 assert len(lines) == len(runs), f"{len(lines)} run lines on the console for {len(runs)} runs"
 
 # report.html: every table row has its header's cells; Table I holds the JSON's recall.
@@ -78,6 +82,7 @@ for row in table1["rows"][1:]:
             r = by[(system, c["attrs"]["data-map"], c["attrs"]["data-session"])]
             assert c["spans"][system.lower()] == f"{system} {100 * r['eval']['recall']:.2f}", (c, r["eval"]["recall"])
             seen += 1
-assert seen == len(runs), f"Table I shows {seen} of {len(runs)} runs"
+table1_runs = sum(1 for k in by if k[0] in ("MOZARD", "VIZARD"))  # the LiDAR system: in report.md
+assert seen == table1_runs, f"Table I shows {seen} of {table1_runs} runs"
 print("demo report ok:", len(runs), "runs")
 PY
