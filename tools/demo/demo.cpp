@@ -293,9 +293,10 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
   }
   for (auto& s : systems)
     if (!LoadConfig(config_path, s.plugins, &s.config, error)) return false;
-  // The map gets the layers of every plugin of the run (the last system has them all).
+  // The map gets the layers of every plugin of the run: MOZARD's, and the LiDAR system's when it runs.
+  const System& mapping_system = with_lidar ? systems.back() : systems.front();
   std::vector<plugin::PluginHandle> builders;
-  if (!MakeBuilders(systems.back().config, sessions[0].info().rig, &builders, error)) return false;
+  if (!MakeBuilders(mapping_system.config, sessions[0].info().rig, &builders, error)) return false;
   std::vector<std::vector<char>> open_stretches;
   for (const auto& s : sessions) open_stretches.push_back(OpenStretches(city.world, s.ground_truth()));
 
