@@ -191,7 +191,7 @@ int main(int argc, char** argv) {
       std::snprintf(name, sizeof(name), "/%06d.bin", k);
       LidarScan scan;
       std::string error;
-      if (!session::ReadScanFile(kitti + name, &scan.points_L, &error)) {
+      if (!session::ReadKittiScan(kitti + name, &scan.points_L, &error)) {
         std::fprintf(stderr, "%s\n", error.c_str());
         return 3;
       }

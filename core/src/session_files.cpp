@@ -494,7 +494,7 @@ bool ReadKittiText(const std::string& path, std::vector<LidarPoint>* points, std
   return true;
 }
 
-bool ReadScanFile(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
+bool ReadKittiScan(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
   auto ends_with = [&](const char* suffix) {
     const std::size_t n = std::strlen(suffix);
     return path.size() >= n && path.compare(path.size() - n, n, suffix) == 0;

@@ -113,7 +113,7 @@ bool ReadCurbLabels(const std::string& path, std::vector<LabelledScan>* scans, s
 
 bool ReadKittiScanFile(const std::string& path, std::vector<LidarPoint>* points,
                        std::string* error) {
-  return session::ReadScanFile(path, points, error);
+  return session::ReadKittiScan(path, points, error);
 }
 
 void CurbScore::Add(const CurbScore& o) {

@@ -104,7 +104,7 @@ int Run(const ExtractArgs& args) {
   LidarScan scan;
   Pose T_BL = Pose::FromXYZYaw(0, 0, args.lidar_height, 0);
   if (!args.scan.empty()) {
-    if (!session::ReadScanFile(args.scan, &scan.points_L, &error)) {
+    if (!session::ReadKittiScan(args.scan, &scan.points_L, &error)) {
       std::cerr << "extract-markings: " << error << "\n";
       return cli::kExitBadInput;
     }

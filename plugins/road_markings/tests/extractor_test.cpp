@@ -152,7 +152,7 @@ TEST(ExtractorKitti, MarkingPointsOnRealScansLieOnTheGround) {
   for (const char* name : {"000000.bin", "000005.bin"}) {
     std::vector<LidarPoint> points;
     std::string error;
-    ASSERT_TRUE(session::ReadScanFile(dir + "/" + name, &points, &error)) << error;
+    ASSERT_TRUE(session::ReadKittiScan(dir + "/" + name, &points, &error)) << error;
     LidarScan scan;
     scan.points_L = points;
     MarkingExtraction out;

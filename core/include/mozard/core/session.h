@@ -70,9 +70,9 @@ bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& point
 /// Velodyne frame). Errors name the file and line: not a number, not 4 columns, NaN/Inf, out of
 /// the range of a float, no points.
 bool ReadKittiText(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
-/// A scan file by its extension: `.bin` (ReadKittiBin) or `.txt` (ReadKittiText); anything else is
-/// refused ("unknown scan format").
-bool ReadScanFile(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
+/// A KITTI scan by its extension: `.bin` (ReadKittiBin) or the raw extract's ASCII `.txt`
+/// (ReadKittiText); anything else is refused ("unknown scan format").
+bool ReadKittiScan(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
 
 /// .kpt: "MZKP" magic, uint32 version (1), uint32 count, uint32 descriptor_bytes, then per
 /// keypoint float32 x y size angle response and int32 octave, then count * descriptor_bytes bytes.
