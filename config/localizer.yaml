@@ -60,3 +60,4 @@ plugins:
   curbstones: {}
   visual_keypoints: {}       # every key with its default: config/visual_keypoints.yaml
   poles: {}                  # LiDAR scans only; every key with its default: config/poles.yaml
+  road_markings: {}          # LiDAR scans only; every key with its default: config/road_markings.yaml
