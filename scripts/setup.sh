@@ -9,6 +9,7 @@ PACKAGES=(
   libyaml-cpp-dev nlohmann-json3-dev libcpp-httplib-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   curl python3
+  chromium fonts-dejavu-core   # headless browser tests of the HTML report (and fonts to draw it)
 )
 
 missing=()

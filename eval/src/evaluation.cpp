@@ -199,9 +199,9 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
     const Stamp t = estimate[i].stamp;
     const long j = Nearest(reference, t, [](const StampedPose& p) { return p.stamp; });
     Pose R = reference[j].pose;
-    bool associated = std::llabs((reference[j].stamp - t).ns) <= tol;
-    if (!associated && options.interpolate_max_gap_s > 0) {
-      // The reference step around t (a < t < b), when it is short enough.
+    bool associated = false;
+    if (options.interpolate_max_gap_s > 0) {
+      // The reference step around t (a <= t < b), when it is short enough.
       const auto b = std::upper_bound(reference.begin(), reference.end(), t,
                                       [](Stamp s, const StampedPose& p) { return s < p.stamp; });
       if (b != reference.begin() && b != reference.end()) {
@@ -212,15 +212,26 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
           R = Pose(a.pose.rotation().slerp(f, b->pose.rotation()).normalized(),
                    (1 - f) * a.pose.translation() + f * b->pose.translation());
           associated = true;
+          r.interpolated += t != a.stamp ? 1 : 0;
         }
       }
     }
-    if (!associated) continue;
+    if (!associated) associated = std::llabs((reference[j].stamp - t).ns) <= tol;
+    if (!associated) {
+      ++r.without_reference;
+      continue;
+    }
     ++r.associated;
     if (frames) {
       const long f = Nearest(status, estimate[i].stamp, [](const FrameStatus& s) { return s.stamp; });
-      if (f < 0 || std::llabs((status[f].stamp - estimate[i].stamp).ns) > tol || !status[f].localized)
+      if (f < 0 || std::llabs((status[f].stamp - estimate[i].stamp).ns) > tol) {
+        ++r.without_status;
         continue;
+      }
+      if (!status[f].localized) {
+        ++r.not_localized;
+        continue;
+      }
     }
     const Pose& E = estimate[i].pose;
     const Eigen::Vector3d d = E.translation() - R.translation();
@@ -278,8 +289,25 @@ std::string EvalResult::FullReport() const {
   };
   os << fmt::format("reference {} poses, {:.1f} m travelled; estimate {} poses; {} frames ({} localized)\n",
                     reference_poses, reference_distance_m, estimate_poses, frames, localized_frames);
-  os << fmt::format("associated {} (within {:.3f} s), evaluated {} (associated and localized)\n",
-                    associated, options.max_time_difference_s, evaluated);
+  os << fmt::format("evaluated {} of {} estimated poses ({} with the reference interpolated, gaps up to {:.2f} s)",
+                    evaluated, estimate_poses, interpolated, options.interpolate_max_gap_s);
+  if (evaluated == estimate_poses) {
+    os << "\n";
+  } else {
+    os << "; not evaluated:";
+    std::string sep = " ";
+    auto why = [&](std::int64_t n, const std::string& text) {
+      if (n == 0) return;
+      os << sep << n << " " << text;
+      sep = ", ";
+    };
+    why(without_reference, fmt::format("without a reference at their stamp (none within {:.3f} s and no "
+                                       "reference step of at most {:.2f} s around it)",
+                                       options.max_time_difference_s, options.interpolate_max_gap_s));
+    why(not_localized, "not localized (frames)");
+    why(without_status, fmt::format("without a frame status within {:.3f} s", options.max_time_difference_s));
+    os << "\n";
+  }
   os << fmt::format("recall           {:.2f} % ({:.1f} of {:.1f} m)\n", 100.0 * recall,
                     localized_distance_m, reference_distance_m);
   line("planar error", planar_m, "m");
@@ -301,6 +329,10 @@ std::string EvalResult::ToJson() const {
   j["frames"] = frames;
   j["localized_frames"] = localized_frames;
   j["associated"] = associated;
+  j["interpolated"] = interpolated;
+  j["without_reference"] = without_reference;
+  j["not_localized"] = not_localized;
+  j["without_status"] = without_status;
   j["evaluated"] = evaluated;
   j["reference_distance_m"] = reference_distance_m;
   j["localized_distance_m"] = localized_distance_m;

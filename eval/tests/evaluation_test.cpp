@@ -164,6 +164,39 @@ TEST(Evaluate, InterpolatesASparseReferenceWhenAsked) {
   EXPECT_NE(error.find("interpolate_max_gap_s"), std::string::npos) << error;
 }
 
+TEST(Evaluate, UnsynchronizedReferenceIsInterpolatedByDefaultAndTheRestIsExplained) {
+  // KITTI's case: a 10 Hz reference whose stamps lie 0.04 s off the estimates' (the OXTS packets
+  // are not synchronized with the cameras), driving north at 10 m/s; the estimate is exact.
+  std::vector<StampedPose> ref, est;
+  for (int i = 0; i < 50; ++i) ref.push_back({S(0.1 * i), Pose::FromXYZYaw(0, 1.0 * i, 0, M_PI / 2)});
+  for (int i = 0; i < 50; ++i) est.push_back({S(0.1 * i + 0.04), Pose::FromXYZYaw(0, 1.0 * i + 0.4, 0, M_PI / 2)});
+  // The last estimate (4.94 s) lies beyond the reference's end (4.9 s); a reference gap of 1 s
+  // at 2.0-3.0 s (packets lost) leaves the estimates in it without a reference.
+  ref.erase(ref.begin() + 21, ref.begin() + 30);
+  std::vector<FrameStatus> frames;
+  for (const auto& e : est) frames.push_back({e.stamp, e.stamp != S(1.04)});
+  EvalResult r;
+  std::string error;
+  ASSERT_TRUE(Evaluate(est, ref, &frames, EvalOptions(), &r, &error)) << error;
+  EXPECT_EQ(r.estimate_poses, 50);
+  EXPECT_EQ(r.without_reference, 11);  // 2.04 .. 2.94 s (10) and 4.94 s
+  EXPECT_EQ(r.not_localized, 1);       // 1.04 s
+  EXPECT_EQ(r.without_status, 0);
+  EXPECT_EQ(r.evaluated, 38);
+  EXPECT_EQ(r.interpolated, 39);
+  EXPECT_NEAR(r.planar_m.max, 0.0, 1e-9);  // against the reference at the estimate's stamp
+  const std::string report = r.FullReport();
+  EXPECT_NE(report.find("evaluated 38 of 50 estimated poses"), std::string::npos) << report;
+  EXPECT_NE(report.find("11 without a reference at their stamp"), std::string::npos) << report;
+  EXPECT_NE(report.find("1 not localized"), std::string::npos) << report;
+  // The nearest pose alone (the old default) pairs none of them within 0.01 s.
+  EvalOptions nearest;
+  nearest.interpolate_max_gap_s = 0;
+  ASSERT_TRUE(Evaluate(est, ref, &frames, nearest, &r, &error)) << error;
+  EXPECT_EQ(r.evaluated, 0);
+  EXPECT_EQ(r.without_reference, 50);
+}
+
 TEST(Evaluate, ReferenceGapsAreNotTravel) {
   std::vector<StampedPose> ref;
   for (int i = 0; i <= 5; ++i) ref.push_back({S(i), Pose::FromXYZYaw(i, 0, 0, 0)});

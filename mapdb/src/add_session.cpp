@@ -64,6 +64,8 @@ std::string AddSessionSummary::BriefReport() const {
   for (size_t i = 0; i < builders.size() && i < builder_reports.size(); ++i) {
     if (!builder_reports[i].empty()) text += "\n  " + builders[i] + ": " + builder_reports[i];
   }
+  if (adopted_geo_reference) text += "\n  the map took the session's geo-reference (it had none)";
+  if (!note.empty()) text += "\n  note: " + note;
   return text;
 }
 
@@ -168,8 +170,31 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
     vertices[i].session = s.session;
   }
   s.vertices = static_cast<std::int64_t>(vertices.size());
+  // A map without a geo-reference cannot place GNSS fixes, so the localizer could never
+  // initialize in it: an empty one takes the first session's.
+  if (!map_geo && session_geo && !writer.AdoptGeoReference(*session_geo, &s.adopted_geo_reference, error))
+    return false;
+  if (!map_geo && !s.adopted_geo_reference) {
+    char text[300];
+    if (session_geo)
+      std::snprintf(text, sizeof(text),
+                    "the map has no geo-reference and other sessions, so it did not take this "
+                    "session's: GNSS fixes cannot be placed in it and the localizer cannot initialize; "
+                    "create the map with --geo %.7f %.7f %.2f",
+                    session_geo->latitude_deg, session_geo->longitude_deg, session_geo->altitude_m);
+    else
+      std::snprintf(text, sizeof(text),
+                    "neither the map nor the session has a geo-reference: GNSS fixes cannot be "
+                    "placed in the map and the localizer cannot initialize; create the map with "
+                    "--geo LAT LON ALT");
+    s.note = text;
+  }
+  const auto step = [&options](const std::string& name) {
+    if (options.on_step) options.on_step(name);
+  };
 
   if (builders.empty()) {
+    step("raw curb points");
     // The paper's fallback layer: raw curb points, one element per observation.
     const std::int64_t max_gap =
         static_cast<std::int64_t>(std::llround(options.max_pose_gap_s * 1e9));
@@ -206,6 +231,7 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
     input.existing = &existing;
     for (plugin::ModalityPlugin* builder : builders) {
       if (!builder) return SetError(error, "a map builder is null");
+      step(builder->name());
       if (!builder->BuildMapLayers(input, &writer, &why)) {
         return SetError(error,
                         "plugin '" + builder->name() + "' failed to build its layers: " + why);
@@ -219,6 +245,7 @@ bool AddSessionToMap(MapStore& store, const session::SessionReader& session,
     }
   }
   s.elements = writer.elements_written();
+  step("commit");
   if (!writer.Commit(error)) return false;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return true;

@@ -1,5 +1,7 @@
 // SessionWriter: one session in one transaction.
 #include <cmath>
+#include <cstdio>
+#include <utility>
 #include <ctime>
 #include <nlohmann/json.hpp>
 #include <unordered_set>
@@ -361,6 +363,40 @@ void SessionWriter::UpdateLandmark(LandmarkId id, int added_observations,
   last_element_ = ElementId(id.value);
 }
 
+bool SessionWriter::AdoptGeoReference(const GeoReference& geo, bool* adopted, std::string* error) {
+  *adopted = false;
+  if (!state_ || !state_->tx.active()) return SetError(error, "AdoptGeoReference: no session was added");
+  if (!error_.empty()) return SetError(error, error_);
+  MapStore::Impl* impl = store_->impl();
+  std::string why;
+  Statement* has_geo = impl->Prepared("SELECT COUNT(*) FROM meta WHERE key = 'geo_latitude_deg'", &why);
+  Statement* others = impl->Prepared("SELECT COUNT(*) FROM sessions WHERE id != ?1", &why);
+  if (!has_geo || !others) return SetError(error, why);
+  const bool geo_known = has_geo->Step() == SQLITE_ROW && has_geo->Int(0) > 0;
+  has_geo->Reset();
+  others->Bind(1, session_.value);
+  const bool other_sessions = others->Step() == SQLITE_ROW && others->Int(0) > 0;
+  others->Reset();
+  if (geo_known || other_sessions) return true;
+  Statement* ins = impl->Prepared("INSERT INTO meta(key, value) VALUES (?1, ?2)", &why);
+  if (!ins) return SetError(error, why);
+  char buf[64];
+  for (const auto& [key, value] : {std::pair<const char*, double>{"geo_latitude_deg", geo.latitude_deg},
+                                   {"geo_longitude_deg", geo.longitude_deg},
+                                   {"geo_altitude_m", geo.altitude_m}}) {
+    std::snprintf(buf, sizeof(buf), "%.17g", value);
+    ins->Bind(1, std::string(key));
+    ins->Bind(2, std::string(buf));
+    if (!ins->Run(impl->db, "writing the geo-reference", &why)) {
+      Fail(why);
+      return SetError(error, why);
+    }
+  }
+  geo_changed_ = true;
+  *adopted = true;
+  return true;
+}
+
 bool SessionWriter::Commit(std::string* error) {
   if (!state_ || !state_->tx.active()) return SetError(error, "Commit: no session was added");
   if (!error_.empty()) {
@@ -381,6 +417,7 @@ bool SessionWriter::Commit(std::string* error) {
   }
   impl->own_commits++;
   state_.reset();
+  if (geo_changed_ && !impl->LoadInfo(&why)) return SetError(error, why);
   return true;
 }
 

@@ -15,6 +15,8 @@
 
 #include "export.h"
 #include "mozard/core/config.h"
+#include "mozard/core/console_log.h"
+#include "mozard/core/progress.h"
 #include "mozard/core/session.h"
 #include "mozard/mapdb/add_session.h"
 #include "mozard/mapdb/map_store.h"
@@ -163,6 +165,14 @@ int RunSessions(const Common& c) {
   return kOk;
 }
 
+/// The plugins `add-session` builds layers with when neither --plugins nor a --config with a
+/// `plugins:` block names them: those config/localizer.yaml (the default localizer config)
+/// localizes with, so that the first map a user builds is one it can localize in (a test keeps
+/// the two lists equal).
+constexpr const char* kDefaultMapPlugins = "curbstones,visual_keypoints";
+/// --plugins raw: no plugin; raw curb points (the paper's fallback layer).
+constexpr const char* kRawCurbs = "raw";
+
 struct AddArgs {
   std::string session_dir, poses, name, plugins, plugin_dir, config;
   double voxel = 0.10, max_gap = 0.2, spacing = 0.0;
@@ -193,7 +203,6 @@ int RunAddSession(const Common& c, const AddArgs& a) {
   // Plugins: created, configured from --config (their block by name) and given the session's rig.
   std::vector<plugin::PluginHandle> handles;
   std::vector<plugin::ModalityPlugin*> builders;
-  const std::vector<std::string> names = Split(a.plugins);
   config::Section root;
   if (!a.config.empty()) {
     if (!config::Section::LoadFile(a.config, &root, &error)) return Fail(kBadInput, error);
@@ -205,6 +214,11 @@ int RunAddSession(const Common& c, const AddArgs& a) {
   // per plugin name at the top level.
   const bool localizer_layout = root.Has("plugins");
   config::Section blocks = localizer_layout ? root.Child("plugins") : root;
+  // Which: --plugins; else those of the config's plugins: block; else the default config's.
+  std::vector<std::string> names = Split(a.plugins.empty() && localizer_layout ? Join(blocks.Keys())
+                                         : a.plugins.empty()                   ? kDefaultMapPlugins
+                                                                               : a.plugins);
+  if (names == std::vector<std::string>{kRawCurbs}) names.clear();
   for (const auto& n : names) {
     plugin::PluginHandle h = plugin::CreatePlugin(n, a.plugin_dir, &error);
     if (!h) return Fail(kUsage, "--plugins: " + error);
@@ -226,7 +240,18 @@ int RunAddSession(const Common& c, const AddArgs& a) {
   MapStore store;
   if (int code = OpenMap(c, OpenMode::kReadWrite, &store)) return code;
   AddSessionSummary summary;
-  if (!AddSessionToMap(store, reader, poses, builders, o, &summary, &error)) {
+  bool added = false;
+  {
+    // A live line per step on a terminal (on standard error with --json), else a line per step;
+    // the builders' info logs stay off the console.
+    cli::Progress progress(c.json ? std::cerr : std::cout,
+                           cli::ConsoleProgressOptions("mozard-map add-session", "steps", c.json ? 2 : 1));
+    cli::ScopedConsoleLog log;
+    if (!log.Open("", false, &progress, &error)) return Fail(kFailed, error);
+    o.on_step = [&](const std::string& step) { progress.Stage(step, reader.info().name); };
+    added = AddSessionToMap(store, reader, poses, builders, o, &summary, &error);
+  }
+  if (!added) {
     if (store.status() != OpenStatus::kOk) return StoreFail(store, error);
     return Fail(error.find("already in the map") != std::string::npos ? kBadInput : kFailed, error);
   }
@@ -239,12 +264,15 @@ int RunAddSession(const Common& c, const AddArgs& a) {
                                 {"curb_points", summary.curb_points_stored},
                                 {"builders", summary.builders},
                                 {"builder_reports", summary.builder_reports},
+                                {"adopted_geo_reference", summary.adopted_geo_reference},
+                                {"note", summary.note},
                                 {"seconds", summary.seconds}}
                      .dump(2)
               << "\n";
   } else {
     std::printf("added %s\n", summary.BriefReport().c_str());
   }
+  if (!summary.note.empty() && c.json) std::fprintf(stderr, "mozard-map: note: %s\n", summary.note.c_str());
   return kOk;
 }
 
@@ -552,7 +580,9 @@ int Main(int argc, char** argv) {
   c_add->add_option("--poses", add.poses, "T_MB trajectory (TUM); default: ground_truth.tum");
   c_add->add_option("--name", add.name, "Name in the map (default: the session's name)");
   c_add->add_option("--plugins", add.plugins,
-                    "Comma-separated modality plugins that build the layers (default: raw curbs)");
+                    "Comma-separated modality plugins that build the layers (default: those of --config's "
+                    "plugins: block, else curbstones,visual_keypoints as config/localizer.yaml; "
+                    "'raw': raw curb points only)");
   c_add->add_option("--plugin-dir", add.plugin_dir, "Where to look for shared plugins");
   c_add->add_option("--config", add.config,
                     "YAML with a block per plugin name, at the top level or under plugins: (config/localizer.yaml)");

@@ -1,8 +1,12 @@
 // `mozard sim`: generate the synthetic city and its sessions.
+#include <cstdio>
 #include <iostream>
+#include <map>
 #include <memory>
+#include <mutex>
 
 #include "mozard/core/command.h"
+#include "mozard/core/progress.h"
 #include "mozard/sim/simulator.h"
 
 namespace {
@@ -50,9 +54,30 @@ int RunSim(const SimArgs& args) {
     std::cerr << "mozard sim: " << error << "\n";
     return mozard::cli::kExitUsage;
   }
+  // On a terminal a live block with the sessions being written; otherwise one line per session.
+  mozard::cli::Progress progress(std::cout, mozard::cli::ConsoleProgressOptions("mozard sim", "sessions"));
+  progress.SetTotal(options.sessions);
+  char km[32];
+  std::snprintf(km, sizeof(km), "%.1f km", options.km);
+  progress.Stage("world", km);
   const mozard::sim::City city = mozard::sim::GenerateCity(options);
+  progress.Stage("sessions", std::to_string(options.sessions) + " into " + args.out);
+  std::mutex mutex;
+  std::map<int, int> ids;  // session number -> progress id
+  const auto on_session = [&](const mozard::sim::SessionPlan& plan, const mozard::sim::SessionSummary* done) {
+    std::unique_lock<std::mutex> lock(mutex);
+    if (!done) {
+      ids[plan.number] = progress.Begin(plan.name);
+      return;
+    }
+    const int id = ids[plan.number];
+    lock.unlock();
+    progress.End(id, done->BriefReport());
+  };
   mozard::sim::SimSummary summary;
-  if (!mozard::sim::WriteCity(city, args.out, &summary, &error, args.threads)) {
+  const bool ok = mozard::sim::WriteCity(city, args.out, &summary, &error, args.threads, on_session);
+  progress.Close();
+  if (!ok) {
     std::cerr << "mozard sim: " << error << "\n";
     return mozard::cli::kExitFailed;
   }

@@ -382,7 +382,7 @@ std::string SimSummary::FullReport() const {
 }
 
 bool WriteCity(const City& city, const std::string& directory, SimSummary* summary,
-               std::string* error, int threads) {
+               std::string* error, int threads, const SessionCallback& on_session) {
   const auto t0 = std::chrono::steady_clock::now();
   std::error_code ec;
   std::filesystem::create_directories(directory, ec);
@@ -435,8 +435,10 @@ bool WriteCity(const City& city, const std::string& directory, SimSummary* summa
   auto worker = [&]() {
     for (std::size_t i = next++; i < n; i = next++) {
       const SessionPlan& plan = city.sessions[i];
+      if (on_session) on_session(plan, nullptr);
       ok[i] = WriteSession(city, plan.number, (std::filesystem::path(directory) / plan.name).string(),
                            &summaries[i], &errors[i], scan_threads);
+      if (on_session && ok[i]) on_session(plan, &summaries[i]);
     }
   };
   std::vector<std::thread> pool;

@@ -17,6 +17,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <limits>
 #include <memory>
 #include <string>
@@ -159,12 +160,19 @@ json Body(const httplib::Result& r) {
 }
 
 /// Runs a command, returns its exit code.
-int RunCommand(const std::vector<std::string>& args) {
+// Runs a command; its standard output goes to `stdout_path` when given.
+int RunCommand(const std::vector<std::string>& args, const std::string& stdout_path = "") {
   std::vector<char*> argv;
   for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
   argv.push_back(nullptr);
   pid_t pid = -1;
-  if (posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ) != 0) return -1;
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  if (!stdout_path.empty())
+    posix_spawn_file_actions_addopen(&actions, 1, stdout_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  const int spawned = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  if (spawned != 0) return -1;
   int status = 0;
   waitpid(pid, &status, 0);
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
@@ -368,9 +376,22 @@ TEST_F(DaemonTest, FeedEqualsReplayAndStreamsPoses) {
     });
   });
   const fs::path out = fs::temp_directory_path() / ("feed_" + std::to_string(getpid()) + ".tum");
+  const fs::path console = fs::temp_directory_path() / ("feed_" + std::to_string(getpid()) + ".out");
   const int feed = RunCommand({MOZARD_EXE, "feed", "--session", World() + "/s2", "--url", d.url(),
-                               "--speed", "max", "--token", kToken, "--out", out.string()});
+                               "--speed", "max", "--token", kToken, "--out", out.string()},
+                              console.string());
   EXPECT_EQ(feed, 0);
+  {
+    // Not a terminal: one line per stage, no escape sequence (no live block).
+    std::ifstream in(console);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    EXPECT_NE(text.find("[1/1] s2: "), std::string::npos) << text;
+    EXPECT_NE(text.find("feeding (s2 to " + d.url() + ") done in "), std::string::npos) << text;
+    EXPECT_NE(text.find("flush (the daemon's queue) done in "), std::string::npos) << text;
+    EXPECT_NE(text.find("fed "), std::string::npos) << text;
+    EXPECT_EQ(text.find('\033'), std::string::npos) << text;
+    fs::remove(console);
+  }
   // The keep-alive comment (every second) lets the reader see `stop`.
   stop = true;
   reader.join();

@@ -15,5 +15,5 @@ mkdir -p "$dir"
 geo() { sed -n "/^geo_reference:/,/^[a-z]/s/^  $1: *//p" "$dir/s1/session.yaml"; }
 "$mozard_map" create --geo "$(geo latitude_deg)" "$(geo longitude_deg)" "$(geo altitude_m)" \
   --name daemon-test "$dir/map.tmp" > /dev/null
-"$mozard_map" add-session "$dir/map.tmp" "$dir/s1" > "$dir/map.log"
+"$mozard_map" add-session "$dir/map.tmp" "$dir/s1" --plugins raw > "$dir/map.log"
 mv "$dir/map.tmp" "$dir/map.mzmap"

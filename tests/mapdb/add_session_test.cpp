@@ -206,6 +206,63 @@ TEST(AddSessionToMap, PluginsBuildTheLayersInOneTransaction) {
   EXPECT_TRUE(report.ok);
 }
 
+TEST(AddSessionToMap, AnEmptyMapTakesTheFirstSessionsGeoReference) {
+  // `mozard-map create MAP` (no --geo) then add-session of a geo-referenced session: without the
+  // session's geo-reference the map could not place a GNSS fix, and no localizer initializes.
+  TempDir dir;
+  const GeoReference origin{52.4227, 10.7865, 60.0};
+  test::WriteSession(dir.File("first"), "first", 10, true, origin);
+  test::WriteSession(dir.File("other"), "other", 10, true, GeoReference{52.4228, 10.7865, 60.0});
+  test::WriteSession(dir.File("plain"), "plain", 10, true);
+  session::SessionReader first, other, plain;
+  std::string error;
+  ASSERT_TRUE(first.Open(dir.File("first"), &error)) << error;
+  ASSERT_TRUE(other.Open(dir.File("other"), &error)) << error;
+  ASSERT_TRUE(plain.Open(dir.File("plain"), &error)) << error;
+  {
+    MapStore store = NewMap(dir.File("m.mzmap"));
+    ASSERT_FALSE(store.info().geo_reference);
+    // A failed add (its builder fails in the transaction) takes nothing, the geo-reference neither.
+    TestBuilder failing;
+    failing.fail = true;
+    AddSessionSummary summary;
+    EXPECT_FALSE(AddSessionToMap(store, first, first.ground_truth(), {&failing}, {}, &summary, &error));
+    EXPECT_FALSE(store.info().geo_reference);
+    MapStore peek;
+    ASSERT_TRUE(peek.Open(dir.File("m.mzmap"), OpenMode::kReadOnly, &error)) << error;
+    EXPECT_FALSE(peek.info().geo_reference);
+    ASSERT_TRUE(AddSessionToMap(store, first, first.ground_truth(), {}, {}, &summary, &error)) << error;
+    EXPECT_TRUE(summary.adopted_geo_reference);
+    EXPECT_TRUE(summary.note.empty()) << summary.note;
+    EXPECT_NE(summary.BriefReport().find("took the session's geo-reference"), std::string::npos);
+    ASSERT_TRUE(store.info().geo_reference);
+    EXPECT_EQ(store.info().geo_reference->latitude_deg, origin.latitude_deg);
+    EXPECT_EQ(store.info().geo_reference->longitude_deg, origin.longitude_deg);
+    EXPECT_EQ(store.info().geo_reference->altitude_m, origin.altitude_m);
+    // From then on the map's frame is that one: a session 11 m off is refused.
+    EXPECT_FALSE(AddSessionToMap(store, other, other.ground_truth(), {}, {}, &summary, &error));
+    EXPECT_NE(error.find("session.yaml: geo_reference"), std::string::npos) << error;
+  }
+  MapStore reopened;
+  ASSERT_TRUE(reopened.Open(dir.File("m.mzmap"), OpenMode::kReadOnly, &error)) << error;
+  ASSERT_TRUE(reopened.info().geo_reference);  // stored, not only in memory
+  EXPECT_EQ(reopened.info().geo_reference->latitude_deg, origin.latitude_deg);
+
+  // A map whose sessions have no geo-reference does not take a later session's (its frame is
+  // another): the session is added, with a note that says how to get a usable map.
+  MapStore store = NewMap(dir.File("n.mzmap"));
+  AddSessionSummary summary;
+  ASSERT_TRUE(AddSessionToMap(store, plain, plain.ground_truth(), {}, {}, &summary, &error)) << error;
+  EXPECT_FALSE(summary.adopted_geo_reference);
+  EXPECT_NE(summary.note.find("neither the map nor the session has a geo-reference"), std::string::npos)
+      << summary.note;
+  ASSERT_TRUE(AddSessionToMap(store, first, first.ground_truth(), {}, {}, &summary, &error)) << error;
+  EXPECT_FALSE(summary.adopted_geo_reference);
+  EXPECT_FALSE(store.info().geo_reference);
+  EXPECT_NE(summary.note.find("create the map with --geo 52.4227000 10.7865000 60.00"), std::string::npos)
+      << summary.note;
+}
+
 TEST(VoxelizePoints, KeepsOneCentroidPerVoxel) {
   const std::vector<Eigen::Vector3f> in = {
       {0.01f, 0.01f, 0.0f}, {0.03f, 0.05f, 0.0f}, {0.15f, 0.0f, 0.0f}, {-0.05f, 0.0f, 0.0f}};

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "mozard/core/config.h"
 #include "session_fixture.h"
 #include "test_util.h"
 #include "v2_map.h"
@@ -79,7 +80,7 @@ TEST_F(Cli, CreateAndItsBadInput) {
 
 TEST_F(Cli, AddSessionsListStatsQueryAndRemove) {
   const std::string m = Map();
-  Result r = Run("add-session " + m + " " + Session("s1") + " --json");
+  Result r = Run("add-session " + m + " " + Session("s1") + " --json --plugins raw");
   ASSERT_EQ(r.code, 0) << r.err;
   auto j = nlohmann::json::parse(r.out);
   EXPECT_EQ(j["vertices"], 30);
@@ -88,7 +89,7 @@ TEST_F(Cli, AddSessionsListStatsQueryAndRemove) {
   const std::string tum = F("est.tum");
   std::string error;
   ASSERT_TRUE(session::WriteTum(tum, test::StraightDrive(30, 1.0, 0.5), &error)) << error;
-  ASSERT_EQ(Run("add-session " + m + " " + Session("s2", 30, false) + " --poses " + tum).code, 0);
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s2", 30, false) + " --poses " + tum + " --plugins raw").code, 0);
 
   r = Run("sessions " + m + " --json");
   ASSERT_EQ(r.code, 0);
@@ -152,6 +153,61 @@ TEST_F(Cli, AddSessionBadInput) {
   r = Run("add-session " + m + " " + s);
   EXPECT_EQ(r.code, 3);
   EXPECT_NE(r.err.find("already"), std::string::npos);
+}
+
+TEST_F(Cli, AddSessionBuildsTheLayersOfTheDefaultConfigAndTakesTheGeoReference) {
+  // The newcomer's path: `create MAP` (no --geo), then `add-session MAP SESSION` (no --plugins).
+  const std::string m = F("new.mzmap");
+  ASSERT_EQ(Run("create " + m).code, 0);
+  const std::string s = F("geo");
+  test::WriteSession(s, "geo", 30, true, GeoReference{47.3769, 8.5417, 408.0});
+  Result r = Run("add-session " + m + " " + s);
+  ASSERT_EQ(r.code, 0) << r.err;
+  // The plugins config/localizer.yaml localizes with build the layers, one step line each
+  // without a terminal (and no escape sequence).
+  config::Section root;
+  std::string error;
+  ASSERT_TRUE(config::Section::LoadFile(std::string(MOZARD_SOURCE_DIR) + "/config/localizer.yaml", &root, &error))
+      << error;
+  const std::vector<std::string> defaults = root.Child("plugins").Keys();
+  ASSERT_FALSE(defaults.empty());
+  for (const auto& name : defaults) EXPECT_NE(r.out.find(name + " (geo) done in "), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("commit (geo) done in "), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find('\033'), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("the map took the session's geo-reference"), std::string::npos) << r.out;
+  r = Run("stats " + m + " --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j["layers"].contains("curb_splines")) << r.out;  // the curbstones plugin's layer
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(m.c_str(), &db), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  ASSERT_EQ(sqlite3_prepare_v2(db, "SELECT value FROM meta WHERE key = 'geo_latitude_deg'", -1, &st, nullptr),
+            SQLITE_OK);
+  ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
+  EXPECT_DOUBLE_EQ(sqlite3_column_double(st, 0), 47.3769);
+  sqlite3_finalize(st);
+  sqlite3_close(db);
+
+  // --json: the same on standard error, the JSON alone on standard output.
+  const std::string m2 = F("new2.mzmap");
+  ASSERT_EQ(Run("create " + m2).code, 0);
+  r = Run("add-session " + m2 + " " + s + " --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["builders"], nlohmann::json(defaults));
+  EXPECT_EQ(j["adopted_geo_reference"], true);
+  EXPECT_NE(r.err.find("commit (geo) done in "), std::string::npos) << r.err;
+  // A config with a plugins: block names them; --plugins raw stores raw curb points.
+  std::ofstream(F("curbs_only.yaml")) << "plugins:\n  curbstones: {}\n";
+  r = Run("add-session " + m2 + " " + s + " --name by-config --json --config " + F("curbs_only.yaml"));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["builders"], nlohmann::json({"curbstones"}));
+  r = Run("add-session " + m2 + " " + s + " --name raw --json --plugins raw");
+  ASSERT_EQ(r.code, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j["builders"].empty());
+  EXPECT_GT(j["curb_points"].get<int>(), 0);
 }
 
 TEST_F(Cli, AddSessionReadsPluginBlocksInEitherConfigLayout) {
@@ -228,7 +284,7 @@ TEST_F(Cli, LockedMapGivesExitCodeSix) {
 
 TEST_F(Cli, QueryAndRemoveBadInput) {
   const std::string m = Map();
-  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1") + " --plugins raw").code, 0);
   EXPECT_EQ(Run("query " + m + " --x 0 --y 0").code, 2);
   EXPECT_EQ(Run("query " + m + " --x 0 --y 0 --radius -3").code, 2);
   EXPECT_EQ(Run("query " + m + " --x zero --y 0 --radius 3").code, 2);
@@ -247,7 +303,7 @@ TEST_F(Cli, QueryAndRemoveBadInput) {
 TEST_F(Cli, ExportGeoJsonAndPly) {
   const std::string m = F("geo.mzmap");
   ASSERT_EQ(Run("create " + m + " --geo 49.0 8.4 110").code, 0);
-  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1") + " --plugins raw").code, 0);
   Result r = Run("export " + m + " --format geojson --out " + F("m.geojson"));
   ASSERT_EQ(r.code, 0) << r.err;
   std::ifstream in(F("m.geojson"));
@@ -307,14 +363,14 @@ TEST_F(Cli, AVersion2MapIsMigratedByVacuumAndThenChecksClean) {
   EXPECT_EQ(stats["schema_version"].get<int>(), 3);
   EXPECT_EQ(stats["layers"]["curb_splines"]["payload_bytes"].get<int>(), 104);  // format 1 kept
   // A session added now is written in the new formats next to the old one.
-  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1") + " --plugins raw").code, 0);
   r = Run("check " + m);
   EXPECT_EQ(r.code, 0) << r.out << r.err;
 }
 
 TEST_F(Cli, CheckReportsProblemsWithExitCodeOne) {
   const std::string m = Map();
-  ASSERT_EQ(Run("add-session " + m + " " + Session("s1")).code, 0);
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1") + " --plugins raw").code, 0);
   Result r = Run("check " + m + " --json");
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_TRUE(nlohmann::json::parse(r.out)["ok"].get<bool>());

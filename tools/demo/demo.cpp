@@ -20,9 +20,8 @@
 #include "mozard/server/localizer.h"
 #include "mozard/server/replay.h"
 #include "mozard/sim/simulator.h"
-#include "demo_log.h"
+#include "mozard/core/console_log.h"
 #include "pipeline.h"
-#include "progress.h"
 #include "report.h"
 #include "svg.h"
 
@@ -192,7 +191,7 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
   if (!PrepareOutput(out, error)) return false;
   *result = DemoResult();
   result->log_path = (out / "demo.log").string();
-  ScopedDemoLog log;
+  cli::ScopedConsoleLog log;
   if (!log.Open(result->log_path, options.verbose, progress, error)) return false;
 
   // 1. The city.

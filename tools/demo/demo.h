@@ -9,8 +9,8 @@
 ///      to the map with the poses MOZARD estimated for it;
 ///   4. print the table in the paper's layout and write report.md and report.html with plots, and
 ///      report.json.
-/// While it runs, the logs go to out_dir/demo.log (demo_log.h) and the console shows the
-/// progress (progress.h).
+/// While it runs, the logs go to out_dir/demo.log (mozard/core/console_log.h) and the console shows the
+/// progress (mozard/core/progress.h).
 /// Two more sessions, localized against the base map only and never joining it, get their own
 /// Table I columns: one driving the routes the other way (reversed) and one turning around at
 /// the roundabout (sim::CityOptions::reversed_sessions, turnaround_sessions).
@@ -19,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "mozard/core/progress.h"
 #include "mozard/eval/evaluation.h"
 
 namespace mozard::demo {
@@ -86,7 +87,7 @@ struct DemoResult {
   std::string ToJson() const;
 };
 
-class Progress;
+using cli::Progress;
 
 /// Runs the demo; `progress` (not null) shows how far it is.
 bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result, std::string* error);

@@ -1,29 +1,13 @@
 // `mozard demo`: the main job (see demo.h).
-#include <sys/ioctl.h>
-#include <unistd.h>
-
-#include <cstdio>
-#include <cstdlib>
-#include <cstring>
 #include <iostream>
 #include <memory>
 
 #include "demo.h"
 #include "mozard/core/command.h"
-#include "progress.h"
+#include "mozard/core/progress.h"
 #include "sweep.h"
 
 namespace {
-
-// A live progress block on a terminal that can move the cursor; one line per step elsewhere.
-mozard::demo::ProgressOptions ConsoleProgress() {
-  mozard::demo::ProgressOptions p;
-  const char* term = std::getenv("TERM");
-  p.live = isatty(STDOUT_FILENO) != 0 && !(term && std::strcmp(term, "dumb") == 0);
-  winsize size{};
-  if (p.live && ioctl(STDOUT_FILENO, TIOCGWINSZ, &size) == 0 && size.ws_col > 0) p.width = size.ws_col;
-  return p;
-}
 
 struct Args {
   mozard::demo::DemoOptions options;
@@ -41,9 +25,7 @@ int RunSweep(const Args& args) {
   if (args.options.km > 0) o.km = args.options.km;
   mozard::demo::SweepResult result;
   std::string error;
-  mozard::demo::ProgressOptions po = ConsoleProgress();
-  po.title = "mozard demo --sweep";
-  mozard::demo::Progress progress(std::cout, po);
+  mozard::cli::Progress progress(std::cout, mozard::cli::ConsoleProgressOptions("mozard demo --sweep"));
   const bool ok = mozard::demo::RunSweep(o, &progress, &result, &error);
   progress.Close();
   if (!ok) {
@@ -60,7 +42,7 @@ int Run(const Args& args) {
   if (args.sweep) return RunSweep(args);
   mozard::demo::DemoResult result;
   std::string error;
-  mozard::demo::Progress progress(std::cout, ConsoleProgress());
+  mozard::cli::Progress progress(std::cout, mozard::cli::ConsoleProgressOptions("mozard demo"));
   const bool ok = mozard::demo::RunDemo(args.options, &progress, &result, &error);
   progress.Close();
   if (!ok) {

@@ -1,6 +1,6 @@
 #include "report.h"
 
-#include "demo_log.h"
+#include "mozard/core/console_log.h"
 #include "svg.h"
 
 #include <algorithm>
@@ -430,7 +430,7 @@ std::vector<LostStretch> FindLostStretches(const std::vector<FrameOutcome>& fram
       ++states[frames[i].state];
       std::set<std::string> kinds;  // a frame counts once per kind
       for (const auto& reason : frames[i].reasons) {
-        const std::string kind = MessageKind(reason);
+        const std::string kind = cli::MessageKind(reason);
         if (!kinds.insert(kind).second) continue;
         ++causes[kind];
         examples.emplace(kind, reason);

@@ -18,9 +18,8 @@
 #include "mozard/mapdb/tile_cache.h"
 #include "mozard/server/replay.h"
 #include "mozard/sim/simulator.h"
-#include "demo_log.h"
+#include "mozard/core/console_log.h"
 #include "pipeline.h"
-#include "progress.h"
 #include "svg.h"
 
 namespace fs = std::filesystem;
@@ -250,7 +249,7 @@ bool RunSweep(const SweepOptions& options, Progress* progress, SweepResult* resu
   if (!PrepareOutput(out, error)) return false;
   *result = SweepResult();
   result->log_path = (out / "sweep.log").string();
-  ScopedDemoLog log;
+  cli::ScopedConsoleLog log;
   if (!log.Open(result->log_path, options.verbose, progress, error)) return false;
   std::string config_path = options.config_path;
   if (config_path.empty() && fs::exists("config/localizer.yaml")) config_path = "config/localizer.yaml";

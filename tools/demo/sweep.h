@@ -4,11 +4,13 @@
 /// range, dropout, position noise, clutter, clutter near curbs, GNSS noise). For each setting:
 /// a city with two sessions, the map from session 1 with its reference poses, session 2
 /// localized and evaluated. Writes sweep.md (a table and one SVG plot per knob) and sweep.json;
-/// the logs go to sweep.log (demo_log.h), the console shows the progress (progress.h).
+/// the logs go to sweep.log (mozard/core/console_log.h), the console shows the progress (mozard/core/progress.h).
 
 #include <cstdint>
 #include <string>
 #include <vector>
+
+#include "mozard/core/progress.h"
 
 namespace mozard::demo {
 
@@ -54,7 +56,7 @@ struct SweepResult {
   std::string Table() const;
 };
 
-class Progress;
+using cli::Progress;
 
 /// Runs the sweep; `progress` (not null) shows how far it is.
 bool RunSweep(const SweepOptions& options, Progress* progress, SweepResult* result, std::string* error);

@@ -6,6 +6,8 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
+#include <iostream>
 #include <fstream>
 #include <map>
 #include <memory>
@@ -17,6 +19,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "mozard/core/command.h"
+#include "mozard/core/progress.h"
 #include "mozard/core/session.h"
 #include "wire.h"
 
@@ -231,10 +234,18 @@ int RunFeed(const FeedArgs& args) {
     return std::tie(a.stamp.ns, a.order, a.camera) < std::tie(b.stamp.ns, b.order, b.camera);
   });
 
+  // On a terminal a live line with the share of the drive sent; otherwise one line per stage.
+  cli::Progress progress(std::cout, cli::ConsoleProgressOptions("mozard feed", "sessions"));
+  const std::string name = std::filesystem::path(args.session).filename().string();
+  progress.SetTotal(1);
+  progress.Stage("feeding", name + " to " + args.url);
+  const int id = progress.Begin(name);
+  const double span = events.empty() ? 0.0 : (events.back().stamp - events.front().stamp).ToSeconds();
   const auto wall0 = std::chrono::steady_clock::now();
   std::map<int, std::int64_t> rejected;  // by HTTP status
   std::int64_t sent = 0;
   for (const Event& e : events) {
+    if (span > 0) progress.Advance(id, (e.stamp - events.front().stamp).ToSeconds() / span);
     if (speed > 0.0) {
       const double dt = (e.stamp - events.front().stamp).ToSeconds() / speed;
       std::this_thread::sleep_until(wall0 + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
@@ -243,25 +254,36 @@ int RunFeed(const FeedArgs& args) {
     std::string what;
     const int status = feeder.Send(e, &what);
     if (status < 0) {
+      progress.Close();
       std::fprintf(stderr, "mozard feed: %s\n", what.c_str());
       return what.find("no response") != std::string::npos ? cli::kExitFailed : cli::kExitBadInput;
     }
     ++sent;
     if (status != 202) {
-      if (rejected[status]++ < 5) std::fprintf(stderr, "mozard feed: %s\n", what.c_str());
-      if (status == 401 || status == 403) return cli::kExitFailed;
+      if (rejected[status]++ < 5) progress.Print("mozard feed: " + what);
+      if (status == 401 || status == 403) {
+        progress.Close();
+        std::fprintf(stderr, "mozard feed: %s\n", what.c_str());
+        return cli::kExitFailed;
+      }
     }
   }
+  std::int64_t rejected_total = 0;
+  for (const auto& [code, n] : rejected) rejected_total += n;
+  char line[200];
+  std::snprintf(line, sizeof(line), "%s: %lld measurements sent (%lld rejected) of %.1f s of driving", name.c_str(),
+                static_cast<long long>(sent), static_cast<long long>(rejected_total), span);
+  progress.End(id, line);
+  progress.Stage("flush", "the daemon's queue");
   int status = 0;
   std::string body;
-  if (!feeder.Post("/v1/flush", "", "application/json", &status, &body) || status != 200) {
+  const bool flushed = feeder.Post("/v1/flush", "", "application/json", &status, &body) && status == 200;
+  progress.Close();
+  if (!flushed) {
     std::fprintf(stderr, "mozard feed: flush failed: %s\n", body.c_str());
     return cli::kExitFailed;
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-  std::int64_t rejected_total = 0;
-  for (const auto& [code, n] : rejected) rejected_total += n;
-  const double span = events.empty() ? 0.0 : (events.back().stamp - events.front().stamp).ToSeconds();
   std::printf("fed %lld measurements (%lld rejected) of %.1f s of driving in %.2f s (%.1fx)\n",
               static_cast<long long>(sent), static_cast<long long>(rejected_total), span, wall,
               wall > 0 ? span / wall : 0.0);

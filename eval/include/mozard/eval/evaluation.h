@@ -30,13 +30,15 @@ struct FrameStatus {
 };
 
 struct EvalOptions {
-  /// An estimate is associated with the nearest reference pose within this time [s].
+  /// Without an interpolated reference (below), an estimate is associated with the nearest
+  /// reference pose within this time [s].
   double max_time_difference_s = 0.01;
   /// > 0: an estimate between two reference poses at most this far apart [s] is compared with the
-  /// reference interpolated at its stamp (linear position, slerp rotation), for a reference that
-  /// is sparser than the sensors (KITTI's OXTS extract: 0.03-0.2 s between packets); estimates
-  /// outside such a step fall back to `max_time_difference_s`. 0 (default): no interpolation.
-  double interpolate_max_gap_s = 0.0;
+  /// reference interpolated at its stamp (linear position, slerp rotation), as evo does for
+  /// ground truth not synchronized with the sensors (KITTI's OXTS packets come 0.03-0.2 s apart
+  /// and at other stamps than the cameras); estimates outside such a step fall back to
+  /// `max_time_difference_s`. 0: nearest pose only.
+  double interpolate_max_gap_s = 0.25;
   /// A successful frame localizes the travel until the next successful frame, but at most this
   /// long [s] (1.5 periods of the 10 Hz sensors); failed frames in between do not cut it short;
   /// reference
@@ -73,8 +75,13 @@ struct EvalResult {
   std::int64_t estimate_poses = 0;
   std::int64_t frames = 0;             ///< status lines (or estimate poses without frames)
   std::int64_t localized_frames = 0;
-  std::int64_t associated = 0;         ///< estimates with a reference within the tolerance
+  std::int64_t associated = 0;         ///< estimates with a reference (interpolated or near)
+  std::int64_t interpolated = 0;       ///< of which the reference was interpolated
   std::int64_t evaluated = 0;          ///< associated and localized: the poses errors are over
+  /// Why the other estimates were not evaluated: no reference at their stamp (none within the
+  /// tolerance, none interpolated: a reference gap or beyond its ends); their frame was not
+  /// localized; no frame status at their stamp (FRAMES.jsonl of another run).
+  std::int64_t without_reference = 0, not_localized = 0, without_status = 0;
   double reference_distance_m = 0;
   double localized_distance_m = 0;
   double recall = 0;                   ///< localized_distance_m / reference_distance_m, in [0, 1]

@@ -8,6 +8,7 @@
 /// one transaction.
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -24,6 +25,9 @@ struct AddSessionOptions {
       0.2;  ///< raw curb points: drop observations farther than this from a pose
   double min_vertex_spacing_m =
       0;  ///< keep a pose only when it is this far from the last kept one (0: all)
+  /// Told the name of each step as it starts ("raw curb points", a builder's plugin name,
+  /// "commit"): the console progress of `mozard-map add-session`.
+  std::function<void(const std::string& step)> on_step;
 
   bool IsValid(std::string* error) const;
 };
@@ -37,6 +41,11 @@ struct AddSessionSummary {
   std::int64_t curb_points_stored = 0;         ///< after voxelization
   std::vector<std::string> builders;           ///< plugin names that built layers
   std::vector<std::string> builder_reports;    ///< their MapBuildReport(), in the same order
+  /// The map had no geo-reference and no session: it took this session's (its poses are in that
+  /// ENU frame, and GNSS fixes can be placed in the map).
+  bool adopted_geo_reference = false;
+  /// Something the user should know ("the map has no geo-reference: ..."), or empty.
+  std::string note;
   double seconds = 0;
   std::string BriefReport() const;
 };

@@ -266,6 +266,11 @@ class SessionWriter : public plugin::MapLayerSink {
 
   SessionId session() const { return session_; }
 
+  /// Gives the map `geo` as its geo-reference, in this transaction, when it has none and no
+  /// session besides this writer's: the first session of an empty map brings its frame. Sets
+  /// `*adopted` false (and succeeds) when the map has a geo-reference or other sessions.
+  bool AdoptGeoReference(const GeoReference& geo, bool* adopted, std::string* error);
+
   // plugin::MapLayerSink. The element's `session` is replaced by this writer's session; `id` is
   // ignored (the store assigns it; see last_element_id()). A `source_vertex` must be one of this
   // session's vertices, or invalid.
@@ -290,6 +295,7 @@ class SessionWriter : public plugin::MapLayerSink {
 
  private:
   struct State;
+  bool geo_changed_ = false;
   bool AddElement(const std::string& layer, int kind, VertexId vertex, const double box[6],
                   const std::vector<std::uint8_t>& data, int observation_count);
   void Fail(const std::string& message);

@@ -13,6 +13,7 @@
 /// RTK-quality reference (a few cm of noise). The exact truth is only available from this API.
 
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -212,11 +213,15 @@ bool WriteSession(const City& city, int session, const std::string& directory,
 /// markings, zones, construction changes, per-session parked cars and conditions) as JSON.
 bool WriteWorldJson(const City& city, const std::string& path, std::string* error);
 
+/// Told when a session starts (`done` null) and when it is written (`done` its summary), from the
+/// thread that writes it (the console progress of `mozard sim`).
+using SessionCallback = std::function<void(const SessionPlan& plan, const SessionSummary* done)>;
+
 /// Writes `directory`/world.json and `directory`/s1 ... s<N>, `threads` sessions at a time (the
 /// output does not depend on it). Refuses (before writing anything) when a session directory
 /// exists and is not empty.
 bool WriteCity(const City& city, const std::string& directory, SimSummary* summary,
-               std::string* error, int threads = 1);
+               std::string* error, int threads = 1, const SessionCallback& on_session = {});
 
 /// The pole-like objects and road markings of a world.json: the ground truth for pole and
 /// road-marking plugins and their evaluation. Files written before issue 14 hold fewer of them

@@ -1,12 +1,17 @@
-#include "progress.h"
+#include "mozard/core/progress.h"
+
+#include <sys/ioctl.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <sstream>
 #include <vector>
 
-namespace mozard::demo {
+namespace mozard::cli {
 namespace {
 
 // ANSI: to the start of the line n lines up; clear from the cursor to the end of the screen.
@@ -24,6 +29,17 @@ std::string Cut(const std::string& line, int width) {
 }
 
 }  // namespace
+
+ProgressOptions ConsoleProgressOptions(const std::string& title, const std::string& unit, int fd) {
+  ProgressOptions p;
+  p.title = title;
+  p.unit = unit;
+  const char* term = std::getenv("TERM");
+  p.live = isatty(fd) != 0 && !(term && std::strcmp(term, "dumb") == 0);
+  winsize size{};
+  if (p.live && ioctl(fd, TIOCGWINSZ, &size) == 0 && size.ws_col > 0) p.width = size.ws_col;
+  return p;
+}
 
 Progress::Progress(std::ostream& out, ProgressOptions options)
     : out_(out), options_(options), start_(Clock_::now()), stage_start_(start_) {
@@ -128,7 +144,7 @@ std::string Progress::Block() const {
   std::ostringstream s;
   s << options_.title << ": " << (stage_.empty() ? "starting" : stage_);
   if (!stage_detail_.empty()) s << " (" << stage_detail_ << ")";
-  if (total_ > 0) s << " | runs " << done_ << "/" << total_;
+  if (total_ > 0) s << " | " << options_.unit << " " << done_ << "/" << total_;
   s << " | elapsed " << Clock(Seconds(start_));
   if (work_started_ && total_ > 0) {
     const double f = done / total_;
@@ -175,4 +191,4 @@ void Progress::RedrawLoop() {
   }
 }
 
-}  // namespace mozard::demo
+}  // namespace mozard::cli

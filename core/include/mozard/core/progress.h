@@ -1,5 +1,6 @@
 #pragma once
-/// \file The progress of a long job (`mozard demo`, `mozard demo --sweep`) on the console.
+/// \file The progress of a long job on the console (`mozard demo`, `mozard sim`, `mozard replay`,
+/// `mozard feed`, `mozard-map add-session`).
 ///
 /// On a terminal (ProgressOptions::live) one status block is redrawn in place at most every
 /// `redraw_s`: the stage, runs done / total, the current runs with the share of their drive done,
@@ -7,7 +8,7 @@
 /// above the block and stay. Without a terminal (CI, pipes) nothing is redrawn: one line per
 /// finished stage and one per finished run.
 ///
-///   demo::Progress progress(std::cout, {isatty(1) != 0});
+///   cli::Progress progress(std::cout, cli::ConsoleProgressOptions("mozard demo"));
 ///   progress.SetTotal(14);
 ///   progress.Stage("localization", "map (s1)");
 ///   const int id = progress.Begin("MOZARD (s1) on s2");
@@ -25,14 +26,20 @@
 #include <string>
 #include <thread>
 
-namespace mozard::demo {
+namespace mozard::cli {
 
 struct ProgressOptions {
   bool live = false;      ///< redraw a status block in place (the stream is a terminal)
   double redraw_s = 0.25; ///< at most one redraw per this time [s]
   int width = 100;        ///< terminal columns: longer lines of the block are cut (no wrap)
   std::string title = "mozard demo";  ///< the block's first word
+  std::string unit = "runs";          ///< what SetTotal counts ("runs", "sessions", ...)
 };
+
+/// Options for the console (file descriptor `fd`: 1 standard output, 2 standard error): live when
+/// it is a terminal that can move the cursor (not TERM=dumb), as wide as the terminal; line mode
+/// otherwise (CI, pipes, files).
+ProgressOptions ConsoleProgressOptions(const std::string& title, const std::string& unit = "runs", int fd = 1);
 
 class Progress {
  public:
@@ -90,4 +97,4 @@ class Progress {
   Clock_::time_point work_start_;  ///< the first Begin: the time left is estimated from here
 };
 
-}  // namespace mozard::demo
+}  // namespace mozard::cli

@@ -1,7 +1,8 @@
 #pragma once
-/// \file Where the logs of `mozard demo` go while it runs: every line (info and up: the
-/// localizer's state changes, the map builds, the runs' results) into a file of the output
-/// folder; on the console only warnings and errors (with `verbose`: info too), printed through
+/// \file Where the logs of a long command (`mozard demo`, `replay`, `sim`, `feed`, `mozard-map
+/// add-session`) go while it runs: every line (info and up: the localizer's state changes, the
+/// map builds, the runs' results) into a log file (the demo's output folder, `--log FILE`); on
+/// the console only warnings and errors (with `verbose`: info too), printed through
 /// the Progress so that they do not tear its live block. A warning of a kind already shown (the
 /// same text up to its numbers: "cannot initialize: heading from motion: 4 fixes over 0.0 m ..."
 /// at the start of every run) is not repeated on the console, only counted (with `verbose`
@@ -10,11 +11,13 @@
 #include <memory>
 #include <string>
 
-#include <spdlog/logger.h>
+#include "mozard/core/progress.h"
 
-#include "progress.h"
+namespace spdlog {
+class logger;
+}
 
-namespace mozard::demo {
+namespace mozard::cli {
 
 /// `text` without its numbers (each replaced by '#') and without parenthesized details, with
 /// runs of blanks as one space: messages of one kind compare equal.
@@ -24,14 +27,15 @@ class ProgressSink;
 
 /// Makes spdlog's default logger write to `path` (created or truncated) and to `console`, until
 /// destroyed: then the previous default logger is back and the file is flushed and closed.
-class ScopedDemoLog {
+class ScopedConsoleLog {
  public:
-  ScopedDemoLog() = default;
-  ~ScopedDemoLog();
-  ScopedDemoLog(const ScopedDemoLog&) = delete;
-  ScopedDemoLog& operator=(const ScopedDemoLog&) = delete;
+  ScopedConsoleLog() = default;
+  ~ScopedConsoleLog();
+  ScopedConsoleLog(const ScopedConsoleLog&) = delete;
+  ScopedConsoleLog& operator=(const ScopedConsoleLog&) = delete;
 
-  /// False with a message when the file cannot be opened. `console` must outlive this object.
+  /// False with a message when the file cannot be opened; `path` empty: no file. `console` must
+  /// outlive this object.
   bool Open(const std::string& path, bool verbose, Progress* console, std::string* error);
 
   /// Warnings kept off the console as repeats of a kind already shown.
@@ -42,4 +46,4 @@ class ScopedDemoLog {
   std::shared_ptr<ProgressSink> console_;
 };
 
-}  // namespace mozard::demo
+}  // namespace mozard::cli

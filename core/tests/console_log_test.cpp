@@ -9,10 +9,10 @@
 
 #include <spdlog/spdlog.h>
 
-#include "demo_log.h"
-#include "progress.h"
+#include "mozard/core/console_log.h"
+#include "mozard/core/progress.h"
 
-namespace mozard::demo {
+namespace mozard::cli {
 namespace {
 
 namespace fs = std::filesystem;
@@ -30,22 +30,22 @@ fs::path TempLog(const std::string& name) {
   return dir / name;
 }
 
-// Logs `lines` through a ScopedDemoLog to `path` and a line-mode console; returns the console.
+// Logs `lines` through a ScopedConsoleLog to `path` and a line-mode console; returns the console.
 template <typename Lines>
 std::string LogThrough(const fs::path& path, bool verbose, Lines lines) {
   std::ostringstream console;
   Progress progress(console, {});
-  ScopedDemoLog log;
+  ScopedConsoleLog log;
   std::string error;
   EXPECT_TRUE(log.Open(path.string(), verbose, &progress, &error)) << error;
   lines(log);
   return console.str();
 }
 
-TEST(ScopedDemoLog, FileGetsEverythingConsoleOnlyWarningsOnce) {
+TEST(ScopedConsoleLog, FileGetsEverythingConsoleOnlyWarningsOnce) {
   const fs::path path = TempLog("quiet.log");
   const auto before = spdlog::default_logger();
-  const std::string text = LogThrough(path, false, [](const ScopedDemoLog& log) {
+  const std::string text = LogThrough(path, false, [](const ScopedConsoleLog& log) {
     spdlog::info("localizer 1782205210.300: tracking -> dead_reckoning: no map constraint for 0.6 s");
     spdlog::warn("localizer 1782205200.000: cannot initialize: heading from motion: 1 of 4 GNSS fixes");
     spdlog::warn("localizer 1787302800.000: cannot initialize: heading from motion: 1 of 4 GNSS fixes");
@@ -70,9 +70,9 @@ TEST(ScopedDemoLog, FileGetsEverythingConsoleOnlyWarningsOnce) {
   EXPECT_EQ(Read(path).find("after the demo"), std::string::npos);
 }
 
-TEST(ScopedDemoLog, VerboseShowsInfoOnTheConsole) {
+TEST(ScopedConsoleLog, VerboseShowsInfoOnTheConsole) {
   const fs::path path = TempLog("verbose.log");
-  const std::string console = LogThrough(path, true, [](const ScopedDemoLog&) {
+  const std::string console = LogThrough(path, true, [](const ScopedConsoleLog&) {
     spdlog::info("localizer 12.300: tracking -> dead_reckoning: test");
     spdlog::warn("w 1");
     spdlog::warn("w 2");
@@ -82,10 +82,10 @@ TEST(ScopedDemoLog, VerboseShowsInfoOnTheConsole) {
   EXPECT_NE(Read(path).find("tracking -> dead_reckoning"), std::string::npos);
 }
 
-TEST(ScopedDemoLog, UnwritablePathIsAnError) {
+TEST(ScopedConsoleLog, UnwritablePathIsAnError) {
   std::ostringstream console;
   Progress progress(console, {});
-  ScopedDemoLog log;
+  ScopedConsoleLog log;
   std::string error;
   // A folder that cannot be: its parent is a file (spdlog creates missing folders).
   const fs::path file = TempLog("a-file");
@@ -104,4 +104,4 @@ TEST(MessageKind, NumbersAndDetailsLeftOut) {
 }
 
 }  // namespace
-}  // namespace mozard::demo
+}  // namespace mozard::cli

@@ -1,14 +1,15 @@
-#include "demo_log.h"
+#include "mozard/core/console_log.h"
 
 #include <mutex>
 #include <regex>
 #include <set>
+#include <vector>
 
 #include <spdlog/sinks/base_sink.h>
 #include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/spdlog.h>
 
-namespace mozard::demo {
+namespace mozard::cli {
 
 std::string MessageKind(const std::string& text) {
   std::string out;
@@ -66,33 +67,36 @@ class ProgressSink final : public spdlog::sinks::base_sink<std::mutex> {
   long repeated_ = 0;
 };
 
-bool ScopedDemoLog::Open(const std::string& path, bool verbose, Progress* console, std::string* error) {
-  std::shared_ptr<spdlog::sinks::basic_file_sink_mt> file;
-  try {
-    file = std::make_shared<spdlog::sinks::basic_file_sink_mt>(path, /*truncate=*/true);
-  } catch (const spdlog::spdlog_ex& e) {
-    if (error) *error = path + ": cannot open the log file: " + e.what();
-    return false;
+bool ScopedConsoleLog::Open(const std::string& path, bool verbose, Progress* console, std::string* error) {
+  std::vector<spdlog::sink_ptr> sinks;
+  if (!path.empty()) {
+    try {
+      sinks.push_back(std::make_shared<spdlog::sinks::basic_file_sink_mt>(path, /*truncate=*/true));
+    } catch (const spdlog::spdlog_ex& e) {
+      if (error) *error = path + ": cannot open the log file: " + e.what();
+      return false;
+    }
+    sinks.back()->set_level(spdlog::level::info);
   }
-  file->set_level(spdlog::level::info);
   console_ = std::make_shared<ProgressSink>(console, /*drop_repeats=*/!verbose);
   console_->set_level(verbose ? spdlog::level::info : spdlog::level::warn);
   console_->set_pattern("%^%l%$: %v");
   if (logger_) spdlog::set_default_logger(previous_);
   previous_ = spdlog::default_logger();
-  logger_ = std::make_shared<spdlog::logger>("demo", spdlog::sinks_init_list{file, console_});
+  sinks.push_back(console_);
+  logger_ = std::make_shared<spdlog::logger>("mozard", sinks.begin(), sinks.end());
   logger_->set_level(spdlog::level::info);
   logger_->flush_on(spdlog::level::warn);
   spdlog::set_default_logger(logger_);
   return true;
 }
 
-long ScopedDemoLog::repeated_warnings() const { return console_ ? console_->repeated() : 0; }
+long ScopedConsoleLog::repeated_warnings() const { return console_ ? console_->repeated() : 0; }
 
-ScopedDemoLog::~ScopedDemoLog() {
+ScopedConsoleLog::~ScopedConsoleLog() {
   if (!logger_) return;
   logger_->flush();
   spdlog::set_default_logger(previous_);
 }
 
-}  // namespace mozard::demo
+}  // namespace mozard::cli

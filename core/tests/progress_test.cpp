@@ -8,9 +8,9 @@
 #include <thread>
 #include <vector>
 
-#include "progress.h"
+#include "mozard/core/progress.h"
 
-namespace mozard::demo {
+namespace mozard::cli {
 namespace {
 
 std::vector<std::string> Lines(const std::string& text) {
@@ -104,4 +104,4 @@ TEST(Progress, Clock) {
 }
 
 }  // namespace
-}  // namespace mozard::demo
+}  // namespace mozard::cli
