@@ -61,7 +61,15 @@ MOZARD_COMMAND(eval, "Recall, planar/lateral/orientation error, ATE and RPE of a
   app.add_option("--tolerance", args->options.max_time_difference_s, "Stamp association tolerance [s] (0.01)");
   app.add_option("--interpolate", args->options.interpolate_max_gap_s,
                  "Interpolate the reference between poses at most this far apart [s] (0: off)");
-  app.add_option("--hold", args->options.max_frame_hold_s, "How long a successful frame localizes at most [s] (0.15)");
+  CLI::Option* hold = app.add_option(
+      "--hold", args->options.max_frame_hold_s,
+      "How long a successful frame localizes at most [s] (0.15, or 1.5 frame periods up to 0.5 s when longer; "
+      "given alone: this fixed hold)");
+  CLI::Option* periods = app.add_option("--hold-periods", args->options.hold_frame_periods,
+                                        "The hold in median frame periods, up to 0.5 s (1.5; 0: --hold alone)");
   app.add_option("--rpe-distance", args->options.rpe_distance_m, "RPE distance [m] (10)");
-  return [args]() { return RunEval(*args); };
+  return [args, hold, periods]() {
+    if (hold->count() > 0 && periods->count() == 0) args->options.hold_frame_periods = 0;
+    return RunEval(*args);
+  };
 });

@@ -112,6 +112,8 @@ bool EvalOptions::IsValid(std::string* error) const {
     return Fail(error, "interpolate_max_gap_s: must be in [0, 10)");
   if (!(max_frame_hold_s > 0 && max_frame_hold_s <= 60))
     return Fail(error, "max_frame_hold_s: must be in (0, 60]");
+  if (!(hold_frame_periods >= 0 && hold_frame_periods <= 10))
+    return Fail(error, "hold_frame_periods: must be in [0, 10]");
   if (!(max_reference_gap_s > 0)) return Fail(error, "max_reference_gap_s: must be > 0");
   if (!(rpe_distance_m > 0)) return Fail(error, "rpe_distance_m: must be > 0");
   if (!(min_travel_step_m >= 0)) return Fail(error, "min_travel_step_m: must be >= 0");
@@ -169,7 +171,13 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
   // Recall over travelled distance.
   const Travel travel(reference, options.max_reference_gap_s, options.min_travel_step_m);
   r.reference_distance_m = travel.total();
-  const Duration hold = Duration::FromSeconds(options.max_frame_hold_s);
+  // The hold: max_frame_hold_s, or hold_frame_periods of the frames' median period when longer.
+  std::vector<double> periods;
+  for (std::size_t k = 1; k < status.size(); ++k)
+    if (status[k].stamp > status[k - 1].stamp) periods.push_back((status[k].stamp - status[k - 1].stamp).ToSeconds());
+  const double by_periods = periods.empty() ? 0.0 : options.hold_frame_periods * Percentile(periods, 50);
+  r.frame_hold_s = std::max(options.max_frame_hold_s, std::min(by_periods, EvalOptions::kMaxPeriodHoldS));
+  const Duration hold = Duration::FromSeconds(r.frame_hold_s);
   // A successful frame covers the travel until the next successful frame, at most `hold`: a
   // failed frame of one modality between two successes of another (a camera frame in a park
   // between two accepted curb frames) does not end the localization, a run of failures does.
@@ -308,8 +316,8 @@ std::string EvalResult::FullReport() const {
     why(without_status, fmt::format("without a frame status within {:.3f} s", options.max_time_difference_s));
     os << "\n";
   }
-  os << fmt::format("recall           {:.2f} % ({:.1f} of {:.1f} m)\n", 100.0 * recall,
-                    localized_distance_m, reference_distance_m);
+  os << fmt::format("recall           {:.2f} % ({:.1f} of {:.1f} m; a localized frame covers {:.2f} s)\n",
+                    100.0 * recall, localized_distance_m, reference_distance_m, frame_hold_s);
   line("planar error", planar_m, "m");
   line("lateral error", lateral_m, "m");
   os << fmt::format("  wrong lateral    {} localized poses more than {:.2f} m off laterally\n",
@@ -334,6 +342,7 @@ std::string EvalResult::ToJson() const {
   j["not_localized"] = not_localized;
   j["without_status"] = without_status;
   j["evaluated"] = evaluated;
+  j["frame_hold_s"] = frame_hold_s;
   j["reference_distance_m"] = reference_distance_m;
   j["localized_distance_m"] = localized_distance_m;
   j["recall"] = recall;
@@ -350,6 +359,7 @@ std::string EvalResult::ToJson() const {
   j["options"] = {{"max_time_difference_s", options.max_time_difference_s},
                   {"interpolate_max_gap_s", options.interpolate_max_gap_s},
                   {"max_frame_hold_s", options.max_frame_hold_s},
+                  {"hold_frame_periods", options.hold_frame_periods},
                   {"max_reference_gap_s", options.max_reference_gap_s},
                   {"rpe_distance_m", options.rpe_distance_m},
                   {"min_travel_step_m", options.min_travel_step_m}};

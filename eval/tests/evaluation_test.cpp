@@ -89,6 +89,7 @@ TEST(Evaluate, RecallWithoutFramesCountsEachPoseForItsHoldTime) {
   // Five poses 2 s apart hold 0.5 s each: 5 * 0.5 m of 10 m.
   EvalOptions half;
   half.max_frame_hold_s = 0.5;
+  half.hold_frame_periods = 0;  // a fixed hold
   ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, half, &r, &error)) << error;
   EXPECT_NEAR(r.reference_distance_m, 10.0, 1e-9);
   EXPECT_NEAR(r.recall, 0.25, 1e-9);
@@ -121,6 +122,7 @@ TEST(Evaluate, FramesDecideSuccessAndWhichPosesAreEvaluated) {
   for (int i = 0; i <= 10; ++i) frames.push_back({S(i), !(i >= 3 && i <= 5)});
   EvalOptions o;
   o.max_frame_hold_s = 1.0;
+  o.hold_frame_periods = 0;  // a fixed hold
   EvalResult r;
   std::string error;
   ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), &frames, o, &r, &error)) << error;
@@ -197,6 +199,28 @@ TEST(Evaluate, UnsynchronizedReferenceIsInterpolatedByDefaultAndTheRestIsExplain
   EXPECT_EQ(r.without_reference, 50);
 }
 
+TEST(Evaluate, AFrameOfASlowSensorHoldsOneAndAHalfOfItsPeriods) {
+  // Every frame of a 5 Hz camera localized (KITTI's every second image): the hold of 0.15 s
+  // alone covered 0.15 of every 0.2 s (75 % recall); 1.5 periods cover it all.
+  std::vector<StampedPose> ref, est;
+  for (int i = 0; i <= 100; ++i) ref.push_back({S(0.1 * i), Pose::FromXYZYaw(0, 1.0 * i, 0, M_PI / 2)});
+  for (int i = 0; i <= 50; ++i) est.push_back({S(0.2 * i), Pose::FromXYZYaw(0, 2.0 * i, 0, M_PI / 2)});
+  EvalResult r;
+  std::string error;
+  ASSERT_TRUE(Evaluate(est, ref, nullptr, EvalOptions(), &r, &error)) << error;
+  EXPECT_NEAR(r.frame_hold_s, 0.3, 1e-9);
+  EXPECT_NEAR(r.recall, 1.0, 1e-9);
+  EXPECT_NE(r.FullReport().find("a localized frame covers 0.30 s"), std::string::npos) << r.FullReport();
+  EvalOptions fixed;
+  fixed.hold_frame_periods = 0;
+  ASSERT_TRUE(Evaluate(est, ref, nullptr, fixed, &r, &error)) << error;
+  EXPECT_NEAR(r.frame_hold_s, 0.15, 1e-9);
+  EXPECT_NEAR(r.recall, 0.75, 1e-6);
+  fixed.hold_frame_periods = -1;
+  EXPECT_FALSE(Evaluate(est, ref, nullptr, fixed, &r, &error));
+  EXPECT_NE(error.find("hold_frame_periods"), std::string::npos) << error;
+}
+
 TEST(Evaluate, ReferenceGapsAreNotTravel) {
   std::vector<StampedPose> ref;
   for (int i = 0; i <= 5; ++i) ref.push_back({S(i), Pose::FromXYZYaw(i, 0, 0, 0)});
@@ -265,6 +289,7 @@ TEST(Evaluate, JsonCarriesTheMetrics) {
   std::string error;
   EvalOptions o;
   o.max_frame_hold_s = 0.5;
+  o.hold_frame_periods = 0;  // a fixed hold
   ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, o, &r, &error)) << error;
   const std::string json = r.ToJson();
   EXPECT_NE(json.find("\"recall\""), std::string::npos);

@@ -219,13 +219,19 @@ int RunAddSession(const Common& c, const AddArgs& a) {
                                          : a.plugins.empty()                   ? kDefaultMapPlugins
                                                                                : a.plugins);
   if (names == std::vector<std::string>{kRawCurbs}) names.clear();
+  std::vector<std::string> skipped;  // default plugins the session cannot feed
   for (const auto& n : names) {
     plugin::PluginHandle h = plugin::CreatePlugin(n, a.plugin_dir, &error);
     if (!h) return Fail(kUsage, "--plugins: " + error);
     config::Section block = blocks.Child(n);
     if (!h->Configure(block, &error)) return Fail(kBadInput, "plugin '" + n + "': " + error);
-    if (!h->SetRig(reader.info().rig, &error))
-      return Fail(kBadInput, "plugin '" + n + "': " + error);
+    if (!h->SetRig(reader.info().rig, &error)) {
+      // A plugin the user named must fit the session; a default one that does not (no cameras
+      // for visual_keypoints) is left out, and the output says so.
+      if (!a.plugins.empty()) return Fail(kBadInput, "plugin '" + n + "': " + error);
+      skipped.push_back(n + " (" + error + ")");
+      continue;
+    }
     builders.push_back(h.get());
     handles.push_back(std::move(h));
   }
@@ -265,6 +271,7 @@ int RunAddSession(const Common& c, const AddArgs& a) {
                                 {"builders", summary.builders},
                                 {"builder_reports", summary.builder_reports},
                                 {"adopted_geo_reference", summary.adopted_geo_reference},
+                                {"skipped_plugins", skipped},
                                 {"note", summary.note},
                                 {"seconds", summary.seconds}}
                      .dump(2)
@@ -273,6 +280,8 @@ int RunAddSession(const Common& c, const AddArgs& a) {
     std::printf("added %s\n", summary.BriefReport().c_str());
   }
   if (!summary.note.empty() && c.json) std::fprintf(stderr, "mozard-map: note: %s\n", summary.note.c_str());
+  for (const auto& k : skipped)
+    std::fprintf(c.json ? stderr : stdout, "  not built (the session lacks its sensors): %s\n", k.c_str());
   return kOk;
 }
 

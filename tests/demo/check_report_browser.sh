@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Opens the quick demo's report.html (the output of the demo_quick test) in headless Chromium, as a
 # person would: every plot (inline <svg>, any <img>) must be loaded and laid out with a non-zero
-# size, and wide plots must not overflow the page. Writes a screenshot of the whole page.
+# size, and neither a plot nor a table may overflow the page (1280 px wide). Writes a screenshot of the whole page.
 #   check_report_browser.sh OUT SCREENSHOT.png
 # Exits 77 (ctest: skipped) when Chromium is not installed (scripts/setup.sh installs it).
 set -euo pipefail
@@ -41,7 +41,7 @@ window.addEventListener('load', () => {
     imgs: [...document.querySelectorAll('img')].map(i => Object.assign(box(i), {
       src: i.getAttribute('src'), complete: i.complete, natural: i.naturalWidth})),
     figures: document.querySelectorAll('figure').length,
-    tables: document.querySelectorAll('table').length,
+    tables: [...document.querySelectorAll('table')].map(t => Object.assign(box(t), {id: t.id})),
   };
   const pre = document.createElement('pre');
   pre.id = 'mozard-browser-check';
@@ -70,8 +70,11 @@ for s in svgs:
     assert s["right"] <= r["page_width"] + 1, f"plot '{s['title']}' overflows the page ({s['right']} > {r['page_width']} px)"
 for i in imgs:
     assert i["complete"] and i["natural"] > 0 and i["w"] > 0 and i["h"] > 0, f"image {i['src']} did not load: {i}"
-assert r["tables"] >= 5, f"{r['tables']} tables"
-print(f"report.html in Chromium: {len(svgs)} plots, {len(imgs)} images, {r['tables']} tables, "
+tables = r["tables"]
+assert len(tables) >= 5, f"{len(tables)} tables"
+for t in tables:
+    assert t["right"] <= r["page_width"] + 1, f"table '{t['id']}' overflows the page ({t['right']} > {r['page_width']} px)"
+print(f"report.html in Chromium: {len(svgs)} plots, {len(imgs)} images, {len(tables)} tables, "
       f"page {r['page_width']}x{r['page_height']} px", file=sys.stderr)
 for s in svgs:
     print(f"  {s['w']:.0f}x{s['h']:.0f} px  {s['title']}", file=sys.stderr)

@@ -4,6 +4,7 @@
 #include <sqlite3.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -171,7 +172,15 @@ TEST_F(Cli, AddSessionBuildsTheLayersOfTheDefaultConfigAndTakesTheGeoReference) 
       << error;
   const std::vector<std::string> defaults = root.Child("plugins").Keys();
   ASSERT_FALSE(defaults.empty());
-  for (const auto& name : defaults) EXPECT_NE(r.out.find(name + " (geo) done in "), std::string::npos) << r.out;
+  // (The fixture has no cameras: visual_keypoints is left out, and the output says why.)
+  for (const auto& name : defaults) {
+    if (name == "visual_keypoints") continue;
+    EXPECT_NE(r.out.find(name + " (geo) done in "), std::string::npos) << r.out;
+  }
+  EXPECT_NE(r.out.find("not built (the session lacks its sensors): visual_keypoints (visual_keypoints: the sensor "
+                       "rig has no cameras)"),
+            std::string::npos)
+      << r.out;
   EXPECT_NE(r.out.find("commit (geo) done in "), std::string::npos) << r.out;
   EXPECT_EQ(r.out.find('\033'), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("the map took the session's geo-reference"), std::string::npos) << r.out;
@@ -195,9 +204,16 @@ TEST_F(Cli, AddSessionBuildsTheLayersOfTheDefaultConfigAndTakesTheGeoReference) 
   r = Run("add-session " + m2 + " " + s + " --json");
   ASSERT_EQ(r.code, 0) << r.err;
   j = nlohmann::json::parse(r.out);
-  EXPECT_EQ(j["builders"], nlohmann::json(defaults));
+  std::vector<std::string> built = defaults;
+  built.erase(std::remove(built.begin(), built.end(), "visual_keypoints"), built.end());
+  EXPECT_EQ(j["builders"], nlohmann::json(built));
+  EXPECT_EQ(j["skipped_plugins"].size(), defaults.size() - built.size());
   EXPECT_EQ(j["adopted_geo_reference"], true);
   EXPECT_NE(r.err.find("commit (geo) done in "), std::string::npos) << r.err;
+  // Named, a plugin must fit the session.
+  r = Run("add-session " + m2 + " " + s + " --name named --plugins visual_keypoints");
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("the sensor rig has no cameras"), std::string::npos) << r.err;
   // A config with a plugins: block names them; --plugins raw stores raw curb points.
   std::ofstream(F("curbs_only.yaml")) << "plugins:\n  curbstones: {}\n";
   r = Run("add-session " + m2 + " " + s + " --name by-config --json --config " + F("curbs_only.yaml"));

@@ -167,7 +167,7 @@ bool Localize(const System& system, const mapdb::TileCache& map, const session::
   for (auto& [module, ms] : module_ms) run->timings.push_back(Timing(module, ms));
   std::stable_sort(outcomes.begin(), outcomes.end(),
                    [](const FrameOutcome& a, const FrameOutcome& b) { return a.stamp < b.stamp; });
-  run->lost = FindLostStretches(outcomes, reference, eo.max_frame_hold_s, kMinLostStretchM);
+  run->lost = FindLostStretches(outcomes, reference, run->eval.frame_hold_s, kMinLostStretchM);
   trace->reference = reference;
   trace->estimate = estimate;
   spdlog::info("demo: {:6} map {} on {}: {}", system.name, run->map_label, run->session_name,

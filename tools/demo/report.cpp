@@ -59,7 +59,8 @@ Svg TrajectoryPlot(const sim::City& city, const RunTrace& trace) {
   // The canvas takes the drive's shape: 1100 px wide, as high as the extent needs at equal scale.
   const int width = 1100, margin = 60, top = 64;
   const double aspect = (y1 - y0) / std::max(1.0, x1 - x0);
-  const int height = std::clamp(static_cast<int>(top + margin + (width - 2 * margin) * aspect), 300, 1500);
+  // (At least 220 px: a long straight drive is a strip; more would only add blank rows.)
+  const int height = std::clamp(static_cast<int>(top + margin + (width - 2 * margin) * aspect), 220, 1500);
   Svg svg(width, height, x0, x1, y0, y1, true, margin, top);
   for (const auto& b : city.world.buildings) {
     std::vector<std::pair<double, double>> pts;
@@ -127,17 +128,27 @@ Svg ErrorPlot(const std::vector<const RunTrace*>& traces) {
     series.push_back(ErrorOverDistance(*t));
     for (const auto& [d, e] : series.back()) xmax = std::max(xmax, d);
   }
-  ymax = 1.0;
+  // The y range: the 99th percentile of the errors rounded up to a round step (at least 0.1 m, at
+  // most 1 m), so that centimetre errors do not lie flat on the axis; larger ones are clipped.
+  std::vector<double> all;
+  for (const auto& sr : series)
+    for (const auto& [d, e] : sr) all.push_back(e);
+  const double p99 = eval::Percentile(all, 99);
+  const double step = NiceStep(std::clamp(p99, 0.1, 1.0), 4);
+  ymax = std::clamp(std::ceil(p99 / step - 1e-9) * step, 0.1, 1.0);
   // Above the plot: per run a strip of what localized each stretch (the modality colours of the
   // trajectory plot); the error lines take colours of their own.
   const int strip = 14, top = 44 + strip * static_cast<int>(traces.size()), margin = 80;
   Svg svg(1000, 400 + top, 0, xmax, 0, ymax, false, margin, top);
-  svg.Axes("distance travelled [m]", "planar error [m] (clipped at 1 m)", 0, xmax, 0, ymax);
+  svg.Axes("distance travelled [m]", Fmt("planar error [m] (clipped at %g m)", ymax), 0, xmax, 0, ymax);
   const char* colors[] = {"#222222", "#9467bd", "#8c564b", "#17becf"};
-  for (size_t i = 0; i < series.size(); ++i) {
+  // The first run (MOZARD) drawn last, on top of the others.
+  for (size_t i = series.size(); i-- > 0;) {
     std::vector<std::pair<double, double>> clipped;
     for (const auto& [d, e] : series[i]) clipped.push_back({d, std::min(e, ymax)});
     svg.Polyline(clipped, colors[i % 4], 1.0, 0.8);
+  }
+  for (size_t i = 0; i < series.size(); ++i) {
     const std::string label = traces[i]->system + " s" + std::to_string(traces[i]->session);
     svg.Text(margin + 170.0 * i, 18, "\u2014 error of " + label, "start", colors[i % 4]);
     // The strip: runs of frames with one colour, from the distance of the first to the next.
@@ -472,10 +483,15 @@ std::string HtmlReport(const DemoResult& result, const std::vector<HtmlPlot>& pl
   h << "<h2>Table I: recall [%]</h2>\n"
     << LayoutTable(result, "table1-recall", "map \\ session",
                    [](const RunResult& r) { return Fmt("%.2f", 100 * r.eval.recall); });
-  h << "<h2>Table I: planar median [p90], lateral median [p90] [m]</h2>\n"
-    << LayoutTable(result, "table1-planar-lateral", "map \\ session", [](const RunResult& r) {
-         return Fmt2("%.3f [%.3f], ", r.eval.planar_m.median, r.eval.planar_m.p90) +
-                Fmt2("%.3f [%.3f]", r.eval.lateral_m.median, r.eval.lateral_m.p90);
+  // Planar and lateral in tables of their own: in one cell they made the table wider than the
+  // page (seen in Chromium).
+  h << "<h2>Table I: planar error median [p90] [m]</h2>\n"
+    << LayoutTable(result, "table1-planar", "map \\ session", [](const RunResult& r) {
+         return Fmt2("%.3f [%.3f]", r.eval.planar_m.median, r.eval.planar_m.p90);
+       });
+  h << "<h2>Table I: lateral error median [p90] [m]</h2>\n"
+    << LayoutTable(result, "table1-lateral", "map \\ session", [](const RunResult& r) {
+         return Fmt2("%.3f [%.3f]", r.eval.lateral_m.median, r.eval.lateral_m.p90);
        });
   h << "<h2>Table I: orientation median [p90] [deg]</h2>\n"
     << LayoutTable(result, "table1-orientation", "map \\ session", [](const RunResult& r) {

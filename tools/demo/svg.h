@@ -134,7 +134,8 @@ class Svg {
       out_ << Fmt2("<line x1='%.1f' y1='%.1f' ", X(x0) - 4, Y(v)) << Fmt2("x2='%.1f' y2='%.1f' stroke='black'/>\n", X(x0), Y(v));
       Text(X(x0) - 6, Y(v) + 4, Fmt("%g", v), "end");
     }
-    if (!xlabel.empty()) Text((X(x0) + X(x1)) / 2, h_ - 10, xlabel, "middle");
+    // Under the tick labels, not at the canvas' bottom (equal axes may centre the data higher).
+    if (!xlabel.empty()) Text((X(x0) + X(x1)) / 2, std::min(h_ - 6.0, Y(y0) + 34), xlabel, "middle");
     out_ << "<text x='14' y='" << h_ / 2 << "' transform='rotate(-90 14 " << h_ / 2 << ")' text-anchor='middle'>"
          << EscapeXml(ylabel) << "</text>\n";
   }

@@ -41,9 +41,15 @@ struct EvalOptions {
   double interpolate_max_gap_s = 0.25;
   /// A successful frame localizes the travel until the next successful frame, but at most this
   /// long [s] (1.5 periods of the 10 Hz sensors); failed frames in between do not cut it short;
-  /// reference
-  /// travel not covered by a successful frame counts as not localized.
+  /// reference travel not covered by a successful frame counts as not localized.
   double max_frame_hold_s = 0.15;
+  /// > 0: the hold is at least this many frame periods (the median time between the frames'
+  /// stamps), up to kMaxPeriodHoldS, for sensors slower than 10 Hz: a 5 Hz camera's frames each
+  /// hold 0.3 s, not 0.15 s, which counted 71 % recall for KITTI's every second image with every
+  /// frame localized. 0: max_frame_hold_s alone (a fixed hold).
+  double hold_frame_periods = 1.5;
+  /// The frame periods lengthen the hold to at most this [s] (sensors of 3 Hz and faster).
+  static constexpr double kMaxPeriodHoldS = 0.5;
   /// Reference steps longer than this [s] are gaps (no travel counted, e.g. between the routes).
   double max_reference_gap_s = 1.0;
   /// Distance of reference travel over which the RPE is computed [m].
@@ -82,6 +88,7 @@ struct EvalResult {
   /// tolerance, none interpolated: a reference gap or beyond its ends); their frame was not
   /// localized; no frame status at their stamp (FRAMES.jsonl of another run).
   std::int64_t without_reference = 0, not_localized = 0, without_status = 0;
+  double frame_hold_s = 0;             ///< how long a localized frame covered (the options')
   double reference_distance_m = 0;
   double localized_distance_m = 0;
   double recall = 0;                   ///< localized_distance_m / reference_distance_m, in [0, 1]
