@@ -68,7 +68,7 @@ MOZARD_COMMAND(eval, "Recall, planar/lateral/orientation error, ATE and RPE of a
   CLI::Option* periods = app.add_option("--hold-periods", args->options.hold_frame_periods,
                                         "The hold in median frame periods, up to 0.5 s (1.5; 0: --hold alone)");
   app.add_option("--rpe-distance", args->options.rpe_distance_m, "RPE distance [m] (10)");
-  return [args, hold, periods]() {
+  return [=]() {  // [=]: a capture list with a comma would split the macro's arguments
     if (hold->count() > 0 && periods->count() == 0) args->options.hold_frame_periods = 0;
     return RunEval(*args);
   };

@@ -186,7 +186,7 @@ TEST(HtmlReport, EveryTableRowHasTheHeadersCells) {
   ASSERT_TRUE(Parse(HtmlReport(Result(), {}), &root, &error)) << error;
   std::vector<const Element*> tables;
   Collect(root, "table", &tables);
-  EXPECT_EQ(tables.size(), 7u);  // three of Table I, modality, runtime, lost summary, lost
+  EXPECT_EQ(tables.size(), 8u);  // four of Table I, modality, runtime, lost summary, lost
   for (const Element* table : tables) {
     std::vector<const Element*> rows;
     Collect(*table, "tr", &rows);
