@@ -112,6 +112,8 @@ bool EvalOptions::IsValid(std::string* error) const {
     return Fail(error, "interpolate_max_gap_s: must be in [0, 10)");
   if (!(max_frame_hold_s > 0 && max_frame_hold_s <= 60))
     return Fail(error, "max_frame_hold_s: must be in (0, 60]");
+  if (!(hold_frame_periods >= 0 && hold_frame_periods <= 10))
+    return Fail(error, "hold_frame_periods: must be in [0, 10]");
   if (!(max_reference_gap_s > 0)) return Fail(error, "max_reference_gap_s: must be > 0");
   if (!(rpe_distance_m > 0)) return Fail(error, "rpe_distance_m: must be > 0");
   if (!(min_travel_step_m >= 0)) return Fail(error, "min_travel_step_m: must be >= 0");
@@ -169,7 +171,13 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
   // Recall over travelled distance.
   const Travel travel(reference, options.max_reference_gap_s, options.min_travel_step_m);
   r.reference_distance_m = travel.total();
-  const Duration hold = Duration::FromSeconds(options.max_frame_hold_s);
+  // The hold: max_frame_hold_s, or hold_frame_periods of the frames' median period when longer.
+  std::vector<double> periods;
+  for (std::size_t k = 1; k < status.size(); ++k)
+    if (status[k].stamp > status[k - 1].stamp) periods.push_back((status[k].stamp - status[k - 1].stamp).ToSeconds());
+  const double by_periods = periods.empty() ? 0.0 : options.hold_frame_periods * Percentile(periods, 50);
+  r.frame_hold_s = std::max(options.max_frame_hold_s, std::min(by_periods, EvalOptions::kMaxPeriodHoldS));
+  const Duration hold = Duration::FromSeconds(r.frame_hold_s);
   // A successful frame covers the travel until the next successful frame, at most `hold`: a
   // failed frame of one modality between two successes of another (a camera frame in a park
   // between two accepted curb frames) does not end the localization, a run of failures does.
@@ -199,9 +207,9 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
     const Stamp t = estimate[i].stamp;
     const long j = Nearest(reference, t, [](const StampedPose& p) { return p.stamp; });
     Pose R = reference[j].pose;
-    bool associated = std::llabs((reference[j].stamp - t).ns) <= tol;
-    if (!associated && options.interpolate_max_gap_s > 0) {
-      // The reference step around t (a < t < b), when it is short enough.
+    bool associated = false;
+    if (options.interpolate_max_gap_s > 0) {
+      // The reference step around t (a <= t < b), when it is short enough.
       const auto b = std::upper_bound(reference.begin(), reference.end(), t,
                                       [](Stamp s, const StampedPose& p) { return s < p.stamp; });
       if (b != reference.begin() && b != reference.end()) {
@@ -212,15 +220,26 @@ bool Evaluate(const std::vector<StampedPose>& estimate, const std::vector<Stampe
           R = Pose(a.pose.rotation().slerp(f, b->pose.rotation()).normalized(),
                    (1 - f) * a.pose.translation() + f * b->pose.translation());
           associated = true;
+          r.interpolated += t != a.stamp ? 1 : 0;
         }
       }
     }
-    if (!associated) continue;
+    if (!associated) associated = std::llabs((reference[j].stamp - t).ns) <= tol;
+    if (!associated) {
+      ++r.without_reference;
+      continue;
+    }
     ++r.associated;
     if (frames) {
       const long f = Nearest(status, estimate[i].stamp, [](const FrameStatus& s) { return s.stamp; });
-      if (f < 0 || std::llabs((status[f].stamp - estimate[i].stamp).ns) > tol || !status[f].localized)
+      if (f < 0 || std::llabs((status[f].stamp - estimate[i].stamp).ns) > tol) {
+        ++r.without_status;
         continue;
+      }
+      if (!status[f].localized) {
+        ++r.not_localized;
+        continue;
+      }
     }
     const Pose& E = estimate[i].pose;
     const Eigen::Vector3d d = E.translation() - R.translation();
@@ -281,10 +300,27 @@ std::string EvalResult::FullReport() const {
   };
   os << fmt::format("reference {} poses, {:.1f} m travelled; estimate {} poses; {} frames ({} localized)\n",
                     reference_poses, reference_distance_m, estimate_poses, frames, localized_frames);
-  os << fmt::format("associated {} (within {:.3f} s), evaluated {} (associated and localized)\n",
-                    associated, options.max_time_difference_s, evaluated);
-  os << fmt::format("recall           {:.2f} % ({:.1f} of {:.1f} m)\n", 100.0 * recall,
-                    localized_distance_m, reference_distance_m);
+  os << fmt::format("evaluated {} of {} estimated poses ({} with the reference interpolated, gaps up to {:.2f} s)",
+                    evaluated, estimate_poses, interpolated, options.interpolate_max_gap_s);
+  if (evaluated == estimate_poses) {
+    os << "\n";
+  } else {
+    os << "; not evaluated:";
+    std::string sep = " ";
+    auto why = [&](std::int64_t n, const std::string& text) {
+      if (n == 0) return;
+      os << sep << n << " " << text;
+      sep = ", ";
+    };
+    why(without_reference, fmt::format("without a reference at their stamp (none within {:.3f} s and no "
+                                       "reference step of at most {:.2f} s around it)",
+                                       options.max_time_difference_s, options.interpolate_max_gap_s));
+    why(not_localized, "not localized (frames)");
+    why(without_status, fmt::format("without a frame status within {:.3f} s", options.max_time_difference_s));
+    os << "\n";
+  }
+  os << fmt::format("recall           {:.2f} % ({:.1f} of {:.1f} m; a localized frame covers {:.2f} s)\n",
+                    100.0 * recall, localized_distance_m, reference_distance_m, frame_hold_s);
   line("planar error", planar_m, "m");
   line("lateral error", lateral_m, "m");
   line("along-track", along_m, "m");
@@ -305,7 +341,12 @@ std::string EvalResult::ToJson() const {
   j["frames"] = frames;
   j["localized_frames"] = localized_frames;
   j["associated"] = associated;
+  j["interpolated"] = interpolated;
+  j["without_reference"] = without_reference;
+  j["not_localized"] = not_localized;
+  j["without_status"] = without_status;
   j["evaluated"] = evaluated;
+  j["frame_hold_s"] = frame_hold_s;
   j["reference_distance_m"] = reference_distance_m;
   j["localized_distance_m"] = localized_distance_m;
   j["recall"] = recall;
@@ -323,6 +364,7 @@ std::string EvalResult::ToJson() const {
   j["options"] = {{"max_time_difference_s", options.max_time_difference_s},
                   {"interpolate_max_gap_s", options.interpolate_max_gap_s},
                   {"max_frame_hold_s", options.max_frame_hold_s},
+                  {"hold_frame_periods", options.hold_frame_periods},
                   {"max_reference_gap_s", options.max_reference_gap_s},
                   {"rpe_distance_m", options.rpe_distance_m},
                   {"min_travel_step_m", options.min_travel_step_m}};

@@ -92,6 +92,7 @@ TEST(Evaluate, RecallWithoutFramesCountsEachPoseForItsHoldTime) {
   // Five poses 2 s apart hold 0.5 s each: 5 * 0.5 m of 10 m.
   EvalOptions half;
   half.max_frame_hold_s = 0.5;
+  half.hold_frame_periods = 0;  // a fixed hold
   ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, half, &r, &error)) << error;
   EXPECT_NEAR(r.reference_distance_m, 10.0, 1e-9);
   EXPECT_NEAR(r.recall, 0.25, 1e-9);
@@ -124,6 +125,7 @@ TEST(Evaluate, FramesDecideSuccessAndWhichPosesAreEvaluated) {
   for (int i = 0; i <= 10; ++i) frames.push_back({S(i), !(i >= 3 && i <= 5)});
   EvalOptions o;
   o.max_frame_hold_s = 1.0;
+  o.hold_frame_periods = 0;  // a fixed hold
   EvalResult r;
   std::string error;
   ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), &frames, o, &r, &error)) << error;
@@ -165,6 +167,61 @@ TEST(Evaluate, InterpolatesASparseReferenceWhenAsked) {
   o.interpolate_max_gap_s = -1;
   EXPECT_FALSE(Evaluate(est, NorthReference(), nullptr, o, &r, &error));
   EXPECT_NE(error.find("interpolate_max_gap_s"), std::string::npos) << error;
+}
+
+TEST(Evaluate, UnsynchronizedReferenceIsInterpolatedByDefaultAndTheRestIsExplained) {
+  // KITTI's case: a 10 Hz reference whose stamps lie 0.04 s off the estimates' (the OXTS packets
+  // are not synchronized with the cameras), driving north at 10 m/s; the estimate is exact.
+  std::vector<StampedPose> ref, est;
+  for (int i = 0; i < 50; ++i) ref.push_back({S(0.1 * i), Pose::FromXYZYaw(0, 1.0 * i, 0, M_PI / 2)});
+  for (int i = 0; i < 50; ++i) est.push_back({S(0.1 * i + 0.04), Pose::FromXYZYaw(0, 1.0 * i + 0.4, 0, M_PI / 2)});
+  // The last estimate (4.94 s) lies beyond the reference's end (4.9 s); a reference gap of 1 s
+  // at 2.0-3.0 s (packets lost) leaves the estimates in it without a reference.
+  ref.erase(ref.begin() + 21, ref.begin() + 30);
+  std::vector<FrameStatus> frames;
+  for (const auto& e : est) frames.push_back({e.stamp, e.stamp != S(1.04)});
+  EvalResult r;
+  std::string error;
+  ASSERT_TRUE(Evaluate(est, ref, &frames, EvalOptions(), &r, &error)) << error;
+  EXPECT_EQ(r.estimate_poses, 50);
+  EXPECT_EQ(r.without_reference, 11);  // 2.04 .. 2.94 s (10) and 4.94 s
+  EXPECT_EQ(r.not_localized, 1);       // 1.04 s
+  EXPECT_EQ(r.without_status, 0);
+  EXPECT_EQ(r.evaluated, 38);
+  EXPECT_EQ(r.interpolated, 39);
+  EXPECT_NEAR(r.planar_m.max, 0.0, 1e-9);  // against the reference at the estimate's stamp
+  const std::string report = r.FullReport();
+  EXPECT_NE(report.find("evaluated 38 of 50 estimated poses"), std::string::npos) << report;
+  EXPECT_NE(report.find("11 without a reference at their stamp"), std::string::npos) << report;
+  EXPECT_NE(report.find("1 not localized"), std::string::npos) << report;
+  // The nearest pose alone (the old default) pairs none of them within 0.01 s.
+  EvalOptions nearest;
+  nearest.interpolate_max_gap_s = 0;
+  ASSERT_TRUE(Evaluate(est, ref, &frames, nearest, &r, &error)) << error;
+  EXPECT_EQ(r.evaluated, 0);
+  EXPECT_EQ(r.without_reference, 50);
+}
+
+TEST(Evaluate, AFrameOfASlowSensorHoldsOneAndAHalfOfItsPeriods) {
+  // Every frame of a 5 Hz camera localized (KITTI's every second image): the hold of 0.15 s
+  // alone covered 0.15 of every 0.2 s (75 % recall); 1.5 periods cover it all.
+  std::vector<StampedPose> ref, est;
+  for (int i = 0; i <= 100; ++i) ref.push_back({S(0.1 * i), Pose::FromXYZYaw(0, 1.0 * i, 0, M_PI / 2)});
+  for (int i = 0; i <= 50; ++i) est.push_back({S(0.2 * i), Pose::FromXYZYaw(0, 2.0 * i, 0, M_PI / 2)});
+  EvalResult r;
+  std::string error;
+  ASSERT_TRUE(Evaluate(est, ref, nullptr, EvalOptions(), &r, &error)) << error;
+  EXPECT_NEAR(r.frame_hold_s, 0.3, 1e-9);
+  EXPECT_NEAR(r.recall, 1.0, 1e-9);
+  EXPECT_NE(r.FullReport().find("a localized frame covers 0.30 s"), std::string::npos) << r.FullReport();
+  EvalOptions fixed;
+  fixed.hold_frame_periods = 0;
+  ASSERT_TRUE(Evaluate(est, ref, nullptr, fixed, &r, &error)) << error;
+  EXPECT_NEAR(r.frame_hold_s, 0.15, 1e-9);
+  EXPECT_NEAR(r.recall, 0.75, 1e-6);
+  fixed.hold_frame_periods = -1;
+  EXPECT_FALSE(Evaluate(est, ref, nullptr, fixed, &r, &error));
+  EXPECT_NE(error.find("hold_frame_periods"), std::string::npos) << error;
 }
 
 TEST(Evaluate, ReferenceGapsAreNotTravel) {
@@ -235,6 +292,7 @@ TEST(Evaluate, JsonCarriesTheMetrics) {
   std::string error;
   EvalOptions o;
   o.max_frame_hold_s = 0.5;
+  o.hold_frame_periods = 0;  // a fixed hold
   ASSERT_TRUE(Evaluate(Estimates(), NorthReference(), nullptr, o, &r, &error)) << error;
   const std::string json = r.ToJson();
   EXPECT_NE(json.find("\"recall\""), std::string::npos);

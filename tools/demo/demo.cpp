@@ -21,9 +21,8 @@
 #include "mozard/server/localizer.h"
 #include "mozard/server/replay.h"
 #include "mozard/sim/simulator.h"
-#include "demo_log.h"
+#include "mozard/core/console_log.h"
 #include "pipeline.h"
-#include "progress.h"
 #include "report.h"
 #include "svg.h"
 
@@ -215,7 +214,7 @@ bool Localize(const System& system, const mapdb::TileCache& map, const session::
   for (auto& [module, ms] : module_ms) run->timings.push_back(Timing(module, ms));
   std::stable_sort(outcomes.begin(), outcomes.end(),
                    [](const FrameOutcome& a, const FrameOutcome& b) { return a.stamp < b.stamp; });
-  run->lost = FindLostStretches(outcomes, reference, eo.max_frame_hold_s, kMinLostStretchM);
+  run->lost = FindLostStretches(outcomes, reference, run->eval.frame_hold_s, kMinLostStretchM);
   trace->reference = reference;
   trace->estimate = estimate;
   spdlog::info("demo: {:6} map {} on {}: {}", system.name, run->map_label, run->session_name,
@@ -241,7 +240,7 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
   if (!PrepareOutput(out, error)) return false;
   *result = DemoResult();
   result->log_path = (out / "demo.log").string();
-  ScopedDemoLog log;
+  cli::ScopedConsoleLog log;
   if (!log.Open(result->log_path, options.verbose, progress, error)) return false;
 
   // 1. The city.

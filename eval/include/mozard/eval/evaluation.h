@@ -31,18 +31,26 @@ struct FrameStatus {
 };
 
 struct EvalOptions {
-  /// An estimate is associated with the nearest reference pose within this time [s].
+  /// Without an interpolated reference (below), an estimate is associated with the nearest
+  /// reference pose within this time [s].
   double max_time_difference_s = 0.01;
   /// > 0: an estimate between two reference poses at most this far apart [s] is compared with the
-  /// reference interpolated at its stamp (linear position, slerp rotation), for a reference that
-  /// is sparser than the sensors (KITTI's OXTS extract: 0.03-0.2 s between packets); estimates
-  /// outside such a step fall back to `max_time_difference_s`. 0 (default): no interpolation.
-  double interpolate_max_gap_s = 0.0;
+  /// reference interpolated at its stamp (linear position, slerp rotation), as evo does for
+  /// ground truth not synchronized with the sensors (KITTI's OXTS packets come 0.03-0.2 s apart
+  /// and at other stamps than the cameras); estimates outside such a step fall back to
+  /// `max_time_difference_s`. 0: nearest pose only.
+  double interpolate_max_gap_s = 0.25;
   /// A successful frame localizes the travel until the next successful frame, but at most this
   /// long [s] (1.5 periods of the 10 Hz sensors); failed frames in between do not cut it short;
-  /// reference
-  /// travel not covered by a successful frame counts as not localized.
+  /// reference travel not covered by a successful frame counts as not localized.
   double max_frame_hold_s = 0.15;
+  /// > 0: the hold is at least this many frame periods (the median time between the frames'
+  /// stamps), up to kMaxPeriodHoldS, for sensors slower than 10 Hz: a 5 Hz camera's frames each
+  /// hold 0.3 s, not 0.15 s, which counted 71 % recall for KITTI's every second image with every
+  /// frame localized. 0: max_frame_hold_s alone (a fixed hold).
+  double hold_frame_periods = 1.5;
+  /// The frame periods lengthen the hold to at most this [s] (sensors of 3 Hz and faster).
+  static constexpr double kMaxPeriodHoldS = 0.5;
   /// Reference steps longer than this [s] are gaps (no travel counted, e.g. between the routes).
   double max_reference_gap_s = 1.0;
   /// Distance of reference travel over which the RPE is computed [m].
@@ -74,8 +82,14 @@ struct EvalResult {
   std::int64_t estimate_poses = 0;
   std::int64_t frames = 0;             ///< status lines (or estimate poses without frames)
   std::int64_t localized_frames = 0;
-  std::int64_t associated = 0;         ///< estimates with a reference within the tolerance
+  std::int64_t associated = 0;         ///< estimates with a reference (interpolated or near)
+  std::int64_t interpolated = 0;       ///< of which the reference was interpolated
   std::int64_t evaluated = 0;          ///< associated and localized: the poses errors are over
+  /// Why the other estimates were not evaluated: no reference at their stamp (none within the
+  /// tolerance, none interpolated: a reference gap or beyond its ends); their frame was not
+  /// localized; no frame status at their stamp (FRAMES.jsonl of another run).
+  std::int64_t without_reference = 0, not_localized = 0, without_status = 0;
+  double frame_hold_s = 0;             ///< how long a localized frame covered (the options')
   double reference_distance_m = 0;
   double localized_distance_m = 0;
   double recall = 0;                   ///< localized_distance_m / reference_distance_m, in [0, 1]
