@@ -15,6 +15,7 @@ option(MOZARD_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitiz
 option(MOZARD_NATIVE "Compile with -march=native (host and plugins must agree; off by default)" OFF)
 option(MOZARD_BUILD_TESTS "Build the tests" ON)
 option(MOZARD_BUILD_BENCHMARKS "Build the benchmarks" ON)
+option(MOZARD_FUZZ "Build the libFuzzer targets of tests/fuzz (clang, with MOZARD_SANITIZE; make fuzz)" OFF)
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
@@ -38,6 +39,14 @@ if(MOZARD_SANITIZE)
   add_compile_definitions(EIGEN_MALLOC_ALREADY_ALIGNED=1)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+endif()
+if(MOZARD_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang" OR NOT MOZARD_SANITIZE)
+    message(FATAL_ERROR "MOZARD_FUZZ needs clang (libFuzzer) and MOZARD_SANITIZE=ON: use `make fuzz`")
+  endif()
+  # Coverage instrumentation for libFuzzer in every library; the fuzz_* executables link the
+  # fuzzer's main (tests/fuzz/CMakeLists.txt).
+  add_compile_options(-fsanitize=fuzzer-no-link)
 endif()
 if(MOZARD_NATIVE)
   add_compile_options(-march=native)

@@ -1,14 +1,17 @@
 # The two commands of the README:
 #   make demo   installs what is missing, builds, and runs MOZARD's main job
 #   make test   installs what is missing, builds, and runs the tests through ctest
-# Other targets: build, bench, asan-test, clean.
+# Other targets: build, bench, asan-test, fuzz, clean.
+#   make fuzz FUZZ_SECONDS=N   builds the libFuzzer targets (clang-15, ASan + UBSan, build-fuzz/)
+#                              and runs each for N seconds (docs/reliability.md)
 
 BUILD_DIR ?= build
 JOBS ?= $(shell nproc)
 CMAKE_FLAGS ?=
 DEMO_OUT ?= demo-out
+FUZZ_SECONDS ?= 10
 
-.PHONY: setup configure build demo test bench asan-test clean
+.PHONY: setup configure build demo test bench asan-test fuzz clean
 
 setup:
 	./scripts/setup.sh
@@ -31,5 +34,8 @@ bench: build
 asan-test:
 	$(MAKE) test BUILD_DIR=build-asan CMAKE_FLAGS="-DCMAKE_BUILD_TYPE=RelWithDebInfo -DMOZARD_SANITIZE=ON -DMOZARD_BUILD_BENCHMARKS=OFF"
 
+fuzz: setup
+	FUZZ_SECONDS=$(FUZZ_SECONDS) ./scripts/fuzz.sh build-fuzz
+
 clean:
-	rm -rf $(BUILD_DIR) build-asan
+	rm -rf $(BUILD_DIR) build-asan build-fuzz

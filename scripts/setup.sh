@@ -8,6 +8,7 @@ PACKAGES=(
   libeigen3-dev libpcl-dev libceres-dev libopencv-dev liboctomap-dev libsqlite3-dev sqlite3
   libyaml-cpp-dev nlohmann-json3-dev libcpp-httplib-dev libcli11-dev libspdlog-dev libfmt-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang-15 libfuzzer-15-dev
   curl python3
 )
 

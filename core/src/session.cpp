@@ -152,14 +152,19 @@ bool EnsureDir(const fs::path& dir, std::string* error) {
 }  // namespace
 
 bool ReadSessionInfo(const std::string& path, SessionInfo* info, std::string* error) {
+  std::ifstream in(path);
+  if (!in) return Fail(error, path + ": cannot open the file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ParseSessionInfo(ss.str(), path, info, error);
+}
+
+bool ParseSessionInfo(const std::string& text, const std::string& path, SessionInfo* info,
+                      std::string* error) {
   YamlReader r(path);
   YAML::Node root;
   try {
-    std::ifstream in(path);
-    if (!in) return Fail(error, path + ": cannot open the file");
-    std::stringstream ss;
-    ss << in.rdbuf();
-    root = YAML::Load(ss.str());
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     return Fail(error, path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax error: " + e.msg);
   }

@@ -64,10 +64,9 @@ std::string Trim(const std::string& s) {
 // Reads a CSV file with a header line equal to `header`; calls `row` with the parsed numbers of
 // each data line (the first field as an int64 stamp, the rest as doubles).
 template <typename RowFn>
-bool ReadCsv(const std::string& path, const std::string& header, size_t columns, RowFn row,
-             std::string* error) {
-  std::ifstream in(path);
-  if (!in) return Fail(error, path + ": cannot open the file");
+bool ParseCsv(const std::string& text, const std::string& path, const std::string& header,
+              size_t columns, RowFn row, std::string* error) {
+  std::istringstream in(text);
   std::string line;
   size_t n = 0;
   bool saw_header = false;
@@ -101,7 +100,6 @@ bool ReadCsv(const std::string& path, const std::string& header, size_t columns,
     std::string row_error;
     if (!row(Stamp(stamp), values, &row_error)) return Fail(error, At(path, n) + ": " + row_error);
   }
-  if (in.bad()) return Fail(error, path + ": read error");
   if (!saw_header) return Fail(error, path + ": empty file (expected the header '" + header + "')");
   return true;
 }
@@ -145,8 +143,13 @@ std::string Num(double v) {
 // ---- TUM ------------------------------------------------------------------------------------------
 
 bool ReadTum(const std::string& path, std::vector<StampedPose>* poses, std::string* error) {
-  std::ifstream in(path);
-  if (!in) return Fail(error, path + ": cannot open the file");
+  std::string text;
+  return ReadAll(path, &text, error) && ParseTum(text, path, poses, error);
+}
+
+bool ParseTum(const std::string& text, const std::string& path, std::vector<StampedPose>* poses,
+              std::string* error) {
+  std::istringstream in(text);
   poses->clear();
   std::string line;
   size_t n = 0;
@@ -172,7 +175,6 @@ bool ReadTum(const std::string& path, std::vector<StampedPose>* poses, std::stri
       return Fail(error, At(path, n) + ": stamps must increase");
     poses->push_back({s, Pose(q, Eigen::Vector3d(v[1], v[2], v[3]))});
   }
-  if (in.bad()) return Fail(error, path + ": read error");
   return true;
 }
 
@@ -199,9 +201,15 @@ static const char* kOdometryHeader = "stamp_ns,vx,vy,vz,wx,wy,wz";
 static const char* kGnssHeader = "stamp_ns,lat_deg,lon_deg,alt_m,sigma_h_m,sigma_v_m";
 
 bool ReadOdometryCsv(const std::string& path, std::vector<WheelOdometry>* odometry, std::string* error) {
+  std::string text;
+  return ReadAll(path, &text, error) && ParseOdometryCsv(text, path, odometry, error);
+}
+
+bool ParseOdometryCsv(const std::string& text, const std::string& path,
+                      std::vector<WheelOdometry>* odometry, std::string* error) {
   odometry->clear();
-  return ReadCsv(
-      path, kOdometryHeader, 7,
+  return ParseCsv(
+      text, path, kOdometryHeader, 7,
       [&](Stamp s, const std::vector<double>& v, std::string*) {
         WheelOdometry o;
         o.stamp = s;
@@ -226,9 +234,15 @@ bool WriteOdometryCsv(const std::string& path, const std::vector<WheelOdometry>&
 }
 
 bool ReadGnssCsv(const std::string& path, std::vector<GnssFix>* fixes, std::string* error) {
+  std::string text;
+  return ReadAll(path, &text, error) && ParseGnssCsv(text, path, fixes, error);
+}
+
+bool ParseGnssCsv(const std::string& text, const std::string& path, std::vector<GnssFix>* fixes,
+                  std::string* error) {
   fixes->clear();
-  return ReadCsv(
-      path, kGnssHeader, 6,
+  return ParseCsv(
+      text, path, kGnssHeader, 6,
       [&](Stamp s, const std::vector<double>& v, std::string* e) {
         if (v[0] < -90 || v[0] > 90) return (*e = "latitude must be in [-90, 90]", false);
         if (v[1] < -180 || v[1] > 180) return (*e = "longitude must be in [-180, 180]", false);
@@ -255,7 +269,11 @@ bool WriteGnssCsv(const std::string& path, const std::vector<GnssFix>& fixes, st
 
 bool ReadPcd(const std::string& path, std::vector<Eigen::Vector3f>* points, std::string* error) {
   std::string bytes;
-  if (!ReadAll(path, &bytes, error)) return false;
+  return ReadAll(path, &bytes, error) && ParsePcd(bytes, path, points, error);
+}
+
+bool ParsePcd(const std::string& bytes, const std::string& path, std::vector<Eigen::Vector3f>* points,
+              std::string* error) {
   points->clear();
   size_t pos = 0, line_no = 0;
   std::vector<std::string> fields;
@@ -404,7 +422,11 @@ bool WritePcd(const std::string& path, const std::vector<Eigen::Vector3f>& point
 
 bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
   std::string bytes;
-  if (!ReadAll(path, &bytes, error)) return false;
+  return ReadAll(path, &bytes, error) && ParseKittiBin(bytes, path, points, error);
+}
+
+bool ParseKittiBin(const std::string& bytes, const std::string& path, std::vector<LidarPoint>* points,
+                   std::string* error) {
   if (bytes.empty()) return Fail(error, path + ": no points (an empty scan file)");
   if (bytes.size() % 16 != 0)
     return Fail(error, path + ": byte " + std::to_string(bytes.size() - bytes.size() % 16) +
@@ -443,7 +465,11 @@ constexpr size_t kKptRecord = 24;
 
 bool ReadKeypoints(const std::string& path, CameraFrame* frame, std::string* error) {
   std::string bytes;
-  if (!ReadAll(path, &bytes, error)) return false;
+  return ReadAll(path, &bytes, error) && ParseKeypoints(bytes, path, frame, error);
+}
+
+bool ParseKeypoints(const std::string& bytes, const std::string& path, CameraFrame* frame,
+                    std::string* error) {
   if (bytes.size() < kKptHeader)
     return Fail(error, path + ": byte " + std::to_string(bytes.size()) + ": truncated header (16 bytes expected)");
   if (std::memcmp(bytes.data(), kKptMagic, 4) != 0)

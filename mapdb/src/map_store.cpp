@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -549,6 +550,40 @@ bool MapStore::Open(const std::string& path, OpenMode mode, std::string* error,
     impl_->status = OpenStatus::kFailed;
     return SetError(error, internal::SqliteError(impl_->db, path + ": opening"));
   }
+  return FinishOpen(connection, error);
+}
+
+bool MapStore::OpenImage(const std::string& bytes, const std::string& name, std::string* error) {
+  impl_ = std::make_unique<Impl>();
+  impl_->path = name;
+  impl_->read_only = false;
+  if (sqlite3_open_v2(":memory:", &impl_->db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_EXRESCODE,
+                      nullptr) != SQLITE_OK) {
+    impl_->status = OpenStatus::kFailed;
+    return SetError(error, internal::SqliteError(impl_->db, name + ": opening in memory"));
+  }
+  // SQLite owns the copy (freed on close) and may grow it (a migration writes).
+  const auto size = static_cast<sqlite3_int64>(bytes.size());
+  auto* copy = static_cast<unsigned char*>(sqlite3_malloc64(bytes.empty() ? 1 : bytes.size()));
+  if (!copy) {
+    impl_->status = OpenStatus::kFailed;
+    return SetError(error, name + ": out of memory");
+  }
+  if (!bytes.empty()) std::memcpy(copy, bytes.data(), bytes.size());
+  // A map file is in WAL mode (header bytes 18 and 19 are 2); an in-memory database has no WAL,
+  // so the image is read as a rollback-journal file.
+  if (bytes.size() >= 20 && copy[18] == 2 && copy[19] == 2) copy[18] = copy[19] = 1;
+  if (sqlite3_deserialize(impl_->db, "main", copy, size, size,
+                          SQLITE_DESERIALIZE_FREEONCLOSE | SQLITE_DESERIALIZE_RESIZEABLE) !=
+      SQLITE_OK) {
+    impl_->status = OpenStatus::kFailed;
+    return SetError(error, internal::SqliteError(impl_->db, name + ": loading the image"));
+  }
+  return FinishOpen({}, error);
+}
+
+bool MapStore::FinishOpen(const ConnectionOptions& connection, std::string* error) {
+  const std::string& path = impl_->path;
   sqlite3* db = impl_->db;
   std::string why;
   if (!ConfigureConnection(db, connection, impl_->read_only, &why)) {

@@ -46,10 +46,9 @@ std::int64_t DaysFromCivil(std::int64_t y, unsigned m, unsigned d) {
 }
 
 // "KEY: v1 v2 ..." lines of a KITTI calibration file.
-bool ReadCalibFile(const std::string& path, std::map<std::string, std::vector<double>>* values,
-                   std::string* error) {
-  std::ifstream in(path);
-  if (!in) return (*error = path + ": cannot open (a KITTI calibration file is expected)", false);
+bool ParseCalibFile(const std::string& text, const std::string& path,
+                    std::map<std::string, std::vector<double>>* values, std::string* error) {
+  std::istringstream in(text);
   std::string line;
   int number = 0;
   while (std::getline(in, line)) {
@@ -91,9 +90,22 @@ Pose PoseFromRT(const std::vector<double>& R, const std::vector<double>& T) {
 
 }  // namespace
 
+bool ReadText(const std::string& path, const char* what, std::string* text, std::string* error) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return (*error = path + ": cannot open" + what, false);
+  text->assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+  if (in.bad()) return (*error = path + ": read error", false);
+  return true;
+}
+
 bool ReadOxtsPacket(const std::string& path, OxtsPacket* p, std::string* error) {
-  std::ifstream in(path);
-  if (!in) return (*error = path + ": cannot open", false);
+  std::string text;
+  return ReadText(path, "", &text, error) && ParseOxtsPacket(text, path, p, error);
+}
+
+bool ParseOxtsPacket(const std::string& text, const std::string& path, OxtsPacket* p,
+                     std::string* error) {
+  std::istringstream in(text);
   std::vector<double> v;
   double x;
   while (in >> x) v.push_back(x);
@@ -127,8 +139,13 @@ Pose OxtsPose(const GeoReference& origin, const OxtsPacket& p) {
 }
 
 bool ReadKittiTimestamps(const std::string& path, std::vector<Stamp>* stamps, std::string* error) {
-  std::ifstream in(path);
-  if (!in) return (*error = path + ": cannot open", false);
+  std::string text;
+  return ReadText(path, "", &text, error) && ParseKittiTimestamps(text, path, stamps, error);
+}
+
+bool ParseKittiTimestamps(const std::string& text, const std::string& path, std::vector<Stamp>* stamps,
+                          std::string* error) {
+  std::istringstream in(text);
   stamps->clear();
   std::string line;
   int number = 0;
@@ -153,10 +170,13 @@ bool ReadKittiTimestamps(const std::string& path, std::vector<Stamp>* stamps, st
 
 bool ReadKittiVelodyneText(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
   points->clear();
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return (*error = path + ": cannot open", false);
-  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) return (*error = path + ": read error", false);
+  std::string bytes;
+  return ReadText(path, "", &bytes, error) && ParseKittiVelodyneText(bytes, path, points, error);
+}
+
+bool ParseKittiVelodyneText(const std::string& bytes, const std::string& path,
+                            std::vector<LidarPoint>* points, std::string* error) {
+  points->clear();
   auto is_space = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
   const char* p = bytes.data();
   const char* const end = p + bytes.size();
@@ -268,12 +288,24 @@ int DeskewKittiScan(std::vector<LidarPoint>* points, const Pose& T_BL, const Eig
 }
 
 bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* error) {
-  const std::string cam_path = (fs::path(calib_dir) / "calib_cam_to_cam.txt").string();
-  const std::string velo_path = (fs::path(calib_dir) / "calib_velo_to_cam.txt").string();
-  const std::string imu_path = (fs::path(calib_dir) / "calib_imu_to_velo.txt").string();
+  KittiCalibText calib;
+  calib.cam_to_cam.name = (fs::path(calib_dir) / "calib_cam_to_cam.txt").string();
+  calib.velo_to_cam.name = (fs::path(calib_dir) / "calib_velo_to_cam.txt").string();
+  calib.imu_to_velo.name = (fs::path(calib_dir) / "calib_imu_to_velo.txt").string();
+  const char* what = " (a KITTI calibration file is expected)";
+  for (KittiCalibText::File* f : {&calib.cam_to_cam, &calib.velo_to_cam, &calib.imu_to_velo})
+    if (!ReadText(f->name, what, &f->text, error)) return false;
+  return ParseKittiRig(calib, rig, error);
+}
+
+bool ParseKittiRig(const KittiCalibText& calib, SensorRig* rig, std::string* error) {
+  const std::string& cam_path = calib.cam_to_cam.name;
+  const std::string& velo_path = calib.velo_to_cam.name;
+  const std::string& imu_path = calib.imu_to_velo.name;
   std::map<std::string, std::vector<double>> cam, velo, imu;
-  if (!ReadCalibFile(cam_path, &cam, error) || !ReadCalibFile(velo_path, &velo, error) ||
-      !ReadCalibFile(imu_path, &imu, error))
+  if (!ParseCalibFile(calib.cam_to_cam.text, cam_path, &cam, error) ||
+      !ParseCalibFile(calib.velo_to_cam.text, velo_path, &velo, error) ||
+      !ParseCalibFile(calib.imu_to_velo.text, imu_path, &imu, error))
     return false;
   const std::vector<double>*R, *T;
   if (!Need(velo, velo_path, "R", 9, &R, error) || !Need(velo, velo_path, "T", 3, &T, error)) return false;

@@ -108,6 +108,18 @@ bool LoadDaemonConfig(const std::string& path, DaemonConfig* config, std::string
   return true;
 }
 
+bool ParseDaemonOptions(const std::string& yaml, const std::string& source, DaemonOptions* options,
+                        std::string* error) {
+  config::Section root;
+  if (!config::Section::LoadString(yaml, source, &root, error)) return false;
+  DaemonOptions o;
+  config::Section daemon = root.Child("daemon");
+  ReadOptions(daemon, &o);
+  if (!root.Finish(error)) return false;
+  *options = std::move(o);
+  return true;
+}
+
 bool ReloadLocalizerConfig(const DaemonConfig& current, server::LocalizerConfig* localizer,
                            std::string* error) {
   return server::LoadLocalizerConfig(current.daemon.localizer, current.daemon.plugins, localizer,

@@ -59,6 +59,10 @@ struct DaemonConfig {
 /// Reads config/mozardd.yaml and the localizer file it names. Relative paths are resolved against
 /// the directory of `path`. Errors name the file and line.
 bool LoadDaemonConfig(const std::string& path, DaemonConfig* config, std::string* error);
+/// The `daemon:` block of a config text alone (no localizer file, no paths resolved): what
+/// LoadDaemonConfig reads first. Unknown keys and invalid values are errors naming `source`.
+bool ParseDaemonOptions(const std::string& yaml, const std::string& source, DaemonOptions* options,
+                        std::string* error);
 /// Re-reads only the localizer file (SIGHUP).
 bool ReloadLocalizerConfig(const DaemonConfig& current, server::LocalizerConfig* localizer,
                            std::string* error);

@@ -43,34 +43,50 @@ struct SessionInfo {
 
 // ---- single files ------------------------------------------------------------------------------
 // Each Read* returns false and fills `error` ("<file>:<line>: ..." or "<file>: byte <n>: ...").
+// Each Parse* is its reader on the file's bytes already in memory (what Read* calls after reading
+// the file); `path` is only the name used in messages.
 
 bool ReadSessionInfo(const std::string& path, SessionInfo* info, std::string* error);
+bool ParseSessionInfo(const std::string& text, const std::string& path, SessionInfo* info,
+                      std::string* error);
 bool WriteSessionInfo(const std::string& path, const SessionInfo& info, std::string* error);
 
 /// TUM: "t x y z qx qy qz qw" per line, t in seconds; '#' starts a comment. Stamps must increase.
 bool ReadTum(const std::string& path, std::vector<StampedPose>* poses, std::string* error);
+bool ParseTum(const std::string& text, const std::string& path, std::vector<StampedPose>* poses,
+              std::string* error);
 bool WriteTum(const std::string& path, const std::vector<StampedPose>& poses, std::string* error);
 
 bool ReadOdometryCsv(const std::string& path, std::vector<WheelOdometry>* odometry, std::string* error);
+bool ParseOdometryCsv(const std::string& text, const std::string& path,
+                      std::vector<WheelOdometry>* odometry, std::string* error);
 bool WriteOdometryCsv(const std::string& path, const std::vector<WheelOdometry>& odometry,
                       std::string* error);
 
 bool ReadGnssCsv(const std::string& path, std::vector<GnssFix>* fixes, std::string* error);
+bool ParseGnssCsv(const std::string& text, const std::string& path, std::vector<GnssFix>* fixes,
+                  std::string* error);
 bool WriteGnssCsv(const std::string& path, const std::vector<GnssFix>& fixes, std::string* error);
 
 /// PCD v0.7 with float fields x y z (others ignored), DATA ascii or binary. Written as binary.
 bool ReadPcd(const std::string& path, std::vector<Eigen::Vector3f>* points, std::string* error);
+bool ParsePcd(const std::string& bytes, const std::string& path, std::vector<Eigen::Vector3f>* points,
+              std::string* error);
 bool WritePcd(const std::string& path, const std::vector<Eigen::Vector3f>& points, std::string* error);
 
 /// KITTI Velodyne .bin: float32 x y z intensity, little endian, no header. A file that is empty,
 /// not a multiple of 16 bytes or holds a NaN/Inf is refused (and an empty scan is not written).
 bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
+bool ParseKittiBin(const std::string& bytes, const std::string& path, std::vector<LidarPoint>* points,
+                   std::string* error);
 bool WriteKittiBin(const std::string& path, const std::vector<LidarPoint>& points, std::string* error);
 
 /// .kpt: "MZKP" magic, uint32 version (1), uint32 count, uint32 descriptor_bytes, then per
 /// keypoint float32 x y size angle response and int32 octave, then count * descriptor_bytes bytes.
 /// Fills keypoints, descriptor_bytes and descriptors of `frame` (stamp and camera untouched).
 bool ReadKeypoints(const std::string& path, CameraFrame* frame, std::string* error);
+bool ParseKeypoints(const std::string& bytes, const std::string& path, CameraFrame* frame,
+                    std::string* error);
 bool WriteKeypoints(const std::string& path, const CameraFrame& frame, std::string* error);
 
 // ---- the directory -----------------------------------------------------------------------------

@@ -182,6 +182,10 @@ class MapStore {
   /// Opens an existing map. A read-write open migrates an older schema.
   bool Open(const std::string& path, OpenMode mode, std::string* error,
             const ConnectionOptions& connection = {});
+  /// Opens a copy of a map file's bytes as an in-memory database (read-write: an old schema is
+  /// migrated in memory; nothing is ever written to a file). `name` stands for the file in
+  /// messages. The same checks as Open; used to fuzz the read path without temporary files.
+  bool OpenImage(const std::string& bytes, const std::string& name, std::string* error);
   void Close();
 
   bool is_open() const;
@@ -245,6 +249,8 @@ class MapStore {
   Impl* impl() const { return impl_.get(); }
 
  private:
+  /// The part of Open after the connection exists: schema version, migration, meta, layers.
+  bool FinishOpen(const ConnectionOptions& connection, std::string* error);
   std::unique_ptr<Impl> impl_;
 };
 

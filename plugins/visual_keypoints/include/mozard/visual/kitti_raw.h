@@ -69,13 +69,20 @@ struct OxtsPacket {
 
 /// Parses an oxts/data/NNNNNNNNNN.txt file (30 numbers).
 bool ReadOxtsPacket(const std::string& path, OxtsPacket* packet, std::string* error);
+/// The same on the file's text (`path` names it in messages); so are the other Parse* below.
+bool ParseOxtsPacket(const std::string& text, const std::string& path, OxtsPacket* packet,
+                     std::string* error);
 /// T_MB of the OXTS unit in the ENU frame of `origin` (R = Rz(yaw) Ry(pitch) Rx(roll)).
 Pose OxtsPose(const GeoReference& origin, const OxtsPacket& packet);
 /// Reads image_0X/timestamps.txt ("YYYY-MM-DD hh:mm:ss.nnnnnnnnn" per line) as UTC nanoseconds.
 bool ReadKittiTimestamps(const std::string& path, std::vector<Stamp>* stamps, std::string* error);
+bool ParseKittiTimestamps(const std::string& text, const std::string& path, std::vector<Stamp>* stamps,
+                          std::string* error);
 /// A Velodyne scan of the raw extract: ASCII, one point per line "x y z reflectance" (metres,
 /// Velodyne frame). Errors name the file and line: not a number, not 4 columns, NaN/Inf, no points.
 bool ReadKittiVelodyneText(const std::string& path, std::vector<LidarPoint>* points, std::string* error);
+bool ParseKittiVelodyneText(const std::string& bytes, const std::string& path,
+                            std::vector<LidarPoint>* points, std::string* error);
 /// The scan of image frame `frame` in `velodyne_dir` (NNNNNNNNNN.txt or .bin); false with
 /// `*found = false` and no error when the frame has no scan; an error when it has both.
 bool ReadKittiScan(const std::string& velodyne_dir, size_t frame, std::vector<LidarPoint>* points,
@@ -92,6 +99,16 @@ int DeskewKittiScan(std::vector<LidarPoint>* points, const Pose& T_BL, const Eig
 /// The rig of cameras image_00 and image_01 from calib/ (B = the IMU frame), and the Velodyne
 /// (T_BL = T_velo_imu^-1).
 bool ReadKittiRig(const std::string& calib_dir, SensorRig* rig, std::string* error);
+/// The three calibration files of calib/ in memory: each one's name (for messages) and text.
+struct KittiCalibText {
+  struct File {
+    std::string name, text;
+  };
+  File cam_to_cam;   ///< calib_cam_to_cam.txt
+  File velo_to_cam;  ///< calib_velo_to_cam.txt
+  File imu_to_velo;  ///< calib_imu_to_velo.txt
+};
+bool ParseKittiRig(const KittiCalibText& calib, SensorRig* rig, std::string* error);
 
 /// Imports a drive; false with a message naming the file when an input is missing or broken.
 bool ImportKittiRaw(const KittiImportOptions& options, KittiImportSummary* summary, std::string* error);
