@@ -43,7 +43,10 @@ for t in $TARGETS; do
   crashes="$BUILD/crashes/$t"
   log="$BUILD/logs/$t.log"
   mkdir -p "$corpus" "$crashes" "$(dirname "$log")"
-  args=(-max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 -max_len=65536
+  # Inputs up to 4 KiB (text files, bodies, call sequences); a map file needs its seed's 30 KiB.
+  max_len=4096
+  [ "$t" = map_file ] && max_len=32768
+  args=(-max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 -max_len="$max_len"
         -print_final_stats=1 -artifact_prefix="$crashes/")
   [ -n "${FUZZ_RUNS:-}" ] && args+=(-runs="$FUZZ_RUNS")
   rc=0

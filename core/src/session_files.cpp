@@ -289,6 +289,8 @@ bool ParsePcd(const std::string& bytes, const std::string& path, std::vector<Eig
     ++line_no;
     if (line.empty() || line[0] == '#') continue;
     auto f = Split(line, ' ');
+    // Trim leaves other white space (\v, \f) that Split drops: such a line has no fields.
+    if (f.empty()) return Fail(error, At(path, line_no) + ": a header line of white space only");
     const std::string key = f[0];
     f.erase(f.begin());
     auto ints = [&](std::vector<int>* out) {

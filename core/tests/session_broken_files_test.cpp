@@ -99,6 +99,9 @@ TEST(BrokenFiles, Pcd) {
       {"points.pcd", "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 3\nDATA ascii\n", "differs from POINTS"},
       {"huge.pcd", "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 4000000000000\nHEIGHT 1\nPOINTS 4000000000000\nDATA binary\n", "truncated"},
       {"key.pcd", "FOO 1\n", ":1: unknown PCD header key 'FOO'"},
+      // Found by fuzzing (tests/fuzz/corpus/pcd/crash-whitespace-header-line): a line of a vertical
+      // tab survived Trim and had no fields; the reader read the first of none.
+      {"vtab.pcd", " \v\n", ":1: a header line of white space only"},
   };
   for (const auto& c : cases) {
     tmp.Write(c.name, c.content);

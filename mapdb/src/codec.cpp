@@ -120,6 +120,28 @@ std::vector<double> UniformKnots(std::size_t n, int p, double a, double b) {
   return k;
 }
 
+/// What every decoded spline must be (a hostile or damaged payload must not hand its users a
+/// spline they index out of bounds or evaluate to NaN): degree >= 1, at least degree + 1 control
+/// points, n + degree + 1 finite non-decreasing knots, finite control points.
+bool ValidKnots(const std::vector<double>& knots) {
+  for (std::size_t i = 0; i < knots.size(); ++i) {
+    if (!std::isfinite(knots[i]) || (i > 0 && knots[i] < knots[i - 1])) return false;
+  }
+  return true;
+}
+
+bool ValidSpline(const CurbSpline& s) {
+  if (s.degree < 1 || s.control_points.size() < static_cast<std::size_t>(s.degree) + 1 ||
+      s.knots.size() != s.control_points.size() + static_cast<std::size_t>(s.degree) + 1 ||
+      !ValidKnots(s.knots)) {
+    return false;
+  }
+  for (const auto& p : s.control_points) {
+    if (!p.allFinite()) return false;
+  }
+  return true;
+}
+
 /// Whether the knots are the clamped uniform vector over [front, back] (compared as floats, the
 /// precision knots are stored with).
 bool UniformClamped(const CurbSpline& s) {
@@ -204,7 +226,7 @@ bool DecodeSplineV1(ByteReader& r, CurbSpline* s) {
   } else {
     s->knots = std::move(stored);
   }
-  return true;
+  return ValidSpline(*s);
 }
 
 }  // namespace
@@ -213,7 +235,7 @@ bool Encodable(const CurbSpline& s) {
   return s.degree >= 1 && s.degree <= 255 &&
          s.control_points.size() >= static_cast<std::size_t>(s.degree) + 1 &&
          s.knots.size() == s.control_points.size() + static_cast<std::size_t>(s.degree) + 1 &&
-         EncodableCoordinates(s.control_points);
+         ValidKnots(s.knots) && EncodableCoordinates(s.control_points);
 }
 
 bool Encodable(const CurbPoints& p) { return EncodableCoordinates(p.points); }
@@ -272,7 +294,7 @@ bool DecodeSpline(const std::uint8_t* data, std::size_t size, CurbSpline* s) {
       k = f;
     }
   }
-  return r.done();
+  return r.done() && ValidSpline(*s);
 }
 
 // Points, format 2: u8 format, varint n, the points (PutQuantized).
@@ -304,6 +326,7 @@ bool DecodePoints(const std::uint8_t* data, std::size_t size, CurbPoints* p) {
   p->points.resize(n);
   for (auto& q : p->points) {
     for (int i = 0; i < 3; ++i) r.Get(&q[i]);
+    if (!q.allFinite()) return false;
   }
   return true;
 }
@@ -369,7 +392,11 @@ bool DecodeLandmark(const std::uint8_t* data, std::size_t size, VisualLandmark* 
   for (int i = 0; i < 3; ++i) {
     if (!r.Get(&l->position[i])) return false;
   }
-  if (!r.Get(&db) || !r.Get(&n) || r.remaining() != static_cast<std::size_t>(db) * n) return false;
+  // At least one descriptor of at least one byte (n * descriptor_bytes bytes, n >= 1).
+  if (!r.Get(&db) || !r.Get(&n) || db == 0 || n == 0 || !l->position.allFinite() ||
+      r.remaining() != static_cast<std::size_t>(db) * n) {
+    return false;
+  }
   l->descriptor_bytes = db;
   return r.GetBytes(static_cast<std::size_t>(db) * n, &l->descriptors);
 }
@@ -396,6 +423,10 @@ bool DecodeGeneric(const std::uint8_t* data, std::size_t size, GenericElement* g
   }
   for (int i = 0; i < 3; ++i) {
     if (!r.Get(&g->box_max[i])) return false;
+  }
+  if (!g->box_min.allFinite() || !g->box_max.allFinite() ||
+      (g->box_min.array() > g->box_max.array()).any()) {
+    return false;
   }
   return r.GetBytes(r.remaining(), &g->data);
 }

@@ -27,7 +27,8 @@ bool DecodeGeneric(const std::uint8_t* data, std::size_t size, GenericElement* e
 std::vector<std::uint8_t> EncodeSplineV1(const CurbSpline& spline);
 std::vector<std::uint8_t> EncodePointsV1(const CurbPoints& points);
 
-/// Whether the store can encode the geometry (finite, within the quantized range).
+/// Whether the store can encode the geometry (finite, within the quantized range; a spline's
+/// degree, counts and non-decreasing knots as its decoder requires them).
 bool Encodable(const CurbSpline& spline);
 bool Encodable(const CurbPoints& points);
 

@@ -234,7 +234,8 @@ void SessionWriter::AddCurbSpline(const CurbSpline& spline) {
   if (!internal::Encodable(spline)) {
     Fail(
         "curb spline: needs degree in [1, 255], at least degree + 1 control points, "
-        "control points + degree + 1 knots and finite coordinates within 1e9 m");
+        "control points + degree + 1 finite non-decreasing knots and finite coordinates within "
+        "1e9 m");
     return;
   }
   // The box of what is stored (coordinates on the 1 mm grid), so that it contains what a query

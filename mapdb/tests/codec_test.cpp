@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <random>
 
 #include "codec.h"
@@ -154,6 +155,77 @@ TEST(Codec, CorruptPayloadsAreRejectedNotRead) {
                                               0xff, 0xff, 0x01, 0xfe, 0xff, 0xff, 0xff, 0xff,
                                               0xff, 0xff, 0xff, 0xff, 0x01, 0, 0, 0, 0};
   EXPECT_FALSE(internal::DecodePoints(overflow.data(), overflow.size(), &dp));
+}
+
+// Found by fuzzing (tests/fuzz/corpus/map_payload/crash-spline-v1-nan): an old-format spline
+// with a NaN offset decoded into a spline with a NaN control point. Decoders now refuse what no
+// encoder writes: non-finite values, a degree of 0, too few control points, a knot count that
+// does not fit, knots that decrease; landmarks without descriptors; generic boxes inside out.
+TEST(Codec, DecodedElementsAreValidOrRefused) {
+  std::mt19937_64 rng(12);
+  const CurbSpline good = RandomSpline(rng, 10, 10, 7, 20.0);
+  auto decodes = [](CurbSpline s) {
+    const auto bytes = internal::EncodeSplineV1(s);
+    CurbSpline d;
+    return internal::DecodeSpline(bytes.data(), bytes.size(), &d);
+  };
+  EXPECT_TRUE(decodes(good));
+  CurbSpline s = good;
+  s.control_points[2].x() = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(decodes(s));
+  s = good;
+  s.knots[5] = std::numeric_limits<double>::infinity();
+  EXPECT_FALSE(decodes(s));
+  s = good;
+  std::swap(s.knots[4], s.knots[6]);  // decreasing
+  EXPECT_FALSE(decodes(s));
+  s = good;
+  s.knots.pop_back();  // n + degree knots
+  EXPECT_FALSE(decodes(s));
+  s = good;
+  s.degree = 0;
+  s.knots.resize(s.control_points.size() + 1, 1.0);
+  EXPECT_FALSE(decodes(s));
+  // The fuzzer's input itself (after its selector byte).
+  const std::vector<std::uint8_t> found = {
+      0x01, 0x03, 0x01, 0x00, 0x04, 0x00, 0x00, 0x00, 0x08, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
+      0x80, 0x00, 0x00, 0x59, 0x40, 0x00, 0x00, 0x00, 0x00, 0x00, 0x69, 0x40, 0x00, 0x00, 0x00,
+      0x00, 0x00, 0x00, 0xf0, 0x3f, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00,
+      0x00, 0x00, 0x00, 0x80, 0x3f, 0x00, 0x00, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xf7,
+      0x00, 0x40, 0xcd, 0xcc, 0xcc, 0x3d, 0x00, 0x00, 0x00, 0x00, 0x00, 0x40, 0x40, 0xcd, 0xcc,
+      0x4c, 0x3e, 0x00, 0x00, 0x00, 0x00, 0x00, 0x01, 0x00, 0x00, 0x00, 0x80, 0x3f};
+  CurbSpline d;
+  EXPECT_FALSE(internal::DecodeSpline(found.data(), found.size(), &d));
+
+  CurbPoints p;
+  p.points = {{1, 2, 3}, {std::numeric_limits<float>::quiet_NaN(), 5, 6}};
+  const auto pb = internal::EncodePointsV1(p);
+  CurbPoints dp;
+  EXPECT_FALSE(internal::DecodePoints(pb.data(), pb.size(), &dp));
+
+  VisualLandmark l;
+  l.descriptor_bytes = 32;
+  l.descriptors.assign(32, 1);
+  const auto lb = internal::EncodeLandmark(l);
+  VisualLandmark dl;
+  EXPECT_TRUE(internal::DecodeLandmark(lb.data(), lb.size(), &dl));
+  l.descriptors.clear();  // no descriptor
+  const auto empty = internal::EncodeLandmark(l);
+  EXPECT_FALSE(internal::DecodeLandmark(empty.data(), empty.size(), &dl));
+  l.descriptors.assign(32, 1);
+  l.position.y() = std::numeric_limits<double>::infinity();
+  const auto inf = internal::EncodeLandmark(l);
+  EXPECT_FALSE(internal::DecodeLandmark(inf.data(), inf.size(), &dl));
+
+  GenericElement g;
+  g.box_min = {0, 0, 0};
+  g.box_max = {1, 1, 1};
+  const auto gb = internal::EncodeGeneric(g);
+  GenericElement dg;
+  EXPECT_TRUE(internal::DecodeGeneric(gb.data(), gb.size(), &dg));
+  g.box_min.x() = 2;  // inside out
+  const auto inside_out = internal::EncodeGeneric(g);
+  EXPECT_FALSE(internal::DecodeGeneric(inside_out.data(), inside_out.size(), &dg));
 }
 
 TEST(Codec, GeometryTheStoreCannotEncodeIsRefused) {

@@ -155,8 +155,10 @@ bool ParseKittiTimestamps(const std::string& text, const std::string& path, std:
     int Y, M, D, h, m;
     char frac[16] = {0};
     int sec;
+    // Years 1970..2261: nanoseconds since 1970 fit an int64 (until April 2262).
     if (std::sscanf(line.c_str(), "%d-%d-%d %d:%d:%d.%15[0-9]", &Y, &M, &D, &h, &m, &sec, frac) != 7 ||
-        M < 1 || M > 12 || D < 1 || D > 31 || h > 23 || m > 59 || sec > 60)
+        Y < 1970 || Y > 2261 || M < 1 || M > 12 || D < 1 || D > 31 || h < 0 || h > 23 || m < 0 ||
+        m > 59 || sec < 0 || sec > 60)
       return (*error = path + ":" + std::to_string(number) +
                        ": expected 'YYYY-MM-DD hh:mm:ss.nnnnnnnnn', got '" + line + "'",
               false);

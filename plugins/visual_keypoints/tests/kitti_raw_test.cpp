@@ -38,6 +38,18 @@ TEST(KittiRaw, ParsesTimestampsAndNamesBrokenLines) {
   }
   EXPECT_FALSE(ReadKittiTimestamps((d / "timestamps.txt").string(), &stamps, &error));
   EXPECT_NE(error.find("timestamps.txt:2:"), std::string::npos) << error;
+  // Found by fuzzing (tests/fuzz/corpus/kitti_raw/crash-timestamp-year-overflow): the year 4022
+  // overflowed the nanoseconds (undefined behaviour); years outside 1970..2261 and negative
+  // times are refused with the line.
+  for (const char* line : {"4022-09-26 13:02:26.067700456", "1969-12-31 23:59:59.0",
+                           "2011-09-26 -1:05:35.5", "2011-09-26 14:-5:35.5"}) {
+    ASSERT_FALSE(ParseKittiTimestamps(std::string("2011-09-26 14:05:35.5\n") + line + "\n",
+                                      "timestamps.txt", &stamps, &error))
+        << line;
+    EXPECT_NE(error.find("timestamps.txt:2: expected 'YYYY-MM-DD"), std::string::npos) << error;
+  }
+  ASSERT_TRUE(ParseKittiTimestamps("2261-12-31 23:59:59.999999999\n", "t", &stamps, &error)) << error;
+  EXPECT_EQ(stamps[0].ns, 9214646399999999999LL);  // date -u -d '2261-12-31 23:59:59' +%s
   fs::remove_all(d);
 }
 
