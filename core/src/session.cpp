@@ -42,7 +42,9 @@ class YamlReader {
                  const std::vector<std::string>& allowed) const {
     if (!map.IsMap()) Throw(map, context + " must be a mapping");
     for (const auto& kv : map) {
-      const std::string key = kv.first.as<std::string>();
+      // Found by fuzzing: a key that is a list or a mapping threw from as<std::string>.
+      if (!kv.first.IsScalar()) Throw(kv.first, "a key of " + context + " is not a string");
+      const std::string key = kv.first.Scalar();
       if (std::find(allowed.begin(), allowed.end(), key) == allowed.end())
         Throw(kv.first, "unknown key '" + key + "' in " + context);
     }
@@ -234,6 +236,9 @@ bool ParseSessionInfo(const std::string& text, const std::string& path, SessionI
     return true;
   } catch (const ParseError& e) {
     return Fail(error, e.text);
+  } catch (const YAML::Exception& e) {  // any other yaml-cpp refusal: translated, never thrown on
+    return Fail(error, path + ":" + std::to_string(e.mark.line + 1) + ":" +
+                           std::to_string(e.mark.column + 1) + ": " + e.msg);
   }
 }
 

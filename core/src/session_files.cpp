@@ -338,9 +338,15 @@ bool ParsePcd(const std::string& bytes, const std::string& path, std::vector<Eig
   if (counts.empty()) counts.assign(fields.size(), 1);
   if (sizes.size() != fields.size() || types.size() != fields.size() || counts.size() != fields.size())
     return Fail(error, path + ": FIELDS, SIZE, TYPE and COUNT must have the same length");
-  if (npoints < 0) npoints = width * height;
-  if (width >= 0 && width * height != npoints)
-    return Fail(error, path + ": WIDTH * HEIGHT (" + std::to_string(width * height) +
+  // Found by fuzzing: without POINTS and WIDTH the count was -1 (reserve threw), and
+  // WIDTH * HEIGHT could overflow.
+  long long area = -1;
+  if (width >= 0 && __builtin_mul_overflow(width, height, &area))
+    return Fail(error, path + ": WIDTH * HEIGHT is too large");
+  if (npoints < 0 && area < 0) return Fail(error, path + ": no POINTS and no WIDTH in the header");
+  if (npoints < 0) npoints = area;
+  if (area >= 0 && area != npoints)
+    return Fail(error, path + ": WIDTH * HEIGHT (" + std::to_string(area) +
                            ") differs from POINTS (" + std::to_string(npoints) + ")");
   int ix = -1, iy = -1, iz = -1;
   std::vector<size_t> offsets;

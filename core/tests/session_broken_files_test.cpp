@@ -102,6 +102,10 @@ TEST(BrokenFiles, Pcd) {
       // Found by fuzzing (tests/fuzz/corpus/pcd/crash-whitespace-header-line): a line of a vertical
       // tab survived Trim and had no fields; the reader read the first of none.
       {"vtab.pcd", " \v\n", ":1: a header line of white space only"},
+      // Found by fuzzing (corpus/pcd/crash-no-points-no-width): the count was -1, reserve threw.
+      {"nocount.pcd", "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nDATA ascii\n1 2 3\n", "no POINTS and no WIDTH"},
+      {"area.pcd", "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 9223372036854775807\nHEIGHT 2\nDATA ascii\n",
+       "WIDTH * HEIGHT is too large"},
   };
   for (const auto& c : cases) {
     tmp.Write(c.name, c.content);
@@ -156,6 +160,18 @@ TEST(BrokenFiles, KittiBinAndKeypoints) {
   CameraFrame f;
   EXPECT_FALSE(ReadKeypoints(tmp / "nan.kpt", &f, &err));
   EXPECT_NE(err.find("keypoint 0 has a value that is not finite"), std::string::npos) << err;
+}
+
+// Found by fuzzing (tests/fuzz/corpus/session_yaml/crash-key-not-a-string): a key that is a list
+// threw yaml-cpp's bad conversion out of the reader.
+TEST(BrokenFiles, SessionYamlKeysThatAreNotStrings) {
+  SessionInfo info;
+  std::string err;
+  EXPECT_FALSE(ParseSessionInfo("format_version: 1\nname: s\n[a, b]: 3\n", "s.yaml", &info, &err));
+  EXPECT_NE(err.find("s.yaml:3:1: a key of session.yaml is not a string"), std::string::npos) << err;
+  EXPECT_FALSE(ParseSessionInfo(
+      "format_version: 1\nname: s\nrig:\n  cameras:\n    - {name: f, {x: 1}: 2}\n", "s.yaml", &info, &err));
+  EXPECT_NE(err.find("s.yaml:5:"), std::string::npos) << err;
 }
 
 TEST(BrokenFiles, SessionYamlAndDirectory) {

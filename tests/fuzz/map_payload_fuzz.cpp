@@ -23,8 +23,13 @@ void Spline(const std::uint8_t* data, std::size_t size) {
   MOZARD_FUZZ_CHECK(DecodeSpline(bytes.data(), bytes.size(), &again));
   MOZARD_FUZZ_CHECK(again.degree == s.degree && again.knots == s.knots);
   MOZARD_FUZZ_CHECK(again.control_points.size() == s.control_points.size());
+  // Within half a millimetre (docs/mapdb.md), plus the rounding of the double at the coordinate
+  // (a coordinate on a half millimetre comes back 0.5 mm off, give or take its last bits).
   for (size_t i = 0; i < s.control_points.size(); ++i) {
-    MOZARD_FUZZ_CHECK((again.control_points[i] - s.control_points[i]).cwiseAbs().maxCoeff() <= 5e-4);
+    for (int a = 0; a < 3; ++a) {
+      const double v = s.control_points[i][a];
+      MOZARD_FUZZ_CHECK(std::abs(again.control_points[i][a] - v) <= 5e-4 + 4e-15 * std::abs(v));
+    }
   }
 }
 
