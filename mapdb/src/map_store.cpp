@@ -587,6 +587,14 @@ bool MapStore::FinishOpen(const ConnectionOptions& connection, std::string* erro
   sqlite3* db = impl_->db;
   std::string why;
   if (!ConfigureConnection(db, connection, impl_->read_only, &why)) {
+    if (sqlite3_extended_errcode(db) == SQLITE_READONLY_ROLLBACK) {
+      // A writer was killed inside a rollback-journal transaction (a migration): only a
+      // read-write open can roll it back (found by the migration kill test).
+      impl_->status = OpenStatus::kFailed;
+      return SetError(error, path + ": a writer stopped inside a transaction (a hot journal); "
+                                    "open the map read-write once to roll it back (e.g. "
+                                    "mozard-map vacuum)");
+    }
     impl_->SetStatusFromCode(sqlite3_extended_errcode(db));
     if (impl_->status == OpenStatus::kNotAMap) {
       return SetError(error, path + ": not a MOZARD map (not an SQLite database)");

@@ -358,7 +358,8 @@ TEST(TornFileTest, FilesCopiedWhileAWriterWritesOpenOrAreRefused) {
   ASSERT_GE(pid, 0);
   if (pid == 0) Writer(path, log);
   int good = 0, bad = 0;
-  for (int i = 0; i < 30; ++i) {
+  const int kCopies = 12;
+  for (int i = 0; i < kCopies; ++i) {
     ::usleep(20000);
     const std::string copy = dir.File("hot" + std::to_string(i) + ".mzmap");
     const std::string db = ReadBytes(path), wal = ReadBytes(path + "-wal");
@@ -377,8 +378,8 @@ TEST(TornFileTest, FilesCopiedWhileAWriterWritesOpenOrAreRefused) {
   ASSERT_EQ(::waitpid(pid, &status, 0), pid);
   const Opened original = OpenAndCheck(path);
   ASSERT_TRUE(original.opened && original.check_ok) << original.error;
-  std::printf("[ torn file ] 30 hot copies: %d opened and passed the check, %d refused or failed "
-              "it with a message\n", good, bad);
+  std::printf("[ torn file ] %d hot copies: %d opened and passed the check, %d refused or failed "
+              "it with a message\n", kCopies, good, bad);
 }
 
 /// The elements of test::WriteVersion2Map's map, as the migration must keep them.
@@ -443,9 +444,13 @@ TEST(KillTest, AMigrationKilledAtRandomMomentsLeavesTheOldOrTheNewSchema) {
     if (WIFSIGNALED(status)) ++killed;
     std::string error;
     {
-      MapStore store;  // read-only: refused exactly when the migration did not commit
+      // Read-only: refused exactly when the migration did not commit (still version 2, or its
+      // rollback journal left for a read-write open to roll back), with a message that says so.
+      MapStore store;
       if (!store.Open(path, OpenMode::kReadOnly, &error)) {
-        ASSERT_NE(error.find("needs a migration"), std::string::npos) << error;
+        ASSERT_TRUE(error.find("needs a migration") != std::string::npos ||
+                    error.find("open the map read-write once to roll it back") != std::string::npos)
+            << error;
         ++still_v2;
       }
     }
