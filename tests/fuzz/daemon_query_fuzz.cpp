@@ -14,13 +14,14 @@ MOZARD_FUZZ_TARGET(daemon_query) {
   for (const auto& [key, value] : params) {
     Stamp stamp;
     std::string error;
-    if (daemon::ParseStampText(value, key.c_str(), &stamp, &error)) {
+    // The handlers name the parameter they read ("stamp_ns"); a key may hold any byte, NUL too.
+    if (daemon::ParseStampText(value, "stamp_ns", &stamp, &error)) {
       MOZARD_FUZZ_CHECK(stamp.ns >= 0);
       // The decimal digits of the value, without leading zeros.
       const size_t first = value.find_first_not_of('0');
       MOZARD_FUZZ_CHECK(std::to_string(stamp.ns) == (first == std::string::npos ? "0" : value.substr(first)));
     } else {
-      MOZARD_FUZZ_CHECK(fuzz::StartsWith(error, key + ": "));
+      MOZARD_FUZZ_CHECK(fuzz::StartsWith(error, "stamp_ns: "));
     }
   }
   return 0;

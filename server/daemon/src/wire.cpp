@@ -250,7 +250,11 @@ bool DecodeKeypoints(const std::string& body, CameraFrame* frame, std::string* e
   const auto count = ReadLE<std::uint32_t>(body.data() + 8);
   const auto desc = ReadLE<std::uint32_t>(body.data() + 12);
   if (version != 1) return Fail(error, "body: byte 4: version " + std::to_string(version) + " (want 1)");
-  if (desc > 4096) return Fail(error, "body: byte 12: descriptor_bytes " + std::to_string(desc) + " > 4096");
+  // Found by fuzzing: descriptor_bytes 0 (with no keypoints) made a frame whose descriptors had
+  // no size.
+  if (desc == 0 || desc > 4096) {
+    return Fail(error, "body: byte 12: descriptor_bytes " + std::to_string(desc) + " not in 1..4096");
+  }
   const std::uint64_t want = kHeader + std::uint64_t{count} * (kPerKeypoint + desc);
   if (body.size() != want) {
     return Fail(error, "body: " + std::to_string(body.size()) + " bytes, the header announces " +

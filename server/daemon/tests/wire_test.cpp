@@ -103,6 +103,10 @@ TEST(Wire, KeypointsRoundTripAndTruncation) {
   EXPECT_FALSE(DecodeKeypoints(body.substr(0, body.size() - 1), &back, &error));
   EXPECT_NE(error.find("announces"), std::string::npos);
   EXPECT_FALSE(DecodeKeypoints("XXXX" + body.substr(4), &back, &error));
+  // tests/fuzz/corpus/daemon_binary/crash-zero-descriptor-bytes: no keypoints of 0 bytes each.
+  const std::string zero("MZKP\x01\0\0\0\0\0\0\0\0\0\0\0", 16);
+  EXPECT_FALSE(DecodeKeypoints(zero, &back, &error));
+  EXPECT_NE(error.find("byte 12: descriptor_bytes 0 not in 1..4096"), std::string::npos) << error;
 }
 
 TEST(Wire, StampText) {
