@@ -42,7 +42,9 @@ class YamlReader {
                  const std::vector<std::string>& allowed) const {
     if (!map.IsMap()) Throw(map, context + " must be a mapping");
     for (const auto& kv : map) {
-      const std::string key = kv.first.as<std::string>();
+      // Found by fuzzing: a key that is a list or a mapping threw from as<std::string>.
+      if (!kv.first.IsScalar()) Throw(kv.first, "a key of " + context + " is not a string");
+      const std::string key = kv.first.Scalar();
       if (std::find(allowed.begin(), allowed.end(), key) == allowed.end())
         Throw(kv.first, "unknown key '" + key + "' in " + context);
     }
@@ -152,14 +154,19 @@ bool EnsureDir(const fs::path& dir, std::string* error) {
 }  // namespace
 
 bool ReadSessionInfo(const std::string& path, SessionInfo* info, std::string* error) {
+  std::ifstream in(path);
+  if (!in) return Fail(error, path + ": cannot open the file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ParseSessionInfo(ss.str(), path, info, error);
+}
+
+bool ParseSessionInfo(const std::string& text, const std::string& path, SessionInfo* info,
+                      std::string* error) {
   YamlReader r(path);
   YAML::Node root;
   try {
-    std::ifstream in(path);
-    if (!in) return Fail(error, path + ": cannot open the file");
-    std::stringstream ss;
-    ss << in.rdbuf();
-    root = YAML::Load(ss.str());
+    root = YAML::Load(text);
   } catch (const YAML::Exception& e) {
     return Fail(error, path + ":" + std::to_string(e.mark.line + 1) + ": YAML syntax error: " + e.msg);
   }
@@ -229,6 +236,9 @@ bool ReadSessionInfo(const std::string& path, SessionInfo* info, std::string* er
     return true;
   } catch (const ParseError& e) {
     return Fail(error, e.text);
+  } catch (const YAML::Exception& e) {  // any other yaml-cpp refusal: translated, never thrown on
+    return Fail(error, path + ":" + std::to_string(e.mark.line + 1) + ":" +
+                           std::to_string(e.mark.column + 1) + ": " + e.msg);
   }
 }
 

@@ -66,10 +66,9 @@ std::string Trim(const std::string& s) {
 // Reads a CSV file with a header line equal to `header`; calls `row` with the parsed numbers of
 // each data line (the first field as an int64 stamp, the rest as doubles).
 template <typename RowFn>
-bool ReadCsv(const std::string& path, const std::string& header, size_t columns, RowFn row,
-             std::string* error) {
-  std::ifstream in(path);
-  if (!in) return Fail(error, path + ": cannot open the file");
+bool ParseCsv(const std::string& text, const std::string& path, const std::string& header,
+              size_t columns, RowFn row, std::string* error) {
+  std::istringstream in(text);
   std::string line;
   size_t n = 0;
   bool saw_header = false;
@@ -103,7 +102,6 @@ bool ReadCsv(const std::string& path, const std::string& header, size_t columns,
     std::string row_error;
     if (!row(Stamp(stamp), values, &row_error)) return Fail(error, At(path, n) + ": " + row_error);
   }
-  if (in.bad()) return Fail(error, path + ": read error");
   if (!saw_header) return Fail(error, path + ": empty file (expected the header '" + header + "')");
   return true;
 }
@@ -147,8 +145,13 @@ std::string Num(double v) {
 // ---- TUM ------------------------------------------------------------------------------------------
 
 bool ReadTum(const std::string& path, std::vector<StampedPose>* poses, std::string* error) {
-  std::ifstream in(path);
-  if (!in) return Fail(error, path + ": cannot open the file");
+  std::string text;
+  return ReadAll(path, &text, error) && ParseTum(text, path, poses, error);
+}
+
+bool ParseTum(const std::string& text, const std::string& path, std::vector<StampedPose>* poses,
+              std::string* error) {
+  std::istringstream in(text);
   poses->clear();
   std::string line;
   size_t n = 0;
@@ -174,7 +177,6 @@ bool ReadTum(const std::string& path, std::vector<StampedPose>* poses, std::stri
       return Fail(error, At(path, n) + ": stamps must increase");
     poses->push_back({s, Pose(q, Eigen::Vector3d(v[1], v[2], v[3]))});
   }
-  if (in.bad()) return Fail(error, path + ": read error");
   return true;
 }
 
@@ -201,9 +203,15 @@ static const char* kOdometryHeader = "stamp_ns,vx,vy,vz,wx,wy,wz";
 static const char* kGnssHeader = "stamp_ns,lat_deg,lon_deg,alt_m,sigma_h_m,sigma_v_m";
 
 bool ReadOdometryCsv(const std::string& path, std::vector<WheelOdometry>* odometry, std::string* error) {
+  std::string text;
+  return ReadAll(path, &text, error) && ParseOdometryCsv(text, path, odometry, error);
+}
+
+bool ParseOdometryCsv(const std::string& text, const std::string& path,
+                      std::vector<WheelOdometry>* odometry, std::string* error) {
   odometry->clear();
-  return ReadCsv(
-      path, kOdometryHeader, 7,
+  return ParseCsv(
+      text, path, kOdometryHeader, 7,
       [&](Stamp s, const std::vector<double>& v, std::string*) {
         WheelOdometry o;
         o.stamp = s;
@@ -228,9 +236,15 @@ bool WriteOdometryCsv(const std::string& path, const std::vector<WheelOdometry>&
 }
 
 bool ReadGnssCsv(const std::string& path, std::vector<GnssFix>* fixes, std::string* error) {
+  std::string text;
+  return ReadAll(path, &text, error) && ParseGnssCsv(text, path, fixes, error);
+}
+
+bool ParseGnssCsv(const std::string& text, const std::string& path, std::vector<GnssFix>* fixes,
+                  std::string* error) {
   fixes->clear();
-  return ReadCsv(
-      path, kGnssHeader, 6,
+  return ParseCsv(
+      text, path, kGnssHeader, 6,
       [&](Stamp s, const std::vector<double>& v, std::string* e) {
         if (v[0] < -90 || v[0] > 90) return (*e = "latitude must be in [-90, 90]", false);
         if (v[1] < -180 || v[1] > 180) return (*e = "longitude must be in [-180, 180]", false);
@@ -257,7 +271,11 @@ bool WriteGnssCsv(const std::string& path, const std::vector<GnssFix>& fixes, st
 
 bool ReadPcd(const std::string& path, std::vector<Eigen::Vector3f>* points, std::string* error) {
   std::string bytes;
-  if (!ReadAll(path, &bytes, error)) return false;
+  return ReadAll(path, &bytes, error) && ParsePcd(bytes, path, points, error);
+}
+
+bool ParsePcd(const std::string& bytes, const std::string& path, std::vector<Eigen::Vector3f>* points,
+              std::string* error) {
   points->clear();
   size_t pos = 0, line_no = 0;
   std::vector<std::string> fields;
@@ -273,6 +291,8 @@ bool ReadPcd(const std::string& path, std::vector<Eigen::Vector3f>* points, std:
     ++line_no;
     if (line.empty() || line[0] == '#') continue;
     auto f = Split(line, ' ');
+    // Trim leaves other white space (\v, \f) that Split drops: such a line has no fields.
+    if (f.empty()) return Fail(error, At(path, line_no) + ": a header line of white space only");
     const std::string key = f[0];
     f.erase(f.begin());
     auto ints = [&](std::vector<int>* out) {
@@ -320,9 +340,15 @@ bool ReadPcd(const std::string& path, std::vector<Eigen::Vector3f>* points, std:
   if (counts.empty()) counts.assign(fields.size(), 1);
   if (sizes.size() != fields.size() || types.size() != fields.size() || counts.size() != fields.size())
     return Fail(error, path + ": FIELDS, SIZE, TYPE and COUNT must have the same length");
-  if (npoints < 0) npoints = width * height;
-  if (width >= 0 && width * height != npoints)
-    return Fail(error, path + ": WIDTH * HEIGHT (" + std::to_string(width * height) +
+  // Found by fuzzing: without POINTS and WIDTH the count was -1 (reserve threw), and
+  // WIDTH * HEIGHT could overflow.
+  long long area = -1;
+  if (width >= 0 && __builtin_mul_overflow(width, height, &area))
+    return Fail(error, path + ": WIDTH * HEIGHT is too large");
+  if (npoints < 0 && area < 0) return Fail(error, path + ": no POINTS and no WIDTH in the header");
+  if (npoints < 0) npoints = area;
+  if (area >= 0 && area != npoints)
+    return Fail(error, path + ": WIDTH * HEIGHT (" + std::to_string(area) +
                            ") differs from POINTS (" + std::to_string(npoints) + ")");
   int ix = -1, iy = -1, iz = -1;
   std::vector<size_t> offsets;
@@ -406,7 +432,11 @@ bool WritePcd(const std::string& path, const std::vector<Eigen::Vector3f>& point
 
 bool ReadKittiBin(const std::string& path, std::vector<LidarPoint>* points, std::string* error) {
   std::string bytes;
-  if (!ReadAll(path, &bytes, error)) return false;
+  return ReadAll(path, &bytes, error) && ParseKittiBin(bytes, path, points, error);
+}
+
+bool ParseKittiBin(const std::string& bytes, const std::string& path, std::vector<LidarPoint>* points,
+                   std::string* error) {
   if (bytes.empty()) return Fail(error, path + ": no points (an empty scan file)");
   if (bytes.size() % 16 != 0)
     return Fail(error, path + ": byte " + std::to_string(bytes.size() - bytes.size() % 16) +
@@ -440,6 +470,12 @@ bool ReadKittiText(const std::string& path, std::vector<LidarPoint>* points, std
   if (!in) return (*error = path + ": cannot open", false);
   std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (in.bad()) return (*error = path + ": read error", false);
+  return ParseKittiText(bytes, path, points, error);
+}
+
+bool ParseKittiText(const std::string& bytes, const std::string& path, std::vector<LidarPoint>* points,
+                    std::string* error) {
+  points->clear();
   auto is_space = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
   const char* p = bytes.data();
   const char* const end = p + bytes.size();
@@ -515,7 +551,11 @@ constexpr size_t kKptRecord = 24;
 
 bool ReadKeypoints(const std::string& path, CameraFrame* frame, std::string* error) {
   std::string bytes;
-  if (!ReadAll(path, &bytes, error)) return false;
+  return ReadAll(path, &bytes, error) && ParseKeypoints(bytes, path, frame, error);
+}
+
+bool ParseKeypoints(const std::string& bytes, const std::string& path, CameraFrame* frame,
+                    std::string* error) {
   if (bytes.size() < kKptHeader)
     return Fail(error, path + ": byte " + std::to_string(bytes.size()) + ": truncated header (16 bytes expected)");
   if (std::memcmp(bytes.data(), kKptMagic, 4) != 0)
