@@ -44,7 +44,7 @@ struct DemoOptions {
 /// The plugins that need the sessions' LiDAR scans. With scans, the demo runs a third system,
 /// "MOZARD+<names joined by +>": MOZARD's plugins and these; its map layers are built into the
 /// map for all. A LiDAR plugin joins the run by adding its name here (e.g. "road_markings").
-inline const std::vector<std::string> kLidarPlugins = {"poles"};
+inline const std::vector<std::string> kLidarPlugins = {"poles", "road_markings"};
 
 /// Runtime of one module over a run [ms per call].
 struct ModuleTiming {
