@@ -28,29 +28,15 @@
 #include "mozard/poles/pole_extractor.h"
 #include "mozard/poles/pole_map.h"
 #include "mozard/poles/pole_tracker.h"
+#include "bench_clock.h"
 
 namespace {
 
 using namespace mozard;
 using namespace mozard::poles;
 
-double ThreadCpuMs() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
-
-std::string LoadAverage() {
-  char buf[128] = {0};
-  FILE* f = std::fopen("/proc/loadavg", "r");
-  if (!f) return "?";
-  const size_t n = std::fread(buf, 1, sizeof(buf) - 1, f);
-  std::fclose(f);
-  std::string s(buf, n);
-  size_t cut = 0;
-  for (int k = 0; k < 3 && cut != std::string::npos; ++k) cut = s.find(' ', cut + 1);
-  return s.substr(0, cut);
-}
+using bench::LoadAverage;
+const auto ThreadCpuMs = bench::CpuMs;
 
 double Median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
