@@ -170,7 +170,7 @@ int RunSessions(const Common& c) {
 /// `plugins:` block names them: those config/localizer.yaml (the default localizer config)
 /// localizes with, so that the first map a user builds is one it can localize in (a test keeps
 /// the two lists equal).
-constexpr const char* kDefaultMapPlugins = "curbstones,visual_keypoints";
+constexpr const char* kDefaultMapPlugins = "curbstones,visual_keypoints,poles,road_markings";
 /// --plugins raw: no plugin; raw curb points (the paper's fallback layer).
 constexpr const char* kRawCurbs = "raw";
 
