@@ -370,7 +370,13 @@ def check_interaction(browser):
     moved = wait_until(lambda: (lambda v: v if v["x"] > start["x"] + 1 else None)(view()), 5)
     check(moved is not None, "dragging the map to the left pans it east (x %.1f -> %s)" %
           (start["x"], moved and "%.1f" % moved["x"]))
-    # A click on a drawn vertex opens its popup.
+    # A click on a drawn vertex opens its popup. The pan glides on after the release (Leaflet's
+    # inertia): aim only when the view holds still, or the click lands where the vertex was.
+    def still():
+        a = view()
+        time.sleep(0.25)
+        return a == view()
+    wait_until(still, 5)
     point = browser.eval("""(() => {
       const group = layers.find((l) => l.kind === 'vertex').group;
       const size = map.getSize();
@@ -381,6 +387,7 @@ def check_interaction(browser):
       return null;
     })()""")
     if check(point is not None, "a vertex is in view to click"):
+        browser.mouse("mouseMoved", point[0], point[1])
         browser.mouse("mousePressed", point[0], point[1], button="left", clickCount=1)
         browser.mouse("mouseReleased", point[0], point[1], button="left", clickCount=1)
         popup = wait_until(lambda: browser.eval(
