@@ -43,7 +43,7 @@ map:
 tracking:
   map_radius_m: 40.0              # map markings queried around the prior [m]
   downsample_m: 0.3               # one input point per cell of this size (their mean) [m]
-  blur_m: [0.6, 0.3, 0.12]        # blur of the painted mask per level, coarse to fine [m]
+  blur_m: [0.6, 0.12]             # blur of the painted mask per level, coarse to fine [m]
   max_iterations: 8               # Newton iterations per level
   outlier_weight: 0.1             # likelihood of a point off every marking (vs. on one)
   information_scale: 0.2          # neighbouring points are not independent

@@ -234,6 +234,7 @@ int main(int argc, char** argv) {
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::vector<double> ours, base, ours_along, ours_lat, base_along, base_lat;
   int accepted = 0, frames = 0;
+  std::map<std::string, double> tracking_stats;  // sums over the frames
   Matrix6d cov = Matrix6d::Identity() * 1e-4;
   cov(0, 0) = 0.5 * 0.5, cov(1, 1) = 0.3 * 0.3, cov(5, 5) = std::pow(1.0 * M_PI / 180, 2);
   for (int t = 0; t < 10 * trials; ++t) {
@@ -245,6 +246,10 @@ int main(int argc, char** argv) {
     const plugin::FrameResult r = tracker.Track(points, Stamp(t), prior, &cov, map);
     ours.push_back(CpuMs() - t0);
     ++frames;
+    for (const char* k : {"input_points", "input_cells", "iterations", "input_cpu_ms", "map_cpu_ms", "align_cpu_ms"}) {
+      auto it = r.stats.find(k);
+      if (it != r.stats.end()) tracking_stats[k] += it->second;
+    }
     if (r.accepted) {
       ++accepted;
       const Vector6d e = r.constraints.poses[0].T_MB.Boxminus(truth);
@@ -275,5 +280,12 @@ int main(int argc, char** argv) {
               Quantile(base_along, 0.9), Quantile(base_lat, 0.9));
   std::printf("  ours accepted %d of %d frames; speed ratio (PCL ICP / ours, p50) %.1fx\n", accepted, frames,
               Quantile(base, 0.5) / std::max(1e-9, Quantile(ours, 0.5)));
+  std::printf("  ours per frame (mean): %.0f marking points in, %.0f after the %.1f m downsampling, %.1f Newton "
+              "iterations over %zu blur levels;\n"
+              "  CPU per frame (mean): input %.3f ms, map and mask %.3f ms, alignment %.3f ms\n",
+              tracking_stats["input_points"] / frames, tracking_stats["input_cells"] / frames,
+              tracker.options().downsample_m, tracking_stats["iterations"] / frames, tracker.options().blur_m.size(),
+              tracking_stats["input_cpu_ms"] / frames, tracking_stats["map_cpu_ms"] / frames,
+              tracking_stats["align_cpu_ms"] / frames);
   return 0;
 }

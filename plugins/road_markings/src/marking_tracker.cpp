@@ -6,7 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <unordered_set>
+#include <ctime>
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
@@ -16,6 +16,19 @@
 
 namespace mozard::road_markings {
 namespace {
+
+/// floor() as an integer without a libm call (x86-64 without SSE4.1 has no rounding instruction).
+inline std::int64_t FloorInt(double x) {
+  const auto i = static_cast<std::int64_t>(x);
+  return i - (x < static_cast<double>(i) ? 1 : 0);
+}
+
+/// CPU time of the calling thread [ms], for the per-stage stats.
+double ThreadCpuMs() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
 
 bool Fail(std::string* error, const std::string& message) {
   if (error) *error = message;
@@ -35,6 +48,20 @@ class NormalTable {
   }
   double Cdf(double x) const { return Lookup(cdf_, x, 0.0, 1.0); }
   double Pdf(double x) const { return Lookup(pdf_, x, 0.0, 0.0); }
+  /// Both at once (one index computation).
+  void CdfPdf(double x, double* cdf, double* pdf) const {
+    const double f = (x + kRange) * kScale;
+    if (f <= 0) {
+      *cdf = 0, *pdf = 0;
+    } else if (f >= kSize - 1) {
+      *cdf = 1, *pdf = 0;
+    } else {
+      const int i = static_cast<int>(f);
+      const double w = f - i;
+      *cdf = cdf_[i] + w * (cdf_[i + 1] - cdf_[i]);
+      *pdf = pdf_[i] + w * (pdf_[i + 1] - pdf_[i]);
+    }
+  }
 
  private:
   static constexpr double kRange = 8.0, kScale = 128.0;
@@ -75,6 +102,51 @@ Pose Apply(const Pose& T, const Eigen::Vector3d& d) {
   Vector6d delta = Vector6d::Zero();
   delta[0] = d[0], delta[1] = d[1], delta[5] = d[2];
   return T.Boxplus(delta);
+}
+
+/// The mean of the points of each planar cell of size `cell` and how many points it merges, in
+/// row-major cell order (deterministic). A dense grid over the points' box when it is small
+/// (the usual case: one frame's markings), a hash of the cells otherwise.
+template <typename Point, typename Get>
+void CellMeans(const std::vector<Point>& in, double cell, Get get, std::vector<Eigen::Vector3d>* means,
+               std::vector<double>* counts) {
+  means->clear(), counts->clear();
+  if (in.empty()) return;
+  double x0 = get(in[0]).x(), y0 = get(in[0]).y(), x1 = x0, y1 = y0;
+  for (const Point& q : in) {
+    const Eigen::Vector3d p = get(q);
+    x0 = std::min(x0, p.x()), x1 = std::max(x1, p.x()), y0 = std::min(y0, p.y()), y1 = std::max(y1, p.y());
+  }
+  const double fx0 = static_cast<double>(FloorInt(x0 / cell)), fy0 = static_cast<double>(FloorInt(y0 / cell));
+  const double w = static_cast<double>(FloorInt(x1 / cell)) - fx0 + 1, h = static_cast<double>(FloorInt(y1 / cell)) - fy0 + 1;
+  const double inv = 1.0 / cell;
+  const auto ix0 = static_cast<std::int64_t>(fx0), iy0 = static_cast<std::int64_t>(fy0);
+  std::vector<std::pair<std::int64_t, int>> keyed;  // (cell, slot)
+  std::vector<std::pair<Eigen::Vector3d, int>> sums;
+  if (w * h <= 4e6) {
+    const auto nx = static_cast<std::int64_t>(w);
+    std::vector<int> slot(static_cast<std::size_t>(w * h), -1);
+    for (const Point& q : in) {
+      const Eigen::Vector3d p = get(q);
+      const std::int64_t k = (FloorInt(p.y() * inv) - iy0) * nx + (FloorInt(p.x() * inv) - ix0);
+      int& i = slot[static_cast<std::size_t>(k)];
+      if (i < 0) i = static_cast<int>(sums.size()), sums.emplace_back(Eigen::Vector3d::Zero(), 0), keyed.emplace_back(k, i);
+      sums[i].first += p, ++sums[i].second;
+    }
+  } else {
+    std::unordered_map<std::int64_t, int> slot;
+    slot.reserve(in.size());
+    for (const Point& q : in) {
+      const Eigen::Vector3d p = get(q);
+      const std::int64_t k = ((FloorInt(p.y() * inv) - iy0) << 32) + (FloorInt(p.x() * inv) - ix0);
+      auto [it, fresh] = slot.try_emplace(k, static_cast<int>(sums.size()));
+      if (fresh) sums.emplace_back(Eigen::Vector3d::Zero(), 0), keyed.emplace_back(k, it->second);
+      sums[it->second].first += p, ++sums[it->second].second;
+    }
+  }
+  std::sort(keyed.begin(), keyed.end());
+  means->reserve(keyed.size()), counts->reserve(keyed.size());
+  for (const auto& [k, i] : keyed) means->push_back(sums[i].first / sums[i].second), counts->push_back(sums[i].second);
 }
 
 }  // namespace
@@ -178,53 +250,75 @@ void MarkingMask::Build(const std::vector<const MarkingElement*>& elements, doub
   for (std::size_t k = 0; k < segments_.size(); ++k) cells_of(segments_[k], [&](int c) { items_[fill[c]++] = static_cast<int>(k); });
 }
 
-double MarkingMask::Value(const Eigen::Vector2d& p, double sigma, Eigen::Vector2d* gradient) const {
+double MarkingMask::Value(const Eigen::Vector2d& p, double sigma, Eigen::Vector2d* gradient,
+                          Eigen::Matrix2d* hessian) const {
   if (gradient) gradient->setZero();
+  if (hessian) hessian->setZero();
   if (nx_ == 0) return 0.0;
-  const int x = static_cast<int>(std::floor((p.x() - origin_.x()) / cell_));
-  const int y = static_cast<int>(std::floor((p.y() - origin_.y()) / cell_));
-  if (x < 0 || y < 0 || x >= nx_ || y >= ny_) return 0.0;
+  const double fx = (p.x() - origin_.x()) / cell_, fy = (p.y() - origin_.y()) / cell_;
+  if (!(fx >= 0 && fy >= 0 && fx < nx_ && fy < ny_)) return 0.0;
+  const int x = static_cast<int>(fx), y = static_cast<int>(fy);
   const NormalTable& N = Normal();
   const double inv = 1.0 / sigma;
   const double reach = 5.0 * sigma;
   double best = 0.0;
   const int cell = y * nx_ + x;
+  // Along s and across c of a strip, the value is A(s) C(c); derivatives in (s, c) by the chain
+  // rule of the normal CDF (Phi' = phi, phi'(x) = -x phi(x)).
   for (int k = start_[cell]; k < start_[cell + 1]; ++k) {
-    const MaskSegment& s = segments_[items_[k]];
-    const Eigen::Vector2d d = p - s.a;
-    const double along = d.dot(s.u);
-    const double across = s.u.x() * d.y() - s.u.y() * d.x();  // n = (-u.y, u.x)
-    if (std::abs(across) > s.half_width + reach) continue;
+    const MaskSegment& seg = segments_[items_[k]];
+    const Eigen::Vector2d d = p - seg.a;
+    const double along = d.dot(seg.u);
+    const double across = seg.u.x() * d.y() - seg.u.y() * d.x();  // n = (-u.y, u.x)
+    if (std::abs(across) > seg.half_width + reach) continue;
     // Along: a Gaussian edge at a closed end; an open end continues in the next piece.
-    double A = 1.0, dA = 0.0;
-    if (s.cap_a) {
+    double A = 1.0, dA = 0.0, ddA = 0.0;
+    if (seg.cap_a) {
       if (along < -reach) continue;
-      const double c = N.Cdf(along * inv), f = N.Pdf(along * inv) * inv;
+      const double z = along * inv;
+      double c, pz;
+      N.CdfPdf(z, &c, &pz);
+      const double f = pz * inv, df = -z * pz * inv * inv;
+      ddA = ddA * c + 2 * dA * f + A * df;
       dA = dA * c + A * f;
       A *= c;
-    } else if (along < -0.5 * s.half_width - 0.3) {
+    } else if (along < -0.5 * seg.half_width - 0.3) {
       continue;
     }
-    if (s.cap_b) {
-      const double r = s.length - along;
+    if (seg.cap_b) {
+      const double r = seg.length - along;
       if (r < -reach) continue;
-      const double c = N.Cdf(r * inv), f = -N.Pdf(r * inv) * inv;
+      const double z = r * inv;
+      double c, pz;
+      N.CdfPdf(z, &c, &pz);
+      const double f = -pz * inv, df = -z * pz * inv * inv;
+      ddA = ddA * c + 2 * dA * f + A * df;
       dA = dA * c + A * f;
       A *= c;
-    } else if (along > s.length + 0.5 * s.half_width + 0.3) {
+    } else if (along > seg.length + 0.5 * seg.half_width + 0.3) {
       continue;
     }
     // Across: the strip of width 2h blurred, normalized to 1 on the centre line.
-    const double h = s.half_width;
+    const double h = seg.half_width;
     const double peak = 2.0 * N.Cdf(h * inv) - 1.0;
-    const double C = (N.Cdf((h - across) * inv) - N.Cdf((-h - across) * inv)) / peak;
-    const double dC = (-N.Pdf((h - across) * inv) + N.Pdf((-h - across) * inv)) * inv / peak;
+    const double za = (h - across) * inv, zb = (-h - across) * inv;
+    double ca, pa, cb, pb;
+    N.CdfPdf(za, &ca, &pa);
+    N.CdfPdf(zb, &cb, &pb);
+    const double C = (ca - cb) / peak;
     const double value = A * C;
     if (value > best) {
       best = value;
       if (gradient) {
-        const Eigen::Vector2d n(-s.u.y(), s.u.x());
-        *gradient = dA * C * s.u + A * dC * n;
+        const double dC = (-pa + pb) * inv / peak;
+        const Eigen::Vector2d n(-seg.u.y(), seg.u.x());
+        *gradient = dA * C * seg.u + A * dC * n;
+        if (hessian) {
+          const double ddC = (-za * pa + zb * pb) * inv * inv / peak;
+          const double hss = ddA * C, hsc = dA * dC, hcc = A * ddC;
+          *hessian = hss * seg.u * seg.u.transpose() + hcc * n * n.transpose() +
+                     hsc * (seg.u * n.transpose() + n * seg.u.transpose());
+        }
       }
     }
   }
@@ -248,7 +342,19 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
   const double eps = options_.outlier_weight;
   Alignment out;
   Pose T = start;
-  // Cost, gradient and Fisher information at T for blur sigma.
+  // A level blurred wider than the input cells sees no more in them than in cells of its blur:
+  // it runs on the cell means of blur-sized cells (weighted by the points they merge).
+  std::vector<Eigen::Vector3d> coarse;
+  std::vector<double> coarse_weight;
+  auto rebin = [&](double cell) {
+    CellMeans(points, cell, [](const Eigen::Vector3d& p) { return p; }, &coarse, &coarse_weight);
+  };
+  const std::vector<Eigen::Vector3d>* level_points = &points;
+  const std::vector<double>* level_weight = nullptr;
+  // Cost, gradient and Hessian at a pose for blur sigma, in one pass over the points. The Hessian
+  // is Newton's (the mask's own curvature included: a point on a strip's centre line has no
+  // gradient but curvature across the strip), made positive definite (absolute eigenvalues:
+  // saddle-free).
   auto evaluate = [&](const Pose& pose, double sigma, Eigen::Vector3d* g, Eigen::Matrix3d* H, double* mean) {
     const Eigen::Matrix3d R = pose.rotationMatrix();
     const Eigen::Vector3d t = pose.translation();
@@ -257,45 +363,52 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
     if (H) H->setZero();
     Eigen::Matrix<double, 2, 3> J;
     Eigen::Vector2d grad;
-    for (const Eigen::Vector3d& p : points) {
+    Eigen::Matrix2d hm;
+    const std::vector<Eigen::Vector3d>& pts = *level_points;
+    double total_weight = 0;
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+      const Eigen::Vector3d& p = pts[i];
+      const double n = level_weight ? (*level_weight)[i] : 1.0;
       const Eigen::Vector2d q = Transform(R, t, p, g ? &J : nullptr);
-      const double m = mask_.Value(q, sigma, g ? &grad : nullptr);
-      sum += m;
-      cost -= std::log(eps + m);
+      const double m = mask_.Value(q, sigma, g ? &grad : nullptr, H ? &hm : nullptr);
+      sum += n * m;
+      total_weight += n;
+      const double w = 1.0 / (eps + m);
+      cost -= n * std::log(eps + m);
       if (g) {
-        const Eigen::Vector3d gi = -(J.transpose() * grad) / (eps + m);
-        *g += gi;
-        if (H) *H += gi * gi.transpose();
+        const Eigen::Vector3d Jg = J.transpose() * grad;
+        *g -= n * w * Jg;
+        if (H) {
+          *H += n * (w * w * Jg * Jg.transpose() - w * J.transpose() * hm * J);
+          // q's own curvature in yaw: d2q/dphi2 = R (-p.x, -p.y, 0).
+          const Eigen::Vector2d d2q = (R * Eigen::Vector3d(-p.x(), -p.y(), 0)).head<2>();
+          (*H)(2, 2) -= n * w * grad.dot(d2q);
+        }
       }
     }
-    if (mean) *mean = points.empty() ? 0.0 : sum / static_cast<double>(points.size());
+    if (mean) *mean = total_weight > 0 ? sum / total_weight : 0.0;
+    if (H) {
+      *H = 0.5 * (*H + H->transpose()).eval();
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(*H);
+      const Eigen::Vector3d lambda = eig.eigenvalues().cwiseAbs();
+      const double floor = 1e-6 * std::max(1e-12, lambda.maxCoeff());
+      *H = eig.eigenvectors() * lambda.cwiseMax(floor).asDiagonal() * eig.eigenvectors().transpose();
+    }
     return cost;
   };
-  // Newton on the cost with its Hessian from differences of the analytic gradient, made
-  // positive definite (absolute eigenvalues: saddle-free), damped, with a decrease test.
-  auto hessian = [&](const Pose& pose, double sigma, const Eigen::Vector3d& g0) {
-    Eigen::Matrix3d H;
-    const double h[3] = {0.05 * sigma, 0.05 * sigma, 0.05 * sigma / options_.degeneracy_length_m};
-    for (int k = 0; k < 3; ++k) {
-      Eigen::Vector3d d = Eigen::Vector3d::Zero();
-      d[k] = h[k];
-      Eigen::Vector3d gk;
-      evaluate(Apply(pose, d), sigma, &gk, nullptr, nullptr);
-      H.col(k) = (gk - g0) / h[k];
-    }
-    H = 0.5 * (H + H.transpose()).eval();
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(H);
-    const Eigen::Vector3d lambda = eig.eigenvalues().cwiseAbs();
-    const double floor = 1e-6 * std::max(1e-12, lambda.maxCoeff());
-    return Eigen::Matrix3d(eig.eigenvectors() * lambda.cwiseMax(floor).asDiagonal() * eig.eigenvectors().transpose());
-  };
   for (double sigma : levels) {
+    if (sigma > 1.5 * options_.downsample_m) {
+      rebin(sigma);
+      level_points = &coarse, level_weight = &coarse_weight;
+    } else {
+      level_points = &points, level_weight = nullptr;
+    }
     double mu = 1e-4;
     Eigen::Vector3d g;
-    double cost = evaluate(T, sigma, &g, nullptr, nullptr);
+    Eigen::Matrix3d H;
+    double cost = evaluate(T, sigma, &g, &H, nullptr);
     for (int it = 0; it < options_.max_iterations; ++it) {
       ++out.iterations;
-      const Eigen::Matrix3d H = hessian(T, sigma, g);
       bool improved = false;
       for (int attempt = 0; attempt < 5 && !improved; ++attempt) {
         const double scale = mu * H.diagonal().maxCoeff();
@@ -306,12 +419,16 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
         if (limit > 1) step /= limit;
         const Pose candidate = Apply(T, step);
         Eigen::Vector3d g2;
-        const double c2 = evaluate(candidate, sigma, &g2, nullptr, nullptr);
+        Eigen::Matrix3d H2;
+        const double c2 = evaluate(candidate, sigma, &g2, &H2, nullptr);
         if (c2 < cost) {
           improved = true;
-          T = candidate, cost = c2, g = g2;
+          T = candidate, cost = c2, g = g2, H = H2;
           mu = std::max(1e-6, mu / 4);
-          if (step.head<2>().norm() < 1e-3 && std::abs(step[2]) < 1e-4) it = options_.max_iterations;
+          // Converged at this level: a step below 1 % of its blur (below a millimetre at the finest).
+          const double tol = std::min(1e-2 * sigma, 1e-3 * std::max(1.0, sigma / levels.back()));
+          if (step.head<2>().norm() < tol && std::abs(step[2]) * options_.degeneracy_length_m < tol)
+            it = options_.max_iterations;
         } else {
           mu = std::max(mu * 10, 1e-3);
         }
@@ -319,12 +436,11 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
       if (!improved) break;
     }
   }
-  // The information is the cost's Hessian at the solution (the observed information): a point on
-  // a strip's centre line has no gradient but curvature across the strip.
+  // The information is the cost's Hessian at the solution (the observed information).
   out.T_MB = T;
+  level_points = &points, level_weight = nullptr;
   Eigen::Vector3d g;
-  evaluate(T, levels.back(), &g, nullptr, &out.explained);
-  out.information = hessian(T, levels.back(), g);
+  evaluate(T, levels.back(), &g, &out.information, &out.explained);
   return out;
 }
 
@@ -333,28 +449,22 @@ plugin::FrameResult MarkingTracker::Track(const std::vector<MarkingPoint>& point
                                           const plugin::MapAccess& map) {
   const MarkingTrackerOptions& o = options_;
   plugin::FrameResult r;
+  double clock = ThreadCpuMs();
+  auto stage = [&](const char* name) {
+    const double now = ThreadCpuMs();
+    r.stats[name] = now - clock;
+    clock = now;
+  };
   r.stats["input_points"] = static_cast<double>(points_B.size());
   // 1. Input: one point per downsampling cell (their mean); metres of marking observed.
-  std::unordered_map<std::int64_t, std::pair<Eigen::Vector3d, int>> cells;
-  std::unordered_set<std::int64_t> length_cells;
-  auto key = [](double x, double y, double c) {
-    return (static_cast<std::int64_t>(std::floor(x / c)) << 32) ^
-           (static_cast<std::int64_t>(std::floor(y / c)) & 0xffffffffLL);
-  };
-  for (const MarkingPoint& m : points_B) {
-    const Eigen::Vector3d p = m.p_B.cast<double>();
-    auto& c = cells.try_emplace(key(p.x(), p.y(), o.downsample_m), Eigen::Vector3d::Zero(), 0).first->second;
-    c.first += p, ++c.second;
-    length_cells.insert(key(p.x(), p.y(), o.length_cell_m));
-  }
-  std::vector<Eigen::Vector3d> points;
-  points.reserve(cells.size());
-  for (const auto& [k, c] : cells) points.push_back(c.first / c.second);
-  std::sort(points.begin(), points.end(), [](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
-    return a.x() != b.x() ? a.x() < b.x() : a.y() < b.y();
-  });  // the hash order must not change the result
+  const auto body = [](const MarkingPoint& m) { return Eigen::Vector3d(m.p_B.cast<double>()); };
+  std::vector<Eigen::Vector3d> points, length_cells;
+  std::vector<double> unused;
+  CellMeans(points_B, o.downsample_m, body, &points, &unused);
+  CellMeans(points_B, o.length_cell_m, body, &length_cells, &unused);
   const double input_m = static_cast<double>(length_cells.size()) * o.length_cell_m;
   r.stats["input_cells"] = static_cast<double>(points.size());
+  stage("input_cpu_ms");
   r.stats["input_marking_m"] = input_m;
   if (input_m < o.min_input_marking_m) {
     r.reason = fmt::format("too little marking observed: {:.1f} m < {:.1f} m", input_m, o.min_input_marking_m);
@@ -387,8 +497,10 @@ plugin::FrameResult MarkingTracker::Track(const std::vector<MarkingPoint>& point
   }
   const double widest = *std::max_element(o.blur_m.begin(), o.blur_m.end());
   mask_.Build(elements, 5.0 * widest);
+  stage("map_cpu_ms");
   // 3. Alignment from the prior.
   Alignment best = Align(points, prior, o.blur_m);
+  stage("align_cpu_ms");
   r.stats["iterations"] = best.iterations;
   r.stats["explained"] = best.explained;
   const Vector6d correction6 = best.T_MB.Boxminus(prior);

@@ -35,7 +35,7 @@ TrackRun Track(const std::vector<Strip>& strips, const Pose& truth, const Pose& 
   return run;
 }
 
-TEST(MarkingMask, ValueAndGradient) {
+TEST(MarkingMask, ValueGradientAndHessian) {
   MarkingElement e;
   e.width_m = 0.15f;
   e.vertices = {{0, 0, 0}, {3, 0, 0}};
@@ -54,6 +54,20 @@ TEST(MarkingMask, ValueAndGradient) {
       d[i] = h;
       const double numeric = (mask.Value(p + d, 0.1, nullptr) - mask.Value(p - d, 0.1, nullptr)) / (2 * h);
       EXPECT_NEAR(g[i], numeric, 1e-2 * std::max(1.0, std::abs(numeric))) << p.transpose() << " axis " << i;
+    }
+    // The Hessian against differences of the gradient (the tabulated normal is piecewise linear,
+    // so the tolerance is loose).
+    Eigen::Matrix2d H;
+    mask.Value(p, 0.1, &g, &H);
+    for (int i = 0; i < 2; ++i) {
+      Eigen::Vector2d d = Eigen::Vector2d::Zero(), gp, gm;
+      d[i] = h;
+      mask.Value(p + d, 0.1, &gp);
+      mask.Value(p - d, 0.1, &gm);
+      const Eigen::Vector2d numeric = (gp - gm) / (2 * h);
+      for (int j = 0; j < 2; ++j)
+        EXPECT_NEAR(H(j, i), numeric[j], 0.05 * std::max(10.0, std::abs(numeric[j])))
+            << p.transpose() << " H(" << j << "," << i << ")";
     }
   }
   // An open end continues: no fall-off there.

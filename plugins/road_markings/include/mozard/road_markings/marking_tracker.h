@@ -30,7 +30,7 @@ namespace road_markings {
 struct MarkingTrackerOptions {
   double map_radius_m = 40.0;    ///< [m] map elements queried around the prior
   double downsample_m = 0.3;     ///< [m] input points: the mean of each cell of this size
-  std::vector<double> blur_m = {0.6, 0.3, 0.12};  ///< [m] mask blur per level, coarse to fine
+  std::vector<double> blur_m = {0.6, 0.12};  ///< [m] mask blur per level, coarse to fine
   int max_iterations = 8;        ///< Newton iterations per level
   double outlier_weight = 0.1;   ///< likelihood of a point off every marking (relative to on one)
   double information_scale = 0.2;  ///< neighbouring points are not independent: information x this
@@ -69,8 +69,10 @@ class MarkingMask {
  public:
   /// Segments of `elements`; the index covers their surroundings up to `reach_m`.
   void Build(const std::vector<const MarkingElement*>& elements, double reach_m);
-  /// Mask value at p for blur sigma, and its gradient (may be null).
-  double Value(const Eigen::Vector2d& p, double sigma, Eigen::Vector2d* gradient) const;
+  /// Mask value at p for blur sigma, its gradient and its Hessian (each may be null; the
+  /// Hessian is used only with the gradient).
+  double Value(const Eigen::Vector2d& p, double sigma, Eigen::Vector2d* gradient,
+               Eigen::Matrix2d* hessian = nullptr) const;
   const std::vector<MaskSegment>& segments() const { return segments_; }
 
  private:
