@@ -14,7 +14,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(MOZARD_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(MOZARD_NATIVE "Compile with -march=native (host and plugins must agree; off by default)" OFF)
 option(MOZARD_BUILD_TESTS "Build the tests" ON)
-option(MOZARD_BUILD_BENCHMARKS "Build the benchmarks" ON)
+option(MOZARD_BUILD_BENCHMARKS "Configure the benchmarks (built by the target 'benchmarks', not by default)" ON)
 option(MOZARD_UNITY_TESTS "Compile each test binary as one translation unit (faster clean builds)" ON)
 option(MOZARD_FUZZ "Build the libFuzzer targets of tests/fuzz (clang, with MOZARD_SANITIZE; make fuzz)" OFF)
 
@@ -81,8 +81,14 @@ endif()
 
 # ---- modules, in dependency order ------------------------------------------------------------------
 # proto-free-api (Eigen only) <- core (config, session format) <- mapdb <- server / plugins <- tools
-foreach(dir proto-free-api core mapdb sim eval server plugins tools tests bench)
+foreach(dir proto-free-api core mapdb sim eval server plugins tools tests)
   if(EXISTS ${PROJECT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()
 endforeach()
+# The benchmarks are not part of the default build (a clean build stays within its budget,
+# docs/benchmarks.md "Clean build"): `cmake --build build --target benchmarks` or `make bench`.
+if(MOZARD_BUILD_BENCHMARKS AND EXISTS ${PROJECT_SOURCE_DIR}/bench/CMakeLists.txt)
+  add_custom_target(benchmarks)
+  add_subdirectory(bench EXCLUDE_FROM_ALL)
+endif()

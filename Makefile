@@ -28,7 +28,8 @@ demo: build
 test: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
 
-bench: build
+bench: configure
+	cmake --build $(BUILD_DIR) -j $(JOBS) --target benchmarks
 	./scripts/bench.sh $(BUILD_DIR)
 
 asan-test:

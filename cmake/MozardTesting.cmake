@@ -2,6 +2,11 @@
 # Builds one GoogleTest executable and registers its tests with CTest.
 include(GoogleTest)
 
+# Test code is compiled with less optimization than the libraries it tests (which keep the build
+# type's flags): the test binaries were more than half of a clean build's compile time, and the
+# work a test does runs mostly in the libraries. docs/benchmarks.md "Clean build".
+set(MOZARD_TEST_OPTIMIZATION "-O1" CACHE STRING "Optimization flag of the test binaries in Release builds (empty: the build type's)")
+
 function(mozard_add_test)
   cmake_parse_arguments(T "" "NAME;TIMEOUT" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
@@ -12,6 +17,9 @@ function(mozard_add_test)
     set_target_properties(${T_NAME} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
   endif()
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  if(MOZARD_TEST_OPTIMIZATION)
+    target_compile_options(${T_NAME} PRIVATE $<$<CONFIG:Release>:${MOZARD_TEST_OPTIMIZATION}>)
+  endif()
   target_compile_definitions(${T_NAME} PRIVATE
     MOZARD_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     MOZARD_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")

@@ -33,7 +33,9 @@ if(MOZARD_BUILD_BENCHMARKS AND TARGET mozard_visual AND TARGET mozard_server)
 endif()
 
 # The benchmark's command line: wrong arguments are named (it exits 2 before loading any data).
+# These tests need the benchmark, so with the tests it is part of the default build.
 if(MOZARD_BUILD_BENCHMARKS AND MOZARD_BUILD_TESTS AND TARGET kitti_visual_bench)
+  set_target_properties(kitti_visual_bench PROPERTIES EXCLUDE_FROM_ALL FALSE)
   add_test(NAME kitti_visual_bench_unknown_variant COMMAND kitti_visual_bench --variants default,nope)
   set_tests_properties(kitti_visual_bench_unknown_variant PROPERTIES
     PASS_REGULAR_EXPRESSION "--variants: unknown variant 'nope' \\(--list shows them\\)")
