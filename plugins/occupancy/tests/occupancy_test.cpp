@@ -1,0 +1,232 @@
+// The occupancy layer: scans -> per-tile blobs -> merged grids; corrupt blobs refused with a
+// message (never a crash); the layer through a real map file (R*Tree, remove-session, plugin).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <unistd.h>
+
+#include "mozard/core/config.h"
+#include "mozard/mapdb/map_store.h"
+#include "mozard/occupancy/occupancy_layer.h"
+#include "scene.h"
+
+namespace mozard::occupancy {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::Box;
+using testing::Drive;
+
+// A building 10 m left of the road, 20 m long, 8 m high; behind it (50 m from the road) a tall
+// backdrop, so that rays through where the building was still return (the sky does not).
+const Box kBuilding{Eigen::Vector3d(10, 10, 0), Eigen::Vector3d(30, 20, 8)};
+const Box kBackdrop{Eigen::Vector3d(-100, 50, 0), Eigen::Vector3d(300, 52, 60)};
+
+OccupancyGrid::Cell CellAt(const std::map<TileKey2, std::shared_ptr<const OccupancyGrid>>& tiles,
+                           const Eigen::Vector3d& p, double r = 0.3, double tile = 100) {
+  const std::int64_t i = static_cast<std::int64_t>(std::floor(p.x() / r));
+  const std::int64_t j = static_cast<std::int64_t>(std::floor(p.y() / r));
+  const auto it = tiles.find(TileOfVoxel(i, j, r, tile));
+  if (it == tiles.end()) return OccupancyGrid::kUnknown;
+  return it->second->At(i, j, static_cast<std::int64_t>(std::floor(p.z() / r)));
+}
+
+std::vector<GenericElement> Build(const std::vector<Box>& boxes, SessionId session, OccupancyBuildSummary* s = nullptr,
+                                  double x0 = 0, double x1 = 40, VertexId vertex = VertexId(1)) {
+  std::vector<GenericElement> blobs;
+  std::string error;
+  std::vector<Box> scene = boxes;
+  scene.push_back(kBackdrop);
+  EXPECT_TRUE(BuildOccupancyBlobs(Drive(x0, x1, scene), OccupancyOptions(), session, vertex, &blobs, s, &error))
+      << error;
+  return blobs;
+}
+
+TEST(OccupancyLayer, WallIsOccupiedTheWayToItFreeBehindItUnknown) {
+  OccupancyBuildSummary s;
+  const auto blobs = Build({kBuilding}, SessionId(1), &s);
+  ASSERT_FALSE(blobs.empty());
+  EXPECT_EQ(s.scans_used, 11u);
+  EXPECT_EQ(s.tiles, blobs.size());
+  std::vector<std::string> problems;
+  const auto tiles = DecodeTiles(blobs, &problems);
+  EXPECT_TRUE(problems.empty());
+  EXPECT_EQ(CellAt(tiles, {20.1, 10.05, 3.1}), OccupancyGrid::kOccupied);  // the facade
+  EXPECT_EQ(CellAt(tiles, {20.1, 5.0, 3.1}), OccupancyGrid::kFree);       // the street in front
+  EXPECT_EQ(CellAt(tiles, {20.1, 15.0, 3.1}), OccupancyGrid::kUnknown);   // inside the building
+  EXPECT_TRUE(CellAt(tiles, {20.1, -5.0, 0.1}) == OccupancyGrid::kOccupied ||  // the ground (z = 0:
+              CellAt(tiles, {20.1, -5.0, -0.1}) == OccupancyGrid::kOccupied);  // either cell)
+  for (const GenericElement& e : blobs) {
+    EXPECT_EQ(e.layer, kOccupancyLayer);
+    EXPECT_TRUE((e.box_min.array() < e.box_max.array()).all());
+  }
+  BlobInfo info;
+  std::string error;
+  ASSERT_TRUE(InspectBlob(blobs[0], &info, &error)) << error;
+  EXPECT_DOUBLE_EQ(info.resolution_m, 0.3);
+  EXPECT_GT(info.occupied_leaves, 0u);
+}
+
+TEST(OccupancyLayer, SplitsAtTileBordersWithoutLosingCells) {
+  // A drive across x = 100: two tiles; the facade on both sides of the border is occupied.
+  const Box long_building{Eigen::Vector3d(80, 10, 0), Eigen::Vector3d(120, 20, 8)};
+  const auto blobs = Build({long_building}, SessionId(1), nullptr, 80, 120);
+  const auto tiles = DecodeTiles(blobs, nullptr);
+  EXPECT_GE(tiles.size(), 2u);
+  for (double x : {99.5, 99.95, 100.05, 100.5})
+    EXPECT_EQ(CellAt(tiles, {x, 10.05, 3.1}), OccupancyGrid::kOccupied) << x;
+  // Each blob's box holds its tile's cells only (with half a cell of slack).
+  for (const GenericElement& e : blobs) EXPECT_LE(e.box_max.x() - e.box_min.x(), 100.0 + 0.3 + 0.05);
+}
+
+TEST(OccupancyLayer, SessionsMergeByMajority) {
+  const auto with = Build({kBuilding}, SessionId(1));
+  const auto without = Build({}, SessionId(2));
+  auto both = with;
+  both.insert(both.end(), without.begin(), without.end());
+  auto two_with = both;
+  for (GenericElement e : Build({kBuilding}, SessionId(3))) two_with.push_back(e);
+  for (std::size_t i = 0; i < two_with.size(); ++i) two_with[i].id = ElementId(static_cast<std::int64_t>(i + 1));
+  for (std::size_t i = 0; i < both.size(); ++i) both[i].id = ElementId(static_cast<std::int64_t>(i + 1));
+  const Eigen::Vector3d facade(20.1, 10.05, 3.1);
+  EXPECT_EQ(CellAt(DecodeTiles(without, nullptr), facade), OccupancyGrid::kFree);      // seen through
+  EXPECT_EQ(CellAt(DecodeTiles(both, nullptr), facade), OccupancyGrid::kUnknown);      // one each way
+  EXPECT_EQ(CellAt(DecodeTiles(two_with, nullptr), facade), OccupancyGrid::kOccupied);  // two to one
+}
+
+TEST(OccupancyLayer, CorruptBlobsAreRefusedWithAMessageAndSkipped) {
+  auto blobs = Build({kBuilding}, SessionId(1));
+  ASSERT_FALSE(blobs.empty());
+  for (std::size_t i = 0; i < blobs.size(); ++i) blobs[i].id = ElementId(static_cast<std::int64_t>(i + 10));
+  const GenericElement good = blobs[0];
+  std::string error;
+  GenericElement e = good;
+  e.data.resize(30);
+  EXPECT_FALSE(InspectBlob(e, nullptr, &error));
+  EXPECT_NE(error.find("shorter than the 72-byte header"), std::string::npos) << error;
+  e = good;
+  e.data[0] = 'X';
+  EXPECT_FALSE(InspectBlob(e, nullptr, &error));
+  EXPECT_NE(error.find("no MZOC magic"), std::string::npos) << error;
+  e = good;
+  e.data[4] = 7;
+  EXPECT_FALSE(InspectBlob(e, nullptr, &error));
+  EXPECT_NE(error.find("blob version 7"), std::string::npos) << error;
+  e = good;
+  e.data.resize(e.data.size() - 5);
+  EXPECT_FALSE(InspectBlob(e, nullptr, &error));
+  EXPECT_NE(error.find("compressed tree is corrupt"), std::string::npos) << error;
+  EXPECT_NE(error.find("occupancy element 10 (session 1)"), std::string::npos) << error;
+  e = good;
+  e.data[68] ^= 0x5a;  // the checksum
+  EXPECT_FALSE(InspectBlob(e, nullptr, &error));
+  EXPECT_NE(error.find("checksum mismatch"), std::string::npos) << error;
+  // Random damage anywhere: refused or decoded, never a crash.
+  std::mt19937 rng(5);
+  std::size_t refused = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    e = good;
+    const int flips = 1 + trial % 4;
+    for (int f = 0; f < flips; ++f) e.data[rng() % e.data.size()] ^= static_cast<std::uint8_t>(1 + rng() % 255);
+    if (!InspectBlob(e, nullptr, &error)) {
+      ++refused;
+      EXPECT_FALSE(error.empty());
+    }
+  }
+  EXPECT_GT(refused, 250u);
+  // A reader skips the corrupt blob and keeps the others.
+  auto mixed = blobs;
+  mixed[0].data.resize(100);
+  std::vector<std::string> problems;
+  const auto tiles = DecodeTiles(mixed, &problems);
+  ASSERT_EQ(problems.size(), 1u);
+  EXPECT_NE(problems[0].find("occupancy element 10"), std::string::npos) << problems[0];
+  EXPECT_EQ(tiles.size(), blobs.size() - 1);  // one session: one blob per tile
+}
+
+TEST(OccupancyLayer, OptionsAreValidated) {
+  OccupancyOptions o;
+  std::string error;
+  EXPECT_TRUE(o.IsValid(&error));
+  o.resolution_m = 0;
+  EXPECT_FALSE(o.IsValid(&error));
+  EXPECT_NE(error.find("resolution_m"), std::string::npos);
+  o = OccupancyOptions();
+  o.min_height_m = 5, o.max_height_m = 1;
+  EXPECT_FALSE(o.IsValid(&error));
+  std::vector<GenericElement> blobs;
+  o = OccupancyOptions();
+  o.tile_m = -1;
+  EXPECT_FALSE(BuildOccupancyBlobs({}, o, SessionId(1), VertexId(1), &blobs, nullptr, &error));
+  EXPECT_NE(error.find("tile_m"), std::string::npos) << error;
+}
+
+TEST(OccupancyLayer, ExportsBtAndPly) {
+  const auto blobs = Build({kBuilding}, SessionId(1));
+  const std::string dir = fs::temp_directory_path() / ("occupancy_export_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  OccupancyExportSummary s;
+  std::string error;
+  ASSERT_TRUE(ExportOccupancy(blobs, dir + "/o.bt", true, &s, nullptr, &error)) << error;
+  EXPECT_GT(s.occupied_voxels, 1000u);
+  std::ifstream bt(dir + "/o.bt");
+  std::string first;
+  std::getline(bt, first);
+  EXPECT_EQ(first, "# Octomap OcTree binary file");
+  ASSERT_TRUE(ExportOccupancy(blobs, dir + "/o.ply", false, &s, nullptr, &error)) << error;
+  EXPECT_EQ(fs::file_size(dir + "/o.ply") > 12 * s.occupied_voxels, true);
+  EXPECT_FALSE(ExportOccupancy(blobs, dir + "/missing/o.ply", false, &s, nullptr, &error));
+  EXPECT_NE(error.find("cannot open"), std::string::npos) << error;
+  fs::remove_all(dir);
+}
+
+TEST(OccupancyLayer, ThroughAMapFileRemoveSessionRemovesExactlyItsEvidence) {
+  const std::string dir = fs::temp_directory_path() / ("occupancy_map_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const std::string path = dir + "/m.mzmap";
+  mapdb::MapStore store;
+  std::string error;
+  ASSERT_TRUE(store.Create(path, mapdb::MapCreateOptions{}, &error)) << error;
+  SessionId ids[2];
+  for (int k = 0; k < 2; ++k) {
+    mapdb::SessionWriter w(&store);
+    std::vector<MapVertex> vertices(1);
+    vertices[0].stamp = Stamp(1000 + k);
+    vertices[0].T_MB = Pose::FromXYZYaw(0, 0, 0, 0);
+    std::vector<VertexId> vertex_ids;
+    mapdb::SessionRecord record;
+    record.name = "s" + std::to_string(k + 1);
+    record.date = "2026-12-21";
+    ASSERT_TRUE(w.AddSession(record, vertices, &ids[k], &vertex_ids, &error))
+        << error;
+    for (const GenericElement& e :
+         Build(k == 0 ? std::vector<Box>{kBuilding} : std::vector<Box>{}, ids[k], nullptr, 0, 40, vertex_ids[0]))
+      w.AddGeneric(e);
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  auto query = [&](std::vector<GenericElement>* out) {
+    mapdb::ElementQuery q;
+    q.disc = Disc{20, 10, 5};
+    q.layers = {kOccupancyLayer};
+    mapdb::QueryResult r;
+    ASSERT_TRUE(store.Query(q, &r, &error)) << error;
+    *out = r.generic;
+  };
+  std::vector<GenericElement> found;
+  query(&found);
+  EXPECT_EQ(found.size(), 2u);  // one blob of each session meets the disc
+  const Eigen::Vector3d facade(20.1, 10.05, 3.1);
+  EXPECT_EQ(CellAt(DecodeTiles(found, nullptr), facade), OccupancyGrid::kUnknown);
+  ASSERT_TRUE(store.RemoveSession(ids[1], &error)) << error;
+  query(&found);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_EQ(found[0].session, ids[0]);
+  EXPECT_EQ(CellAt(DecodeTiles(found, nullptr), facade), OccupancyGrid::kOccupied);
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace mozard::occupancy
