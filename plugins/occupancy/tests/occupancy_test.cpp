@@ -56,8 +56,10 @@ TEST(OccupancyLayer, WallIsOccupiedTheWayToItFreeBehindItUnknown) {
   EXPECT_EQ(CellAt(tiles, {20.1, 10.05, 3.1}), OccupancyGrid::kOccupied);  // the facade
   EXPECT_EQ(CellAt(tiles, {20.1, 5.0, 3.1}), OccupancyGrid::kFree);       // the street in front
   EXPECT_EQ(CellAt(tiles, {20.1, 15.0, 3.1}), OccupancyGrid::kUnknown);   // inside the building
-  EXPECT_TRUE(CellAt(tiles, {20.1, -5.0, 0.1}) == OccupancyGrid::kOccupied ||  // the ground (z = 0:
-              CellAt(tiles, {20.1, -5.0, -0.1}) == OccupancyGrid::kOccupied);  // either cell)
+  int ground = 0;  // the ground (z = 0: the cell below or above) where the rings meet it
+  for (double y = -6; y <= -4; y += 0.3)
+    for (double z : {-0.1, 0.1}) ground += CellAt(tiles, {20.1, y, z}) == OccupancyGrid::kOccupied;
+  EXPECT_GT(ground, 0);
   for (const GenericElement& e : blobs) {
     EXPECT_EQ(e.layer, kOccupancyLayer);
     EXPECT_TRUE((e.box_min.array() < e.box_max.array()).all());
