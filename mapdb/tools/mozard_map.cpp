@@ -21,6 +21,7 @@
 #include "mozard/core/session.h"
 #include "mozard/mapdb/add_session.h"
 #include "mozard/mapdb/map_store.h"
+#include "mozard/occupancy/occupancy_layer.h"
 #include "mozard/plugin_registry.h"
 
 namespace mozard::mapdb {
@@ -102,6 +103,22 @@ bool ResolveSessions(const MapStore& store, const std::vector<std::string>& name
       return false;
     }
     ids->push_back(r.id);
+  }
+  return true;
+}
+
+/// The occupancy layer's blobs (plugins/occupancy) of the given sessions (none: all).
+bool OccupancyElements(const MapStore& store, std::vector<SessionId> ids, std::vector<GenericElement>* out,
+                       std::string* error) {
+  if (ids.empty()) {
+    std::vector<SessionRecord> sessions;
+    if (!store.Sessions(&sessions, error)) return false;
+    for (const auto& r : sessions) ids.push_back(r.id);
+  }
+  for (SessionId id : ids) {
+    QueryResult r;
+    if (!store.SessionElements(id, {occupancy::kOccupancyLayer}, &r, error)) return false;
+    out->insert(out->end(), r.generic.begin(), r.generic.end());
   }
   return true;
 }
@@ -511,6 +528,20 @@ int RunExport(const Common& c, const ExportArgs& a) {
   std::vector<SessionId> ids;
   int code = kOk;
   if (!ResolveSessions(store, a.sessions, &ids, &code)) return code;
+  if (a.format == "bt" || a.format == "voxels") {
+    std::vector<GenericElement> blobs;
+    if (!OccupancyElements(store, ids, &blobs, &error)) return StoreFail(store, error);
+    if (blobs.empty()) return Fail(kBadInput, c.map + ": no occupancy layer to export (mozard-map add-session --plugins occupancy)");
+    occupancy::OccupancyExportSummary s;
+    std::vector<std::string> problems;
+    if (!occupancy::ExportOccupancy(blobs, a.out, a.format == "bt", &s, &problems, &error))
+      return Fail(kFailed, c.map + ": " + error);
+    for (const auto& p : problems) std::fprintf(stderr, "mozard-map: %s: skipped: %s\n", c.map.c_str(), p.c_str());
+    std::printf("%s: occupancy of %zu tiles, %zu occupied voxels%s%s\n", a.out.c_str(), s.tiles, s.occupied_voxels,
+                s.skipped_blobs ? ", corrupt blobs skipped: " : "",
+                s.skipped_blobs ? std::to_string(s.skipped_blobs).c_str() : "");
+    return kOk;
+  }
   ExportSummary summary;
   const bool ok = a.format == "geojson" ? ExportGeoJson(store, o, a.out, &summary, &error)
                                         : ExportPly(store, o, a.out, &summary, &error);
@@ -526,6 +557,20 @@ int RunCheck(const Common& c) {
   CheckReport report;
   std::string error;
   if (!store.Check(&report, &error)) return StoreFail(store, error);
+  // The occupancy layer's blobs decode (plugins/occupancy): a corrupt one is named, readers skip it.
+  std::vector<GenericElement> blobs;
+  if (!OccupancyElements(store, {}, &blobs, &error)) return StoreFail(store, error);
+  if (!blobs.empty()) {
+    std::size_t bad = 0, bytes = 0;
+    for (const GenericElement& e : blobs) {
+      std::string why;
+      bytes += e.data.size();
+      if (!occupancy::InspectBlob(e, nullptr, &why)) ++bad, report.problems.push_back(why + " (readers skip it)");
+    }
+    if (bad > 0) report.ok = false;
+    report.notes.push_back("occupancy: " + std::to_string(blobs.size()) + " blobs (" + std::to_string(bytes) +
+                           " B), " + std::to_string(bad) + " corrupt");
+  }
   if (c.json) {
     std::cout << nlohmann::json{{"ok", report.ok},
                                 {"problems", report.problems},
@@ -639,9 +684,10 @@ int Main(int argc, char** argv) {
   ExportArgs exp;
   auto* c_export = app.add_subcommand("export", "GeoJSON of curbs and landmarks, or a PLY cloud");
   add_map(c_export);
-  c_export->add_option("--format", exp.format, "geojson or ply")
+  c_export->add_option("--format", exp.format,
+                       "geojson, ply, or the occupancy layer as bt (OctoMap) or voxels (PLY of occupied voxels)")
       ->required()
-      ->check(CLI::IsMember({"geojson", "ply"}));
+      ->check(CLI::IsMember({"geojson", "ply", "bt", "voxels"}));
   c_export->add_option("--out", exp.out, "Output file")->required();
   c_export->add_option("--session", exp.sessions, "Only this session name (repeatable)");
   c_export->add_option("--layer", exp.layers, "Only this layer (repeatable)");

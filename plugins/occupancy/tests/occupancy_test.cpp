@@ -4,12 +4,15 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <random>
+#include <tuple>
 #include <unistd.h>
 
 #include "mozard/core/config.h"
 #include "mozard/mapdb/map_store.h"
 #include "mozard/occupancy/occupancy_layer.h"
+#include "mozard/occupancy/visibility.h"
 #include "scene.h"
 
 namespace mozard::occupancy {
@@ -33,8 +36,29 @@ OccupancyGrid::Cell CellAt(const std::map<TileKey2, std::shared_ptr<const Occupa
   return it->second->At(i, j, static_cast<std::int64_t>(std::floor(p.z() / r)));
 }
 
+std::vector<GenericElement> BuildNow(const std::vector<Box>& boxes, SessionId session, OccupancyBuildSummary* s,
+                                     double x0, double x1, VertexId vertex);
+
+// The blobs of a drive from x0 to x1 (built once per scene: integrating scans takes seconds).
 std::vector<GenericElement> Build(const std::vector<Box>& boxes, SessionId session, OccupancyBuildSummary* s = nullptr,
                                   double x0 = 0, double x1 = 40, VertexId vertex = VertexId(1)) {
+  static std::map<std::tuple<std::size_t, double, double>, std::pair<std::vector<GenericElement>, OccupancyBuildSummary>>
+      memo;
+  const auto key = std::make_tuple(boxes.size(), x0, x1);  // the scenes here differ in their box count
+  auto it = memo.find(key);
+  if (it == memo.end()) {
+    OccupancyBuildSummary summary;
+    auto blobs = BuildNow(boxes, SessionId(1), &summary, x0, x1, VertexId(1));
+    it = memo.emplace(key, std::make_pair(blobs, summary)).first;
+  }
+  std::vector<GenericElement> out = it->second.first;
+  for (GenericElement& e : out) e.session = session, e.source_vertex = vertex;
+  if (s) *s = it->second.second;
+  return out;
+}
+
+std::vector<GenericElement> BuildNow(const std::vector<Box>& boxes, SessionId session, OccupancyBuildSummary* s,
+                                     double x0, double x1, VertexId vertex) {
   std::vector<GenericElement> blobs;
   std::string error;
   std::vector<Box> scene = boxes;
@@ -228,6 +252,97 @@ TEST(OccupancyLayer, ThroughAMapFileRemoveSessionRemovesExactlyItsEvidence) {
   EXPECT_EQ(found[0].session, ids[0]);
   EXPECT_EQ(CellAt(DecodeTiles(found, nullptr), facade), OccupancyGrid::kOccupied);
   fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace mozard::occupancy
+
+namespace mozard::occupancy {
+namespace {
+
+// A map access serving generic elements from memory (a box meets a disc like the store's R*Tree).
+class BlobMap : public plugin::MapAccess {
+ public:
+  explicit BlobMap(std::vector<GenericElement> blobs) : blobs_(std::move(blobs)) {}
+  std::vector<MapVertex> Vertices(const Disc&) const override { return {}; }
+  std::vector<CurbSpline> CurbSplines(const Disc&) const override { return {}; }
+  std::vector<CurbPoints> CurbPointSets(const Disc&) const override { return {}; }
+  std::vector<VisualLandmark> Landmarks(const Disc&) const override { return {}; }
+  std::vector<GenericElement> Generic(const std::string& layer, const Disc& d) const override {
+    std::vector<GenericElement> out;
+    for (const GenericElement& e : blobs_) {
+      const double dx = std::max({e.box_min.x() - d.x, 0.0, d.x - e.box_max.x()});
+      const double dy = std::max({e.box_min.y() - d.y, 0.0, d.y - e.box_max.y()});
+      if (e.layer == layer && dx * dx + dy * dy <= d.radius * d.radius) out.push_back(e);
+    }
+    return out;
+  }
+  bool GetGeoReference(GeoReference*) const override { return false; }
+  std::vector<GenericElement> blobs_;
+};
+
+std::vector<GenericElement> Numbered(std::vector<GenericElement> blobs) {
+  for (std::size_t i = 0; i < blobs.size(); ++i) blobs[i].id = ElementId(static_cast<std::int64_t>(i + 1));
+  return blobs;
+}
+
+const Eigen::Vector3d kSensor(20, 0, 1.8);
+const std::vector<Eigen::Vector3d> kPoints = {
+    {20, 30, 3.0},   // behind the building
+    {20, 10.0, 3.0},  // on its facade
+    {5, 6, 1.0},      // in the open street
+};
+
+TEST(OccupancyVisibility, AWallBetweenSensorAndLandmarkHidesIt) {
+  const BlobMap map(Numbered(Build({kBuilding}, SessionId(1))));
+  OccupancyVisibility v;
+  std::vector<std::uint8_t> visible;
+  v.Visible(map, kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{0, 1, 1}));
+  // The same frame again: answered from the per-frame cache.
+  v.Visible(map, kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{0, 1, 1}));
+  EXPECT_EQ(v.stats().frame_cache_hits, 3u);
+  EXPECT_EQ(v.stats().tiles_fetched, v.stats().tiles_cached);
+  // Through the map access wrapper a plugin sees.
+  const OccupancyMapAccess access(&map);
+  const plugin::MapAccess& as_plugin_sees = access;
+  as_plugin_sees.Visible(kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{0, 1, 1}));
+  EXPECT_EQ(access.stats().hidden, 1u);
+}
+
+TEST(OccupancyVisibility, WithoutTheWallNothingHidesIt) {
+  const BlobMap map(Numbered(Build({}, SessionId(1))));
+  OccupancyVisibility v;
+  std::vector<std::uint8_t> visible;
+  v.Visible(map, kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{1, 1, 1}));
+  v.VisibleUncached(map, kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{1, 1, 1}));
+}
+
+TEST(OccupancyVisibility, NoLayerOrCorruptBlobsMeanVisible) {
+  const BlobMap empty({});
+  OccupancyVisibility v;
+  std::vector<std::uint8_t> visible;
+  v.Visible(empty, kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{1, 1, 1}));
+  // The default of the contract, for hosts without the service.
+  class Plain : public BlobMap {
+   public:
+    Plain() : BlobMap({}) {}
+  } plain;
+  const plugin::MapAccess& base = plain;
+  base.Visible(kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{1, 1, 1}));
+  auto blobs = Numbered(Build({kBuilding}, SessionId(1)));
+  for (GenericElement& e : blobs) e.data[e.data.size() / 2] ^= 0xff;
+  const BlobMap corrupt(blobs);
+  OccupancyVisibility w;
+  w.Visible(corrupt, kSensor, kPoints, &visible);
+  EXPECT_EQ(visible, (std::vector<std::uint8_t>{1, 1, 1}));
+  EXPECT_FALSE(w.problems().empty());
 }
 
 }  // namespace

@@ -42,7 +42,7 @@ class SessionReader;
 namespace plugin {
 
 /// Bumped when the layout of anything in this header changes (binary compatibility).
-inline constexpr int kAbiVersion = 3;  // 2: ModalityPlugin::MapBuildReport; 3: Prior's hint
+inline constexpr int kAbiVersion = 4;  // 2: ModalityPlugin::MapBuildReport; 3: Prior's hint; 4: MapAccess::Visible
 /// Bumped when the meaning of the contract changes (source compatibility).
 inline constexpr int kApiVersion = 1;
 
@@ -78,6 +78,15 @@ class MapAccess {
   virtual std::vector<GenericElement> Generic(const std::string& layer, const Disc& disc) const = 0;
   /// The geo-reference of the map's frame, when it has one (for GNSS).
   virtual bool GetGeoReference(GeoReference* origin) const = 0;
+  /// Which of `points_M` the sensor at `sensor_M` can see: `visible` gets one entry per point,
+  /// 1 when no occupied cell of the map's occupancy layer lies between them (the cells nearest
+  /// the point, its own surface, excepted), else 0. A map without an occupancy layer, or a host
+  /// that does not offer the service, says 1 for every point (the default here).
+  virtual void Visible(const Eigen::Vector3d& sensor_M, const std::vector<Eigen::Vector3d>& points_M,
+                       std::vector<std::uint8_t>* visible) const {
+    (void)sensor_M;
+    visible->assign(points_M.size(), 1);
+  }
 };
 
 /// A full 6-DoF pose measurement of T_MB at `stamp` (curbs). `information` is in the body-frame
