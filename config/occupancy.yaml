@@ -9,7 +9,7 @@ map:
   tile_m: 100.0             # occupancy tile edge, grid anchored at M's origin [m]
   max_range_m: 40.0         # returns farther are cut there: free up to it, no hit [m]
   min_range_m: 2.5          # closer returns are the vehicle [m]
-  min_height_m: -3.0        # cells kept from this far below the sensor ... [m]
+  min_height_m: -1.4        # cells kept from this far below the sensor (not the road: it would hide curbs) [m]
   max_height_m: 8.0         # ... to this far above it [m]
   min_scan_spacing_m: 2.0   # a scan is integrated when the sensor moved this far [m]
   max_time_offset_s: 0.2    # scans farther in time from every vertex are not used [s]

@@ -90,6 +90,13 @@ void OccupancyVisibility::Fetch(const plugin::MapAccess& map, const Eigen::Vecto
     lru_.pop_back();
   }
   stats_.tiles_cached = tiles_.size();
+  z_lo_ = std::numeric_limits<std::int64_t>::max(), z_hi_ = std::numeric_limits<std::int64_t>::min();
+  for (const auto& [key, t] : tiles_) {
+    if (!t.grid) continue;
+    std::int64_t lo[3], n[3];
+    t.grid->Bounds(lo, n);
+    if (n[2] > 0) z_lo_ = std::min(z_lo_, lo[2]), z_hi_ = std::max(z_hi_, lo[2] + n[2] - 1);
+  }
 }
 
 bool OccupancyVisibility::Ray(const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
@@ -114,12 +121,19 @@ bool OccupancyVisibility::Ray(const Eigen::Vector3d& from, const Eigen::Vector3d
   const OccupancyGrid* grid = nullptr;
   TileKey2 current{std::numeric_limits<std::int64_t>::min(), 0};
   std::int64_t own_lo[2] = {1, 1}, own_hi[2] = {0, 0};  // the voxel range the current tile owns
+  const std::int64_t z_lo = z_lo_, z_hi = z_hi_;
+  std::size_t visited = 0;  // counted here, stored once (keeps the loop in registers)
+  struct Count {
+    std::size_t* total;
+    std::size_t* n;
+    ~Count() { *total += *n; }
+  } count{&stats_.cells_visited, &visited};
   for (;;) {
     const int a = t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2) : (t_max[1] < t_max[2] ? 1 : 2);
     if (t_max[a] >= stop) return true;
     cell[a] += step[a];
     t_max[a] += t_delta[a];
-    ++stats_.cells_visited;
+    ++visited;
     if (cell[0] < own_lo[0] || cell[0] > own_hi[0] || cell[1] < own_lo[1] || cell[1] > own_hi[1]) {
       current = TileOfVoxel(cell[0], cell[1], r, tile_m_);
       const auto it = tiles_.find(current);
@@ -132,7 +146,11 @@ bool OccupancyVisibility::Ray(const Eigen::Vector3d& from, const Eigen::Vector3d
         if (c < own_lo[b] || c > own_hi[b]) own_lo[b] = own_hi[b] = c;  // rounding at the edge: this cell only
       }
     }
-    if (grid && grid->At(cell[0], cell[1], cell[2]) == OccupancyGrid::kOccupied) return false;
+    if (grid && grid->BlockMayBeOccupied(cell[0], cell[1], cell[2]) &&
+        grid->At(cell[0], cell[1], cell[2]) == OccupancyGrid::kOccupied)
+      return false;
+    // Above (below) every cell held and still rising (falling): nothing can hide the point.
+    if ((step[2] > 0 && cell[2] > z_hi) || (step[2] < 0 && cell[2] < z_lo)) return true;
   }
 }
 

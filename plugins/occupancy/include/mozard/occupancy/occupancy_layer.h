@@ -37,7 +37,9 @@ struct OccupancyOptions {
   double tile_m = 100.0;            ///< occupancy tile edge [m] (the default map tile's)
   double max_range_m = 40.0;        ///< returns farther are cut there: free up to it, no hit [m]
   double min_range_m = 2.5;         ///< closer returns are the vehicle [m]
-  double min_height_m = -3.0;       ///< cells kept from this far below the sensor ... [m]
+  /// Cells kept from this far below the sensor ... (-1.4: from ~0.3 m above the road for a roof
+  /// LiDAR at 1.7-2 m; the road surface would hide ground-level points at grazing angles) [m]
+  double min_height_m = -1.4;
   double max_height_m = 8.0;        ///< ... to this far above it [m]
   double min_scan_spacing_m = 2.0;  ///< a scan is integrated when the sensor moved this far [m]
   double max_time_offset_s = 0.2;   ///< scans farther in time from every vertex are not used [s]
@@ -87,11 +89,22 @@ class OccupancyGrid {
                                                      std::vector<std::string>* problems);
 
   Cell At(std::int64_t i, std::int64_t j, std::int64_t k) const {
-    if (i < lo_[0] || j < lo_[1] || k < lo_[2] || i >= lo_[0] + n_[0] || j >= lo_[1] + n_[1] ||
-        k >= lo_[2] + n_[2])
+    const std::uint64_t x = static_cast<std::uint64_t>(i - lo_[0]), y = static_cast<std::uint64_t>(j - lo_[1]),
+                        z = static_cast<std::uint64_t>(k - lo_[2]);  // negative: huge, outside
+    if (x >= static_cast<std::uint64_t>(n_[0]) || y >= static_cast<std::uint64_t>(n_[1]) ||
+        z >= static_cast<std::uint64_t>(n_[2]))
       return kUnknown;
-    const std::size_t b = static_cast<std::size_t>(((k - lo_[2]) * n_[1] + (j - lo_[1])) * n_[0] + (i - lo_[0]));
+    const std::uint64_t b = (z * static_cast<std::uint64_t>(n_[1]) + y) * static_cast<std::uint64_t>(n_[0]) + x;
     return static_cast<Cell>((bits_[b >> 5] >> ((b & 31) * 2)) & 3u);
+  }
+  /// False when no cell of the 8 x 8 x 8 block holding (i, j, k) is occupied (a small bitmap that
+  /// stays in the CPU cache: a ray through open space looks at it only).
+  bool BlockMayBeOccupied(std::int64_t i, std::int64_t j, std::int64_t k) const {
+    const std::uint64_t x = static_cast<std::uint64_t>(i - lo_[0]) >> 3, y = static_cast<std::uint64_t>(j - lo_[1]) >> 3,
+                        z = static_cast<std::uint64_t>(k - lo_[2]) >> 3;
+    if (x >= nb_[0] || y >= nb_[1] || z >= nb_[2]) return false;
+    const std::uint64_t b = (z * nb_[1] + y) * nb_[0] + x;
+    return (blocks_[b >> 6] >> (b & 63)) & 1u;
   }
   /// The cells held: indices lo .. lo + n - 1 per axis (everything outside is unknown).
   void Bounds(std::int64_t lo[3], std::int64_t n[3]) const {
@@ -102,7 +115,7 @@ class OccupancyGrid {
   double tile_m() const { return tile_m_; }
   std::size_t occupied_cells() const { return occupied_; }
   std::size_t free_cells() const { return free_; }
-  std::size_t bytes() const { return bits_.size() * sizeof(std::uint64_t); }
+  std::size_t bytes() const { return (bits_.size() + blocks_.size()) * sizeof(std::uint64_t); }
   std::size_t sessions() const { return sessions_; }
 
  private:
@@ -110,6 +123,8 @@ class OccupancyGrid {
   TileKey2 tile_;
   std::int64_t lo_[3] = {0, 0, 0}, n_[3] = {0, 0, 0};
   std::vector<std::uint64_t> bits_;  ///< 2 bits per cell, x fastest
+  std::uint64_t nb_[3] = {0, 0, 0};   ///< blocks of 8^3 cells per axis
+  std::vector<std::uint64_t> blocks_;  ///< 1 bit per block: holds an occupied cell
   std::size_t occupied_ = 0, free_ = 0, sessions_ = 0;
 };
 

@@ -63,6 +63,7 @@ class OccupancyVisibility {
   VisibilityOptions options_;
   double resolution_m_ = 0, tile_m_ = 0;  // of the layer (from its first tile)
   std::map<TileKey2, Tile> tiles_;
+  std::int64_t z_lo_ = 0, z_hi_ = -1;  // the cells' z range over the tiles held
   std::list<TileKey2> lru_;
   std::vector<std::string> problems_;
   VisibilityStats stats_;
