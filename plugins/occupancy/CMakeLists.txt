@@ -3,7 +3,7 @@
 # OctoMap and zlib only inside the library (its header has no OctoMap type).
 find_package(octomap REQUIRED)
 find_package(ZLIB REQUIRED)
-add_library(mozard_occupancy_core STATIC src/occupancy_layer.cpp src/visibility.cpp)
+add_library(mozard_occupancy_core STATIC src/occupancy_layer.cpp src/visibility.cpp src/stale_tiles.cpp)
 target_include_directories(mozard_occupancy_core PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 target_include_directories(mozard_occupancy_core SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS})

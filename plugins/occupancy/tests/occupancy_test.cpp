@@ -12,6 +12,7 @@
 #include "mozard/core/config.h"
 #include "mozard/mapdb/map_store.h"
 #include "mozard/occupancy/occupancy_layer.h"
+#include "mozard/occupancy/stale_tiles.h"
 #include "mozard/occupancy/visibility.h"
 #include "scene.h"
 
@@ -343,6 +344,69 @@ TEST(OccupancyVisibility, NoLayerOrCorruptBlobsMeanVisible) {
   w.Visible(corrupt, kSensor, kPoints, &visible);
   EXPECT_EQ(visible, (std::vector<std::uint8_t>{1, 1, 1}));
   EXPECT_FALSE(w.problems().empty());
+}
+
+}  // namespace
+}  // namespace mozard::occupancy
+
+namespace mozard::occupancy {
+namespace {
+
+TEST(StaleTiles, ABuildingRemovedMakesItsTileStaleAnUntouchedTileIsNotListed) {
+  // 50 m tiles: building A in tile 0 is gone by the second drive, building B in tile 1 stays.
+  OccupancyOptions build;
+  build.tile_m = 50;
+  const Box a{Eigen::Vector3d(10, 10, 0), Eigen::Vector3d(30, 20, 8)};
+  const Box b{Eigen::Vector3d(60, 10, 0), Eigen::Vector3d(80, 20, 8)};
+  std::vector<GenericElement> blobs;
+  std::string error;
+  ASSERT_TRUE(BuildOccupancyBlobs(Drive(0, 90, {a, b, kBackdrop}), build, SessionId(1), VertexId(1), &blobs, nullptr,
+                                  &error))
+      << error;
+  const auto tiles = DecodeTiles(Numbered(blobs), nullptr);
+  StaleTileDetector detector(build, StaleTileOptions());
+  for (const ScanInMap& scan : Drive(0, 90, {b, kBackdrop})) detector.AddScan(scan, tiles);
+  const std::vector<TileChange> all = detector.Tiles();
+  const std::vector<TileChange> stale = detector.Stale();
+  ASSERT_EQ(stale.size(), 1u);
+  EXPECT_EQ(stale[0].tile, (TileKey2{0, 0}));
+  EXPECT_NE(stale[0].reason.find("seen through"), std::string::npos) << stale[0].reason;
+  bool saw_b = false;
+  for (const TileChange& c : all) {
+    if (c.tile == TileKey2{1, 0}) {
+      saw_b = true;
+      EXPECT_FALSE(c.stale) << c.reason;
+      EXPECT_GT(c.confirmed_occupied_m3, 1.0);
+    }
+  }
+  EXPECT_TRUE(saw_b);
+  const std::string path = fs::temp_directory_path() / ("stale_" + std::to_string(getpid()) + ".csv");
+  ASSERT_TRUE(detector.WriteList(path, &error)) << error;
+  std::ifstream in(path);
+  std::string header, line, extra;
+  std::getline(in, header);
+  std::getline(in, line);
+  EXPECT_EQ(line.rfind("0,0,0,0,50,50,", 0), 0u) << line;
+  EXPECT_FALSE(std::getline(in, extra));
+  fs::remove(path);
+  EXPECT_FALSE(detector.WriteList("/nonexistent/dir/list.csv", &error));
+  EXPECT_NE(error.find("cannot open"), std::string::npos);
+}
+
+TEST(StaleTiles, TheSameWorldAgainIsNotStale) {
+  OccupancyOptions build;
+  build.tile_m = 50;
+  const Box a{Eigen::Vector3d(10, 10, 0), Eigen::Vector3d(30, 20, 8)};
+  std::vector<GenericElement> blobs;
+  std::string error;
+  ASSERT_TRUE(BuildOccupancyBlobs(Drive(0, 40, {a, kBackdrop}), build, SessionId(1), VertexId(1), &blobs, nullptr,
+                                  &error));
+  const auto tiles = DecodeTiles(Numbered(blobs), nullptr);
+  StaleTileDetector detector(build, StaleTileOptions());
+  // Scans taken 2 m beside the mapping drive's positions: the same world seen from elsewhere.
+  for (double x = 2; x <= 38; x += 4) detector.AddScan(testing::CastScan(Eigen::Vector3d(x, 0.5, 1.8), {a, kBackdrop}), tiles);
+  for (const TileChange& c : detector.Tiles()) EXPECT_FALSE(c.stale) << c.tile.ix << "," << c.tile.iy << ": " << c.reason;
+  EXPECT_FALSE(detector.Tiles().empty());
 }
 
 }  // namespace

@@ -1,0 +1,61 @@
+#pragma once
+/// \file Stale tiles (docs/occupancy.md, "Stale tiles"): while driving on a map, the cells each
+/// scan sees through (free) where the map has them occupied, and the cells it hits (occupied)
+/// where the map has them free, are counted per occupancy tile. A tile whose map-occupied cells
+/// the drive saw through make more than `max_seen_through_share` of those it observed, or where
+/// the drive found more than `max_new_occupied_m3` of solid in the map's free space, is stale:
+/// it goes to the re-mapping list.
+
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mozard/occupancy/occupancy_layer.h"
+
+namespace mozard::occupancy {
+
+struct StaleTileOptions {
+  double max_seen_through_share = 0.2;  ///< of the map-occupied cells observed (0..1)
+  double min_observed_m3 = 1.0;         ///< that share is judged once this much was observed [m^3]
+  double max_new_occupied_m3 = 20.0;    ///< solid found where the map is free [m^3] (a parked truck is ~10)
+  /// A ray's last metres are not "seen through": grazing a surface, it crosses the surface's
+  /// cells just before it ends on it [m].
+  double clearance_m = 2.0;
+  bool IsValid(std::string* error) const;
+};
+
+struct TileChange {
+  TileKey2 tile;
+  double confirmed_occupied_m3 = 0;  ///< map occupied, the scans hit it
+  double seen_through_m3 = 0;        ///< map occupied, the scans passed through it
+  double confirmed_free_m3 = 0;      ///< map free, the scans passed through it
+  double new_occupied_m3 = 0;        ///< map free, the scans hit something there
+  bool stale = false;
+  std::string reason;  ///< why stale (empty otherwise)
+};
+
+class StaleTileDetector {
+ public:
+  /// `build` is the layer's resolution, ranges and height band (as the map was built).
+  StaleTileDetector(const OccupancyOptions& build, const StaleTileOptions& options);
+  ~StaleTileDetector();
+  StaleTileDetector(const StaleTileDetector&) = delete;
+  StaleTileDetector& operator=(const StaleTileDetector&) = delete;
+
+  /// Compares one scan (points in M, its origin) with the map's decoded tiles.
+  void AddScan(const ScanInMap& scan, const std::map<TileKey2, std::shared_ptr<const OccupancyGrid>>& map_tiles);
+  /// Every tile the scans observed, judged (sorted by tile).
+  std::vector<TileChange> Tiles() const;
+  /// The stale ones only.
+  std::vector<TileChange> Stale() const;
+  /// The re-mapping list as CSV: "tile_ix,tile_iy,x_min,y_min,x_max,y_max,seen_through_m3,
+  /// confirmed_occupied_m3,new_occupied_m3,confirmed_free_m3,reason", one line per stale tile.
+  bool WriteList(const std::string& path, std::string* error) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mozard::occupancy

@@ -1,0 +1,183 @@
+// Stale tiles: scans compared with the map's occupancy cell by cell, counted per tile.
+#include "mozard/occupancy/stale_tiles.h"
+
+#include <cmath>
+#include <limits>
+#include <fstream>
+#include <sstream>
+#include <unordered_set>
+#include <utility>
+#include <vector>
+
+namespace mozard::occupancy {
+bool StaleTileOptions::IsValid(std::string* error) const {
+  auto fail = [error](const char* m) {
+    if (error) *error = m;
+    return false;
+  };
+  if (!(max_seen_through_share > 0 && max_seen_through_share <= 1)) return fail("max_seen_through_share: must be in (0, 1]");
+  if (!(min_observed_m3 >= 0)) return fail("min_observed_m3: must be >= 0");
+  if (!(max_new_occupied_m3 > 0)) return fail("max_new_occupied_m3: must be > 0");
+  if (!(clearance_m >= 0 && clearance_m <= 10)) return fail("clearance_m: must be in [0, 10]");
+  return true;
+}
+
+struct StaleTileDetector::Impl {
+  Impl(const OccupancyOptions& b, const StaleTileOptions& o) : build(b), options(o) {}
+  struct Counts {
+    std::size_t confirmed_occupied = 0, seen_through = 0, confirmed_free = 0, new_occupied = 0;
+  };
+  OccupancyOptions build;
+  StaleTileOptions options;
+  std::map<TileKey2, Counts> counts;
+};
+
+StaleTileDetector::StaleTileDetector(const OccupancyOptions& build, const StaleTileOptions& options)
+    : impl_(std::make_unique<Impl>(build, options)) {}
+StaleTileDetector::~StaleTileDetector() = default;
+
+void StaleTileDetector::AddScan(const ScanInMap& scan,
+                                const std::map<TileKey2, std::shared_ptr<const OccupancyGrid>>& map_tiles) {
+  Impl& m = *impl_;
+  if (!scan.origin_M.allFinite() || map_tiles.empty()) return;
+  const double r = m.build.resolution_m;
+  const double min_range2 = m.build.min_range_m * m.build.min_range_m;
+  // The returns, one per cell (the cell's centre), those beyond the range cut there.
+  std::unordered_set<std::uint64_t> ends;
+  std::vector<std::pair<Eigen::Vector3d, bool>> rays;  // end, whether it is a hit
+  rays.reserve(scan.points_M.size() / 2);
+  auto pack = [](const std::int64_t c[3]) {
+    return (static_cast<std::uint64_t>(c[0] & 0x1FFFFF) << 42) | (static_cast<std::uint64_t>(c[1] & 0x1FFFFF) << 21) |
+           static_cast<std::uint64_t>(c[2] & 0x1FFFFF);
+  };
+  for (const Eigen::Vector3f& p : scan.points_M) {
+    if (!p.allFinite()) continue;
+    Eigen::Vector3d q = p.cast<double>();
+    const double range2 = (q - scan.origin_M).squaredNorm();
+    if (range2 < min_range2) continue;
+    const bool hit = range2 <= m.build.max_range_m * m.build.max_range_m;
+    if (!hit) q = scan.origin_M + (q - scan.origin_M) * (m.build.max_range_m / std::sqrt(range2));
+    const std::int64_t c[3] = {static_cast<std::int64_t>(std::floor(q.x() / r)),
+                               static_cast<std::int64_t>(std::floor(q.y() / r)),
+                               static_cast<std::int64_t>(std::floor(q.z() / r))};
+    if (!ends.insert(pack(c) ^ (hit ? 0 : (std::uint64_t{1} << 63))).second) continue;
+    rays.emplace_back(hit ? Eigen::Vector3d((c[0] + 0.5) * r, (c[1] + 0.5) * r, (c[2] + 0.5) * r) : q, hit);
+  }
+  const double zmin = scan.origin_M.z() + m.build.min_height_m, zmax = scan.origin_M.z() + m.build.max_height_m;
+  const OccupancyGrid* grid = nullptr;
+  TileKey2 current{std::numeric_limits<std::int64_t>::min(), 0};
+  auto cell_of = [&](const std::int64_t g[3], OccupancyGrid::Cell* c) -> Impl::Counts* {
+    const double cz = (static_cast<double>(g[2]) + 0.5) * r;
+    if (cz < zmin || cz > zmax) return nullptr;
+    const TileKey2 t = TileOfVoxel(g[0], g[1], r, m.build.tile_m);
+    if (!(t == current)) {
+      current = t;
+      const auto it = map_tiles.find(t);
+      grid = it == map_tiles.end() ? nullptr : it->second.get();
+    }
+    if (!grid) return nullptr;
+    *c = grid->At(g[0], g[1], g[2]);
+    if (*c == OccupancyGrid::kUnknown) return nullptr;
+    return &m.counts[t];
+  };
+  // What the scan hit: confirmed, or solid where the map is free.
+  for (const auto& [end, hit] : rays) {
+    if (!hit) continue;
+    const std::int64_t g[3] = {static_cast<std::int64_t>(std::floor(end.x() / r)),
+                               static_cast<std::int64_t>(std::floor(end.y() / r)),
+                               static_cast<std::int64_t>(std::floor(end.z() / r))};
+    OccupancyGrid::Cell c;
+    if (Impl::Counts* n = cell_of(g, &c)) ++(c == OccupancyGrid::kOccupied ? n->confirmed_occupied : n->new_occupied);
+  }
+  // What the scan saw through: the cells each ray crossed, up to `clearance_m` before its end (a
+  // ray grazing a surface crosses that surface's cells just before it ends there), each cell once.
+  std::unordered_set<std::uint64_t> crossed;
+  for (const auto& [end, hit] : rays) {
+    const Eigen::Vector3d d = end - scan.origin_M;
+    const double length = d.norm();
+    const double clearance = hit ? m.options.clearance_m : 0.0;  // a cut ray goes on beyond
+    if (length <= clearance) continue;
+    const double stop = 1.0 - clearance / length;
+    std::int64_t cell[3], step[3];
+    double t_max[3], t_delta[3];
+    for (int a = 0; a < 3; ++a) {
+      cell[a] = static_cast<std::int64_t>(std::floor(scan.origin_M[a] / r));
+      if (d[a] > 0) {
+        step[a] = 1, t_max[a] = ((static_cast<double>(cell[a]) + 1) * r - scan.origin_M[a]) / d[a], t_delta[a] = r / d[a];
+      } else if (d[a] < 0) {
+        step[a] = -1, t_max[a] = (static_cast<double>(cell[a]) * r - scan.origin_M[a]) / d[a], t_delta[a] = -r / d[a];
+      } else {
+        step[a] = 0, t_max[a] = std::numeric_limits<double>::infinity(), t_delta[a] = t_max[a];
+      }
+    }
+    for (;;) {
+      const int a = t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2) : (t_max[1] < t_max[2] ? 1 : 2);
+      if (t_max[a] >= stop) break;
+      cell[a] += step[a];
+      t_max[a] += t_delta[a];
+      OccupancyGrid::Cell c;
+      Impl::Counts* n = cell_of(cell, &c);
+      if (!n) continue;
+      if (!crossed.insert(pack(cell)).second) continue;
+      ++(c == OccupancyGrid::kOccupied ? n->seen_through : n->confirmed_free);
+    }
+  }
+}
+
+std::vector<TileChange> StaleTileDetector::Tiles() const {
+  const Impl& m = *impl_;
+  const double cell = std::pow(m.build.resolution_m, 3);
+  std::vector<TileChange> out;
+  for (const auto& [key, n] : m.counts) {
+    TileChange c;
+    c.tile = key;
+    c.confirmed_occupied_m3 = static_cast<double>(n.confirmed_occupied) * cell;
+    c.seen_through_m3 = static_cast<double>(n.seen_through) * cell;
+    c.confirmed_free_m3 = static_cast<double>(n.confirmed_free) * cell;
+    c.new_occupied_m3 = static_cast<double>(n.new_occupied) * cell;
+    const double observed = c.confirmed_occupied_m3 + c.seen_through_m3;
+    std::ostringstream why;
+    why.precision(3);
+    if (observed >= m.options.min_observed_m3 && c.seen_through_m3 > m.options.max_seen_through_share * observed)
+      why << "seen through " << c.seen_through_m3 << " of " << observed << " m^3 the map has occupied";
+    if (c.new_occupied_m3 > m.options.max_new_occupied_m3) {
+      if (why.tellp() > 0) why << "; ";
+      why << c.new_occupied_m3 << " m^3 solid where the map is free";
+    }
+    c.reason = why.str();
+    c.stale = !c.reason.empty();
+    out.push_back(c);
+  }
+  return out;
+}
+
+std::vector<TileChange> StaleTileDetector::Stale() const {
+  std::vector<TileChange> out;
+  for (const TileChange& c : Tiles())
+    if (c.stale) out.push_back(c);
+  return out;
+}
+
+bool StaleTileDetector::WriteList(const std::string& path, std::string* error) const {
+  std::ofstream out(path);
+  if (!out) {
+    if (error) *error = path + ": cannot open for writing";
+    return false;
+  }
+  const double t = impl_->build.tile_m;
+  out << "tile_ix,tile_iy,x_min,y_min,x_max,y_max,seen_through_m3,confirmed_occupied_m3,new_occupied_m3,"
+         "confirmed_free_m3,reason\n";
+  for (const TileChange& c : Stale()) {
+    out << c.tile.ix << ',' << c.tile.iy << ',' << static_cast<double>(c.tile.ix) * t << ','
+        << static_cast<double>(c.tile.iy) * t << ',' << static_cast<double>(c.tile.ix + 1) * t << ','
+        << static_cast<double>(c.tile.iy + 1) * t << ',' << c.seen_through_m3 << ',' << c.confirmed_occupied_m3 << ','
+        << c.new_occupied_m3 << ',' << c.confirmed_free_m3 << ",\"" << c.reason << "\"\n";
+  }
+  if (!out) {
+    if (error) *error = path + ": write failed";
+    return false;
+  }
+  return true;
+}
+
+}  // namespace mozard::occupancy
