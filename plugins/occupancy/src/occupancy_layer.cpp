@@ -257,7 +257,10 @@ std::shared_ptr<const OccupancyGrid> OccupancyGrid::Decode(const std::vector<con
     }
   }
   grid->bits_.assign((cells + 31) / 32, 0);
-  for (int a = 0; a < 3; ++a) grid->nb_[a] = static_cast<std::uint64_t>((grid->n_[a] + 7) / 8);
+  for (int a = 0; a < 3; ++a) {
+    grid->blo_[a] = grid->lo_[a] >> 3;  // arithmetic shift: floor division by 8
+    grid->nb_[a] = static_cast<std::uint64_t>(((grid->lo_[a] + grid->n_[a] - 1) >> 3) - grid->blo_[a] + 1);
+  }
   grid->blocks_.assign((grid->nb_[0] * grid->nb_[1] * grid->nb_[2] + 63) / 64, 0);
   for (std::size_t b = 0; b < cells; ++b) {
     if (votes[b] == 0) continue;
@@ -265,9 +268,10 @@ std::shared_ptr<const OccupancyGrid> OccupancyGrid::Decode(const std::vector<con
     (votes[b] > 0 ? grid->occupied_ : grid->free_)++;
     grid->bits_[b >> 5] |= c << ((b & 31) * 2);
     if (votes[b] > 0) {
-      const std::uint64_t x = (b % static_cast<std::uint64_t>(grid->n_[0])) >> 3;
-      const std::uint64_t y = ((b / static_cast<std::uint64_t>(grid->n_[0])) % static_cast<std::uint64_t>(grid->n_[1])) >> 3;
-      const std::uint64_t z = (b / static_cast<std::uint64_t>(grid->n_[0] * grid->n_[1])) >> 3;
+      const std::int64_t n0 = grid->n_[0], n1 = grid->n_[1], ib = static_cast<std::int64_t>(b);
+      const std::uint64_t x = static_cast<std::uint64_t>(((ib % n0 + grid->lo_[0]) >> 3) - grid->blo_[0]);
+      const std::uint64_t y = static_cast<std::uint64_t>((((ib / n0) % n1 + grid->lo_[1]) >> 3) - grid->blo_[1]);
+      const std::uint64_t z = static_cast<std::uint64_t>(((ib / (n0 * n1) + grid->lo_[2]) >> 3) - grid->blo_[2]);
       const std::uint64_t k = (z * grid->nb_[1] + y) * grid->nb_[0] + x;
       grid->blocks_[k >> 6] |= std::uint64_t{1} << (k & 63);
     }

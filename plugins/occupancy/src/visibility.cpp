@@ -100,58 +100,97 @@ void OccupancyVisibility::Fetch(const plugin::MapAccess& map, const Eigen::Vecto
 }
 
 bool OccupancyVisibility::Ray(const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
-  const double r = resolution_m_;
+  // Two levels: a DDA over 8x8x8-cell blocks (2.4 m at 0.3 m) that looks at the blocks' bitmap
+  // only, and a DDA over the cells inside the blocks that hold an occupied cell.
+  const double r = resolution_m_, B = 8 * r;
   const Eigen::Vector3d d = to - from;
   const double length = d.norm();
   ++stats_.rays;
   if (length <= options_.clearance_m) return true;
   const double stop = 1.0 - options_.clearance_m / length;  // the ray's parameter where it stops
-  std::int64_t cell[3], step[3];
-  double t_max[3], t_delta[3];
-  for (int a = 0; a < 3; ++a) {
-    cell[a] = Floor(from[a] / r);
-    if (d[a] > 0) {
-      step[a] = 1, t_max[a] = ((static_cast<double>(cell[a]) + 1) * r - from[a]) / d[a], t_delta[a] = r / d[a];
-    } else if (d[a] < 0) {
-      step[a] = -1, t_max[a] = (static_cast<double>(cell[a]) * r - from[a]) / d[a], t_delta[a] = -r / d[a];
-    } else {
-      step[a] = 0, t_max[a] = std::numeric_limits<double>::infinity(), t_delta[a] = t_max[a];
-    }
-  }
-  const OccupancyGrid* grid = nullptr;
-  TileKey2 current{std::numeric_limits<std::int64_t>::min(), 0};
-  std::int64_t own_lo[2] = {1, 1}, own_hi[2] = {0, 0};  // the voxel range the current tile owns
+  std::int64_t step[3];
+  for (int a = 0; a < 3; ++a) step[a] = d[a] > 0 ? 1 : d[a] < 0 ? -1 : 0;
+  // The parameter where the ray leaves cell c (edge e) along axis a.
+  auto exit_t = [&](int a, std::int64_t c, double e) {
+    if (step[a] == 0) return std::numeric_limits<double>::infinity();
+    return ((static_cast<double>(c) + (step[a] > 0 ? 1.0 : 0.0)) * e - from[a]) / d[a];
+  };
+  const std::int64_t sensor_cell[3] = {Floor(from[0] / r), Floor(from[1] / r), Floor(from[2] / r)};
   const std::int64_t z_lo = z_lo_, z_hi = z_hi_;
-  std::size_t visited = 0;  // counted here, stored once (keeps the loop in registers)
-  struct Count {
-    std::size_t* total;
-    std::size_t* n;
-    ~Count() { *total += *n; }
-  } count{&stats_.cells_visited, &visited};
-  for (;;) {
-    const int a = t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2) : (t_max[1] < t_max[2] ? 1 : 2);
-    if (t_max[a] >= stop) return true;
-    cell[a] += step[a];
-    t_max[a] += t_delta[a];
-    ++visited;
-    if (cell[0] < own_lo[0] || cell[0] > own_hi[0] || cell[1] < own_lo[1] || cell[1] > own_hi[1]) {
-      current = TileOfVoxel(cell[0], cell[1], r, tile_m_);
-      const auto it = tiles_.find(current);
+  // Tile of a cell, cached with the range of cells the tile owns.
+  const OccupancyGrid* grid = nullptr;
+  std::int64_t own_lo[2] = {1, 1}, own_hi[2] = {0, 0};
+  auto grid_of = [&](std::int64_t i, std::int64_t j) {
+    if (i < own_lo[0] || i > own_hi[0] || j < own_lo[1] || j > own_hi[1]) {
+      const TileKey2 t = TileOfVoxel(i, j, r, tile_m_);
+      const auto it = tiles_.find(t);
       grid = it == tiles_.end() ? nullptr : it->second.grid.get();
-      for (int b = 0; b < 2; ++b) {
-        const std::int64_t t = b == 0 ? current.ix : current.iy;
-        own_lo[b] = static_cast<std::int64_t>(std::ceil(static_cast<double>(t) * tile_m_ / r - 0.5));
-        own_hi[b] = static_cast<std::int64_t>(std::ceil(static_cast<double>(t + 1) * tile_m_ / r - 0.5)) - 1;
-        const std::int64_t c = b == 0 ? cell[0] : cell[1];
-        if (c < own_lo[b] || c > own_hi[b]) own_lo[b] = own_hi[b] = c;  // rounding at the edge: this cell only
+      for (int k = 0; k < 2; ++k) {
+        const std::int64_t ti = k == 0 ? t.ix : t.iy, c = k == 0 ? i : j;
+        own_lo[k] = static_cast<std::int64_t>(std::ceil(static_cast<double>(ti) * tile_m_ / r - 0.5));
+        own_hi[k] = static_cast<std::int64_t>(std::ceil(static_cast<double>(ti + 1) * tile_m_ / r - 0.5)) - 1;
+        if (c < own_lo[k] || c > own_hi[k]) own_lo[k] = own_hi[k] = c;  // rounding at the edge
       }
     }
-    if (grid && grid->BlockMayBeOccupied(cell[0], cell[1], cell[2]) &&
-        grid->At(cell[0], cell[1], cell[2]) == OccupancyGrid::kOccupied)
-      return false;
-    // Above (below) every cell held and still rising (falling): nothing can hide the point.
-    if ((step[2] > 0 && cell[2] > z_hi) || (step[2] < 0 && cell[2] < z_lo)) return true;
+    return grid;
+  };
+  std::size_t visited = 0;
+  std::int64_t block[3];
+  double bt_max[3], bt_delta[3];
+  for (int a = 0; a < 3; ++a) {
+    block[a] = Floor(from[a] / B);
+    bt_max[a] = exit_t(a, block[a], B);
+    bt_delta[a] = step[a] == 0 ? std::numeric_limits<double>::infinity() : B / std::abs(d[a]);
   }
+  double t_enter = 0;
+  bool hidden = false;
+  for (;;) {
+    const int a = bt_max[0] < bt_max[1] ? (bt_max[0] < bt_max[2] ? 0 : 2) : (bt_max[1] < bt_max[2] ? 1 : 2);
+    const double t_exit = std::min(bt_max[a], stop);
+    // Does any tile owning cells of this block have an occupied cell in it?
+    bool may = false;
+    if (block[2] * 8 + 7 >= z_lo && block[2] * 8 <= z_hi) {
+      const std::int64_t i0 = block[0] * 8, j0 = block[1] * 8;
+      for (int c = 0; c < 4 && !may; ++c) {
+        const OccupancyGrid* g = grid_of(i0 + ((c & 1) ? 7 : 0), j0 + ((c & 2) ? 7 : 0));
+        may = g && g->BlockMayBeOccupied(block[0], block[1], block[2]);
+      }
+    }
+    if (may) {
+      // The cells of the block along the ray, from where it enters to where it leaves.
+      const Eigen::Vector3d p = from + d * (t_enter + 1e-9);
+      std::int64_t cell[3];
+      double t_max[3];
+      for (int k = 0; k < 3; ++k) {
+        cell[k] = std::clamp(Floor(p[k] / r), block[k] * 8, block[k] * 8 + 7);
+        t_max[k] = exit_t(k, cell[k], r);
+      }
+      for (;;) {
+        ++visited;
+        if (cell[0] != sensor_cell[0] || cell[1] != sensor_cell[1] || cell[2] != sensor_cell[2]) {
+          const OccupancyGrid* g = grid_of(cell[0], cell[1]);
+          if (g && g->At(cell[0], cell[1], cell[2]) == OccupancyGrid::kOccupied) {
+            hidden = true;
+            break;
+          }
+        }
+        const int k = t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2) : (t_max[1] < t_max[2] ? 1 : 2);
+        if (t_max[k] >= t_exit) break;
+        cell[k] += step[k];
+        t_max[k] += r / std::abs(d[k]);
+      }
+      if (hidden) break;
+    }
+    if (bt_max[a] >= stop) break;
+    // Above (below) every cell held and still rising (falling): nothing can hide the point.
+    if ((step[2] > 0 && block[2] * 8 > z_hi) || (step[2] < 0 && block[2] * 8 + 7 < z_lo)) break;
+    t_enter = bt_max[a];
+    block[a] += step[a];
+    bt_max[a] += bt_delta[a];
+    ++visited;
+  }
+  stats_.cells_visited += visited;
+  return !hidden;
 }
 
 void OccupancyVisibility::Visible(const plugin::MapAccess& map, const Eigen::Vector3d& sensor_M,

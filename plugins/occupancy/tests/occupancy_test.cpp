@@ -81,19 +81,23 @@ TEST(OccupancyLayer, WallIsOccupiedTheWayToItFreeBehindItUnknown) {
   EXPECT_EQ(CellAt(tiles, {20.1, 10.05, 3.1}), OccupancyGrid::kOccupied);  // the facade
   EXPECT_EQ(CellAt(tiles, {20.1, 5.0, 3.1}), OccupancyGrid::kFree);       // the street in front
   EXPECT_EQ(CellAt(tiles, {20.1, 15.0, 3.1}), OccupancyGrid::kUnknown);   // inside the building
-  int ground = 0;  // the ground (z = 0: the cell below or above) where the rings meet it
+  int ground = 0;  // the road (z = 0) where the rings meet it: not stored (min_height_m -1.4)
   for (double y = -6; y <= -4; y += 0.3)
     for (double z : {-0.1, 0.1}) ground += CellAt(tiles, {20.1, y, z}) == OccupancyGrid::kOccupied;
-  EXPECT_GT(ground, 0);
+  EXPECT_EQ(ground, 0);
   for (const GenericElement& e : blobs) {
     EXPECT_EQ(e.layer, kOccupancyLayer);
     EXPECT_TRUE((e.box_min.array() < e.box_max.array()).all());
   }
-  BlobInfo info;
-  std::string error;
-  ASSERT_TRUE(InspectBlob(blobs[0], &info, &error)) << error;
-  EXPECT_DOUBLE_EQ(info.resolution_m, 0.3);
-  EXPECT_GT(info.occupied_leaves, 0u);
+  std::size_t occupied = 0;
+  for (const GenericElement& e : blobs) {
+    BlobInfo info;
+    std::string error;
+    ASSERT_TRUE(InspectBlob(e, &info, &error)) << error;
+    EXPECT_DOUBLE_EQ(info.resolution_m, 0.3);
+    occupied += info.occupied_leaves;
+  }
+  EXPECT_GT(occupied, 0u);
 }
 
 TEST(OccupancyLayer, SplitsAtTileBordersWithoutLosingCells) {

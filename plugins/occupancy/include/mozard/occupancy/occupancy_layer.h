@@ -97,11 +97,12 @@ class OccupancyGrid {
     const std::uint64_t b = (z * static_cast<std::uint64_t>(n_[1]) + y) * static_cast<std::uint64_t>(n_[0]) + x;
     return static_cast<Cell>((bits_[b >> 5] >> ((b & 31) * 2)) & 3u);
   }
-  /// False when no cell of the 8 x 8 x 8 block holding (i, j, k) is occupied (a small bitmap that
-  /// stays in the CPU cache: a ray through open space looks at it only).
-  bool BlockMayBeOccupied(std::int64_t i, std::int64_t j, std::int64_t k) const {
-    const std::uint64_t x = static_cast<std::uint64_t>(i - lo_[0]) >> 3, y = static_cast<std::uint64_t>(j - lo_[1]) >> 3,
-                        z = static_cast<std::uint64_t>(k - lo_[2]) >> 3;
+  /// False when no cell of the 8 x 8 x 8 block (bi, bj, bk) is occupied; blocks are aligned to
+  /// M's voxel grid (block = voxel index >> 3). A small bitmap that stays in the CPU cache: a ray
+  /// through open space looks at it only.
+  bool BlockMayBeOccupied(std::int64_t bi, std::int64_t bj, std::int64_t bk) const {
+    const std::uint64_t x = static_cast<std::uint64_t>(bi - blo_[0]), y = static_cast<std::uint64_t>(bj - blo_[1]),
+                        z = static_cast<std::uint64_t>(bk - blo_[2]);
     if (x >= nb_[0] || y >= nb_[1] || z >= nb_[2]) return false;
     const std::uint64_t b = (z * nb_[1] + y) * nb_[0] + x;
     return (blocks_[b >> 6] >> (b & 63)) & 1u;
@@ -123,6 +124,7 @@ class OccupancyGrid {
   TileKey2 tile_;
   std::int64_t lo_[3] = {0, 0, 0}, n_[3] = {0, 0, 0};
   std::vector<std::uint64_t> bits_;  ///< 2 bits per cell, x fastest
+  std::int64_t blo_[3] = {0, 0, 0};   ///< the first block (lo_ >> 3)
   std::uint64_t nb_[3] = {0, 0, 0};   ///< blocks of 8^3 cells per axis
   std::vector<std::uint64_t> blocks_;  ///< 1 bit per block: holds an occupied cell
   std::size_t occupied_ = 0, free_ = 0, sessions_ = 0;
