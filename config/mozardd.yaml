@@ -15,6 +15,11 @@ daemon:
   ingest_wait_ms: 10000      # a full queue holds the request this long, then 503
   http_threads: 16           # request threads; each SSE stream and keep-alive connection holds one
   max_streams: 4             # concurrent /v1/pose/stream clients
+  max_connections: 64        # open connections (served + waiting for a thread); more: 503
+  max_connections_per_client: 12  # open connections per peer address; more: 429
+  max_header_bytes: 16384    # request line + headers; more: 431
+  request_timeout_ms: 10000  # a whole request (line, headers, body) must arrive in this; else 408
+  idle_timeout_ms: 10000     # keep-alive connections without a request are closed after this
   trajectory_capacity: 200000  # poses kept for /v1/trajectory (~11 MB at most)
   tile_cache_mib: 256        # tile cache budget
   prefetch_radius_m: 150     # tiles loaded ahead around the vehicle

@@ -10,7 +10,8 @@ set_target_properties(mozard_daemon_wire PROPERTIES POSITION_INDEPENDENT_CODE ON
 mozard_target_warnings(mozard_daemon_wire)
 
 # The daemon's core (service, metrics, HTTP routes) as a library, so tests can link it.
-add_library(mozard_daemon STATIC src/service.cpp src/metrics.cpp src/http_api.cpp)
+add_library(mozard_daemon STATIC src/service.cpp src/metrics.cpp src/http_api.cpp
+  src/limited_server.cpp)
 target_link_libraries(mozard_daemon
   PUBLIC mozard_daemon_wire mozard::server mozard::mapdb mozard::core
   PRIVATE mozard_mapdb_web PkgConfig::HTTPLIB spdlog::spdlog Threads::Threads)
@@ -26,6 +27,10 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 mozard_add_command(NAME feed SOURCES src/feed_command.cpp
   LIBS mozard_daemon_wire PkgConfig::HTTPLIB opencv_core opencv_imgcodecs)
 target_include_directories(mozard_command_feed SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+
+# `mozard abuse`: the bounded load generator of docs/reliability.md (raw sockets, no httplib).
+mozard_add_command(NAME abuse SOURCES src/abuse_command.cpp LIBS nlohmann_json::nlohmann_json
+  Threads::Threads)
 
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME daemon_unit_tests

@@ -116,6 +116,7 @@ class Daemon {
     return false;
   }
   int port() const { return port_; }
+  pid_t pid() const { return pid_; }
   std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
   std::string stderr_log() const {
     std::ifstream in(dir_ / "stderr.log");
@@ -695,3 +696,36 @@ TEST_F(DaemonTest, SigtermFinishesTheQueueAndExitsZero) {
 }
 
 }  // namespace
+
+// The limits of the HTTP layer (docs/api.md, "Limits of the HTTP layer") under `mozard abuse`'s
+// short run (docs/reliability.md has the long one): valid ingest over a keep-alive connection
+// beside malformed JSON, wrong types, huge numbers, oversized and lying bodies, huge headers,
+// chunked bodies, idle connections beyond the per-client limit, bodies and headers sent a byte at
+// a time, pose streams opened and dropped. The tool asserts the answers (valid 2xx, bad the 4xx
+// each must get), the daemon's VmRSS bound and the valid requests' p99 <= 10 ms; then the daemon
+// still answers and exits 0 on SIGTERM.
+TEST_F(DaemonTest, StaysBoundedUnderAbuse) {
+  Daemon d("  request_timeout_ms: 1500\n  idle_timeout_ms: 1500\n  max_connections: 40\n"
+           "  max_connections_per_client: 6\n  max_header_bytes: 8192\n");
+  ASSERT_TRUE(d.running()) << d.stderr_log();
+  const std::string out = (fs::temp_directory_path() / ("abuse_" + std::to_string(getpid()) + ".txt")).string();
+  const int rc = RunCommand({MOZARD_EXE, "abuse", "--url", d.url(), "--token", kToken, "--pid",
+                             std::to_string(d.pid()), "--requests", "20000", "--idle-connections",
+                             "10", "--slow-bodies", "2", "--slow-interval-ms", "250",
+                             "--max-rss-mib", "400"},
+                            out);
+  std::ifstream in(out);
+  const std::string report{std::istreambuf_iterator<char>(in), {}};
+  std::printf("%s", report.c_str());
+  std::remove(out.c_str());
+  EXPECT_EQ(rc, 0) << report;
+  EXPECT_NE(report.find("slow body"), std::string::npos) << "no slow body was cut off";
+  EXPECT_NE(report.find("huge headers"), std::string::npos);
+  auto c = Client(d);
+  auto health = c.Get("/healthz");
+  ASSERT_TRUE(health) << "the daemon stopped answering";
+  EXPECT_EQ(health->status, 200);
+  std::string rest;
+  EXPECT_EQ(d.Terminate(&rest), 0) << d.stderr_log();
+}
+

@@ -28,10 +28,34 @@ namespace {
 
 using test::TempDir;
 
-constexpr int kVertices = 200;
-constexpr int kLandmarks = 1200;
-constexpr int kSplines = 300;
-constexpr int kKeep = 6;  // the writer removes older sessions so the file stays small
+/// The writer's session and how long it runs before a kill. MOZARD_KILL_SESSION=small (the
+/// 1000-kill run of docs/reliability.md) makes a kill cycle cheap: a session of a tenth of the
+/// size, three kept, delays scaled to the shorter transactions, so kills still land in each of
+/// add, remove and vacuum.
+struct WriterShape {
+  int vertices = 200;
+  int landmarks = 1200;
+  int splines = 300;
+  int keep = 6;  ///< the writer removes older sessions so the file stays small
+  int vacuum_every = 4;  ///< sessions between vacuums
+  int min_delay_us = 5000, max_delay_us = 120000;
+};
+
+WriterShape Shape() {
+  const char* v = std::getenv("MOZARD_KILL_SESSION");
+  WriterShape s;
+  if (v && std::string(v) == "small") {
+    s.vertices = 20, s.landmarks = 120, s.splines = 30, s.keep = 3, s.vacuum_every = 2;
+    s.min_delay_us = 1000, s.max_delay_us = 25000;
+  }
+  return s;
+}
+
+const WriterShape kShape = Shape();
+const int kVertices = kShape.vertices;
+const int kLandmarks = kShape.landmarks;
+const int kSplines = kShape.splines;
+const int kKeep = kShape.keep;
 
 /// The deterministic content of session k.
 VisualLandmark LandmarkOf(int k, int i) {
@@ -88,7 +112,7 @@ void Log(int fd, const std::string& line) {
       if (!store.RemoveSession(s.id, &error)) _exit(6);
       Log(fd, "r " + std::to_string(NumberOf(s.name)));
     }
-    if (k % 4 == 3) {
+    if (k % kShape.vacuum_every == kShape.vacuum_every - 1) {
       Log(fd, "V " + std::to_string(k));
       if (!store.Vacuum(&error)) _exit(7);
       Log(fd, "v " + std::to_string(k));
@@ -132,7 +156,8 @@ TEST(KillTest, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
     ASSERT_TRUE(s.Create(path, {}, &error)) << error;
   }
   std::mt19937 rng(20190821);
-  std::uniform_int_distribution<int> delay_us(5000, 120000);
+  std::uniform_int_distribution<int> delay_us(kShape.min_delay_us, kShape.max_delay_us);
+  const auto started = std::chrono::steady_clock::now();
   const int kKills = Kills(30);
   std::map<char, int> kills_in;  // by the writer's last log line: B add, R remove, V vacuum
   int max_committed = -1;
@@ -194,10 +219,14 @@ TEST(KillTest, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
     stretch = w.committed == previous ? std::min(stretch * 1.5, 30.0) : std::max(1.0, stretch * 0.8);
     previous = w.committed;
   }
-  std::printf("[ kill test ] %d kills: %d during a session's transaction, %d during a removal, "
-              "%d during a vacuum, %d between them; %d sessions committed\n",
-              kKills, kills_in['B'], kills_in['R'], kills_in['V'],
-              kKills - kills_in['B'] - kills_in['R'] - kills_in['V'], max_committed + 1);
+  const double seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  std::printf("[ kill test ] %d kills (sessions of %d vertices, %d landmarks, %d splines): %d "
+              "during a session's transaction, %d during a removal, %d during a vacuum, %d "
+              "between them; %d sessions committed; %.1f s, %.0f ms per kill\n",
+              kKills, kVertices, kLandmarks, kSplines, kills_in['B'], kills_in['R'], kills_in['V'],
+              kKills - kills_in['B'] - kills_in['R'] - kills_in['V'], max_committed + 1, seconds,
+              1000.0 * seconds / kKills);
   EXPECT_GE(kills_in['B'], kKills / 4);  // the kills really hit transactions
   EXPECT_GT(max_committed, 3);           // and the writer made progress between them
 }

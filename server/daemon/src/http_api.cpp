@@ -2,8 +2,11 @@
 
 #include <thread>
 #include <atomic>
+#include <cctype>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <functional>
 #include <set>
 #include <sstream>
@@ -15,9 +18,8 @@
 #include "map_web.h"
 #include "wire.h"
 
-// Last, and without its DNS macros: <arpa/nameser_compat.h> (pulled in by httplib) defines T_MB.
-#include <httplib.h>
-#undef T_MB
+// Last: it includes httplib (without its DNS macros: <arpa/nameser_compat.h> defines T_MB).
+#include "limited_server.h"
 
 namespace mozard::daemon {
 namespace {
@@ -33,10 +35,15 @@ const char* CodeOf(int status) {
     case 403: return "forbidden";
     case 404: return "not_found";
     case 405: return "method_not_allowed";
+    case 408: return "request_timeout";
     case 409: return "conflict";
+    case 411: return "length_required";
     case 413: return "payload_too_large";
+    case 414: return "uri_too_long";
     case 415: return "unsupported_media_type";
     case 422: return "unprocessable";
+    case 429: return "too_many_requests";
+    case 431: return "header_too_large";
     case 503: return "unavailable";
     default: return status >= 500 ? "internal" : (status >= 400 ? "bad_request" : "ok");
   }
@@ -80,12 +87,27 @@ bool ParseDouble(const std::string& text, double* value) {
   return end == text.c_str() + text.size() && std::isfinite(*value);
 }
 
+ConnectionLimits LimitsOf(const DaemonOptions& o) {
+  ConnectionLimits l;
+  l.threads = o.http_threads;
+  l.max_connections = o.max_connections;
+  l.max_connections_per_client = o.max_connections_per_client;
+  l.max_header_bytes = o.max_header_bytes;
+  l.request_timeout_ms = o.request_timeout_ms;
+  l.idle_timeout_ms = o.idle_timeout_ms;
+  l.write_timeout_ms = 10000;
+  return l;
+}
+
 }  // namespace
 
 struct ApiServer::Impl {
+  Impl(LocalizationService* s, std::string t)
+      : service(s), token(std::move(t)), http(LimitsOf(s->config().daemon)) {}
+
   LocalizationService* service;
   std::string token;
-  httplib::Server http;
+  LimitedServer http;  ///< httplib with the connection limits (docs/api.md, "Limits")
   std::atomic<bool> stopping{false};
   std::atomic<int> streams{0};
   std::set<std::string> routes;
@@ -394,6 +416,7 @@ struct ApiServer::Impl {
     if (!KnownParams(req, res, {})) return;
     const server::LocalizerSummary s = service->summary();
     const auto cache = service->tile_cache_stats();
+    const DaemonOptions& o = service->config().daemon;
     json body{{"state", server::ToString(service->Latest().state)},
               {"plugins", service->plugin_names()},
               {"consumes", service->consumed_streams()},
@@ -407,6 +430,15 @@ struct ApiServer::Impl {
               {"collator", {{"pushed", s.collator.pushed}, {"released", s.collator.released},
                             {"late", s.collator.late}, {"duplicate", s.collator.duplicate}}},
               {"queue_depth", service->queue_depth()},
+              {"limits", {{"max_body_bytes", o.max_body_bytes},
+                          {"max_json_bytes", o.max_json_bytes},
+                          {"max_header_bytes", o.max_header_bytes},
+                          {"request_timeout_ms", o.request_timeout_ms},
+                          {"idle_timeout_ms", o.idle_timeout_ms},
+                          {"max_connections", o.max_connections},
+                          {"max_connections_per_client", o.max_connections_per_client},
+                          {"max_streams", o.max_streams},
+                          {"http_threads", o.http_threads}}},
               {"tile_cache", {{"hits", cache.hits}, {"misses", cache.misses},
                               {"tiles", cache.tiles}, {"bytes", cache.bytes}}},
               {"summary", s.BriefReport()}};
@@ -595,22 +627,51 @@ struct ApiServer::Impl {
     http.set_logger([this](R req, const httplib::Response& res) {
       service->metrics().RecordRequest(routes.count(req.path) ? req.path : "unmatched", res.status);
     });
-    const auto& o = service->config().daemon;
-    http.set_payload_max_length(static_cast<size_t>(o.max_body_bytes));
-    http.set_read_timeout(10, 0);
+    // A body larger than the limits is refused from its Content-Length, before it is read (so
+    // an oversized body costs neither the memory nor the time of reading it); the connection then
+    // closes, as the unread body cannot be skipped safely.
+    // httplib reads a chunked body, or a POST without a Content-Length until the peer closes,
+    // with no bound at all: the daemon wants the length first (411, and the connection closes).
+    http.set_pre_routing_handler(httplib::Server::HandlerWithResponse([this](R req, S res) {
+      const bool writes = req.method == "POST" || req.method == "PUT" || req.method == "PATCH";
+      if (req.has_header("Transfer-Encoding") || (writes && !req.has_header("Content-Length"))) {
+        LimitedServer::CloseAfterResponse();
+        res.set_header("Connection", "close");
+        Reply(res, 411, req.has_header("Transfer-Encoding")
+                            ? "Transfer-Encoding is not accepted: send the body with a Content-Length"
+                            : "Content-Length required (send an empty body as Content-Length: 0)");
+        return httplib::Server::HandlerResponse::Handled;
+      }
+      if (!req.has_header("Content-Length")) return httplib::Server::HandlerResponse::Unhandled;
+      const std::string text = req.get_header_value("Content-Length");
+      const auto& o = service->config().daemon;
+      const std::int64_t limit = MediaType(req) == "application/json" ? o.max_json_bytes
+                                                                       : o.max_body_bytes;
+      char* end = nullptr;
+      errno = 0;
+      const unsigned long long length = std::strtoull(text.c_str(), &end, 10);
+      const bool number = !text.empty() && end == text.c_str() + text.size() &&
+                          std::isdigit(static_cast<unsigned char>(text[0])) && errno == 0;
+      if (number && length <= static_cast<unsigned long long>(limit)) {
+        return httplib::Server::HandlerResponse::Unhandled;
+      }
+      LimitedServer::CloseAfterResponse();
+      res.set_header("Connection", "close");
+      Reply(res, number ? 413 : 400,
+            number ? "body of " + text + " bytes exceeds " + std::to_string(limit) +
+                         (limit == o.max_json_bytes && MediaType(req) == "application/json"
+                              ? " (daemon.max_json_bytes)" : " (daemon.max_body_bytes)")
+                   : "Content-Length: not a byte count: '" + text.substr(0, 64) + "'");
+      return httplib::Server::HandlerResponse::Handled;
+    }));
+    http.set_payload_max_length(static_cast<size_t>(service->config().daemon.max_body_bytes));
     // Many small requests per second on one connection: no Nagle delay, no reconnects.
     http.set_tcp_nodelay(true);
-    http.set_keep_alive_max_count(1000000);
-    http.set_keep_alive_timeout(30);
-    http.set_write_timeout(10, 0);
-    const int threads = o.http_threads;
-    http.new_task_queue = [threads] { return new httplib::ThreadPool(static_cast<size_t>(threads)); };
   }
 };
 
-ApiServer::ApiServer(LocalizationService* service, std::string token) : impl_(new Impl) {
-  impl_->service = service;
-  impl_->token = std::move(token);
+ApiServer::ApiServer(LocalizationService* service, std::string token)
+    : impl_(new Impl(service, std::move(token))) {
   impl_->Install();
 }
 

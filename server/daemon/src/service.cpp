@@ -48,6 +48,11 @@ void ReadOptions(config::Section& s, DaemonOptions* o) {
   s.Get("ingest_wait_ms", &o->ingest_wait_ms);
   s.Get("http_threads", &o->http_threads);
   s.Get("max_streams", &o->max_streams);
+  s.Get("max_connections", &o->max_connections);
+  s.Get("max_connections_per_client", &o->max_connections_per_client);
+  s.Get("max_header_bytes", &o->max_header_bytes);
+  s.Get("request_timeout_ms", &o->request_timeout_ms);
+  s.Get("idle_timeout_ms", &o->idle_timeout_ms);
   s.Get("trajectory_capacity", &o->trajectory_capacity);
   s.Get("tile_cache_mib", &o->tile_cache_mib);
   s.Get("prefetch_radius_m", &o->prefetch_radius_m);
@@ -78,6 +83,21 @@ bool DaemonOptions::IsValid(std::string* error) const {
   if (http_threads < 2 || http_threads > 256) return Fail(error, "http_threads: must be in 2..256");
   if (max_streams < 0 || max_streams >= http_threads) {
     return Fail(error, "max_streams: must be in 0..http_threads-1");
+  }
+  if (max_connections < http_threads || max_connections > 100000) {
+    return Fail(error, "max_connections: must be in http_threads..100000");
+  }
+  if (max_connections_per_client < 1 || max_connections_per_client > max_connections) {
+    return Fail(error, "max_connections_per_client: must be in 1..max_connections");
+  }
+  if (max_header_bytes < 1024 || max_header_bytes > (1 << 20)) {
+    return Fail(error, "max_header_bytes: must be in 1024..1048576");
+  }
+  if (request_timeout_ms < 100 || request_timeout_ms > 3600000) {
+    return Fail(error, "request_timeout_ms: must be in 100..3600000");
+  }
+  if (idle_timeout_ms < 100 || idle_timeout_ms > 3600000) {
+    return Fail(error, "idle_timeout_ms: must be in 100..3600000");
   }
   if (trajectory_capacity < 1) return Fail(error, "trajectory_capacity: must be >= 1");
   if (!(tile_cache_mib > 0)) return Fail(error, "tile_cache_mib: must be > 0");

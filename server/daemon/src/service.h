@@ -42,6 +42,11 @@ struct DaemonOptions {
   int ingest_wait_ms = 10000;   ///< a full queue makes the request wait this long, then 503
   int http_threads = 16;        ///< request threads (SSE streams and a browser's keep-alive connections hold one each), >= 2
   int max_streams = 4;          ///< concurrent /v1/pose/stream clients, >= 0
+  int max_connections = 64;     ///< open connections (served + waiting for a thread); more: 503
+  int max_connections_per_client = 12;  ///< open connections per peer address; more: 429
+  int max_header_bytes = 16384;   ///< request line + headers [bytes]; more: 431
+  int request_timeout_ms = 10000;  ///< a request's line, headers and body must arrive in this; else 408
+  int idle_timeout_ms = 10000;     ///< a keep-alive connection without a request is closed after this
   int trajectory_capacity = 200000;  ///< poses kept for /v1/trajectory (oldest dropped), >= 1
   double tile_cache_mib = 256;  ///< tile cache byte budget [MiB], > 0
   double prefetch_radius_m = 150;  ///< tile prefetch around the vehicle [m], >= 0
