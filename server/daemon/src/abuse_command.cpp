@@ -206,9 +206,9 @@ struct Tally {
   std::map<std::string, long long> count;  ///< by kind
   std::vector<std::string> failures;
   long long failure_count = 0;
-  void Count(const std::string& kind) {
+  void Count(const std::string& kind, long long n = 1) {
     std::lock_guard<std::mutex> lock(mutex);
-    ++count[kind];
+    count[kind] += n;
   }
   void Fail(const std::string& what) {
     std::lock_guard<std::mutex> lock(mutex);
@@ -365,7 +365,9 @@ class Abuser {
       // Refused ones have their answer (429, or 503 when the daemon is full) and are closed at
       // once; the admitted ones see EOF without an answer after the idle timeout.
       int refused = 0, closed = 0;
-      const auto until = Clock::now() + std::chrono::milliseconds(limits_.idle_timeout_ms + 3000);
+      // Admitted connections may wait for a thread first (the idle timer starts when served).
+      const int within_ms = 2 * limits_.idle_timeout_ms + 10000;
+      const auto until = Clock::now() + std::chrono::milliseconds(within_ms);
       for (int fd : fds) {
         if (fd < 0) continue;
         std::string got;
@@ -390,16 +392,34 @@ class Abuser {
       }
       if (closed < args_.idle_connections) {
         tally_.Fail("idle connections: " + std::to_string(args_.idle_connections - closed) +
-                    " still open " + std::to_string(limits_.idle_timeout_ms + 3000) +
+                    " still open " + std::to_string(within_ms) +
                     " ms after opening (idle timeout " + std::to_string(limits_.idle_timeout_ms) + " ms)");
       }
-      if (args_.idle_connections > limits_.per_client && refused < args_.idle_connections - limits_.per_client) {
-        tally_.Fail("idle connections: only " + std::to_string(refused) + " of " +
-                    std::to_string(args_.idle_connections) + " refused (per-client limit " +
-                    std::to_string(limits_.per_client) + ")");
-      }
       tally_.Count("idle connections");
+      tally_.Count("idle connections refused", refused);
     }
+  }
+
+  /// Before any other load (no connection waits for a thread, so admitted ones stay open): from
+  /// one address, per_client + 4 connections; exactly the last 4 must be refused with 429.
+  void PerClientCheck() {
+    std::vector<int> fds;
+    for (int i = 0; i < limits_.per_client + 4; ++i) {
+      fds.push_back(Connect(port_, "127.0.0.9"));
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    int refused = 0;
+    for (size_t i = 0; i < fds.size(); ++i) {
+      Reader r(fds[i]);  // the admitted ones get no answer: do not wait long for them
+      const Answer a = r.Read(i + 4 >= fds.size() ? 2000 : 20);
+      if (a.status == 429) ++refused;
+    }
+    for (int fd : fds) ::close(fd);
+    if (refused != 4) {
+      tally_.Fail("per-client limit: " + std::to_string(refused) + " of " +
+                  std::to_string(limits_.per_client + 4) + " connections refused, wanted 4");
+    }
+    tally_.Count("per-client refusals", refused);
   }
 
   /// Bodies (and, every other time, headers) sent a byte per interval: the daemon must answer
@@ -593,6 +613,7 @@ int RunAbuse(const AbuseArgs& args) {
   // load), so the figure under abuse has its reference beside it.
   const std::int64_t stamp_base = std::chrono::duration_cast<std::chrono::nanoseconds>(
                                       std::chrono::system_clock::now().time_since_epoch()).count();
+  abuser.PerClientCheck();
   const long long baseline_n = std::min<long long>(args.requests / 10, 10000);
   abuser.ValidLoop(baseline_n, stamp_base);
   std::vector<double> baseline_ms;
