@@ -105,6 +105,30 @@ int MillisecondsUntil(Clock::time_point t) {
   return static_cast<int>(std::clamp<long long>(ms, 0, 1 << 30));
 }
 
+/// After an answer that did not read the request to its end (413 from the Content-Length, 431,
+/// 408): the client may still be sending. Closing with unread data makes the kernel send a
+/// reset, and the client then loses the answer (and gets SIGPIPE on its next write). So, as web
+/// servers do ("lingering close"): stop writing, then read and discard what still comes, for at
+/// most kLingerMs and kLingerBytes, then close.
+constexpr int kLingerMs = 1000;
+constexpr long long kLingerBytes = 128ll << 20;
+
+void LingeringClose(int sock) {
+  ::shutdown(sock, SHUT_WR);
+  const Clock::time_point until = Clock::now() + std::chrono::milliseconds(kLingerMs);
+  char sink[16384];
+  long long drained = 0;
+  while (drained < kLingerBytes) {
+    pollfd p{sock, POLLIN, 0};
+    const int wait = MillisecondsUntil(until);
+    if (wait <= 0 || ::poll(&p, 1, wait) <= 0) break;
+    const ssize_t n = ::recv(sock, sink, sizeof(sink), MSG_DONTWAIT);
+    if (n < 0 && (errno == EINTR || errno == EAGAIN)) continue;
+    if (n <= 0) break;  // the client closed: done
+    drained += n;
+  }
+}
+
 }  // namespace
 
 /// One connection: an httplib::Stream over the socket that counts the bytes of a request's line
@@ -395,6 +419,7 @@ void LimitedServer::Serve(socket_t sock) {
     if (!ok || closed || connection.refused() || connection.close_requested()) break;
   }
   tls_connection = nullptr;
+  if (connection.refused() || connection.close_requested()) LingeringClose(sock);
   ::shutdown(sock, SHUT_RDWR);
   ::close(sock);
 }
