@@ -1,3 +1,4 @@
+#include "service.h"
 #include "wire.h"
 
 #include <cmath>
@@ -135,3 +136,44 @@ TEST(Wire, InitializeRequests) {
 
 }  // namespace
 }  // namespace mozard::daemon
+
+// The HTTP layer's limits (docs/api.md, "Limits of the HTTP layer"): documented defaults, each key
+// read, out-of-range values refused with the key's name.
+TEST(DaemonOptionsLimits, DefaultsAreReadAndOutOfRangeValuesNamed) {
+  mozard::daemon::DaemonOptions o;
+  std::string error;
+  ASSERT_TRUE(mozard::daemon::ParseDaemonOptions("daemon:\n  localizer: l.yaml\n", "d.yaml", &o, &error))
+      << error;
+  EXPECT_EQ(o.max_connections, 64);
+  EXPECT_EQ(o.max_connections_per_client, 12);
+  EXPECT_EQ(o.max_header_bytes, 16384);
+  EXPECT_EQ(o.request_timeout_ms, 10000);
+  EXPECT_EQ(o.idle_timeout_ms, 10000);
+  ASSERT_TRUE(mozard::daemon::ParseDaemonOptions(
+      "daemon:\n  localizer: l.yaml\n  max_connections: 20\n  max_connections_per_client: 3\n"
+      "  max_header_bytes: 4096\n  request_timeout_ms: 500\n  idle_timeout_ms: 700\n",
+      "d.yaml", &o, &error))
+      << error;
+  EXPECT_EQ(o.max_connections, 20);
+  EXPECT_EQ(o.max_connections_per_client, 3);
+  EXPECT_EQ(o.max_header_bytes, 4096);
+  EXPECT_EQ(o.request_timeout_ms, 500);
+  EXPECT_EQ(o.idle_timeout_ms, 700);
+  const std::pair<const char*, const char*> bad[] = {
+      {"max_connections: 2", "max_connections"},               // fewer than http_threads
+      {"max_connections_per_client: 0", "max_connections_per_client"},
+      {"max_connections_per_client: 65", "max_connections_per_client"},
+      {"max_header_bytes: 100", "max_header_bytes"},
+      {"request_timeout_ms: 10", "request_timeout_ms"},
+      {"idle_timeout_ms: -1", "idle_timeout_ms"},
+  };
+  for (const auto& [line, key] : bad) {
+    mozard::daemon::DaemonOptions r;
+    error.clear();
+    EXPECT_FALSE(mozard::daemon::ParseDaemonOptions(
+        std::string("daemon:\n  localizer: l.yaml\n  ") + line + "\n", "d.yaml", &r, &error))
+        << line;
+    EXPECT_NE(error.find(key), std::string::npos) << line << ": " << error;
+    EXPECT_NE(error.find("d.yaml"), std::string::npos) << error;
+  }
+}
