@@ -66,6 +66,7 @@ find_package(spdlog REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(PostgreSQL REQUIRED)  # libpq: the map store's PostgreSQL/PostGIS backend
 find_package(Threads REQUIRED)
 
 set(MOZARD_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" CACHE PATH "The shared folder with data/ (real KITTI data)")

@@ -10,6 +10,8 @@ mozard_target_warnings(mozard_mapdb_codec)
 
 add_library(mozard_mapdb
   src/sqlite.cpp
+  src/pg.cpp
+  src/pg_store.cpp
   src/schema.cpp
   src/map_store.cpp
   src/session_writer.cpp
@@ -18,7 +20,7 @@ add_library(mozard::mapdb ALIAS mozard_mapdb)
 target_include_directories(mozard_mapdb PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 target_link_libraries(mozard_mapdb PUBLIC mozard::api mozard::mapdb_codec Threads::Threads
-  PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json)
+  PRIVATE SQLite::SQLite3 PostgreSQL::PostgreSQL nlohmann_json::nlohmann_json)
 mozard_target_warnings(mozard_mapdb)
 
 # Adding a session directory to a map (in-process API used by mozard-map, the demo and replay).
@@ -44,6 +46,6 @@ mozard_target_warnings(mozard-map)
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME mapdb_tests
     SOURCES tests/map_store_test.cpp tests/tile_cache_test.cpp tests/codec_test.cpp
-    LIBS mozard::mapdb SQLite::SQLite3)
+    LIBS mozard::mapdb SQLite::SQLite3 PostgreSQL::PostgreSQL)
   target_include_directories(mapdb_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 endif()

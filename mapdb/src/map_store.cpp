@@ -183,6 +183,7 @@ void MapStore::Impl::SetStatusFromCode(int code) {
 }
 
 bool MapStore::Impl::LoadInfo(std::string* error) {
+  if (pg) return internal::pg::LoadInfo(this, error);
   Statement st(db, "SELECT key, value FROM meta", error);
   if (!st.ok()) return false;
   std::map<std::string, std::string> meta;
@@ -210,6 +211,7 @@ bool MapStore::Impl::LoadInfo(std::string* error) {
 }
 
 bool MapStore::Impl::LoadLayers(std::string* error) {
+  if (pg) return internal::pg::LoadLayers(this, error);
   layers_by_name.clear();
   layers_by_id.clear();
   Statement st(db, "SELECT id, name, kind FROM layers", error);
@@ -228,6 +230,9 @@ bool MapStore::Impl::LoadLayers(std::string* error) {
 }
 
 bool MapStore::Impl::RefreshLayers(std::string* error) {
+  if (pg) {
+    return internal::pg::DataVersion(this) == layers_data_version || LoadLayers(error);
+  }
   Statement* st = Prepared("PRAGMA data_version", error);
   if (!st) return false;
   const std::int64_t v = st->Step() == SQLITE_ROW ? st->Int(0) : -1;
@@ -238,6 +243,7 @@ bool MapStore::Impl::RefreshLayers(std::string* error) {
 
 bool MapStore::Impl::LayerId(const std::string& name, int create_kind, std::int64_t* id,
                              std::string* error) {
+  if (pg) return internal::pg::LayerId(this, name, create_kind, id, error);
   auto it = layers_by_name.find(name);
   if (it != layers_by_name.end()) {
     if (create_kind > 0 && it->second.kind != create_kind) {
@@ -311,6 +317,7 @@ bool MapStore::Impl::QueryBox(const Box& q, const std::set<std::int64_t>& layer_
                               const std::set<std::int64_t>& sessions, const Disc* disc,
                               QueryResult* result, internal::BoxedResult* boxed,
                               std::string* error) const {
+  if (pg) return internal::pg::QueryBox(this, q, layer_ids, sessions, disc, result, boxed, error);
   auto* self = const_cast<Impl*>(this);  // the statement cache is not observable state
   std::vector<const Layer*> wanted;
   if (layer_ids.empty()) {
@@ -404,6 +411,7 @@ bool MapStore::Impl::QueryBox(const Box& q, const std::set<std::int64_t>& layer_
 
 bool MapStore::Impl::VerticesInBox(const Box& q, const std::set<std::int64_t>& sessions,
                                    std::vector<MapVertex>* vertices, std::string* error) const {
+  if (pg) return internal::pg::VerticesInBox(this, q, sessions, vertices, error);
   static const std::string kSql = std::string("SELECT ") + kVertexColumns +
                                   " FROM vertex_box b JOIN vertices v ON v.id = b.id"
                                   " WHERE b.max_x >= ?1 AND b.min_x <= ?3 AND b.max_y >= ?2"
@@ -431,7 +439,7 @@ MapStore::MapStore(MapStore&&) noexcept = default;
 MapStore& MapStore::operator=(MapStore&&) noexcept = default;
 
 void MapStore::Close() { impl_.reset(); }
-bool MapStore::is_open() const { return impl_ && impl_->db; }
+bool MapStore::is_open() const { return impl_ && (impl_->db || impl_->pg); }
 bool MapStore::read_only() const { return !impl_ || impl_->read_only; }
 OpenStatus MapStore::status() const { return impl_ ? impl_->status : OpenStatus::kFailed; }
 const std::string& MapStore::path() const {
@@ -462,11 +470,15 @@ bool MapStore::Create(const std::string& path, const MapCreateOptions& options, 
                       const ConnectionOptions& connection) {
   impl_ = std::make_unique<Impl>();
   impl_->path = path;
+  impl_->display = internal::RedactLocation(path);
   impl_->read_only = false;
   std::string why;
   if (!options.IsValid(&why)) {
     impl_->status = OpenStatus::kFailed;
     return SetError(error, why);
+  }
+  if (internal::IsPostgresLocation(path)) {
+    return internal::pg::Create(impl_.get(), options, connection, error);
   }
   std::error_code ec;
   if (std::filesystem::exists(path, ec)) {
@@ -534,7 +546,11 @@ bool MapStore::Open(const std::string& path, OpenMode mode, std::string* error,
                     const ConnectionOptions& connection) {
   impl_ = std::make_unique<Impl>();
   impl_->path = path;
+  impl_->display = internal::RedactLocation(path);
   impl_->read_only = mode == OpenMode::kReadOnly;
+  if (internal::IsPostgresLocation(path)) {
+    return internal::pg::Open(impl_.get(), connection, error);
+  }
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) {
     impl_->status = OpenStatus::kMissingFile;
@@ -556,6 +572,7 @@ bool MapStore::Open(const std::string& path, OpenMode mode, std::string* error,
 bool MapStore::OpenImage(const std::string& bytes, const std::string& name, std::string* error) {
   impl_ = std::make_unique<Impl>();
   impl_->path = name;
+  impl_->display = name;
   impl_->read_only = false;
   if (sqlite3_open_v2(":memory:", &impl_->db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_EXRESCODE,
                       nullptr) != SQLITE_OK) {
@@ -678,6 +695,7 @@ void MapStore::TileBounds(TileKey tile, double* min_x, double* min_y, double* ma
 bool MapStore::Sessions(std::vector<SessionRecord>* sessions, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
   sessions->clear();
+  if (impl_->pg) return internal::pg::Sessions(impl_.get(), sessions, error);
   Statement* st = impl_->Prepared(
       "SELECT id, name, date, conditions, added, vertex_count, element_count FROM sessions"
       " ORDER BY id",
@@ -796,6 +814,7 @@ bool MapStore::SessionVertices(SessionId session, std::vector<MapVertex>* vertic
                                std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
   vertices->clear();
+  if (impl_->pg) return internal::pg::SessionVertices(impl_.get(), session, vertices, error);
   Statement* st =
       impl_->Prepared(std::string("SELECT ") + kVertexColumns +
                           " FROM vertices v WHERE v.session_id = ?1 ORDER BY v.stamp_ns",
@@ -827,6 +846,10 @@ bool MapStore::SessionElements(SessionId session, const std::vector<std::string>
 bool MapStore::Tiles(std::vector<TileKey>* tiles, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
   tiles->clear();
+  if (impl_->pg) {
+    if (!impl_->RefreshLayers(error)) return false;
+    return internal::pg::Tiles(impl_.get(), tiles, error);
+  }
   Statement* st = impl_->Prepared(
       "SELECT ix, iy FROM tiles t WHERE EXISTS (SELECT 1 FROM vertices WHERE tile_id = t.id)"
       " OR EXISTS (SELECT 1 FROM elements WHERE tile_id = t.id) ORDER BY ix, iy",
@@ -839,11 +862,99 @@ bool MapStore::Tiles(std::vector<TileKey>* tiles, std::string* error) const {
   return true;
 }
 
+namespace internal {
+
+// The km of road: the union of all paths, sampled every metre, where a sample within kRoadWidth
+// of a counted one (of another session, or of the same session more than kRevisit metres of
+// driving earlier) is the same road.
+void AccumulatePaths(const std::vector<PathPoint>& points,
+                     const std::map<std::int64_t, SessionStats*>& by_id, MapStats* stats) {
+  constexpr double kRoadWidth = 5.0, kStep = 1.0, kRevisit = 20.0;
+  struct Sample {
+    float x, y, s;
+    std::int64_t session;
+  };
+  /// The samples counted as road so far, in a grid of kRoadWidth cells.
+  struct RoadCounter {
+    std::unordered_map<std::uint64_t, std::vector<Sample>> grid;
+    std::int64_t samples = 0;
+    static std::uint64_t Key(std::int64_t cx, std::int64_t cy) {
+      return static_cast<std::uint64_t>(cx) * 0x9E3779B97F4A7C15ull ^
+             static_cast<std::uint64_t>(cy);
+    }
+    void Add(double px, double py, double s, std::int64_t sid) {
+      const auto cx = static_cast<std::int64_t>(std::floor(px / kRoadWidth));
+      const auto cy = static_cast<std::int64_t>(std::floor(py / kRoadWidth));
+      for (std::int64_t dx = -1; dx <= 1; ++dx) {
+        for (std::int64_t dy = -1; dy <= 1; ++dy) {
+          auto it = grid.find(Key(cx + dx, cy + dy));
+          if (it == grid.end()) continue;
+          for (const Sample& q : it->second) {
+            if (std::hypot(q.x - px, q.y - py) <= kRoadWidth &&
+                (q.session != sid || std::abs(q.s - s) > kRevisit)) {
+              return;  // road counted already
+            }
+          }
+        }
+      }
+      grid[Key(cx, cy)].push_back(
+          {static_cast<float>(px), static_cast<float>(py), static_cast<float>(s), sid});
+      ++samples;
+    }
+  };
+  RoadCounter all_roads, session_roads;  // the map's union; the current session's own
+  auto sample = [&](double px, double py, double s, std::int64_t sid) {
+    all_roads.Add(px, py, s, sid);
+    session_roads.Add(px, py, s, sid);
+  };
+  SessionStats* current = nullptr;
+  auto finish_session = [&] {
+    if (current) current->road_km = static_cast<double>(session_roads.samples) * kStep / 1000.0;
+    session_roads = RoadCounter();
+  };
+  std::int64_t last_session = -1;
+  double lx = 0, ly = 0, driven = 0, next_sample = 0;
+  for (const PathPoint& p : points) {
+    const std::int64_t sid = p.session;
+    const double x = p.x, y = p.y;
+    auto session = by_id.find(sid);
+    if (session == by_id.end()) continue;
+    SessionStats& ss = *session->second;
+    ss.vertices++;
+    if (sid != last_session) {
+      finish_session();
+      current = &ss;
+      driven = 0;
+      next_sample = kStep;
+      sample(x, y, 0.0, sid);
+    } else {
+      const double seg = std::hypot(x - lx, y - ly);
+      ss.trajectory_km += seg / 1000.0;
+      for (; next_sample <= driven + seg; next_sample += kStep) {
+        const double f = seg > 0 ? (next_sample - driven) / seg : 1.0;
+        sample(lx + f * (x - lx), ly + f * (y - ly), next_sample, sid);
+      }
+      driven += seg;
+    }
+    last_session = sid;
+    lx = x, ly = y;
+  }
+  finish_session();
+  for (auto& s : stats->sessions) {
+    stats->vertices += s.vertices;
+    stats->trajectory_km += s.trajectory_km;
+  }
+  stats->road_km = static_cast<double>(all_roads.samples) * kStep / 1000.0;
+}
+
+}  // namespace internal
+
 bool MapStore::Stats(MapStats* stats, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
   if (!impl_->RefreshLayers(error)) return false;
   *stats = MapStats();
   stats->info = impl_->info;
+  if (impl_->pg) return internal::pg::Stats(impl_.get(), stats, error);
   std::vector<SessionRecord> sessions;
   if (!Sessions(&sessions, error)) return false;
   std::map<std::int64_t, SessionStats*> by_id;
@@ -931,89 +1042,16 @@ bool MapStore::Stats(MapStats* stats, std::string* error) const {
   }
   if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(db, "counting elements"));
   for (auto& kv : totals) stats->layers.push_back(kv.second);
-  // Vertices: counts, path length, and the km of road: the union of all paths, sampled every
-  // metre, where a sample within kRoadWidth of a counted one (of another session, or of the same
-  // session more than kRevisit metres of driving earlier) is the same road.
+  // Vertices: counts, path length, and the km of road (internal::AccumulatePaths).
   Statement vs(db, "SELECT session_id, x, y FROM vertices ORDER BY session_id, stamp_ns", error);
   if (!vs.ok()) return false;
-  constexpr double kRoadWidth = 5.0, kStep = 1.0, kRevisit = 20.0;
-  struct Sample {
-    float x, y, s;
-    std::int64_t session;
-  };
-  /// The samples counted as road so far, in a grid of kRoadWidth cells.
-  struct RoadCounter {
-    std::unordered_map<std::uint64_t, std::vector<Sample>> grid;
-    std::int64_t samples = 0;
-    static std::uint64_t Key(std::int64_t cx, std::int64_t cy) {
-      return static_cast<std::uint64_t>(cx) * 0x9E3779B97F4A7C15ull ^
-             static_cast<std::uint64_t>(cy);
-    }
-    void Add(double px, double py, double s, std::int64_t sid) {
-      const auto cx = static_cast<std::int64_t>(std::floor(px / kRoadWidth));
-      const auto cy = static_cast<std::int64_t>(std::floor(py / kRoadWidth));
-      for (std::int64_t dx = -1; dx <= 1; ++dx) {
-        for (std::int64_t dy = -1; dy <= 1; ++dy) {
-          auto it = grid.find(Key(cx + dx, cy + dy));
-          if (it == grid.end()) continue;
-          for (const Sample& q : it->second) {
-            if (std::hypot(q.x - px, q.y - py) <= kRoadWidth &&
-                (q.session != sid || std::abs(q.s - s) > kRevisit)) {
-              return;  // road counted already
-            }
-          }
-        }
-      }
-      grid[Key(cx, cy)].push_back(
-          {static_cast<float>(px), static_cast<float>(py), static_cast<float>(s), sid});
-      ++samples;
-    }
-  };
-  RoadCounter all_roads, session_roads;  // the map's union; the current session's own
-  auto sample = [&](double px, double py, double s, std::int64_t sid) {
-    all_roads.Add(px, py, s, sid);
-    session_roads.Add(px, py, s, sid);
-  };
-  SessionStats* current = nullptr;
-  auto finish_session = [&] {
-    if (current) current->road_km = static_cast<double>(session_roads.samples) * kStep / 1000.0;
-    session_roads = RoadCounter();
-  };
-  std::int64_t last_session = -1;
-  double lx = 0, ly = 0, driven = 0, next_sample = 0;
-  while ((rc = vs.Step()) == SQLITE_ROW) {
-    const std::int64_t sid = vs.Int(0);
-    const double x = vs.Double(1), y = vs.Double(2);
-    auto session = by_id.find(sid);
-    if (session == by_id.end()) continue;
-    SessionStats& ss = *session->second;
-    ss.vertices++;
-    if (sid != last_session) {
-      finish_session();
-      current = &ss;
-      driven = 0;
-      next_sample = kStep;
-      sample(x, y, 0.0, sid);
-    } else {
-      const double seg = std::hypot(x - lx, y - ly);
-      ss.trajectory_km += seg / 1000.0;
-      for (; next_sample <= driven + seg; next_sample += kStep) {
-        const double f = seg > 0 ? (next_sample - driven) / seg : 1.0;
-        sample(lx + f * (x - lx), ly + f * (y - ly), next_sample, sid);
-      }
-      driven += seg;
-    }
-    last_session = sid;
-    lx = x, ly = y;
-  }
+  std::vector<internal::PathPoint> points;
+  while ((rc = vs.Step()) == SQLITE_ROW) points.push_back({vs.Int(0), vs.Double(1), vs.Double(2)});
   if (rc != SQLITE_DONE) return SetError(error, internal::SqliteError(db, "reading vertices"));
-  finish_session();
+  internal::AccumulatePaths(points, by_id, stats);
   for (auto& s : stats->sessions) {
     s.bytes += std::llround(vertex_row_bytes * static_cast<double>(s.vertices));
-    stats->vertices += s.vertices;
-    stats->trajectory_km += s.trajectory_km;
   }
-  stats->road_km = static_cast<double>(all_roads.samples) * kStep / 1000.0;
   Statement ts(db, "SELECT count(*) FROM tiles", error);
   if (!ts.ok()) return false;
   if (ts.Step() == SQLITE_ROW) stats->tiles = ts.Int(0);
@@ -1028,6 +1066,7 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
   if (!is_open()) return SetError(error, "map not open");
   if (!impl_->RefreshLayers(error)) return false;
   *report = CheckReport();
+  if (impl_->pg) return internal::pg::Check(impl_.get(), report, error);
   sqlite3* db = impl_->db;
   auto problem = [&](const std::string& p) {
     report->ok = false;
@@ -1224,6 +1263,7 @@ bool MapStore::Check(CheckReport* report, std::string* error) const {
 
 std::int64_t MapStore::DataVersion() const {
   if (!is_open()) return -1;
+  if (impl_->pg) return internal::pg::DataVersion(impl_.get());
   Statement* st = impl_->Prepared("PRAGMA data_version", nullptr);
   std::int64_t v = -1;
   if (st && st->Step() == SQLITE_ROW) v = st->Int(0);
@@ -1234,6 +1274,7 @@ std::int64_t MapStore::DataVersion() const {
 bool MapStore::RemoveSession(SessionId session, std::string* error) {
   if (!is_open()) return SetError(error, "map not open");
   if (impl_->read_only) return SetError(error, "map opened read-only");
+  if (impl_->pg) return internal::pg::RemoveSession(impl_.get(), session, error);
   sqlite3* db = impl_->db;
   internal::Transaction tx(db);
   int code = 0;
@@ -1286,6 +1327,7 @@ bool MapStore::RemoveSession(SessionId session, std::string* error) {
 bool MapStore::Vacuum(std::string* error) {
   if (!is_open()) return SetError(error, "map not open");
   if (impl_->read_only) return SetError(error, "map opened read-only");
+  if (impl_->pg) return internal::pg::Vacuum(impl_.get(), error);
   impl_->statements.clear();  // VACUUM needs no pending statements
   std::string why;
   if (!internal::Exec(impl_->db, "VACUUM; PRAGMA wal_checkpoint(TRUNCATE);", &why)) {

@@ -17,7 +17,10 @@ struct SessionWriter::State {
   internal::Transaction tx;
   std::unordered_set<std::int64_t> vertices;  ///< this session's vertex ids
   bool started = false;
+  bool pg = false;         ///< PostgreSQL: the transaction is the connection's (pg_store.cpp)
+  bool pg_active = false;  ///< PostgreSQL: BEGIN done, no COMMIT or ROLLBACK yet
   explicit State(sqlite3* db) : tx(db) {}
+  bool active() const { return pg ? pg_active : tx.active(); }
 };
 
 namespace {
@@ -49,6 +52,8 @@ SessionWriter::~SessionWriter() { Rollback(); }
 
 void SessionWriter::Rollback() {
   if (state_ && store_->impl()) {
+    if (state_->pg && state_->pg_active) internal::pg::Rollback(store_->impl());
+    state_->pg_active = false;
     state_->tx.Rollback();             // no-op when a failed COMMIT rolled back already
     store_->impl()->tile_ids.clear();  // tiles of the rolled back transaction are gone
     std::string ignored;
@@ -76,6 +81,42 @@ bool SessionWriter::AddSession(const SessionRecord& record, const std::vector<Ma
   impl->tile_ids.clear();  // another connection may have changed the tiles since
   int code = 0;
   std::string why;
+  if (impl->pg) {
+    state_->pg = true;
+    if (!internal::pg::Begin(impl, &why)) {
+      Fail(why);
+      return SetError(error, why);
+    }
+    state_->pg_active = true;
+    bool exists = false;
+    std::int64_t id = 0;
+    if (!internal::pg::InsertSession(impl, record, static_cast<std::int64_t>(vertices.size()), &id,
+                                     &exists, &why)) {
+      Fail(exists ? "session '" + record.name + "' exists" : why);
+      return SetError(error, exists ? "session '" + record.name +
+                                          "' is already in the map (remove it first or choose "
+                                          "another name)"
+                                    : why);
+    }
+    session_ = SessionId(id);
+    if (vertex_ids) vertex_ids->clear();
+    for (std::size_t i = 0; i < vertices.size(); ++i) {
+      const MapVertex& v = vertices[i];
+      if (!v.T_MB.translation().allFinite() || !v.T_MB.rotation().coeffs().allFinite()) {
+        Fail("vertex " + std::to_string(i) + ": pose is not finite");
+        return SetError(error, error_);
+      }
+      std::int64_t vid = 0;
+      if (!internal::pg::InsertVertex(impl, session_.value, v, &vid, &why)) {
+        Fail(why);
+        return SetError(error, why);
+      }
+      state_->vertices.insert(vid);
+      if (vertex_ids) vertex_ids->push_back(VertexId(vid));
+    }
+    if (session) *session = session_;
+    return true;
+  }
   if (!state_->tx.Begin(true, &why, &code)) {
     impl->SetStatusFromCode(code);
     Fail(why);
@@ -167,7 +208,7 @@ bool SessionWriter::AddElement(const std::string& layer, int kind, VertexId vert
                                int observation_count) {
   last_element_ = ElementId();
   if (!error_.empty()) return false;
-  if (!state_ || !state_->tx.active()) {
+  if (!state_ || !state_->active()) {
     Fail("Add* before AddSession (or after Commit)");
     return false;
   }
@@ -185,9 +226,20 @@ bool SessionWriter::AddElement(const std::string& layer, int kind, VertexId vert
   std::string why;
   std::int64_t layer_id = 0, tile = 0;
   if (!impl->LayerId(layer, kind, &layer_id, &why) ||
-      !impl->TileId(impl->TileOf(0.5 * (box[0] + box[3]), 0.5 * (box[1] + box[4])), &tile, &why)) {
+      (!impl->pg && !impl->TileId(impl->TileOf(0.5 * (box[0] + box[3]), 0.5 * (box[1] + box[4])), &tile, &why))) {
     Fail(why);
     return false;
+  }
+  if (impl->pg) {
+    std::int64_t id = 0;
+    if (!internal::pg::InsertElement(impl, layer_id, session_.value, vertex, box, data,
+                                     observation_count, &id, &why)) {
+      Fail(why);
+      return false;
+    }
+    last_element_ = ElementId(id);
+    ++elements_;
+    return true;
   }
   Statement* ins = impl->Prepared(
       "INSERT INTO elements(layer_id, session_id, vertex_id, tile_id, observations, data)"
@@ -306,7 +358,7 @@ void SessionWriter::UpdateLandmark(LandmarkId id, int added_observations,
                                    const std::vector<std::uint8_t>& extra_descriptors) {
   last_element_ = ElementId();
   if (!error_.empty()) return;
-  if (!state_ || !state_->tx.active()) {
+  if (!state_ || !state_->active()) {
     Fail("UpdateLandmark before AddSession (or after Commit)");
     return;
   }
@@ -315,6 +367,40 @@ void SessionWriter::UpdateLandmark(LandmarkId id, int added_observations,
   std::int64_t layer_id = 0;
   if (!impl->LayerId(layers::kLandmarks, 0, &layer_id, &why)) {
     Fail(why);
+    return;
+  }
+  if (impl->pg) {
+    std::vector<std::uint8_t> data;
+    std::int64_t observations = 0;
+    bool found = false;
+    VisualLandmark l;
+    if (!internal::pg::LockLandmark(impl, layer_id, id.value, &data, &observations, &found,
+                                    &why)) {
+      Fail(why);
+      return;
+    }
+    if (!found) {
+      Fail("UpdateLandmark: no landmark with id " + std::to_string(id.value));
+      return;
+    }
+    if (!internal::DecodeLandmark(data.data(), data.size(), &l)) {
+      Fail("UpdateLandmark: landmark " + std::to_string(id.value) + " has a corrupt payload");
+      return;
+    }
+    const std::size_t n = static_cast<std::size_t>(l.descriptor_bytes);
+    if (extra_descriptors.size() % n != 0 ||
+        (l.descriptors.size() + extra_descriptors.size()) / n > 65535) {
+      Fail("UpdateLandmark: extra descriptors must be a multiple of " + std::to_string(n) +
+           " bytes");
+      return;
+    }
+    l.descriptors.insert(l.descriptors.end(), extra_descriptors.begin(), extra_descriptors.end());
+    if (!internal::pg::UpdateLandmark(impl, layer_id, id.value, internal::EncodeLandmark(l),
+                                      observations + added_observations, &why)) {
+      Fail(why);
+      return;
+    }
+    last_element_ = ElementId(id.value);
     return;
   }
   Statement* get = impl->Prepared(
@@ -366,10 +452,18 @@ void SessionWriter::UpdateLandmark(LandmarkId id, int added_observations,
 
 bool SessionWriter::AdoptGeoReference(const GeoReference& geo, bool* adopted, std::string* error) {
   *adopted = false;
-  if (!state_ || !state_->tx.active()) return SetError(error, "AdoptGeoReference: no session was added");
+  if (!state_ || !state_->active()) return SetError(error, "AdoptGeoReference: no session was added");
   if (!error_.empty()) return SetError(error, error_);
   MapStore::Impl* impl = store_->impl();
   std::string why;
+  if (impl->pg) {
+    if (!internal::pg::AdoptGeoReference(impl, session_.value, geo, adopted, &why)) {
+      Fail(why);
+      return SetError(error, why);
+    }
+    geo_changed_ = geo_changed_ || *adopted;
+    return true;
+  }
   Statement* has_geo = impl->Prepared("SELECT COUNT(*) FROM meta WHERE key = 'geo_latitude_deg'", &why);
   Statement* others = impl->Prepared("SELECT COUNT(*) FROM sessions WHERE id != ?1", &why);
   if (!has_geo || !others) return SetError(error, why);
@@ -399,13 +493,24 @@ bool SessionWriter::AdoptGeoReference(const GeoReference& geo, bool* adopted, st
 }
 
 bool SessionWriter::Commit(std::string* error) {
-  if (!state_ || !state_->tx.active()) return SetError(error, "Commit: no session was added");
+  if (!state_ || !state_->active()) return SetError(error, "Commit: no session was added");
   if (!error_.empty()) {
     Rollback();
     return SetError(error, error_);
   }
   MapStore::Impl* impl = store_->impl();
   std::string why;
+  if (impl->pg) {
+    if (!internal::pg::FinishSession(impl, session_.value, elements_, &why) ||
+        !internal::pg::Commit(impl, &why)) {
+      Rollback();
+      return SetError(error, why);
+    }
+    state_->pg_active = false;
+    state_.reset();
+    if (geo_changed_ && !impl->LoadInfo(&why)) return SetError(error, why);
+    return true;
+  }
   Statement* count = impl->Prepared("UPDATE sessions SET element_count = ?1 WHERE id = ?2", &why);
   if (!count) return SetError(error, why);
   count->Bind(1, elements_);

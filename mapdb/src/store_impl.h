@@ -13,6 +13,7 @@
 
 #include "mozard/mapdb/map_store.h"
 #include "codec.h"
+#include "pg.h"
 #include "sqlite.h"
 
 namespace mozard::mapdb {
@@ -46,11 +47,24 @@ struct BoxedResult {
   std::vector<std::int64_t> generic_layer_ids;
 };
 
+/// One vertex of a session's path for the statistics (sorted by session, then stamp).
+struct PathPoint {
+  std::int64_t session;
+  double x, y;
+};
+/// Vertex counts, km driven and km of road (docs/mapdb.md, "Statistics") from the vertices of
+/// all sessions; `by_id` maps session ids to their entries of `stats->sessions`.
+void AccumulatePaths(const std::vector<PathPoint>& points,
+                     const std::map<std::int64_t, SessionStats*>& by_id, MapStats* stats);
+
 }  // namespace internal
 
 struct MapStore::Impl {
   sqlite3* db = nullptr;
+  /// Set when the map is a PostgreSQL/PostGIS database (pg_store.cpp); `db` is null then.
+  std::unique_ptr<internal::PgConnection> pg;
   std::string path;
+  std::string display;  ///< the location as messages show it (no password)
   bool read_only = true;
   OpenStatus status = OpenStatus::kOk;
   MapInfo info;
@@ -97,5 +111,60 @@ struct MapStore::Impl {
                      bool* none_known) const;
   void SetStatusFromCode(int code);
 };
+
+/// The PostgreSQL/PostGIS backend (pg_store.cpp): the same operations on the same `Impl` state
+/// (info, layers, status) as the SQLite code in map_store.cpp and session_writer.cpp, for a map
+/// whose location is a postgresql:// URL.
+namespace internal::pg {
+bool Create(MapStore::Impl* impl, const MapCreateOptions& options,
+            const ConnectionOptions& connection, std::string* error);
+bool Open(MapStore::Impl* impl, const ConnectionOptions& connection, std::string* error);
+bool LoadInfo(MapStore::Impl* impl, std::string* error);
+bool LoadLayers(MapStore::Impl* impl, std::string* error);
+std::int64_t DataVersion(const MapStore::Impl* impl);
+bool LayerId(MapStore::Impl* impl, const std::string& name, int create_kind, std::int64_t* id,
+             std::string* error);
+bool QueryBox(const MapStore::Impl* impl, const Box& box, const std::set<std::int64_t>& layer_ids,
+              const std::set<std::int64_t>& sessions, const Disc* disc, QueryResult* result,
+              BoxedResult* boxed, std::string* error);
+bool VerticesInBox(const MapStore::Impl* impl, const Box& box,
+                   const std::set<std::int64_t>& sessions, std::vector<MapVertex>* vertices,
+                   std::string* error);
+bool Sessions(const MapStore::Impl* impl, std::vector<SessionRecord>* sessions,
+              std::string* error);
+bool SessionVertices(const MapStore::Impl* impl, SessionId session,
+                     std::vector<MapVertex>* vertices, std::string* error);
+bool Tiles(const MapStore::Impl* impl, std::vector<TileKey>* tiles, std::string* error);
+bool Stats(const MapStore::Impl* impl, MapStats* stats, std::string* error);
+bool Check(const MapStore::Impl* impl, CheckReport* report, std::string* error);
+bool RemoveSession(MapStore::Impl* impl, SessionId session, std::string* error);
+bool Vacuum(MapStore::Impl* impl, std::string* error);
+
+// The session writer's steps, all inside the transaction that Begin opens.
+bool Begin(MapStore::Impl* impl, std::string* error);
+bool Commit(MapStore::Impl* impl, std::string* error);
+void Rollback(MapStore::Impl* impl);
+/// Inserts the session row; false with "exists" in `*exists` when the name is taken.
+bool InsertSession(MapStore::Impl* impl, const SessionRecord& record, std::int64_t vertex_count,
+                   std::int64_t* id, bool* exists, std::string* error);
+bool InsertVertex(MapStore::Impl* impl, std::int64_t session, const MapVertex& v, std::int64_t* id,
+                  std::string* error);
+bool InsertElement(MapStore::Impl* impl, std::int64_t layer_id, std::int64_t session,
+                   VertexId vertex, const double box[6], const std::vector<std::uint8_t>& data,
+                   int observations, std::int64_t* id, std::string* error);
+/// Reads a landmark and locks its row until the transaction ends (a second writer re-observing
+/// it waits, then reads what the first committed: no update is lost). `*found` false: no row.
+bool LockLandmark(MapStore::Impl* impl, std::int64_t layer_id, std::int64_t id,
+                  std::vector<std::uint8_t>* data, std::int64_t* observations, bool* found,
+                  std::string* error);
+bool UpdateLandmark(MapStore::Impl* impl, std::int64_t layer_id, std::int64_t id,
+                    const std::vector<std::uint8_t>& data, std::int64_t observations,
+                    std::string* error);
+/// Writes the geo-reference when the map has none and no other session (`*adopted`).
+bool AdoptGeoReference(MapStore::Impl* impl, std::int64_t session, const GeoReference& geo,
+                       bool* adopted, std::string* error);
+bool FinishSession(MapStore::Impl* impl, std::int64_t session, std::int64_t elements,
+                   std::string* error);
+}  // namespace internal::pg
 
 }  // namespace mozard::mapdb

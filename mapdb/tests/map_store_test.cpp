@@ -9,6 +9,7 @@
 
 #include "mozard/mapdb/codec.h"
 #include "store_impl.h"
+#include "pg_server.h"
 #include "test_util.h"
 #include "v2_map.h"
 
@@ -61,9 +62,30 @@ void RawExec(const std::string& path, const std::string& sql) {
   sqlite3_close(db);
 }
 
-TEST(MapStore, CreateAndReopenKeepsMetadata) {
-  TempDir dir;
-  const std::string path = dir.File("m.mzmap");
+/// The store's tests run on both backends: an SQLite file and a database of the tests' own
+/// PostgreSQL server (pg_server.h; skipped with the reason when it is not installed).
+class Store : public ::testing::TestWithParam<std::string> {
+ protected:
+  void SetUp() override {
+    if (pg() && !test::PgTestServer::Get().ok()) {
+      GTEST_SKIP() << test::PgTestServer::Get().skip_reason();
+    }
+  }
+  bool pg() const { return GetParam() == "postgresql"; }
+  /// A new map location: a file of the test's folder, or a new database.
+  std::string Location(const std::string& file) {
+    return pg() ? test::PgTestServer::Get().NewDatabase() : dir_.File(file);
+  }
+
+ private:
+  TempDir dir_;
+};
+
+INSTANTIATE_TEST_SUITE_P(Backends, Store, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& info) { return info.param; });
+
+TEST_P(Store, CreateAndReopenKeepsMetadata) {
+  const std::string path = Location("m.mzmap");
   { MapStore s = NewMap(path, 75.0); }
   MapStore s;
   std::string error;
@@ -123,9 +145,8 @@ TEST(MapStore, OpenReportsMissingNotAMapAndNewerSchema) {
   EXPECT_NE(error.find("99"), std::string::npos);
 }
 
-TEST(MapStore, EveryElementTypeRoundTrips) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, EveryElementTypeRoundTrips) {
+  MapStore s = NewMap(Location("m.mzmap"));
   SessionWriter w(&s);
   SessionId sid;
   std::vector<VertexId> vids;
@@ -219,9 +240,8 @@ TEST(MapStore, EveryElementTypeRoundTrips) {
   EXPECT_NE(std::find(layers.begin(), layers.end(), "poles"), layers.end());
 }
 
-TEST(MapStore, DiscQueryFiltersByGeometryLayerAndSession) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, DiscQueryFiltersByGeometryLayerAndSession) {
+  MapStore s = NewMap(Location("m.mzmap"));
   const SessionId a = AddRoad(s, "a", 0.0, 100);
   const SessionId b = AddRoad(s, "b", 1000.0, 100);
   std::string error;
@@ -261,9 +281,8 @@ TEST(MapStore, DiscQueryFiltersByGeometryLayerAndSession) {
   EXPECT_FALSE(s.Query(q, &r, &error));
 }
 
-TEST(MapStore, BoxesAreConservativeFarFromTheOrigin) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, BoxesAreConservativeFarFromTheOrigin) {
+  MapStore s = NewMap(Location("m.mzmap"));
   SessionWriter w(&s);
   std::string error;
   ASSERT_TRUE(w.AddSession(test::Rec("far"), Road(123456.789, -98765.4321, 0, 2), nullptr, nullptr,
@@ -283,9 +302,8 @@ TEST(MapStore, BoxesAreConservativeFarFromTheOrigin) {
   EXPECT_TRUE(report.ok);
 }
 
-TEST(MapStore, NearVerticesAppliesRadiusYawAndOrder) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, NearVerticesAppliesRadiusYawAndOrder) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::string error;
   {
     SessionWriter w(&s);
@@ -323,9 +341,8 @@ TEST(MapStore, NearVerticesAppliesRadiusYawAndOrder) {
   EXPECT_NEAR(v[0].T_MB.translation().x(), 10.0, 1e-9);
 }
 
-TEST(MapStore, TileQueryReturnsEverythingMeetingTheTile) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"), 50.0);
+TEST_P(Store, TileQueryReturnsEverythingMeetingTheTile) {
+  MapStore s = NewMap(Location("m.mzmap"), 50.0);
   AddRoad(s, "a", 0.0, 100);
   std::string error;
   QueryResult r;
@@ -341,9 +358,8 @@ TEST(MapStore, TileQueryReturnsEverythingMeetingTheTile) {
   EXPECT_EQ(tiles.size(), 2u);
 }
 
-TEST(MapStore, AWriterWithoutCommitLeavesNothing) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, AWriterWithoutCommitLeavesNothing) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::string error;
   {
     SessionWriter w(&s);
@@ -365,9 +381,8 @@ TEST(MapStore, AWriterWithoutCommitLeavesNothing) {
   EXPECT_TRUE(report.ok);
 }
 
-TEST(MapStore, AFailedAddMakesCommitFailAndRollsBack) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, AFailedAddMakesCommitFailAndRollsBack) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::vector<VertexId> other_ids;
   AddRoad(s, "other", 0, 10, &other_ids);
   std::string error;
@@ -400,9 +415,8 @@ TEST(MapStore, AFailedAddMakesCommitFailAndRollsBack) {
   EXPECT_NE(e3.find("already"), std::string::npos);
 }
 
-TEST(MapStore, UpdateLandmarkAddsObservationsAndDescriptors) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, UpdateLandmarkAddsObservationsAndDescriptors) {
+  MapStore s = NewMap(Location("m.mzmap"));
   AddRoad(s, "a", 0, 10);
   std::string error;
   QueryResult r;
@@ -428,9 +442,8 @@ TEST(MapStore, UpdateLandmarkAddsObservationsAndDescriptors) {
   EXPECT_EQ(r.landmarks[0].descriptors.size(), 64u);
 }
 
-TEST(MapStore, RemoveSessionRemovesEverythingOfItOnly) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, RemoveSessionRemovesEverythingOfItOnly) {
+  MapStore s = NewMap(Location("m.mzmap"));
   const SessionId a = AddRoad(s, "a", 0, 100);
   const SessionId b = AddRoad(s, "b", 2, 100);
   std::string error;
@@ -451,9 +464,8 @@ TEST(MapStore, RemoveSessionRemovesEverythingOfItOnly) {
   EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
 }
 
-TEST(MapStore, StatsCountLayersBytesAndKilometres) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, StatsCountLayersBytesAndKilometres) {
+  MapStore s = NewMap(Location("m.mzmap"));
   AddRoad(s, "a", 0, 1001);    // 1 km
   AddRoad(s, "b", 0.5, 1001);  // the same road again
   MapStats stats;
@@ -489,9 +501,8 @@ TEST(MapStore, StatsCountLayersBytesAndKilometres) {
   EXPECT_GT(stats.tiles, 0);
 }
 
-TEST(MapStore, ASessionDrivingARoadThereAndBackCoversItOnce) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, ASessionDrivingARoadThereAndBackCoversItOnce) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::vector<MapVertex> path = Road(0, 0, 0, 501);      // 500 m east
   std::vector<MapVertex> back = Road(500, 1.0, M_PI, 501);  // and back, a lane over
   for (auto& v : back) v.stamp = Stamp(v.stamp.ns + 100000000000ll);
@@ -679,9 +690,8 @@ TEST(MapStore, Version2MapIsMigratedToOneRTreePerLayerAndItsOldPayloadsStayReada
   EXPECT_FALSE(r.curb_splines.empty());
 }
 
-TEST(MapStore, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) {
-  TempDir dir;
-  const std::string path = dir.File("m.mzmap");
+TEST_P(Store, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) {
+  const std::string path = Location("m.mzmap");
   MapStore s = NewMap(path);
   std::string error;
   GenericElement g;
@@ -722,7 +732,9 @@ TEST(MapStore, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) 
   ASSERT_TRUE(reader.Check(&report, &error)) << error;
   EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
   bool noted = false;
-  for (const auto& n : report.notes) noted = noted || n.find("R*Tree") != std::string::npos;
+  for (const auto& n : report.notes) {
+    noted = noted || n.find(pg() ? "GiST" : "R*Tree") != std::string::npos;
+  }
   EXPECT_TRUE(noted);
 }
 
@@ -778,6 +790,70 @@ TEST(MapStore, ReadersSeeTheLastCommitWhileAWriterWritesAndLockedWritersReportIt
   EXPECT_NE(reader.DataVersion(), before);
   ASSERT_TRUE(reader.Sessions(&sessions, &error));
   EXPECT_EQ(sessions.size(), 2u);
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
+
+namespace mozard::mapdb {
+namespace {
+
+// Bad locations of the PostgreSQL backend: each gives the store's status and a message that
+// names the location without its password.
+TEST(PostgresStore, UnreachableWrongPasswordNoSchemaAndExistingMapAreClearErrors) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  MapStore s;
+  std::string error;
+  // No server on that port (the test server's port + 1 is not ours; 1 is reserved and closed).
+  const std::string nowhere = "postgresql://mozard:hunter2@127.0.0.1:1/x?connect_timeout=2";
+  EXPECT_FALSE(s.Open(nowhere, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  EXPECT_NE(error.find("cannot reach the server"), std::string::npos) << error;
+  EXPECT_NE(error.find("postgresql://mozard:***@127.0.0.1:1/x"), std::string::npos) << error;
+  EXPECT_EQ(error.find("hunter2"), std::string::npos) << error;
+
+  const std::string db = server.NewDatabase();
+  const std::string wrong = server.Url(db.substr(db.rfind('/') + 1), "not-the-password");
+  EXPECT_FALSE(s.Open(wrong, OpenMode::kReadWrite, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  EXPECT_NE(error.find("authentication failed"), std::string::npos) << error;
+  EXPECT_EQ(error.find("not-the-password"), std::string::npos) << error;
+  EXPECT_FALSE(s.Create(wrong, {}, &error));
+  EXPECT_EQ(error.find("not-the-password"), std::string::npos) << error;
+
+  EXPECT_FALSE(s.Open(server.Url("no_such_database"), OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  EXPECT_NE(error.find("no_such_database"), std::string::npos) << error;
+
+  // A database without the schema is not a map; after Create it is, and a second Create refuses.
+  EXPECT_FALSE(s.Open(db, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kNotAMap);
+  EXPECT_NE(error.find("not a MOZARD map"), std::string::npos) << error;
+  EXPECT_EQ(error.find(test::PgTestServer::kPassword), std::string::npos) << error;
+  ASSERT_TRUE(s.Create(db, {}, &error)) << error;
+  MapStore again;
+  EXPECT_FALSE(again.Create(db, {}, &error));
+  EXPECT_EQ(again.status(), OpenStatus::kExists);
+
+  // A newer schema is refused; a read-only open cannot write.
+  std::string why;
+  ASSERT_TRUE(test::PgTestServer::Exec(db, "UPDATE schema_version SET version = 99", &why)) << why;
+  EXPECT_FALSE(again.Open(db, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(again.status(), OpenStatus::kNewerSchema);
+  ASSERT_TRUE(test::PgTestServer::Exec(db, "UPDATE schema_version SET version = 3", &why)) << why;
+  ASSERT_TRUE(again.Open(db, OpenMode::kReadOnly, &error)) << error;
+  SessionWriter w(&again);
+  EXPECT_FALSE(w.AddSession(test::Rec("a"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+}
+
+TEST(PostgresStore, RedactLocationHidesPasswords) {
+  EXPECT_EQ(internal::RedactLocation("postgresql://u:secret@h:5432/db"),
+            "postgresql://u:***@h:5432/db");
+  EXPECT_EQ(internal::RedactLocation("postgresql://h/db?user=u&password=secret&sslmode=require"),
+            "postgresql://h/db?user=u&password=***&sslmode=require");
+  EXPECT_EQ(internal::RedactLocation("postgresql://u@h/db"), "postgresql://u@h/db");
+  EXPECT_EQ(internal::RedactLocation("/maps/a:b@c.mzmap"), "/maps/a:b@c.mzmap");
 }
 
 }  // namespace

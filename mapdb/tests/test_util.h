@@ -18,9 +18,10 @@ class TempDir {
  public:
   TempDir() {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    std::string name = info ? info->name() : "x";
+    std::replace(name.begin(), name.end(), '/', '_');  // parametrized tests: "Name/param"
     path_ = std::filesystem::temp_directory_path() /
-            ("mozard_mapdb_" + std::string(info ? info->name() : "x") + "_" +
-             std::to_string(::getpid()));
+            ("mozard_mapdb_" + name + "_" + std::to_string(::getpid()));
     std::filesystem::remove_all(path_);
     std::filesystem::create_directories(path_);
   }
