@@ -101,6 +101,13 @@ const char* ToString(OpenStatus status) {
   return "?";
 }
 
+bool IsDatabaseUrl(const std::string& location) {
+  return internal::IsPostgresLocation(location);
+}
+std::string PrintableLocation(const std::string& location) {
+  return internal::RedactLocation(location);
+}
+
 bool MapCreateOptions::IsValid(std::string* error) const {
   if (!(tile_size_m > 0.0) || !std::isfinite(tile_size_m)) {
     return SetError(error, "tile_size_m: must be a positive number of metres");

@@ -130,7 +130,7 @@ int RunCreate(const Common& c, const CreateArgs& a) {
   ConnectionOptions conn;
   conn.busy_timeout_ms = c.busy_timeout_ms;
   if (!store.Create(c.map, o, &error, conn)) return Fail(ExitCodeOf(store.status()), error);
-  std::printf("created %s (tile size %g m, schema version %d)\n", c.map.c_str(), o.tile_size_m,
+  std::printf("created %s (tile size %g m, schema version %d)\n", PrintableLocation(c.map).c_str(), o.tile_size_m,
               kSchemaVersion);
   return kOk;
 }
@@ -326,7 +326,7 @@ int RunStats(const Common& c) {
                           {"bytes", s.bytes},
                           {"layers", LayersJson(s.layers, s.trajectory_km)}});
     }
-    nlohmann::json j = {{"map", c.map},
+    nlohmann::json j = {{"map", PrintableLocation(c.map)},
                         {"name", st.info.name},
                         {"schema_version", st.info.schema_version},
                         {"tile_size_m", st.info.tile_size_m},
@@ -341,7 +341,7 @@ int RunStats(const Common& c) {
     std::cout << j.dump(2) << "\n";
     return kOk;
   }
-  std::printf("map %s  '%s'  schema %d  tile %g m  %lld tiles  %.1f MiB\n", c.map.c_str(),
+  std::printf("map %s  '%s'  schema %d  tile %g m  %lld tiles  %.1f MiB\n", PrintableLocation(c.map).c_str(),
               st.info.name.c_str(), st.info.schema_version, st.info.tile_size_m,
               static_cast<long long>(st.tiles), static_cast<double>(st.file_bytes) / (1 << 20));
   std::printf("%lld sessions, %lld vertices, %.3f km driven, %.3f km of road\n\n",
@@ -535,7 +535,7 @@ int RunCheck(const Common& c) {
   } else {
     for (const auto& n : report.notes) std::printf("  %s\n", n.c_str());
     for (const auto& p : report.problems) std::printf("PROBLEM: %s\n", p.c_str());
-    std::printf("%s: %s\n", c.map.c_str(), report.ok ? "ok" : "PROBLEMS FOUND");
+    std::printf("%s: %s\n", PrintableLocation(c.map).c_str(), report.ok ? "ok" : "PROBLEMS FOUND");
   }
   return report.ok ? kOk : kFailed;
 }
@@ -549,7 +549,7 @@ int RunVacuum(const Common& c) {
   if (!store.Vacuum(&error)) return StoreFail(store, error);
   MapStats after;
   store.Stats(&after, &error);
-  std::printf("vacuumed %s: %.2f MiB -> %.2f MiB\n", c.map.c_str(),
+  std::printf("vacuumed %s: %.2f MiB -> %.2f MiB\n", PrintableLocation(c.map).c_str(),
               static_cast<double>(before.file_bytes) / (1 << 20),
               static_cast<double>(after.file_bytes) / (1 << 20));
   return kOk;
@@ -573,7 +573,7 @@ int Main(int argc, char** argv) {
                  "How long to wait for another writer's lock [ms]")
       ->check(CLI::NonNegativeNumber);
   auto add_map = [&](CLI::App* cmd) {
-    cmd->add_option("map", common.map, "The map file")->required();
+    cmd->add_option("map", common.map, "The map: an SQLite file, or a postgresql:// URL")->required();
   };
   auto add_json = [&](CLI::App* cmd) {
     cmd->add_flag("--json", common.json, "Print JSON instead of a table");

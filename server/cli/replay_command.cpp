@@ -108,7 +108,7 @@ int RunReplayCommand(ReplayArgs& args) {
 
 MOZARD_COMMAND(replay, "Run a recorded session through the localizer against a map", [](CLI::App& app) {
   auto args = std::make_shared<ReplayArgs>();
-  app.add_option("--map", args->map, "Map database (mozard-map create / add-session)")->required();
+  app.add_option("--map", args->map, "Map database: a file or a postgresql:// URL (mozard-map create / add-session)")->required();
   app.add_option("--session", args->options.session_dir, "Session directory (docs/formats.md)")
       ->required();
   app.add_option("--plugins", args->plugins,

@@ -3,7 +3,7 @@
 if(MOZARD_BUILD_TESTS AND TARGET mozard-map)
   mozard_add_test(NAME mapdb_integration_tests
     SOURCES add_session_test.cpp cli_test.cpp kill_test.cpp
-    LIBS mozard::mapdb_import SQLite::SQLite3 nlohmann_json::nlohmann_json
+    LIBS mozard::mapdb_import SQLite::SQLite3 PostgreSQL::PostgreSQL nlohmann_json::nlohmann_json
     LABELS integration
     TIMEOUT 180)
   target_include_directories(mapdb_integration_tests PRIVATE ${PROJECT_SOURCE_DIR}/mapdb/tests

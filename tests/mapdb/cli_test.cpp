@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "mozard/core/config.h"
+#include "pg_server.h"
 #include "session_fixture.h"
 #include "test_util.h"
 #include "v2_map.h"
@@ -43,6 +44,14 @@ class Cli : public ::testing::Test {
   }
   std::string F(const std::string& name) { return dir_.File(name); }
   std::string Map() {
+    if (pg_) {
+      // A database of the tests' own PostgreSQL server (CliBackends).
+      if (pg_map_.empty()) {
+        pg_map_ = test::PgTestServer::Get().NewDatabase();
+        EXPECT_EQ(Run("create " + pg_map_ + " --tile-size 20 --name cli").code, 0);
+      }
+      return pg_map_;
+    }
     const std::string m = F("m.mzmap");
     if (!std::filesystem::exists(m)) {
       EXPECT_EQ(Run("create " + m + " --tile-size 20 --name cli").code, 0);
@@ -62,7 +71,22 @@ class Cli : public ::testing::Test {
     sqlite3_close(db);
   }
   TempDir dir_;
+  bool pg_ = false;
+  std::string pg_map_;
 };
+
+/// The commands that work on either backend, run on an SQLite file and on a PostgreSQL database.
+class CliBackends : public Cli, public ::testing::WithParamInterface<std::string> {
+ protected:
+  void SetUp() override {
+    pg_ = GetParam() == "postgresql";
+    if (pg_ && !test::PgTestServer::Get().ok()) {
+      GTEST_SKIP() << test::PgTestServer::Get().skip_reason();
+    }
+  }
+};
+INSTANTIATE_TEST_SUITE_P(Backends, CliBackends, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& info) { return info.param; });
 
 TEST_F(Cli, CreateAndItsBadInput) {
   EXPECT_EQ(Run("create " + F("a.mzmap") + " --tile-size 50 --geo 49 8.4 100").code, 0);
@@ -79,7 +103,7 @@ TEST_F(Cli, CreateAndItsBadInput) {
   EXPECT_EQ(Run("--help").code, 0);
 }
 
-TEST_F(Cli, AddSessionsListStatsQueryAndRemove) {
+TEST_P(CliBackends, AddSessionsListStatsQueryAndRemove) {
   const std::string m = Map();
   Result r = Run("add-session " + m + " " + Session("s1") + " --json --plugins raw");
   ASSERT_EQ(r.code, 0) << r.err;
@@ -396,6 +420,39 @@ TEST_F(Cli, CheckReportsProblemsWithExitCodeOne) {
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_FALSE(j["ok"].get<bool>());
   EXPECT_FALSE(j["problems"].empty());
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
+
+namespace mozard::mapdb {
+namespace {
+
+// A PostgreSQL location that cannot be used: the exit codes of docs/mapdb.md and messages that
+// name the location without its password.
+TEST_F(Cli, PostgresLocationsBadInput) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  Result r = Run("stats postgresql://mozard:hunter2@127.0.0.1:1/x?connect_timeout=2");
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("cannot reach the server"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("mozard:***@127.0.0.1:1/x"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("hunter2"), std::string::npos) << r.err;
+  const std::string db = server.NewDatabase();
+  const std::string name = db.substr(db.rfind('/') + 1);
+  r = Run("sessions " + server.Url(name, "wrong-secret"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("authentication failed"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("wrong-secret"), std::string::npos) << r.err;
+  r = Run("check " + db);  // a database without the schema
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_NE(r.err.find("not a MOZARD map"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find(test::PgTestServer::kPassword), std::string::npos) << r.err;
+  r = Run("create " + db);
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.out.find(test::PgTestServer::kPassword), std::string::npos) << r.out;
+  EXPECT_EQ(Run("create " + db).code, 7);
+  EXPECT_EQ(Run("check " + db).code, 0);
 }
 
 }  // namespace

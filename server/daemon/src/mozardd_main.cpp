@@ -19,6 +19,7 @@
 
 #include "http_api.h"
 #include "mozard/core/command.h"
+#include "mozard/mapdb/map_store.h"
 #include "service.h"
 
 namespace {
@@ -44,7 +45,10 @@ int Run(const std::string& config_path, const std::string& map, const std::strin
     std::fprintf(stderr, "mozardd: %s\n", error.c_str());
     return cli::kExitBadInput;
   }
-  if (!map.empty()) config.daemon.map = std::filesystem::absolute(map).string();
+  if (!map.empty()) {
+    config.daemon.map =
+        mapdb::IsDatabaseUrl(map) ? map : std::filesystem::absolute(map).string();
+  }
   if (!bind.empty()) config.daemon.bind = bind;
   if (port >= 0) config.daemon.port = port;
   if (const char* env = std::getenv("MOZARD_TOKEN"); env && *env) config.daemon.token = env;
@@ -66,7 +70,7 @@ int Run(const std::string& config_path, const std::string& map, const std::strin
   }
   // The first line on stdout (tests and scripts read the port from it).
   std::printf("mozardd: listening on http://%s:%d (map %s, plugins:", config.daemon.bind.c_str(),
-              bound, config.daemon.map.c_str());
+              bound, mapdb::PrintableLocation(config.daemon.map).c_str());
   for (const auto& name : service->plugin_names()) std::printf(" %s", name.c_str());
   std::printf(")\n");
   std::fflush(stdout);
@@ -102,7 +106,7 @@ int main(int argc, char** argv) {
   std::string config_path, map, bind, log_level = "info";
   int port = -1;
   app.add_option("--config", config_path, "Daemon config (config/mozardd.yaml)")->required();
-  app.add_option("--map", map, "Map file (overrides daemon.map)");
+  app.add_option("--map", map, "Map file or postgresql:// URL (overrides daemon.map)");
   app.add_option("--bind", bind, "Listen address (overrides daemon.bind; default 127.0.0.1)");
   app.add_option("--port", port, "Port (overrides daemon.port; 0 = any free port)")
       ->check(CLI::Range(0, 65535));

@@ -93,7 +93,8 @@ bool LoadDaemonConfig(const std::string& path, DaemonConfig* config, std::string
   config::Section daemon = root.Child("daemon");
   ReadOptions(daemon, &c.daemon);
   if (!root.Finish(error)) return false;
-  c.daemon.map = Resolve(path, c.daemon.map);
+  // A relative map path is relative to the config file; a database URL stays as it is.
+  if (!mapdb::IsDatabaseUrl(c.daemon.map)) c.daemon.map = Resolve(path, c.daemon.map);
   c.daemon.localizer = Resolve(path, c.daemon.localizer);
   c.daemon.rig = Resolve(path, c.daemon.rig);
   if (!server::LoadLocalizerConfig(c.daemon.localizer, c.daemon.plugins, &c.localizer, error)) {

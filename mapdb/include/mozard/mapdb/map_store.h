@@ -47,6 +47,12 @@ enum class OpenStatus {
 };
 const char* ToString(OpenStatus status);
 
+/// True when a map location names a PostgreSQL/PostGIS database (`postgresql://` or
+/// `postgres://` URL, docs/mapdb.md); anything else is the path of an SQLite map file.
+bool IsDatabaseUrl(const std::string& location);
+/// The location as it may be printed or logged: a password in a URL is replaced by `***`.
+std::string PrintableLocation(const std::string& location);
+
 /// Options of a new map, fixed at creation.
 struct MapCreateOptions {
   double tile_size_m = 100.0;  ///< edge of the square tiles [m], > 0
