@@ -120,6 +120,20 @@ bool CreateLayerTable(Impl* impl, std::int64_t id, std::string* error) {
                   "creating the table of layer " + std::to_string(id), error);
 }
 
+/// The writers' lock on the state they share: the layer list, landmarks re-observed by several
+/// sessions and the geo-reference. A writer takes it at its first such change and holds it to its
+/// commit, so those changes are serialized (no update lost) while writers that only add their own
+/// rows run in parallel. One lock for all three: writers cannot deadlock over them.
+bool LockShared(Impl* impl, std::string* error) {
+  if (impl->pg_shared_lock) return true;
+  if (!Run(impl, "SELECT pg_advisory_xact_lock(hashtext('mozard-map shared state'))", {},
+           "waiting for the writers' shared-state lock", nullptr, error)) {
+    return false;
+  }
+  impl->pg_shared_lock = true;
+  return true;
+}
+
 std::string ConnectFailure(const std::string& why) {
   if (why.find("password") != std::string::npos ||
       why.find("authentication") != std::string::npos) {
@@ -435,8 +449,7 @@ bool LayerId(Impl* impl, const std::string& name, int create_kind, std::int64_t*
     // Two writers registering the same layer: the second waits for the first's commit here and
     // then finds its row (READ COMMITTED reads what committed before each statement).
     PgResult r;
-    if (!Run(impl, "SELECT pg_advisory_xact_lock(hashtext('mozard-map layers'))", {},
-             "locking the layers", nullptr, error) ||
+    if (!LockShared(impl, error) ||
         !Run(impl, "SELECT id, kind FROM layers WHERE name = $1", PgParams().Add(name),
              "reading layers", &r, error)) {
       return false;
@@ -809,14 +822,17 @@ bool Vacuum(Impl* impl, std::string* error) {
 }
 
 bool Begin(Impl* impl, std::string* error) {
+  impl->pg_shared_lock = false;
   return RunPlain(impl, "BEGIN", "starting the transaction", error);
 }
 
 bool Commit(Impl* impl, std::string* error) {
+  impl->pg_shared_lock = false;
   return RunPlain(impl, "COMMIT", "committing", error);
 }
 
 void Rollback(Impl* impl) {
+  impl->pg_shared_lock = false;
   if (impl->pg && PQtransactionStatus(impl->pg->get()) != PQTRANS_IDLE) {
     std::string ignored;
     impl->pg->Exec("ROLLBACK", "", &ignored);
@@ -915,6 +931,7 @@ bool LockLandmark(Impl* impl, std::int64_t layer_id, std::int64_t id,
                   std::vector<std::uint8_t>* data, std::int64_t* observations, bool* found,
                   std::string* error) {
   PgResult r;
+  if (!LockShared(impl, error)) return false;
   if (!Run(impl,
            "SELECT data, observations FROM " + LayerTable(layer_id) + " WHERE id = $1 FOR UPDATE",
            PgParams().Add(id), "reading landmark " + std::to_string(id), &r, error)) {
@@ -942,8 +959,7 @@ bool AdoptGeoReference(Impl* impl, std::int64_t session, const GeoReference& geo
   *adopted = false;
   PgResult r;
   // Serialized with other writers adopting one (the first session's wins).
-  if (!Run(impl, "SELECT pg_advisory_xact_lock(hashtext('mozard-map geo'))", {},
-           "locking the geo-reference", nullptr, error) ||
+  if (!LockShared(impl, error) ||
       !Run(impl,
            "SELECT (SELECT count(*) FROM meta WHERE key = 'geo_latitude_deg'),"
            " (SELECT count(*) FROM sessions WHERE id <> $1)",

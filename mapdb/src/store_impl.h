@@ -65,6 +65,8 @@ struct MapStore::Impl {
   std::unique_ptr<internal::PgConnection> pg;
   std::string path;
   std::string display;  ///< the location as messages show it (no password)
+  /// PostgreSQL: this transaction holds the writers' shared-state lock (pg_store.cpp).
+  bool pg_shared_lock = false;
   bool read_only = true;
   OpenStatus status = OpenStatus::kOk;
   MapInfo info;

@@ -4,7 +4,10 @@
 
 #include <sqlite3.h>
 
+#include <atomic>
+#include <chrono>
 #include <fstream>
+#include <thread>
 #include <random>
 
 #include "mozard/mapdb/codec.h"
@@ -845,6 +848,119 @@ TEST(PostgresStore, UnreachableWrongPasswordNoSchemaAndExistingMapAreClearErrors
   ASSERT_TRUE(again.Open(db, OpenMode::kReadOnly, &error)) << error;
   SessionWriter w(&again);
   EXPECT_FALSE(w.AddSession(test::Rec("a"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+}
+
+// Concurrent writers on PostgreSQL: writers in different regions proceed in parallel; writers
+// that re-observe the same landmarks are serialized, so no observation is lost.
+TEST(PostgresStore, ConcurrentWritersProceedInParallelAndLoseNothing) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  const std::string db = server.NewDatabase();
+  MapStore base = NewMap(db);
+  std::string error;
+  std::vector<LandmarkId> shared;  // observed by the base session, re-observed by all others
+  {
+    SessionWriter w(&base);
+    ASSERT_TRUE(w.AddSession(test::Rec("base"), Road(0, 0, 0, 40), nullptr, nullptr, &error));
+    for (int i = 0; i < 20; ++i) {
+      w.AddLandmark(Landmark(2.0 * i, 5.0));
+      shared.push_back(LandmarkId(w.last_element_id().value));
+    }
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  auto open = [&](MapStore* s) {
+    std::string e;
+    ASSERT_TRUE(s->Open(db, OpenMode::kReadWrite, &e)) << e;
+  };
+  const std::vector<std::uint8_t> extra(32, 9);
+  {
+    // Different regions: B commits while A's transaction is open.
+    MapStore a, b;
+    open(&a);
+    open(&b);
+    SessionWriter wa(&a), wb(&b);
+    ASSERT_TRUE(wa.AddSession(test::Rec("A"), Road(1000, 0, 0, 10), nullptr, nullptr, &error));
+    wa.AddCurbSpline(Spline(1000, 3));
+    ASSERT_TRUE(wb.AddSession(test::Rec("B"), Road(2000, 0, 0, 10), nullptr, nullptr, &error));
+    wb.AddCurbSpline(Spline(2000, 3));
+    ASSERT_TRUE(wb.Commit(&error)) << error;
+    ASSERT_TRUE(wa.Commit(&error)) << error;
+  }
+  {
+    // The same landmark: D cannot finish while C holds it; after C's commit D adds to it.
+    MapStore c, d;
+    open(&c);
+    open(&d);
+    SessionWriter wc(&c);
+    ASSERT_TRUE(wc.AddSession(test::Rec("C"), Road(0, 1, 0, 5), nullptr, nullptr, &error));
+    wc.UpdateLandmark(shared[0], 1, extra);
+    ASSERT_TRUE(wc.ok()) << wc.error();
+    std::atomic<bool> done{false};
+    bool d_ok = false;
+    std::string d_error;
+    std::thread t([&] {
+      SessionWriter wd(&d);
+      d_ok = wd.AddSession(test::Rec("D"), Road(0, 2, 0, 5), nullptr, nullptr, &d_error);
+      wd.UpdateLandmark(shared[0], 1, extra);
+      d_ok = d_ok && wd.Commit(&d_error);
+      done = true;
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    EXPECT_FALSE(done.load());  // waiting for C's lock
+    ASSERT_TRUE(wc.Commit(&error)) << error;
+    t.join();
+    EXPECT_TRUE(d_ok) << d_error;
+  }
+  // Four writers at once, each in its own region, all re-observing the 20 shared landmarks.
+  constexpr int kWriters = 4, kSplines = 50;
+  std::atomic<int> ready{0};
+  std::vector<std::string> errors(kWriters);
+  std::vector<std::thread> threads;
+  for (int k = 0; k < kWriters; ++k) {
+    threads.emplace_back([&, k] {
+      MapStore s;
+      std::string& e = errors[static_cast<std::size_t>(k)];
+      if (!s.Open(db, OpenMode::kReadWrite, &e)) return;
+      SessionWriter w(&s);
+      const double x0 = 3000.0 + 1000.0 * k;
+      if (!w.AddSession(test::Rec("w" + std::to_string(k)), Road(x0, 0, 0, 100), nullptr,
+                        nullptr, &e)) {
+        return;
+      }
+      ready++;
+      while (ready.load() < kWriters) std::this_thread::yield();  // all transactions open
+      for (int i = 0; i < kSplines; ++i) w.AddCurbSpline(Spline(x0 + 2.0 * i, 3));
+      // Each writer re-observes them in its own order (no deadlock: one shared-state lock).
+      for (int i = 0; i < 20; ++i) {
+        w.UpdateLandmark(shared[static_cast<std::size_t>((i + 5 * k) % 20)], 1,
+                         std::vector<std::uint8_t>(32, static_cast<std::uint8_t>(k)));
+      }
+      if (!w.Commit(&e)) return;
+      e = "ok";
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (const auto& e : errors) EXPECT_EQ(e, "ok");
+  std::vector<SessionRecord> sessions;
+  ASSERT_TRUE(base.Sessions(&sessions, &error)) << error;
+  EXPECT_EQ(sessions.size(), 9u);
+  QueryResult r;
+  ASSERT_TRUE(base.SessionElements(sessions[0].id, {layers::kLandmarks}, &r, &error)) << error;
+  ASSERT_EQ(r.landmarks.size(), 20u);
+  for (const auto& l : r.landmarks) {
+    const int extra_observations = kWriters + (l.id == shared[0] ? 2 : 0);
+    EXPECT_EQ(l.observation_count, 3 + extra_observations) << l.id.value;
+    EXPECT_EQ(l.descriptors.size(), 32u * static_cast<std::size_t>(1 + extra_observations));
+  }
+  for (int k = 0; k < kWriters; ++k) {
+    SessionRecord rec;
+    ASSERT_TRUE(base.FindSession("w" + std::to_string(k), &rec, &error));
+    ASSERT_TRUE(base.SessionElements(rec.id, {}, &r, &error)) << error;
+    EXPECT_EQ(r.curb_splines.size(), static_cast<std::size_t>(kSplines));
+  }
+  CheckReport report;
+  ASSERT_TRUE(base.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
 }
 
 TEST(PostgresStore, RedactLocationHidesPasswords) {
