@@ -2,6 +2,7 @@
 // reloading after another connection commits.
 #include "mozard/mapdb/tile_cache.h"
 
+#include "pg_server.h"
 #include "test_util.h"
 
 namespace mozard::mapdb {
@@ -13,8 +14,7 @@ using test::Road;
 using test::Spline;
 using test::TempDir;
 
-std::string MakeMap(const TempDir& dir, int sessions = 2) {
-  const std::string path = dir.File("m.mzmap");
+std::string MakeMapAt(const std::string& path, int sessions) {
   MapStore s;
   MapCreateOptions o;
   o.tile_size_m = 20.0;
@@ -40,7 +40,28 @@ std::string MakeMap(const TempDir& dir, int sessions = 2) {
   return path;
 }
 
-TEST(TileCache, AnswersLikeTheStore) {
+std::string MakeMap(const TempDir& dir, int sessions = 2) {
+  return MakeMapAt(dir.File("m.mzmap"), sessions);
+}
+
+/// The cache on either backend: an SQLite file or a database of the tests' PostgreSQL server.
+class CacheOnBackends : public ::testing::TestWithParam<std::string> {
+ protected:
+  void SetUp() override {
+    if (GetParam() == "postgresql" && !test::PgTestServer::Get().ok()) {
+      GTEST_SKIP() << test::PgTestServer::Get().skip_reason();
+    }
+  }
+  std::string MakeMap(const TempDir& dir, int sessions = 2) {
+    return MakeMapAt(GetParam() == "postgresql" ? test::PgTestServer::Get().NewDatabase()
+                                                : dir.File("m.mzmap"),
+                     sessions);
+  }
+};
+INSTANTIATE_TEST_SUITE_P(Backends, CacheOnBackends, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& info) { return info.param; });
+
+TEST_P(CacheOnBackends, AnswersLikeTheStore) {
   TempDir dir;
   const std::string path = MakeMap(dir);
   MapStore store;
@@ -85,7 +106,7 @@ std::vector<std::int64_t> ViewIds(const std::vector<const T*>& v) {
   return ids;
 }
 
-TEST(TileCache, ViewsAnswerLikeTheStoreForEveryIndexGrid) {
+TEST_P(CacheOnBackends, ViewsAnswerLikeTheStoreForEveryIndexGrid) {
   TempDir dir;
   const std::string path = MakeMap(dir, 3);
   MapStore store;
@@ -243,7 +264,7 @@ TEST(TileCache, PrefetchesAlongTheDirectionOfTravel) {
   EXPECT_GT(cache.stats().misses, 0);
 }
 
-TEST(TileCache, ReloadsWhenAnotherConnectionCommits) {
+TEST_P(CacheOnBackends, ReloadsWhenAnotherConnectionCommits) {
   TempDir dir;
   const std::string path = MakeMap(dir, 1);
   TileCache cache;
