@@ -11,6 +11,7 @@
 #include <random>
 
 #include "mozard/mapdb/codec.h"
+#include "mozard/mapdb/extract.h"
 #include "store_impl.h"
 #include "pg_server.h"
 #include "test_util.h"
@@ -739,6 +740,102 @@ TEST_P(Store, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) {
     noted = noted || n.find(pg() ? "GiST" : "R*Tree") != std::string::npos;
   }
   EXPECT_TRUE(noted);
+}
+
+/// What a query gives, independent of ids: one line per element and vertex, with the session's
+/// name, sorted.
+std::vector<std::string> Content(const MapStore& store, const Disc& disc) {
+  std::vector<SessionRecord> sessions;
+  std::string error;
+  EXPECT_TRUE(store.Sessions(&sessions, &error)) << error;
+  std::map<std::int64_t, std::string> name;
+  for (const auto& s : sessions) name[s.id.value] = s.name;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = disc;
+  EXPECT_TRUE(store.Query(q, &r, &error)) << error;
+  std::vector<std::string> lines;
+  char buf[96];
+  auto points = [&](std::string line, const auto& pts) {
+    for (const auto& p : pts) {
+      std::snprintf(buf, sizeof(buf), " %.4f,%.4f,%.4f", double(p[0]), double(p[1]), double(p[2]));
+      line += buf;
+    }
+    return line;
+  };
+  for (const auto& e : r.curb_splines) {
+    std::string line = points("spline " + name[e.session.value], e.control_points);
+    for (double k : e.knots) line += " " + std::to_string(k);
+    lines.push_back(line + (e.source_vertex.valid() ? " v" : ""));
+  }
+  for (const auto& e : r.curb_points) lines.push_back(points("points " + name[e.session.value], e.points));
+  for (const auto& e : r.landmarks) {
+    lines.push_back(points("landmark " + name[e.session.value], std::vector<Eigen::Vector3d>{e.position}) +
+                    " obs " + std::to_string(e.observation_count) + " d " +
+                    std::to_string(e.descriptors.size()) + (e.source_vertex.valid() ? " v" : ""));
+  }
+  for (const auto& e : r.generic) {
+    lines.push_back(points("generic " + e.layer + " " + name[e.session.value],
+                           std::vector<Eigen::Vector3d>{e.box_min, e.box_max}) +
+                    " bytes " + std::to_string(e.data.size()));
+  }
+  std::vector<MapVertex> vertices;
+  EXPECT_TRUE(store.VerticesInDisc(disc, {}, &vertices, &error)) << error;
+  for (const auto& v : vertices) {
+    lines.push_back(points("vertex " + name[v.session.value],
+                           std::vector<Eigen::Vector3d>{v.T_MB.translation()}) +
+                    " t " + std::to_string(v.stamp.ns));
+  }
+  std::sort(lines.begin(), lines.end());
+  return lines;
+}
+
+TEST_P(Store, AnExtractOfABoxAnswersQueriesInsideItLikeTheSource) {
+  MapStore s = NewMap(Location("m.mzmap"));
+  AddRoad(s, "a", 0.0, 200);
+  AddRoad(s, "b", 30.0, 200);
+  {
+    SessionWriter w(&s);
+    std::string error;
+    ASSERT_TRUE(w.AddSession(test::Rec("poles"), Road(0, 10, 0, 200), nullptr, nullptr, &error));
+    for (int i = 0; i < 200; i += 10) {
+      GenericElement g;
+      g.layer = "poles";
+      g.box_min = {i + 0.1, 12, 0};
+      g.box_max = {i + 0.3, 12.2, 4};
+      g.data = {static_cast<std::uint8_t>(i)};
+      w.AddGeneric(g);
+    }
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  TempDir out_dir;
+  const std::string out = out_dir.File("extract.mzmap");
+  ExtractSummary summary;
+  OpenStatus status;
+  std::string error;
+  ASSERT_TRUE(ExtractMap(s, {40, -10, 120, 40}, out, &summary, &status, &error)) << error;
+  EXPECT_EQ(summary.sessions, 3);
+  MapStore e;
+  ASSERT_TRUE(e.Open(out, OpenMode::kReadOnly, &error)) << error;
+  EXPECT_EQ(e.info().tile_size_m, s.info().tile_size_m);
+  ASSERT_TRUE(e.info().geo_reference.has_value());
+  for (const Disc& d : {Disc{80, 15, 25}, Disc{45, 0, 5}, Disc{115, 35, 5}, Disc{60, 3, 0.5}}) {
+    const auto a = Content(s, d);
+    EXPECT_FALSE(a.empty());
+    EXPECT_EQ(Content(e, d), a) << d.x << " " << d.y << " " << d.radius;
+  }
+  // Nothing far outside the box; the extract checks clean.
+  EXPECT_TRUE(Content(e, {10, 3, 8}).size() < Content(s, {10, 3, 8}).size());
+  EXPECT_TRUE(Content(e, {190, 3, 5}).empty());
+  CheckReport report;
+  ASSERT_TRUE(e.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  // Bad input: an existing file, a bad box; nothing is left behind.
+  EXPECT_FALSE(ExtractMap(s, {40, -10, 120, 40}, out, &summary, &status, &error));
+  EXPECT_EQ(status, OpenStatus::kExists);
+  EXPECT_FALSE(ExtractMap(s, {40, -10, 20, 40}, out_dir.File("b.mzmap"), &summary, &status, &error));
+  EXPECT_NE(error.find("box"), std::string::npos);
+  EXPECT_FALSE(std::filesystem::exists(out_dir.File("b.mzmap")));
 }
 
 TEST(MapStore, CheckFindsABoxInTheWrongLayersTree) {

@@ -20,6 +20,7 @@
 #include "mozard/core/progress.h"
 #include "mozard/core/session.h"
 #include "mozard/mapdb/add_session.h"
+#include "mozard/mapdb/extract.h"
 #include "mozard/mapdb/map_store.h"
 #include "mozard/plugin_registry.h"
 
@@ -555,6 +556,37 @@ int RunVacuum(const Common& c) {
   return kOk;
 }
 
+struct ExtractArgs {
+  std::string output;
+  std::vector<double> box;
+};
+
+int RunExtract(const Common& c, const ExtractArgs& a) {
+  ExtractBox box{a.box[0], a.box[1], a.box[2], a.box[3]};
+  std::string error;
+  if (!box.IsValid(&error)) return Fail(kUsage, "--box: " + error);
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
+  ExtractSummary summary;
+  OpenStatus status = OpenStatus::kOk;
+  if (!ExtractMap(store, box, a.output, &summary, &status, &error)) {
+    return Fail(status == OpenStatus::kOk ? kFailed : ExitCodeOf(status), error);
+  }
+  if (c.json) {
+    std::cout << nlohmann::json{{"extract", a.output},
+                                {"sessions", summary.sessions},
+                                {"vertices", summary.vertices},
+                                {"elements", summary.elements}}
+              << "\n";
+  } else {
+    std::printf("extracted %lld sessions, %lld vertices, %lld elements of %s into %s\n",
+                static_cast<long long>(summary.sessions), static_cast<long long>(summary.vertices),
+                static_cast<long long>(summary.elements), PrintableLocation(c.map).c_str(),
+                a.output.c_str());
+  }
+  return kOk;
+}
+
 int RunView(const Common& c, web::ViewOptions view) {
   view.map = c.map;
   OpenStatus status = OpenStatus::kOk;
@@ -652,6 +684,16 @@ int Main(int argc, char** argv) {
   add_map(c_check);
   add_json(c_check);
 
+  ExtractArgs extract;
+  auto* c_extract = app.add_subcommand(
+      "extract", "Copy a box of the map (either backend) into a new SQLite map for a vehicle");
+  add_map(c_extract);
+  c_extract->add_option("output", extract.output, "The new SQLite map file")->required();
+  c_extract->add_option("--box", extract.box, "The region in M: MIN_X MIN_Y MAX_X MAX_Y [m]")
+      ->expected(4)
+      ->required();
+  add_json(c_extract);
+
   auto* c_vacuum = app.add_subcommand("vacuum", "Compact the file (and migrate an old schema)");
   add_map(c_vacuum);
 
@@ -682,6 +724,7 @@ int Main(int argc, char** argv) {
   if (c_query->parsed()) return RunQuery(common, query);
   if (c_export->parsed()) return RunExport(common, exp);
   if (c_check->parsed()) return RunCheck(common);
+  if (c_extract->parsed()) return RunExtract(common, extract);
   if (c_vacuum->parsed()) return RunVacuum(common);
   if (c_view->parsed()) return RunView(common, view);
   return Fail(kUsage, "no command (see --help)");

@@ -160,6 +160,32 @@ TEST_P(CliBackends, AddSessionsListStatsQueryAndRemove) {
   EXPECT_EQ(Run("check " + m).code, 0);
 }
 
+TEST_P(CliBackends, ExtractCopiesABoxIntoAnSQLiteMap) {
+  const std::string m = Map();
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1") + " --plugins raw").code, 0);
+  const std::string out = F("extract.mzmap");
+  Result r = Run("extract " + m + " " + out + " --box 5 -5 20 10 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["sessions"], 1);
+  EXPECT_GT(j["elements"].get<int>(), 0);
+  EXPECT_LT(j["vertices"].get<int>(), 30);
+  // The same elements and vertices for a disc inside the box.
+  const std::string disc = " --x 12 --y 2 --radius 4 --vertices --json";
+  Result a = Run("query " + m + disc), b = Run("query " + out + disc);
+  ASSERT_EQ(a.code, 0) << a.err;
+  ASSERT_EQ(b.code, 0) << b.err;
+  auto ja = nlohmann::json::parse(a.out), jb = nlohmann::json::parse(b.out);
+  EXPECT_FALSE(ja["elements"].empty());
+  EXPECT_EQ(ja["elements"].size(), jb["elements"].size());
+  EXPECT_EQ(ja["vertices"].size(), jb["vertices"].size());
+  EXPECT_EQ(Run("check " + out).code, 0);
+  EXPECT_EQ(Run("extract " + m + " " + out + " --box 5 -5 20 10").code, 7);
+  EXPECT_EQ(Run("extract " + m + " " + F("b.mzmap") + " --box 5 -5 1 10").code, 2);
+  EXPECT_EQ(Run("extract " + m + " " + F("b.mzmap") + " --box 5 -5 1").code, 2);
+  EXPECT_FALSE(std::filesystem::exists(F("b.mzmap")));
+}
+
 TEST_F(Cli, AddSessionBadInput) {
   const std::string m = Map();
   const std::string s = Session("s1");
