@@ -5,3 +5,11 @@ if(TARGET mozard::mapdb)
   target_link_libraries(mapdb_bench PRIVATE mozard::mapdb SQLite::SQLite3 CLI11::CLI11)
   mozard_target_warnings(mapdb_bench)
 endif()
+
+# Both backends side by side (needs a PostgreSQL server: --pg URL; docs/benchmarks.md).
+if(TARGET mozard::mapdb)
+  add_executable(mapdb_backends_bench backends_bench.cpp)
+  target_include_directories(mapdb_backends_bench PRIVATE ${PROJECT_SOURCE_DIR}/bench)
+  target_link_libraries(mapdb_backends_bench PRIVATE mozard::mapdb PostgreSQL::PostgreSQL CLI11::CLI11)
+  mozard_target_warnings(mapdb_backends_bench)
+endif()
