@@ -20,6 +20,7 @@
 #include <set>
 #include <sstream>
 
+#include "pg_server.h"
 #include "test_util.h"
 #include "v2_map.h"
 
@@ -122,9 +123,23 @@ WriterLog ReadLog(const std::string& log_path) {
   return log;
 }
 
-TEST(KillTest, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
+/// The kill test on an SQLite file and on a database of the tests' PostgreSQL server (a killed
+/// client: the server rolls its transaction back).
+class KillOnBackends : public ::testing::TestWithParam<std::string> {
+ protected:
+  void SetUp() override {
+    if (GetParam() == "postgresql" && !test::PgTestServer::Get().ok()) {
+      GTEST_SKIP() << test::PgTestServer::Get().skip_reason();
+    }
+  }
+};
+INSTANTIATE_TEST_SUITE_P(Backends, KillOnBackends, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& info) { return info.param; });
+
+TEST_P(KillOnBackends, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
   TempDir dir;
-  const std::string path = dir.File("kill.mzmap");
+  const std::string path = GetParam() == "postgresql" ? test::PgTestServer::Get().NewDatabase()
+                                                      : dir.File("kill.mzmap");
   const std::string log = dir.File("writer.log");
   {
     MapStore s;
@@ -194,9 +209,9 @@ TEST(KillTest, AWriterKilledAtRandomMomentsNeverLeavesAHalfWrittenSession) {
     stretch = w.committed == previous ? std::min(stretch * 1.5, 30.0) : std::max(1.0, stretch * 0.8);
     previous = w.committed;
   }
-  std::printf("[ kill test ] %d kills: %d during a session's transaction, %d during a removal, "
+  std::printf("[ kill test, %s ] %d kills: %d during a session's transaction, %d during a removal, "
               "%d during a vacuum, %d between them; %d sessions committed\n",
-              kKills, kills_in['B'], kills_in['R'], kills_in['V'],
+              GetParam().c_str(), kKills, kills_in['B'], kills_in['R'], kills_in['V'],
               kKills - kills_in['B'] - kills_in['R'] - kills_in['V'], max_committed + 1);
   EXPECT_GE(kills_in['B'], kKills / 4);  // the kills really hit transactions
   EXPECT_GT(max_committed, 3);           // and the writer made progress between them
