@@ -838,6 +838,39 @@ TEST_P(Store, AnExtractOfABoxAnswersQueriesInsideItLikeTheSource) {
   EXPECT_FALSE(std::filesystem::exists(out_dir.File("b.mzmap")));
 }
 
+TEST_P(Store, AnExtractAlongARouteAnswersQueriesInsideTheCorridorLikeTheSource) {
+  MapStore s = NewMap(Location("m.mzmap"));
+  AddRoad(s, "a", 0.0, 200);
+  AddRoad(s, "b", 30.0, 200);
+  TempDir out_dir;
+  const std::string out = out_dir.File("route.mzmap");
+  ExtractRoute route;
+  route.points = {{20, 0}, {150, 0}, {150, 60}};  // along road a, then across road b
+  route.corridor_m = 10;
+  ExtractSummary summary;
+  OpenStatus status;
+  std::string error;
+  ASSERT_TRUE(ExtractMap(s, route, out, &summary, &status, &error)) << error;
+  EXPECT_EQ(summary.sessions, 2);
+  MapStore e;
+  ASSERT_TRUE(e.Open(out, OpenMode::kReadOnly, &error)) << error;
+  // Discs inside the corridor: the same content.
+  for (const Disc& d : {Disc{60, 3, 5}, Disc{148, 30, 8}, Disc{25, 0, 4}, Disc{145, 33, 4}}) {
+    const auto a = Content(s, d);
+    EXPECT_FALSE(a.empty()) << d.x << " " << d.y;
+    EXPECT_EQ(Content(e, d), a) << d.x << " " << d.y << " " << d.radius;
+  }
+  // Road b away from the route is not in the extract.
+  EXPECT_FALSE(Content(s, {60, 32, 2}).empty());
+  EXPECT_TRUE(Content(e, {60, 32, 2}).empty());
+  CheckReport report;
+  ASSERT_TRUE(e.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  route.points.resize(1);
+  EXPECT_FALSE(ExtractMap(s, route, out_dir.File("x.mzmap"), &summary, &status, &error));
+  EXPECT_NE(error.find("route"), std::string::npos);
+}
+
 TEST(MapStore, CheckFindsABoxInTheWrongLayersTree) {
   TempDir dir;
   const std::string path = dir.File("m.mzmap");

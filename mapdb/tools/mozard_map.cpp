@@ -558,18 +558,33 @@ int RunVacuum(const Common& c) {
 
 struct ExtractArgs {
   std::string output;
-  std::vector<double> box;
+  std::vector<double> box, route;
+  double corridor = 20.0;
 };
 
 int RunExtract(const Common& c, const ExtractArgs& a) {
-  ExtractBox box{a.box[0], a.box[1], a.box[2], a.box[3]};
   std::string error;
-  if (!box.IsValid(&error)) return Fail(kUsage, "--box: " + error);
+  if (a.box.empty() == a.route.empty()) return Fail(kUsage, "extract: give --box or --route");
+  ExtractBox box;
+  ExtractRoute route;
+  if (!a.box.empty()) {
+    box = {a.box[0], a.box[1], a.box[2], a.box[3]};
+    if (!box.IsValid(&error)) return Fail(kUsage, "--box: " + error);
+  } else {
+    if (a.route.size() % 2) return Fail(kUsage, "--route: needs X Y pairs");
+    for (std::size_t i = 0; i + 1 < a.route.size(); i += 2) {
+      route.points.push_back({a.route[i], a.route[i + 1]});
+    }
+    route.corridor_m = a.corridor;
+    if (!route.IsValid(&error)) return Fail(kUsage, "--route/--corridor: " + error);
+  }
   MapStore store;
   if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
   ExtractSummary summary;
   OpenStatus status = OpenStatus::kOk;
-  if (!ExtractMap(store, box, a.output, &summary, &status, &error)) {
+  const bool ok = a.box.empty() ? ExtractMap(store, route, a.output, &summary, &status, &error)
+                                : ExtractMap(store, box, a.output, &summary, &status, &error);
+  if (!ok) {
     return Fail(status == OpenStatus::kOk ? kFailed : ExitCodeOf(status), error);
   }
   if (c.json) {
@@ -686,12 +701,14 @@ int Main(int argc, char** argv) {
 
   ExtractArgs extract;
   auto* c_extract = app.add_subcommand(
-      "extract", "Copy a box of the map (either backend) into a new SQLite map for a vehicle");
+      "extract", "Copy a box or a route corridor of the map (either backend) into a new SQLite map");
   add_map(c_extract);
   c_extract->add_option("output", extract.output, "The new SQLite map file")->required();
   c_extract->add_option("--box", extract.box, "The region in M: MIN_X MIN_Y MAX_X MAX_Y [m]")
-      ->expected(4)
-      ->required();
+      ->expected(4);
+  c_extract->add_option("--route", extract.route, "A route in M: X1 Y1 X2 Y2 ... [m]")
+      ->expected(4, 2000);
+  c_extract->add_option("--corridor", extract.corridor, "Corridor around --route [m]");
   add_json(c_extract);
 
   auto* c_vacuum = app.add_subcommand("vacuum", "Compact the file (and migrate an old schema)");

@@ -184,6 +184,15 @@ TEST_P(CliBackends, ExtractCopiesABoxIntoAnSQLiteMap) {
   EXPECT_EQ(Run("extract " + m + " " + F("b.mzmap") + " --box 5 -5 1 10").code, 2);
   EXPECT_EQ(Run("extract " + m + " " + F("b.mzmap") + " --box 5 -5 1").code, 2);
   EXPECT_FALSE(std::filesystem::exists(F("b.mzmap")));
+  // A route with a corridor.
+  r = Run("extract " + m + " " + F("r.mzmap") + " --route 0 0 10 0 --corridor 5 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_GT(nlohmann::json::parse(r.out)["elements"].get<int>(), 0);
+  EXPECT_EQ(Run("check " + F("r.mzmap")).code, 0);
+  EXPECT_EQ(Run("extract " + m + " " + F("c.mzmap") + " --route 0 0 10").code, 2);
+  EXPECT_EQ(Run("extract " + m + " " + F("c.mzmap") + " --route 0 0 10 0 --corridor -1").code, 2);
+  EXPECT_EQ(Run("extract " + m + " " + F("c.mzmap")).code, 2);
+  EXPECT_FALSE(std::filesystem::exists(F("c.mzmap")));
 }
 
 TEST_F(Cli, AddSessionBadInput) {

@@ -2,8 +2,10 @@
 /// \file Extracts for vehicles: a region of a map (on either backend) copied into a new SQLite
 /// map file, which a vehicle's daemon uses offline (docs/mapdb.md, "Extracts").
 
+#include <array>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "mozard/mapdb/map_store.h"
 
@@ -12,6 +14,14 @@ namespace mozard::mapdb {
 /// The region: an axis-aligned box in M [m].
 struct ExtractBox {
   double min_x = 0, min_y = 0, max_x = 0, max_y = 0;
+  bool IsValid(std::string* error) const;
+};
+
+/// The region: a route (a polyline in M [m], at least 2 points) with a corridor: everything within
+/// `corridor_m` of the route.
+struct ExtractRoute {
+  std::vector<std::array<double, 2>> points;
+  double corridor_m = 20.0;
   bool IsValid(std::string* error) const;
 };
 
@@ -30,4 +40,12 @@ struct ExtractSummary {
 bool ExtractMap(const MapStore& source, const ExtractBox& box, const std::string& destination,
                 ExtractSummary* summary, OpenStatus* status, std::string* error);
 
+}  // namespace mozard::mapdb
+
+namespace mozard::mapdb {
+/// The same for a route with a corridor: every element whose box lies within `corridor_m` of the
+/// route, the vertices within it and those the elements refer to. A query disc inside the
+/// corridor gives the same elements on the extract as on the source.
+bool ExtractMap(const MapStore& source, const ExtractRoute& route, const std::string& destination,
+                ExtractSummary* summary, OpenStatus* status, std::string* error);
 }  // namespace mozard::mapdb
