@@ -4,11 +4,16 @@
 
 #include <sqlite3.h>
 
+#include <atomic>
+#include <chrono>
 #include <fstream>
+#include <thread>
 #include <random>
 
 #include "mozard/mapdb/codec.h"
+#include "mozard/mapdb/extract.h"
 #include "store_impl.h"
+#include "pg_server.h"
 #include "test_util.h"
 #include "v2_map.h"
 
@@ -61,9 +66,30 @@ void RawExec(const std::string& path, const std::string& sql) {
   sqlite3_close(db);
 }
 
-TEST(MapStore, CreateAndReopenKeepsMetadata) {
-  TempDir dir;
-  const std::string path = dir.File("m.mzmap");
+/// The store's tests run on both backends: an SQLite file and a database of the tests' own
+/// PostgreSQL server (pg_server.h; skipped with the reason when it is not installed).
+class Store : public ::testing::TestWithParam<std::string> {
+ protected:
+  void SetUp() override {
+    if (pg() && !test::PgTestServer::Get().ok()) {
+      GTEST_SKIP() << test::PgTestServer::Get().skip_reason();
+    }
+  }
+  bool pg() const { return GetParam() == "postgresql"; }
+  /// A new map location: a file of the test's folder, or a new database.
+  std::string Location(const std::string& file) {
+    return pg() ? test::PgTestServer::Get().NewDatabase() : dir_.File(file);
+  }
+
+ private:
+  TempDir dir_;
+};
+
+INSTANTIATE_TEST_SUITE_P(Backends, Store, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& info) { return info.param; });
+
+TEST_P(Store, CreateAndReopenKeepsMetadata) {
+  const std::string path = Location("m.mzmap");
   { MapStore s = NewMap(path, 75.0); }
   MapStore s;
   std::string error;
@@ -123,9 +149,8 @@ TEST(MapStore, OpenReportsMissingNotAMapAndNewerSchema) {
   EXPECT_NE(error.find("99"), std::string::npos);
 }
 
-TEST(MapStore, EveryElementTypeRoundTrips) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, EveryElementTypeRoundTrips) {
+  MapStore s = NewMap(Location("m.mzmap"));
   SessionWriter w(&s);
   SessionId sid;
   std::vector<VertexId> vids;
@@ -219,9 +244,8 @@ TEST(MapStore, EveryElementTypeRoundTrips) {
   EXPECT_NE(std::find(layers.begin(), layers.end(), "poles"), layers.end());
 }
 
-TEST(MapStore, DiscQueryFiltersByGeometryLayerAndSession) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, DiscQueryFiltersByGeometryLayerAndSession) {
+  MapStore s = NewMap(Location("m.mzmap"));
   const SessionId a = AddRoad(s, "a", 0.0, 100);
   const SessionId b = AddRoad(s, "b", 1000.0, 100);
   std::string error;
@@ -261,9 +285,8 @@ TEST(MapStore, DiscQueryFiltersByGeometryLayerAndSession) {
   EXPECT_FALSE(s.Query(q, &r, &error));
 }
 
-TEST(MapStore, BoxesAreConservativeFarFromTheOrigin) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, BoxesAreConservativeFarFromTheOrigin) {
+  MapStore s = NewMap(Location("m.mzmap"));
   SessionWriter w(&s);
   std::string error;
   ASSERT_TRUE(w.AddSession(test::Rec("far"), Road(123456.789, -98765.4321, 0, 2), nullptr, nullptr,
@@ -283,9 +306,8 @@ TEST(MapStore, BoxesAreConservativeFarFromTheOrigin) {
   EXPECT_TRUE(report.ok);
 }
 
-TEST(MapStore, NearVerticesAppliesRadiusYawAndOrder) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, NearVerticesAppliesRadiusYawAndOrder) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::string error;
   {
     SessionWriter w(&s);
@@ -323,9 +345,8 @@ TEST(MapStore, NearVerticesAppliesRadiusYawAndOrder) {
   EXPECT_NEAR(v[0].T_MB.translation().x(), 10.0, 1e-9);
 }
 
-TEST(MapStore, TileQueryReturnsEverythingMeetingTheTile) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"), 50.0);
+TEST_P(Store, TileQueryReturnsEverythingMeetingTheTile) {
+  MapStore s = NewMap(Location("m.mzmap"), 50.0);
   AddRoad(s, "a", 0.0, 100);
   std::string error;
   QueryResult r;
@@ -341,9 +362,8 @@ TEST(MapStore, TileQueryReturnsEverythingMeetingTheTile) {
   EXPECT_EQ(tiles.size(), 2u);
 }
 
-TEST(MapStore, AWriterWithoutCommitLeavesNothing) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, AWriterWithoutCommitLeavesNothing) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::string error;
   {
     SessionWriter w(&s);
@@ -365,9 +385,8 @@ TEST(MapStore, AWriterWithoutCommitLeavesNothing) {
   EXPECT_TRUE(report.ok);
 }
 
-TEST(MapStore, AFailedAddMakesCommitFailAndRollsBack) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, AFailedAddMakesCommitFailAndRollsBack) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::vector<VertexId> other_ids;
   AddRoad(s, "other", 0, 10, &other_ids);
   std::string error;
@@ -400,9 +419,8 @@ TEST(MapStore, AFailedAddMakesCommitFailAndRollsBack) {
   EXPECT_NE(e3.find("already"), std::string::npos);
 }
 
-TEST(MapStore, UpdateLandmarkAddsObservationsAndDescriptors) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, UpdateLandmarkAddsObservationsAndDescriptors) {
+  MapStore s = NewMap(Location("m.mzmap"));
   AddRoad(s, "a", 0, 10);
   std::string error;
   QueryResult r;
@@ -428,9 +446,8 @@ TEST(MapStore, UpdateLandmarkAddsObservationsAndDescriptors) {
   EXPECT_EQ(r.landmarks[0].descriptors.size(), 64u);
 }
 
-TEST(MapStore, RemoveSessionRemovesEverythingOfItOnly) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, RemoveSessionRemovesEverythingOfItOnly) {
+  MapStore s = NewMap(Location("m.mzmap"));
   const SessionId a = AddRoad(s, "a", 0, 100);
   const SessionId b = AddRoad(s, "b", 2, 100);
   std::string error;
@@ -451,9 +468,8 @@ TEST(MapStore, RemoveSessionRemovesEverythingOfItOnly) {
   EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
 }
 
-TEST(MapStore, StatsCountLayersBytesAndKilometres) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, StatsCountLayersBytesAndKilometres) {
+  MapStore s = NewMap(Location("m.mzmap"));
   AddRoad(s, "a", 0, 1001);    // 1 km
   AddRoad(s, "b", 0.5, 1001);  // the same road again
   MapStats stats;
@@ -489,9 +505,8 @@ TEST(MapStore, StatsCountLayersBytesAndKilometres) {
   EXPECT_GT(stats.tiles, 0);
 }
 
-TEST(MapStore, ASessionDrivingARoadThereAndBackCoversItOnce) {
-  TempDir dir;
-  MapStore s = NewMap(dir.File("m.mzmap"));
+TEST_P(Store, ASessionDrivingARoadThereAndBackCoversItOnce) {
+  MapStore s = NewMap(Location("m.mzmap"));
   std::vector<MapVertex> path = Road(0, 0, 0, 501);      // 500 m east
   std::vector<MapVertex> back = Road(500, 1.0, M_PI, 501);  // and back, a lane over
   for (auto& v : back) v.stamp = Stamp(v.stamp.ns + 100000000000ll);
@@ -679,9 +694,8 @@ TEST(MapStore, Version2MapIsMigratedToOneRTreePerLayerAndItsOldPayloadsStayReada
   EXPECT_FALSE(r.curb_splines.empty());
 }
 
-TEST(MapStore, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) {
-  TempDir dir;
-  const std::string path = dir.File("m.mzmap");
+TEST_P(Store, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) {
+  const std::string path = Location("m.mzmap");
   MapStore s = NewMap(path);
   std::string error;
   GenericElement g;
@@ -722,8 +736,139 @@ TEST(MapStore, APluginLayerGetsItsOwnRTreeAndARolledBackRegistrationLeavesNone) 
   ASSERT_TRUE(reader.Check(&report, &error)) << error;
   EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
   bool noted = false;
-  for (const auto& n : report.notes) noted = noted || n.find("R*Tree") != std::string::npos;
+  for (const auto& n : report.notes) {
+    noted = noted || n.find(pg() ? "GiST" : "R*Tree") != std::string::npos;
+  }
   EXPECT_TRUE(noted);
+}
+
+/// What a query gives, independent of ids: one line per element and vertex, with the session's
+/// name, sorted.
+std::vector<std::string> Content(const MapStore& store, const Disc& disc) {
+  std::vector<SessionRecord> sessions;
+  std::string error;
+  EXPECT_TRUE(store.Sessions(&sessions, &error)) << error;
+  std::map<std::int64_t, std::string> name;
+  for (const auto& s : sessions) name[s.id.value] = s.name;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = disc;
+  EXPECT_TRUE(store.Query(q, &r, &error)) << error;
+  std::vector<std::string> lines;
+  char buf[96];
+  auto points = [&](std::string line, const auto& pts) {
+    for (const auto& p : pts) {
+      std::snprintf(buf, sizeof(buf), " %.4f,%.4f,%.4f", double(p[0]), double(p[1]), double(p[2]));
+      line += buf;
+    }
+    return line;
+  };
+  for (const auto& e : r.curb_splines) {
+    std::string line = points("spline " + name[e.session.value], e.control_points);
+    for (double k : e.knots) line += " " + std::to_string(k);
+    lines.push_back(line + (e.source_vertex.valid() ? " v" : ""));
+  }
+  for (const auto& e : r.curb_points) lines.push_back(points("points " + name[e.session.value], e.points));
+  for (const auto& e : r.landmarks) {
+    lines.push_back(points("landmark " + name[e.session.value], std::vector<Eigen::Vector3d>{e.position}) +
+                    " obs " + std::to_string(e.observation_count) + " d " +
+                    std::to_string(e.descriptors.size()) + (e.source_vertex.valid() ? " v" : ""));
+  }
+  for (const auto& e : r.generic) {
+    lines.push_back(points("generic " + e.layer + " " + name[e.session.value],
+                           std::vector<Eigen::Vector3d>{e.box_min, e.box_max}) +
+                    " bytes " + std::to_string(e.data.size()));
+  }
+  std::vector<MapVertex> vertices;
+  EXPECT_TRUE(store.VerticesInDisc(disc, {}, &vertices, &error)) << error;
+  for (const auto& v : vertices) {
+    lines.push_back(points("vertex " + name[v.session.value],
+                           std::vector<Eigen::Vector3d>{v.T_MB.translation()}) +
+                    " t " + std::to_string(v.stamp.ns));
+  }
+  std::sort(lines.begin(), lines.end());
+  return lines;
+}
+
+TEST_P(Store, AnExtractOfABoxAnswersQueriesInsideItLikeTheSource) {
+  MapStore s = NewMap(Location("m.mzmap"));
+  AddRoad(s, "a", 0.0, 200);
+  AddRoad(s, "b", 30.0, 200);
+  {
+    SessionWriter w(&s);
+    std::string error;
+    ASSERT_TRUE(w.AddSession(test::Rec("poles"), Road(0, 10, 0, 200), nullptr, nullptr, &error));
+    for (int i = 0; i < 200; i += 10) {
+      GenericElement g;
+      g.layer = "poles";
+      g.box_min = {i + 0.1, 12, 0};
+      g.box_max = {i + 0.3, 12.2, 4};
+      g.data = {static_cast<std::uint8_t>(i)};
+      w.AddGeneric(g);
+    }
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  TempDir out_dir;
+  const std::string out = out_dir.File("extract.mzmap");
+  ExtractSummary summary;
+  OpenStatus status;
+  std::string error;
+  ASSERT_TRUE(ExtractMap(s, {40, -10, 120, 40}, out, &summary, &status, &error)) << error;
+  EXPECT_EQ(summary.sessions, 3);
+  MapStore e;
+  ASSERT_TRUE(e.Open(out, OpenMode::kReadOnly, &error)) << error;
+  EXPECT_EQ(e.info().tile_size_m, s.info().tile_size_m);
+  ASSERT_TRUE(e.info().geo_reference.has_value());
+  for (const Disc& d : {Disc{80, 15, 25}, Disc{45, 0, 5}, Disc{115, 35, 5}, Disc{60, 3, 0.5}}) {
+    const auto a = Content(s, d);
+    EXPECT_FALSE(a.empty());
+    EXPECT_EQ(Content(e, d), a) << d.x << " " << d.y << " " << d.radius;
+  }
+  // Nothing far outside the box; the extract checks clean.
+  EXPECT_TRUE(Content(e, {10, 3, 8}).size() < Content(s, {10, 3, 8}).size());
+  EXPECT_TRUE(Content(e, {190, 3, 5}).empty());
+  CheckReport report;
+  ASSERT_TRUE(e.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  // Bad input: an existing file, a bad box; nothing is left behind.
+  EXPECT_FALSE(ExtractMap(s, {40, -10, 120, 40}, out, &summary, &status, &error));
+  EXPECT_EQ(status, OpenStatus::kExists);
+  EXPECT_FALSE(ExtractMap(s, {40, -10, 20, 40}, out_dir.File("b.mzmap"), &summary, &status, &error));
+  EXPECT_NE(error.find("box"), std::string::npos);
+  EXPECT_FALSE(std::filesystem::exists(out_dir.File("b.mzmap")));
+}
+
+TEST_P(Store, AnExtractAlongARouteAnswersQueriesInsideTheCorridorLikeTheSource) {
+  MapStore s = NewMap(Location("m.mzmap"));
+  AddRoad(s, "a", 0.0, 200);
+  AddRoad(s, "b", 30.0, 200);
+  TempDir out_dir;
+  const std::string out = out_dir.File("route.mzmap");
+  ExtractRoute route;
+  route.points = {{20, 0}, {150, 0}, {150, 60}};  // along road a, then across road b
+  route.corridor_m = 10;
+  ExtractSummary summary;
+  OpenStatus status;
+  std::string error;
+  ASSERT_TRUE(ExtractMap(s, route, out, &summary, &status, &error)) << error;
+  EXPECT_EQ(summary.sessions, 2);
+  MapStore e;
+  ASSERT_TRUE(e.Open(out, OpenMode::kReadOnly, &error)) << error;
+  // Discs inside the corridor: the same content.
+  for (const Disc& d : {Disc{60, 3, 5}, Disc{148, 30, 8}, Disc{25, 0, 4}, Disc{145, 33, 4}}) {
+    const auto a = Content(s, d);
+    EXPECT_FALSE(a.empty()) << d.x << " " << d.y;
+    EXPECT_EQ(Content(e, d), a) << d.x << " " << d.y << " " << d.radius;
+  }
+  // Road b away from the route is not in the extract.
+  EXPECT_FALSE(Content(s, {60, 32, 2}).empty());
+  EXPECT_TRUE(Content(e, {60, 32, 2}).empty());
+  CheckReport report;
+  ASSERT_TRUE(e.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+  route.points.resize(1);
+  EXPECT_FALSE(ExtractMap(s, route, out_dir.File("x.mzmap"), &summary, &status, &error));
+  EXPECT_NE(error.find("route"), std::string::npos);
 }
 
 TEST(MapStore, CheckFindsABoxInTheWrongLayersTree) {
@@ -778,6 +923,183 @@ TEST(MapStore, ReadersSeeTheLastCommitWhileAWriterWritesAndLockedWritersReportIt
   EXPECT_NE(reader.DataVersion(), before);
   ASSERT_TRUE(reader.Sessions(&sessions, &error));
   EXPECT_EQ(sessions.size(), 2u);
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
+
+namespace mozard::mapdb {
+namespace {
+
+// Bad locations of the PostgreSQL backend: each gives the store's status and a message that
+// names the location without its password.
+TEST(PostgresStore, UnreachableWrongPasswordNoSchemaAndExistingMapAreClearErrors) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  MapStore s;
+  std::string error;
+  // No server on that port (the test server's port + 1 is not ours; 1 is reserved and closed).
+  const std::string nowhere = "postgresql://mozard:hunter2@127.0.0.1:1/x?connect_timeout=2";
+  EXPECT_FALSE(s.Open(nowhere, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  EXPECT_NE(error.find("cannot reach the server"), std::string::npos) << error;
+  EXPECT_NE(error.find("postgresql://mozard:***@127.0.0.1:1/x"), std::string::npos) << error;
+  EXPECT_EQ(error.find("hunter2"), std::string::npos) << error;
+
+  const std::string db = server.NewDatabase();
+  const std::string wrong = server.Url(db.substr(db.rfind('/') + 1), "not-the-password");
+  EXPECT_FALSE(s.Open(wrong, OpenMode::kReadWrite, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  EXPECT_NE(error.find("authentication failed"), std::string::npos) << error;
+  EXPECT_EQ(error.find("not-the-password"), std::string::npos) << error;
+  EXPECT_FALSE(s.Create(wrong, {}, &error));
+  EXPECT_EQ(error.find("not-the-password"), std::string::npos) << error;
+
+  EXPECT_FALSE(s.Open(server.Url("no_such_database"), OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kMissingFile);
+  EXPECT_NE(error.find("no_such_database"), std::string::npos) << error;
+
+  // A database without the schema is not a map; after Create it is, and a second Create refuses.
+  EXPECT_FALSE(s.Open(db, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(s.status(), OpenStatus::kNotAMap);
+  EXPECT_NE(error.find("not a MOZARD map"), std::string::npos) << error;
+  EXPECT_EQ(error.find(test::PgTestServer::kPassword), std::string::npos) << error;
+  ASSERT_TRUE(s.Create(db, {}, &error)) << error;
+  MapStore again;
+  EXPECT_FALSE(again.Create(db, {}, &error));
+  EXPECT_EQ(again.status(), OpenStatus::kExists);
+
+  // A newer schema is refused; a read-only open cannot write.
+  std::string why;
+  ASSERT_TRUE(test::PgTestServer::Exec(db, "UPDATE schema_version SET version = 99", &why)) << why;
+  EXPECT_FALSE(again.Open(db, OpenMode::kReadOnly, &error));
+  EXPECT_EQ(again.status(), OpenStatus::kNewerSchema);
+  ASSERT_TRUE(test::PgTestServer::Exec(db, "UPDATE schema_version SET version = 3", &why)) << why;
+  ASSERT_TRUE(again.Open(db, OpenMode::kReadOnly, &error)) << error;
+  SessionWriter w(&again);
+  EXPECT_FALSE(w.AddSession(test::Rec("a"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+}
+
+// Concurrent writers on PostgreSQL: writers in different regions proceed in parallel; writers
+// that re-observe the same landmarks are serialized, so no observation is lost.
+TEST(PostgresStore, ConcurrentWritersProceedInParallelAndLoseNothing) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  const std::string db = server.NewDatabase();
+  MapStore base = NewMap(db);
+  std::string error;
+  std::vector<LandmarkId> shared;  // observed by the base session, re-observed by all others
+  {
+    SessionWriter w(&base);
+    ASSERT_TRUE(w.AddSession(test::Rec("base"), Road(0, 0, 0, 40), nullptr, nullptr, &error));
+    for (int i = 0; i < 20; ++i) {
+      w.AddLandmark(Landmark(2.0 * i, 5.0));
+      shared.push_back(LandmarkId(w.last_element_id().value));
+    }
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  auto open = [&](MapStore* s) {
+    std::string e;
+    ASSERT_TRUE(s->Open(db, OpenMode::kReadWrite, &e)) << e;
+  };
+  const std::vector<std::uint8_t> extra(32, 9);
+  {
+    // Different regions: B commits while A's transaction is open.
+    MapStore a, b;
+    open(&a);
+    open(&b);
+    SessionWriter wa(&a), wb(&b);
+    ASSERT_TRUE(wa.AddSession(test::Rec("A"), Road(1000, 0, 0, 10), nullptr, nullptr, &error));
+    wa.AddCurbSpline(Spline(1000, 3));
+    ASSERT_TRUE(wb.AddSession(test::Rec("B"), Road(2000, 0, 0, 10), nullptr, nullptr, &error));
+    wb.AddCurbSpline(Spline(2000, 3));
+    ASSERT_TRUE(wb.Commit(&error)) << error;
+    ASSERT_TRUE(wa.Commit(&error)) << error;
+  }
+  {
+    // The same landmark: D cannot finish while C holds it; after C's commit D adds to it.
+    MapStore c, d;
+    open(&c);
+    open(&d);
+    SessionWriter wc(&c);
+    ASSERT_TRUE(wc.AddSession(test::Rec("C"), Road(0, 1, 0, 5), nullptr, nullptr, &error));
+    wc.UpdateLandmark(shared[0], 1, extra);
+    ASSERT_TRUE(wc.ok()) << wc.error();
+    std::atomic<bool> done{false};
+    bool d_ok = false;
+    std::string d_error;
+    std::thread t([&] {
+      SessionWriter wd(&d);
+      d_ok = wd.AddSession(test::Rec("D"), Road(0, 2, 0, 5), nullptr, nullptr, &d_error);
+      wd.UpdateLandmark(shared[0], 1, extra);
+      d_ok = d_ok && wd.Commit(&d_error);
+      done = true;
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    EXPECT_FALSE(done.load());  // waiting for C's lock
+    ASSERT_TRUE(wc.Commit(&error)) << error;
+    t.join();
+    EXPECT_TRUE(d_ok) << d_error;
+  }
+  // Four writers at once, each in its own region, all re-observing the 20 shared landmarks.
+  constexpr int kWriters = 4, kSplines = 50;
+  std::atomic<int> ready{0};
+  std::vector<std::string> errors(kWriters);
+  std::vector<std::thread> threads;
+  for (int k = 0; k < kWriters; ++k) {
+    threads.emplace_back([&, k] {
+      MapStore s;
+      std::string& e = errors[static_cast<std::size_t>(k)];
+      if (!s.Open(db, OpenMode::kReadWrite, &e)) return;
+      SessionWriter w(&s);
+      const double x0 = 3000.0 + 1000.0 * k;
+      if (!w.AddSession(test::Rec("w" + std::to_string(k)), Road(x0, 0, 0, 100), nullptr,
+                        nullptr, &e)) {
+        return;
+      }
+      ready++;
+      while (ready.load() < kWriters) std::this_thread::yield();  // all transactions open
+      for (int i = 0; i < kSplines; ++i) w.AddCurbSpline(Spline(x0 + 2.0 * i, 3));
+      // Each writer re-observes them in its own order (no deadlock: one shared-state lock).
+      for (int i = 0; i < 20; ++i) {
+        w.UpdateLandmark(shared[static_cast<std::size_t>((i + 5 * k) % 20)], 1,
+                         std::vector<std::uint8_t>(32, static_cast<std::uint8_t>(k)));
+      }
+      if (!w.Commit(&e)) return;
+      e = "ok";
+    });
+  }
+  for (auto& t : threads) t.join();
+  for (const auto& e : errors) EXPECT_EQ(e, "ok");
+  std::vector<SessionRecord> sessions;
+  ASSERT_TRUE(base.Sessions(&sessions, &error)) << error;
+  EXPECT_EQ(sessions.size(), 9u);
+  QueryResult r;
+  ASSERT_TRUE(base.SessionElements(sessions[0].id, {layers::kLandmarks}, &r, &error)) << error;
+  ASSERT_EQ(r.landmarks.size(), 20u);
+  for (const auto& l : r.landmarks) {
+    const int extra_observations = kWriters + (l.id == shared[0] ? 2 : 0);
+    EXPECT_EQ(l.observation_count, 3 + extra_observations) << l.id.value;
+    EXPECT_EQ(l.descriptors.size(), 32u * static_cast<std::size_t>(1 + extra_observations));
+  }
+  for (int k = 0; k < kWriters; ++k) {
+    SessionRecord rec;
+    ASSERT_TRUE(base.FindSession("w" + std::to_string(k), &rec, &error));
+    ASSERT_TRUE(base.SessionElements(rec.id, {}, &r, &error)) << error;
+    EXPECT_EQ(r.curb_splines.size(), static_cast<std::size_t>(kSplines));
+  }
+  CheckReport report;
+  ASSERT_TRUE(base.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+}
+
+TEST(PostgresStore, RedactLocationHidesPasswords) {
+  EXPECT_EQ(internal::RedactLocation("postgresql://u:secret@h:5432/db"),
+            "postgresql://u:***@h:5432/db");
+  EXPECT_EQ(internal::RedactLocation("postgresql://h/db?user=u&password=secret&sslmode=require"),
+            "postgresql://h/db?user=u&password=***&sslmode=require");
+  EXPECT_EQ(internal::RedactLocation("postgresql://u@h/db"), "postgresql://u@h/db");
+  EXPECT_EQ(internal::RedactLocation("/maps/a:b@c.mzmap"), "/maps/a:b@c.mzmap");
 }
 
 }  // namespace

@@ -20,6 +20,7 @@
 #include "mozard/core/progress.h"
 #include "mozard/core/session.h"
 #include "mozard/mapdb/add_session.h"
+#include "mozard/mapdb/extract.h"
 #include "mozard/mapdb/map_store.h"
 #include "mozard/occupancy/occupancy_layer.h"
 #include "mozard/plugin_registry.h"
@@ -147,7 +148,7 @@ int RunCreate(const Common& c, const CreateArgs& a) {
   ConnectionOptions conn;
   conn.busy_timeout_ms = c.busy_timeout_ms;
   if (!store.Create(c.map, o, &error, conn)) return Fail(ExitCodeOf(store.status()), error);
-  std::printf("created %s (tile size %g m, schema version %d)\n", c.map.c_str(), o.tile_size_m,
+  std::printf("created %s (tile size %g m, schema version %d)\n", PrintableLocation(c.map).c_str(), o.tile_size_m,
               kSchemaVersion);
   return kOk;
 }
@@ -343,7 +344,7 @@ int RunStats(const Common& c) {
                           {"bytes", s.bytes},
                           {"layers", LayersJson(s.layers, s.trajectory_km)}});
     }
-    nlohmann::json j = {{"map", c.map},
+    nlohmann::json j = {{"map", PrintableLocation(c.map)},
                         {"name", st.info.name},
                         {"schema_version", st.info.schema_version},
                         {"tile_size_m", st.info.tile_size_m},
@@ -358,7 +359,7 @@ int RunStats(const Common& c) {
     std::cout << j.dump(2) << "\n";
     return kOk;
   }
-  std::printf("map %s  '%s'  schema %d  tile %g m  %lld tiles  %.1f MiB\n", c.map.c_str(),
+  std::printf("map %s  '%s'  schema %d  tile %g m  %lld tiles  %.1f MiB\n", PrintableLocation(c.map).c_str(),
               st.info.name.c_str(), st.info.schema_version, st.info.tile_size_m,
               static_cast<long long>(st.tiles), static_cast<double>(st.file_bytes) / (1 << 20));
   std::printf("%lld sessions, %lld vertices, %.3f km driven, %.3f km of road\n\n",
@@ -580,7 +581,7 @@ int RunCheck(const Common& c) {
   } else {
     for (const auto& n : report.notes) std::printf("  %s\n", n.c_str());
     for (const auto& p : report.problems) std::printf("PROBLEM: %s\n", p.c_str());
-    std::printf("%s: %s\n", c.map.c_str(), report.ok ? "ok" : "PROBLEMS FOUND");
+    std::printf("%s: %s\n", PrintableLocation(c.map).c_str(), report.ok ? "ok" : "PROBLEMS FOUND");
   }
   return report.ok ? kOk : kFailed;
 }
@@ -594,9 +595,55 @@ int RunVacuum(const Common& c) {
   if (!store.Vacuum(&error)) return StoreFail(store, error);
   MapStats after;
   store.Stats(&after, &error);
-  std::printf("vacuumed %s: %.2f MiB -> %.2f MiB\n", c.map.c_str(),
+  std::printf("vacuumed %s: %.2f MiB -> %.2f MiB\n", PrintableLocation(c.map).c_str(),
               static_cast<double>(before.file_bytes) / (1 << 20),
               static_cast<double>(after.file_bytes) / (1 << 20));
+  return kOk;
+}
+
+struct ExtractArgs {
+  std::string output;
+  std::vector<double> box, route;
+  double corridor = 20.0;
+};
+
+int RunExtract(const Common& c, const ExtractArgs& a) {
+  std::string error;
+  if (a.box.empty() == a.route.empty()) return Fail(kUsage, "extract: give --box or --route");
+  ExtractBox box;
+  ExtractRoute route;
+  if (!a.box.empty()) {
+    box = {a.box[0], a.box[1], a.box[2], a.box[3]};
+    if (!box.IsValid(&error)) return Fail(kUsage, "--box: " + error);
+  } else {
+    if (a.route.size() % 2) return Fail(kUsage, "--route: needs X Y pairs");
+    for (std::size_t i = 0; i + 1 < a.route.size(); i += 2) {
+      route.points.push_back({a.route[i], a.route[i + 1]});
+    }
+    route.corridor_m = a.corridor;
+    if (!route.IsValid(&error)) return Fail(kUsage, "--route/--corridor: " + error);
+  }
+  MapStore store;
+  if (int code = OpenMap(c, OpenMode::kReadOnly, &store)) return code;
+  ExtractSummary summary;
+  OpenStatus status = OpenStatus::kOk;
+  const bool ok = a.box.empty() ? ExtractMap(store, route, a.output, &summary, &status, &error)
+                                : ExtractMap(store, box, a.output, &summary, &status, &error);
+  if (!ok) {
+    return Fail(status == OpenStatus::kOk ? kFailed : ExitCodeOf(status), error);
+  }
+  if (c.json) {
+    std::cout << nlohmann::json{{"extract", a.output},
+                                {"sessions", summary.sessions},
+                                {"vertices", summary.vertices},
+                                {"elements", summary.elements}}
+              << "\n";
+  } else {
+    std::printf("extracted %lld sessions, %lld vertices, %lld elements of %s into %s\n",
+                static_cast<long long>(summary.sessions), static_cast<long long>(summary.vertices),
+                static_cast<long long>(summary.elements), PrintableLocation(c.map).c_str(),
+                a.output.c_str());
+  }
   return kOk;
 }
 
@@ -618,7 +665,7 @@ int Main(int argc, char** argv) {
                  "How long to wait for another writer's lock [ms]")
       ->check(CLI::NonNegativeNumber);
   auto add_map = [&](CLI::App* cmd) {
-    cmd->add_option("map", common.map, "The map file")->required();
+    cmd->add_option("map", common.map, "The map: an SQLite file, or a postgresql:// URL")->required();
   };
   auto add_json = [&](CLI::App* cmd) {
     cmd->add_flag("--json", common.json, "Print JSON instead of a table");
@@ -698,6 +745,18 @@ int Main(int argc, char** argv) {
   add_map(c_check);
   add_json(c_check);
 
+  ExtractArgs extract;
+  auto* c_extract = app.add_subcommand(
+      "extract", "Copy a box or a route corridor of the map (either backend) into a new SQLite map");
+  add_map(c_extract);
+  c_extract->add_option("output", extract.output, "The new SQLite map file")->required();
+  c_extract->add_option("--box", extract.box, "The region in M: MIN_X MIN_Y MAX_X MAX_Y [m]")
+      ->expected(4);
+  c_extract->add_option("--route", extract.route, "A route in M: X1 Y1 X2 Y2 ... [m]")
+      ->expected(4, 2000);
+  c_extract->add_option("--corridor", extract.corridor, "Corridor around --route [m]");
+  add_json(c_extract);
+
   auto* c_vacuum = app.add_subcommand("vacuum", "Compact the file (and migrate an old schema)");
   add_map(c_vacuum);
 
@@ -728,6 +787,7 @@ int Main(int argc, char** argv) {
   if (c_query->parsed()) return RunQuery(common, query);
   if (c_export->parsed()) return RunExport(common, exp);
   if (c_check->parsed()) return RunCheck(common);
+  if (c_extract->parsed()) return RunExtract(common, extract);
   if (c_vacuum->parsed()) return RunVacuum(common);
   if (c_view->parsed()) return RunView(common, view);
   return Fail(kUsage, "no command (see --help)");

@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "mozard/core/config.h"
+#include "pg_server.h"
 #include "session_fixture.h"
 #include "test_util.h"
 #include "v2_map.h"
@@ -43,6 +44,14 @@ class Cli : public ::testing::Test {
   }
   std::string F(const std::string& name) { return dir_.File(name); }
   std::string Map() {
+    if (pg_) {
+      // A database of the tests' own PostgreSQL server (CliBackends).
+      if (pg_map_.empty()) {
+        pg_map_ = test::PgTestServer::Get().NewDatabase();
+        EXPECT_EQ(Run("create " + pg_map_ + " --tile-size 20 --name cli").code, 0);
+      }
+      return pg_map_;
+    }
     const std::string m = F("m.mzmap");
     if (!std::filesystem::exists(m)) {
       EXPECT_EQ(Run("create " + m + " --tile-size 20 --name cli").code, 0);
@@ -62,7 +71,22 @@ class Cli : public ::testing::Test {
     sqlite3_close(db);
   }
   TempDir dir_;
+  bool pg_ = false;
+  std::string pg_map_;
 };
+
+/// The commands that work on either backend, run on an SQLite file and on a PostgreSQL database.
+class CliBackends : public Cli, public ::testing::WithParamInterface<std::string> {
+ protected:
+  void SetUp() override {
+    pg_ = GetParam() == "postgresql";
+    if (pg_ && !test::PgTestServer::Get().ok()) {
+      GTEST_SKIP() << test::PgTestServer::Get().skip_reason();
+    }
+  }
+};
+INSTANTIATE_TEST_SUITE_P(Backends, CliBackends, ::testing::Values("sqlite", "postgresql"),
+                         [](const auto& info) { return info.param; });
 
 TEST_F(Cli, CreateAndItsBadInput) {
   EXPECT_EQ(Run("create " + F("a.mzmap") + " --tile-size 50 --geo 49 8.4 100").code, 0);
@@ -79,7 +103,7 @@ TEST_F(Cli, CreateAndItsBadInput) {
   EXPECT_EQ(Run("--help").code, 0);
 }
 
-TEST_F(Cli, AddSessionsListStatsQueryAndRemove) {
+TEST_P(CliBackends, AddSessionsListStatsQueryAndRemove) {
   const std::string m = Map();
   Result r = Run("add-session " + m + " " + Session("s1") + " --json --plugins raw");
   ASSERT_EQ(r.code, 0) << r.err;
@@ -134,6 +158,41 @@ TEST_F(Cli, AddSessionsListStatsQueryAndRemove) {
   r = Run("sessions " + m + " --json");
   EXPECT_EQ(nlohmann::json::parse(r.out).size(), 1u);
   EXPECT_EQ(Run("check " + m).code, 0);
+}
+
+TEST_P(CliBackends, ExtractCopiesABoxIntoAnSQLiteMap) {
+  const std::string m = Map();
+  ASSERT_EQ(Run("add-session " + m + " " + Session("s1") + " --plugins raw").code, 0);
+  const std::string out = F("extract.mzmap");
+  Result r = Run("extract " + m + " " + out + " --box 5 -5 20 10 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["sessions"], 1);
+  EXPECT_GT(j["elements"].get<int>(), 0);
+  EXPECT_LT(j["vertices"].get<int>(), 30);
+  // The same elements and vertices for a disc inside the box.
+  const std::string disc = " --x 12 --y 2 --radius 4 --vertices --json";
+  Result a = Run("query " + m + disc), b = Run("query " + out + disc);
+  ASSERT_EQ(a.code, 0) << a.err;
+  ASSERT_EQ(b.code, 0) << b.err;
+  auto ja = nlohmann::json::parse(a.out), jb = nlohmann::json::parse(b.out);
+  EXPECT_FALSE(ja["elements"].empty());
+  EXPECT_EQ(ja["elements"].size(), jb["elements"].size());
+  EXPECT_EQ(ja["vertices"].size(), jb["vertices"].size());
+  EXPECT_EQ(Run("check " + out).code, 0);
+  EXPECT_EQ(Run("extract " + m + " " + out + " --box 5 -5 20 10").code, 7);
+  EXPECT_EQ(Run("extract " + m + " " + F("b.mzmap") + " --box 5 -5 1 10").code, 2);
+  EXPECT_EQ(Run("extract " + m + " " + F("b.mzmap") + " --box 5 -5 1").code, 2);
+  EXPECT_FALSE(std::filesystem::exists(F("b.mzmap")));
+  // A route with a corridor.
+  r = Run("extract " + m + " " + F("r.mzmap") + " --route 0 0 10 0 --corridor 5 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_GT(nlohmann::json::parse(r.out)["elements"].get<int>(), 0);
+  EXPECT_EQ(Run("check " + F("r.mzmap")).code, 0);
+  EXPECT_EQ(Run("extract " + m + " " + F("c.mzmap") + " --route 0 0 10").code, 2);
+  EXPECT_EQ(Run("extract " + m + " " + F("c.mzmap") + " --route 0 0 10 0 --corridor -1").code, 2);
+  EXPECT_EQ(Run("extract " + m + " " + F("c.mzmap")).code, 2);
+  EXPECT_FALSE(std::filesystem::exists(F("c.mzmap")));
 }
 
 TEST_F(Cli, AddSessionBadInput) {
@@ -396,6 +455,39 @@ TEST_F(Cli, CheckReportsProblemsWithExitCodeOne) {
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_FALSE(j["ok"].get<bool>());
   EXPECT_FALSE(j["problems"].empty());
+}
+
+}  // namespace
+}  // namespace mozard::mapdb
+
+namespace mozard::mapdb {
+namespace {
+
+// A PostgreSQL location that cannot be used: the exit codes of docs/mapdb.md and messages that
+// name the location without its password.
+TEST_F(Cli, PostgresLocationsBadInput) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  Result r = Run("stats postgresql://mozard:hunter2@127.0.0.1:1/x?connect_timeout=2");
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("cannot reach the server"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("mozard:***@127.0.0.1:1/x"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("hunter2"), std::string::npos) << r.err;
+  const std::string db = server.NewDatabase();
+  const std::string name = db.substr(db.rfind('/') + 1);
+  r = Run("sessions " + server.Url(name, "wrong-secret"));
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("authentication failed"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("wrong-secret"), std::string::npos) << r.err;
+  r = Run("check " + db);  // a database without the schema
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_NE(r.err.find("not a MOZARD map"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find(test::PgTestServer::kPassword), std::string::npos) << r.err;
+  r = Run("create " + db);
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(r.out.find(test::PgTestServer::kPassword), std::string::npos) << r.out;
+  EXPECT_EQ(Run("create " + db).code, 7);
+  EXPECT_EQ(Run("check " + db).code, 0);
 }
 
 }  // namespace
