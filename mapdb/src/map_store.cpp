@@ -19,9 +19,8 @@ namespace mozard::mapdb {
 using internal::Box;
 using internal::Statement;
 
-namespace {
-
-std::string NowUtc() {
+/// The current time as ISO 8601 UTC (store_impl.h).
+std::string internal::NowUtc() {
   std::time_t t = std::time(nullptr);
   std::tm tm{};
   gmtime_r(&t, &tm);
@@ -29,6 +28,8 @@ std::string NowUtc() {
   std::strftime(buf, sizeof(buf), "%Y-%m-%dT%H:%M:%SZ", &tm);
   return buf;
 }
+
+namespace {
 
 bool SetError(std::string* error, const std::string& message) {
   if (error) *error = message;
@@ -515,7 +516,7 @@ bool MapStore::Create(const std::string& path, const MapCreateOptions& options, 
     return SetError(error, path + ": " + why);
   }
   std::vector<std::pair<std::string, std::string>> meta = {
-      {"format", "mozard-map"}, {"name", options.name}, {"created", NowUtc()}};
+      {"format", "mozard-map"}, {"name", options.name}, {"created", internal::NowUtc()}};
   char buf[64];
   auto num = [&](double v) {
     std::snprintf(buf, sizeof(buf), "%.17g", v);

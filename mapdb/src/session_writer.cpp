@@ -29,15 +29,6 @@ bool SetError(std::string* error, const std::string& message) {
   return false;
 }
 
-std::string NowUtc() {
-  std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof(buf), "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
 bool Finite(const double box[6]) {
   for (int i = 0; i < 6; ++i) {
     if (!std::isfinite(box[i])) return false;
@@ -140,7 +131,7 @@ bool SessionWriter::AddSession(const SessionRecord& record, const std::vector<Ma
   ins->Bind(1, record.name);
   ins->Bind(2, record.date);
   ins->Bind(3, conditions.dump());
-  ins->Bind(4, NowUtc());
+  ins->Bind(4, internal::NowUtc());
   ins->Bind(5, static_cast<std::int64_t>(vertices.size()));
   if (!ins->Run(db, "adding the session", &why)) {
     Fail(why);

@@ -20,6 +20,9 @@ namespace mozard::mapdb {
 
 namespace internal {
 
+/// The current time as ISO 8601 UTC ("2026-12-21T17:50:00Z"), for `created` and `added`.
+std::string NowUtc();
+
 /// Element kinds (the `layers.kind` column).
 enum ElementKind : int { kSpline = 1, kPoints = 2, kLandmark = 3, kGeneric = 4 };
 
