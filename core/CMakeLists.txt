@@ -2,6 +2,7 @@
 add_library(mozard_core
   src/config.cpp
   src/console_log.cpp
+  src/linalg.cpp
   src/progress.cpp
   src/session.cpp
   src/session_files.cpp)
@@ -14,6 +15,6 @@ mozard_target_warnings(mozard_core)
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME core_tests
     SOURCES tests/config_test.cpp tests/session_test.cpp tests/session_broken_files_test.cpp
-            tests/progress_test.cpp tests/console_log_test.cpp
+            tests/progress_test.cpp tests/console_log_test.cpp tests/linalg_test.cpp
     LIBS mozard::core spdlog::spdlog)
 endif()

@@ -1,10 +1,10 @@
 #include "mozard/server/factors.h"
+#include "mozard/core/linalg.h"
 
 #include <cmath>
 
 #include <ceres/manifold.h>
 #include <ceres/sized_cost_function.h>
-#include <Eigen/Eigenvalues>
 
 namespace mozard::server {
 namespace {
@@ -12,9 +12,9 @@ namespace {
 template <int N>
 Eigen::Matrix<double, N, N> SqrtOfPsd(const Eigen::Matrix<double, N, N>& information) {
   const Eigen::Matrix<double, N, N> symmetric = 0.5 * (information + information.transpose());
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, N, N>> solver(symmetric);
-  const Eigen::Matrix<double, N, 1> roots = solver.eigenvalues().cwiseMax(0.0).cwiseSqrt();
-  return roots.asDiagonal() * solver.eigenvectors().transpose();
+  const linalg::SymmetricEigen<N> eig = linalg::EigenSymmetric(symmetric);
+  const Eigen::Matrix<double, N, 1> roots = eig.values.cwiseMax(0.0).cwiseSqrt();
+  return roots.asDiagonal() * eig.vectors.transpose();
 }
 
 /// Ceres' EigenQuaternionManifold uses q' = [cos|d|, sin|d| d/|d|] * q: a left increment whose
@@ -168,7 +168,7 @@ std::unique_ptr<ceres::CostFunction> PoseFactor::Create(const Pose& measured,
 
 std::unique_ptr<ceres::CostFunction> RelativePoseFactor::Create(const Pose& measured_ij,
                                                                 const Matrix6d& covariance) {
-  return std::make_unique<RelativePoseCost>(measured_ij, SqrtInformation(covariance.inverse()));
+  return std::make_unique<RelativePoseCost>(measured_ij, SqrtInformation(linalg::Inverse(covariance)));
 }
 
 std::unique_ptr<ceres::CostFunction> PositionFactor::Create(const Eigen::Vector3d& measured,

@@ -8,11 +8,10 @@
 #include <set>
 
 #include <spdlog/spdlog.h>
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
 
 #include "mozard/core/config.h"
 #include "mozard/geodesy.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::server {
 
@@ -166,8 +165,7 @@ double HorizontalSigma(const PoseWithCovariance& p) {
   const Eigen::Matrix3d R = p.pose.rotationMatrix();
   const Eigen::Matrix3d cov_M = R * p.covariance.topLeftCorner<3, 3>() * R.transpose();
   const Eigen::Matrix2d xy = cov_M.topLeftCorner<2, 2>();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(xy);
-  return std::sqrt(std::max(0.0, solver.eigenvalues().maxCoeff()));
+  return std::sqrt(std::max(0.0, linalg::EigenvaluesSymmetric(xy).maxCoeff()));
 }
 
 }  // namespace
@@ -420,7 +418,7 @@ struct Localizer::Impl {
       return false;
     }
     const Eigen::Vector3d up = v->T_MB.rotation() * Eigen::Vector3d::UnitZ();
-    const Eigen::Quaterniond tilt = Eigen::Quaterniond::FromTwoVectors(Eigen::Vector3d::UnitZ(), up);
+    const Eigen::Quaterniond tilt = linalg::RotationBetween(Eigen::Vector3d::UnitZ(), up);
     const Eigen::Quaterniond q =
         (tilt * Eigen::Quaterniond(Eigen::AngleAxisd(fit.NewestYaw(), Eigen::Vector3d::UnitZ())))
             .normalized();
@@ -587,16 +585,15 @@ struct Localizer::Impl {
     if (c.poses.size() != 1 || !(config.estimator.init_hint_max_age_s > 0)) return false;
     const plugin::PoseConstraint& pc = c.poses.front();
     const Matrix6d info = 0.5 * (pc.information + pc.information.transpose());
-    const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(info);
-    if (eig.info() != Eigen::Success || !(eig.eigenvalues().minCoeff() > 1e-9) ||
+    const linalg::SymmetricEigen<6> eig = linalg::EigenSymmetric(info);
+    if (!eig.ok || !(eig.values.minCoeff() > 1e-9) ||
         !info.allFinite() || !pc.T_MB.translation().allFinite()) {
       return false;
     }
     PoseWithCovariance first;
     first.pose = pc.T_MB;
     const double k = config.estimator.init_from_plugin_scale;
-    first.covariance = eig.eigenvectors() * eig.eigenvalues().cwiseInverse().asDiagonal() *
-                       eig.eigenvectors().transpose() * (k * k);
+    first.covariance = eig.vectors * eig.values.cwiseInverse().asDiagonal() * eig.vectors.transpose() * (k * k);
     first.covariance = 0.5 * (first.covariance + first.covariance.transpose());
     graph.Initialize(stamp, first);
     odometry.DropBefore(stamp);
@@ -927,9 +924,8 @@ bool ValidatePoseWithCovariance(const PoseWithCovariance& T_MB, std::string* err
   if ((c - c.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale) {
     return fail("covariance: not symmetric");
   }
-  const Eigen::SelfAdjointEigenSolver<Covariance6d> eigen(0.5 * (c + c.transpose()));
-  const double smallest = eigen.eigenvalues().minCoeff();
-  if (!(smallest > 0) || Eigen::LLT<Covariance6d>(c).info() != Eigen::Success) {
+  const double smallest = linalg::EigenvaluesSymmetric(Covariance6d(0.5 * (c + c.transpose()))).minCoeff();
+  if (!(smallest > 0) || !linalg::IsPositiveDefinite(c)) {
     char why[128];
     std::snprintf(why, sizeof(why),
                   "covariance: not positive definite (smallest eigenvalue %.3g); every direction "

@@ -242,7 +242,7 @@ void PoseGraph::Initialize(Stamp stamp, const PoseWithCovariance& prior) {
   problem_->AddParameterBlock(node->q, 4, QuaternionManifold());
   Node* raw = node.get();
   nodes_.push_back(std::move(node));
-  AddFactor(raw, "prior", MakePose(options_.analytic_jacobians, prior.pose, prior.covariance.inverse()), nullptr, false);
+  AddFactor(raw, "prior", MakePose(options_.analytic_jacobians, prior.pose, linalg::Inverse(prior.covariance)), nullptr, false);
   newest_covariance_ = prior.covariance;
 }
 
@@ -346,7 +346,7 @@ void PoseGraph::MarginalizeOldest() {
     }
   }
   AddFactor(next, "prior",
-            MakePose(options_.analytic_jacobians, prior.pose, prior.covariance.inverse()), nullptr,
+            MakePose(options_.analytic_jacobians, prior.pose, linalg::Inverse(prior.covariance)), nullptr,
             false);
   nodes_.erase(nodes_.begin());
   ++marginalized_;

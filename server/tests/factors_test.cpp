@@ -52,7 +52,7 @@ TEST(Factors, RelativePoseFactorJacobiansMatchNumerical) {
   const Pose Ti = Pose::FromXYZRPY(1, 2, 0, 0.02, 0.01, 0.7);
   const Pose Tj = Pose::FromXYZRPY(2.5, 3.1, 0.1, 0.03, -0.02, 0.9);
   const Pose measured = Pose::FromXYZRPY(1.7, 0.1, 0.0, 0.0, 0.0, 0.25);
-  Matrix6d cov = RandomInformation(7).inverse();
+  Matrix6d cov = linalg::Inverse(RandomInformation(7));
   const auto cost = RelativePoseFactor::Create(measured, cov);
   Block i(Ti), j(Tj);
   ExpectJacobiansCorrect(*cost, {i.p, i.q, j.p, j.q}, {nullptr, &qm, nullptr, &qm});
@@ -110,7 +110,7 @@ TEST(Factors, AutoDiffReferencesMatchNumerical) {
   Block i(Pose::FromXYZRPY(1, 2, 0, 0.02, 0.01, 0.7));
   Block j(Pose::FromXYZRPY(2.5, 3.1, 0.1, 0.03, -0.02, 0.9));
   ExpectJacobiansCorrect(
-      *RelativePoseFactor::CreateAutoDiff(measured, RandomInformation(7).inverse()),
+      *RelativePoseFactor::CreateAutoDiff(measured, linalg::Inverse(RandomInformation(7))),
       {i.p, i.q, j.p, j.q}, {nullptr, &qm, nullptr, &qm});
   double p[3] = {1.5, 1.0, 2.0};
   ExpectJacobiansCorrect(
@@ -140,7 +140,7 @@ TEST(Factors, AnalyticJacobiansMatchAutoDiffOverManyPoses) {
     const Pose Ti = random_pose(0.3);
     const Pose Tj = Ti * measured * Pose::FromXYZRPY(u(rng), u(rng), u(rng), spread * u(rng),
                                                      spread * u(rng), spread * u(rng));
-    const Matrix6d cov = RandomInformation(200 + trial).inverse();
+    const Matrix6d cov = linalg::Inverse(RandomInformation(200 + trial));
     Block bi(Ti), bj(Tj);
     ExpectSameTangentJacobians(*RelativePoseFactor::Create(measured, cov),
                                *RelativePoseFactor::CreateAutoDiff(measured, cov),
@@ -218,7 +218,7 @@ TEST(Factors, SqrtInformationRoundTrips) {
 
 TEST(Factors, TangentCovarianceConversionRoundTrips) {
   const Eigen::Quaterniond q = Pose::FromXYZRPY(0, 0, 0, 0.2, -0.1, 1.2).rotation();
-  const Matrix6d body = RandomInformation(11).inverse();
+  const Matrix6d body = linalg::Inverse(RandomInformation(11));
   const Matrix6d back = CeresTangentToBodyCovariance(q, BodyToCeresTangentCovariance(q, body));
   EXPECT_TRUE(back.isApprox(body, 1e-9));
 }

@@ -1,4 +1,5 @@
 #include "mozard/server/odometry.h"
+#include "mozard/core/linalg.h"
 
 #include <cmath>
 
@@ -46,8 +47,8 @@ TEST(Odometry, CovarianceGrowsWithDistanceAndLateralFromHeading) {
   // Heading uncertainty turns into lateral uncertainty: lateral grows faster than longitudinal.
   EXPECT_GT(b.covariance(1, 1), b.covariance(0, 0));
   EXPECT_TRUE(b.covariance.isApprox(b.covariance.transpose(), 1e-12));
-  Eigen::SelfAdjointEigenSolver<Matrix6d> es(b.covariance);
-  EXPECT_GT(es.eigenvalues().minCoeff(), 0.0);
+  auto es = linalg::EigenSymmetric(Matrix6d(b.covariance));
+  EXPECT_GT(es.values.minCoeff(), 0.0);
 }
 
 TEST(Odometry, StepSizeDoesNotChangeTheNoise) {

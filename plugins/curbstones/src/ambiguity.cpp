@@ -5,9 +5,9 @@
 #include <cstdio>
 
 #include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::curbstones {
 
@@ -66,8 +66,7 @@ double PriorDistance2(const PlanarCorrection& start, const Matrix6d& covariance,
 bool IsLoosePrior(const AmbiguityOptions& options, const Matrix6d& covariance) {
   const Eigen::Matrix2d xy = 0.5 * (covariance.topLeftCorner<2, 2>() +
                                     covariance.topLeftCorner<2, 2>().transpose());
-  const double largest = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(xy, Eigen::EigenvaluesOnly)
-                             .eigenvalues()
+  const double largest = linalg::EigenvaluesSymmetric(Eigen::Matrix2d(xy))
                              .maxCoeff();
   return largest > options.loose_prior_sigma_m * options.loose_prior_sigma_m;
 }

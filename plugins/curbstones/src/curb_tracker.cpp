@@ -6,9 +6,9 @@
 #include <functional>
 #include <numeric>
 
-#include <Eigen/Eigenvalues>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 #include "pcl_ndt.h"
 
 namespace mozard::curbstones {
@@ -141,22 +141,22 @@ ConstraintInformation PlanarInformationToConstraint(const Eigen::Matrix3d& plana
   // Degeneracy on a unit-consistent matrix: yaw expressed as displacement at a lever arm L.
   const Eigen::Vector3d d(1.0, 1.0, 1.0 / degeneracy_length_m);  // delta = D * delta_n
   const Eigen::Matrix3d normalized = d.asDiagonal() * info * d.asDiagonal();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(normalized);
-  Eigen::Vector3d lambda = es.eigenvalues();  // ascending
+  auto es = linalg::EigenSymmetric(Eigen::Matrix3d(normalized));
+  Eigen::Vector3d lambda = es.values;  // ascending
   const double max_lambda = std::max(lambda[2], 0.0);
   out.weakest_eigen_ratio = max_lambda > 0.0 ? std::max(lambda[0], 0.0) / max_lambda : 0.0;
-  out.weakest_direction = DirectionName(es.eigenvectors().col(0));
+  out.weakest_direction = DirectionName(es.vectors.col(0));
   Eigen::Vector3d null_weight = Eigen::Vector3d::Zero();
   for (int i = 0; i < 3; ++i) {
     if (!(lambda[i] > degeneracy_ratio * max_lambda) || max_lambda <= 0.0) {
       lambda[i] = 0.0;
       ++out.degenerate_directions;
-      null_weight += es.eigenvectors().col(i).cwiseAbs2();
+      null_weight += es.vectors.col(i).cwiseAbs2();
     }
   }
   for (int i = 0; i < 3; ++i) out.unobserved[i] = null_weight[i] > 0.5;
   const Eigen::Matrix3d clipped_n =
-      es.eigenvectors() * lambda.asDiagonal() * es.eigenvectors().transpose();
+      es.vectors * lambda.asDiagonal() * es.vectors.transpose();
   const Eigen::Vector3d d_inv = d.cwiseInverse();
   const Eigen::Matrix3d clipped = d_inv.asDiagonal() * clipped_n * d_inv.asDiagonal();
   // Embed (rho_x, rho_y, phi_z) into [rho; phi]; z, roll and pitch stay unobserved (zero).

@@ -8,7 +8,6 @@
 #include <pcl/sample_consensus/model_types.h>
 #include <pcl/segmentation/sac_segmentation.h>
 
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -19,6 +18,7 @@
 
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::curbstones {
 namespace {
@@ -530,8 +530,8 @@ std::vector<CurbLine> FitCurbLines(const std::vector<Eigen::Vector3d>& c,
         const Eigen::Vector2d q = c[k].head<2>() - mean;
         cov += q * q.transpose();
       }
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(cov);
-      Eigen::Vector2d d = eig.eigenvectors().col(1);
+      auto eig = linalg::EigenSymmetric(Eigen::Matrix2d(cov));
+      Eigen::Vector2d d = eig.vectors.col(1);
       if (d.x() < 0) d = -d;
       if (std::atan2(std::abs(d.y()), d.x()) > max_angle) break;
       const Eigen::Vector2d nrm(-d.y(), d.x());
@@ -1192,7 +1192,7 @@ void DetectLines(const std::vector<LidarPoint>& pts, const CurbDetectorOptions& 
         Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
         for (const auto& q : members) cov += (q - mean) * (q - mean).transpose();
         Eigen::Vector2d d =
-            Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(cov).eigenvectors().col(1);
+            linalg::EigenSymmetric(Eigen::Matrix2d(cov)).vectors.col(1);
         if (d.x() < 0) d = -d;
         if (std::atan2(std::abs(d.y()), d.x()) <= o.line_max_angle_deg * M_PI / 180.0) {
           line.origin = mean, line.d = d, line.n = Eigen::Vector2d(-d.y(), d.x());

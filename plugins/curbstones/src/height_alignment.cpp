@@ -4,9 +4,9 @@
 #include <cmath>
 #include <unordered_set>
 
-#include <Eigen/Eigenvalues>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::curbstones {
 
@@ -168,8 +168,8 @@ HeightAlignment AlignHeights(const HeightField& field, const std::vector<Eigen::
   // Degeneracy on a unit-consistent matrix (angles as displacement at a lever arm L).
   const Eigen::Vector3d d(1.0, 1.0 / o.degeneracy_length_m, 1.0 / o.degeneracy_length_m);
   const Eigen::Matrix3d normalized = d.asDiagonal() * H * d.asDiagonal();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(normalized);
-  Eigen::Vector3d lambda = es.eigenvalues();
+  auto es = linalg::EigenSymmetric(Eigen::Matrix3d(normalized));
+  Eigen::Vector3d lambda = es.values;
   const double max_lambda = std::max(lambda[2], 0.0);
   if (!(max_lambda > 0.0)) return (out.reason = "height fit has no information", out);
   Eigen::Vector3d lambda_inv = Eigen::Vector3d::Zero();
@@ -181,7 +181,7 @@ HeightAlignment AlignHeights(const HeightField& field, const std::vector<Eigen::
       ++out.degenerate_directions;
     }
   }
-  const Eigen::Matrix3d V = es.eigenvectors();
+  const Eigen::Matrix3d V = es.vectors;
   // Minimum-norm solution in the observed subspace; nothing moves along unobserved directions.
   const Eigen::Vector3d bn = d.asDiagonal() * b;
   const Eigen::Vector3d delta_n = V * lambda_inv.asDiagonal() * V.transpose() * bn;

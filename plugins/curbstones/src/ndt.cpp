@@ -5,9 +5,9 @@
 #include <cstdio>
 #include <limits>
 
-#include <Eigen/Eigenvalues>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::curbstones {
 
@@ -125,11 +125,11 @@ Evaluation EvaluateCost(const NdtMap& map, const Prepared& prep, const PlanarCor
 /// Makes a symmetric matrix positive definite by taking absolute eigenvalues with a floor
 /// (saddle-free Newton), so the step is always a descent direction.
 Eigen::Matrix3d MakePositiveDefinite(const Eigen::Matrix3d& H) {
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(H);
-  Eigen::Vector3d lambda = es.eigenvalues().cwiseAbs();
+  auto es = linalg::EigenSymmetric(Eigen::Matrix3d(H));
+  Eigen::Vector3d lambda = es.values.cwiseAbs();
   const double floor = std::max(1e-9, 1e-6 * lambda.maxCoeff());
   lambda = lambda.cwiseMax(floor);
-  return es.eigenvectors() * lambda.asDiagonal() * es.eigenvectors().transpose();
+  return es.vectors * lambda.asDiagonal() * es.vectors.transpose();
 }
 
 }  // namespace
@@ -227,13 +227,13 @@ bool NdtMap::Build(const std::vector<Eigen::Vector3f>& points_M, const NdtOption
     if (a.count < options.min_points_per_cell) continue;
     const Eigen::Vector2d mean = a.sum / a.count;
     Eigen::Matrix2d cov = (a.sum_sq - a.count * mean * mean.transpose()) / (a.count - 1);
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(cov);
-    const Eigen::Vector2d raw = es.eigenvalues();  // ascending
+    auto es = linalg::EigenSymmetric(Eigen::Matrix2d(cov));
+    const Eigen::Vector2d raw = es.values;  // ascending
     const Eigen::Vector2d lambda =
         raw.cwiseMax(std::max(min_var, options.eigen_ratio * raw.maxCoeff()));
     Cell cell;
     cell.mean = mean + origin_;
-    const Eigen::Matrix2d& V = es.eigenvectors();
+    const Eigen::Matrix2d& V = es.vectors;
     cell.information = V * lambda.cwiseInverse().asDiagonal() * V.transpose();
     if (raw[0] < options.line_ratio * raw[1]) {
       cell.normal_information = V.col(0) * V.col(0).transpose() / lambda[0];

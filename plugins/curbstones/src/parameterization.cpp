@@ -9,7 +9,8 @@
 #include <unordered_map>
 #include <unordered_set>
 
-#include <Eigen/Dense>
+#include <Eigen/Cholesky>
+#include <Eigen/Geometry>
 #include <fmt/format.h>
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_cloud.h>
@@ -18,6 +19,7 @@
 #include <pcl/segmentation/extract_clusters.h>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 #include "mozard/core/session.h"
 #include "mozard/curbstones/bspline.h"
 #include "mozard/mapdb/codec.h"
@@ -221,10 +223,11 @@ Shape ShapeOf(const std::vector<Eigen::Vector3d>& pts, const std::vector<int>& i
   for (size_t r = 0; r < idx.size(); ++r) centred.row(r) = (pts[idx[r]].head<2>() - s.centre).transpose();
   double sigma_major = 0, sigma_minor = 0;
   if (idx.size() >= 2) {
-    Eigen::JacobiSVD<Eigen::MatrixX2d> svd(centred, Eigen::ComputeThinV);
-    s.major = svd.matrixV().col(0);
-    sigma_major = svd.singularValues()(0) / std::sqrt(double(idx.size()));
-    sigma_minor = svd.singularValues()(1) / std::sqrt(double(idx.size()));
+    // The right singular vectors of the centred points are the eigenvectors of their scatter.
+    const linalg::SymmetricEigen<2> eig = linalg::EigenSymmetric(Eigen::Matrix2d(centred.transpose() * centred));
+    s.major = eig.vectors.col(1);
+    sigma_major = std::sqrt(std::max(0.0, eig.values(1)) / double(idx.size()));
+    sigma_minor = std::sqrt(std::max(0.0, eig.values(0)) / double(idx.size()));
   }
   double lo = 1e300, hi = -1e300;
   for (size_t r = 0; r < idx.size(); ++r) {

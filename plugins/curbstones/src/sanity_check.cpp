@@ -5,10 +5,10 @@
 #include <unordered_map>
 #include <vector>
 
-#include <Eigen/Eigenvalues>
 #include <cstdio>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::curbstones {
 
@@ -207,18 +207,18 @@ bool SanityCheck::CheckConsistency(const PlanarCorrection& c, const Matrix6d& pr
   P(1, 1) += options_.gate_floor_sigma_m * options_.gate_floor_sigma_m;
   P(2, 2) += options_.gate_floor_sigma_yaw_rad * options_.gate_floor_sigma_yaw_rad;
   // The observed subspace: eigen-directions of the information that carry any.
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(L);
-  const double top = eig.eigenvalues().maxCoeff();
+  const auto eig = linalg::EigenSymmetric(Eigen::Matrix3d(L));
+  const double top = eig.values.maxCoeff();
   std::vector<int> observed;
   for (int i = 0; i < 3; ++i)
-    if (eig.eigenvalues()(i) > 1e-9 * std::max(top, 1e-300)) observed.push_back(i);
+    if (eig.values(i) > 1e-9 * std::max(top, 1e-300)) observed.push_back(i);
   if (observed.empty() || !(top > 0)) return true;
   const int k = static_cast<int>(observed.size());
   Eigen::MatrixXd U(3, k);
   Eigen::MatrixXd R = Eigen::MatrixXd::Zero(k, k);
   for (int j = 0; j < k; ++j) {
-    U.col(j) = eig.eigenvectors().col(observed[j]);
-    R(j, j) = 1.0 / eig.eigenvalues()(observed[j]);
+    U.col(j) = eig.vectors.col(observed[j]);
+    R(j, j) = 1.0 / eig.values(observed[j]);
   }
   const Eigen::VectorXd d = U.transpose() * c.vector();
   const Eigen::MatrixXd S = U.transpose() * P * U + R;

@@ -17,6 +17,7 @@
 #include "fake_map.h"
 #include "mozard/core/config.h"
 #include "mozard/curbstones/curb_tracker.h"
+#include "mozard/core/linalg.h"
 #include "synthetic_curbs.h"
 
 namespace mozard::curbstones {
@@ -67,11 +68,11 @@ Tally TrackFrom(const Scene& s, const FakeMap& map, const Pose& start, const Mat
         // Off in the directions the constraint fixes (along a straight curb its x is the prior's).
         const plugin::PoseConstraint& c = r.constraints.poses.at(0);
         const Eigen::Vector3d e = synthetic::PlanarError(s.T_MB, c.T_MB);
-        const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(c.information.topLeftCorner<2, 2>());
+        const auto es = linalg::EigenSymmetric(Eigen::Matrix2d(c.information.topLeftCorner<2, 2>()));
         double off2 = 0.0;
         for (int i = 0; i < 2; ++i) {
-          if (es.eigenvalues()[i] > 1e-6 * es.eigenvalues()[1]) {
-            off2 += std::pow(es.eigenvectors().col(i).dot(e.head<2>()), 2);
+          if (es.values[i] > 1e-6 * es.values[1]) {
+            off2 += std::pow(es.vectors.col(i).dot(e.head<2>()), 2);
           }
         }
         const double off = std::sqrt(off2);

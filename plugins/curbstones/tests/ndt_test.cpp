@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 #include "synthetic_curbs.h"
 
 namespace mozard::curbstones {
@@ -44,9 +45,9 @@ TEST(NdtMap, BuildsRegularizedCellsAndRejectsBadInput) {
   ASSERT_TRUE(map.Build(synthetic::MapCloud(synthetic::StraightRoad(), 20.0), NdtOptions(), &error));
   EXPECT_GT(map.num_cells(), 60);
   for (const NdtMap::Cell& cell : map.cells()) {
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(cell.information);
-    EXPECT_GT(es.eigenvalues().minCoeff(), 0.0);
-    EXPECT_LE(es.eigenvalues().maxCoeff() / es.eigenvalues().minCoeff(), 100.0 + 1e-6);
+    auto es = linalg::EigenSymmetric(Eigen::Matrix2d(cell.information));
+    EXPECT_GT(es.values.minCoeff(), 0.0);
+    EXPECT_LE(es.values.maxCoeff() / es.values.minCoeff(), 100.0 + 1e-6);
   }
   NdtOptions tiny;
   tiny.max_grid_cells = 10;

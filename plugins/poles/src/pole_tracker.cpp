@@ -6,9 +6,11 @@
 #include <cmath>
 #include <sstream>
 
-#include <Eigen/Dense>
+#include <Eigen/Geometry>
+#include <Eigen/LU>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::poles {
 namespace {
@@ -186,7 +188,7 @@ plugin::FrameResult PoleTracker::Track(Stamp stamp, const std::vector<PoleDetect
     const Eigen::Matrix2d S = J * P * J.transpose() + 2.0 * sd2 * Eigen::Matrix2d::Identity();
     const Eigen::Matrix2d Si = S.inverse();
     const Eigen::Vector2d predicted = t + Rz * p;
-    const double reach2 = o.gate_chi2 * S.eigenvalues().real().maxCoeff();
+    const double reach2 = o.gate_chi2 * linalg::EigenvaluesSymmetric(S).maxCoeff();
     for (int j = 0; j < n_map; ++j) {
       const Eigen::Vector2d e = map[j].position_M.head<2>() - predicted;
       if (e.squaredNorm() > reach2) continue;
@@ -315,25 +317,25 @@ plugin::FrameResult PoleTracker::Track(Stamp stamp, const std::vector<PoleDetect
   }
   const Eigen::Vector3d scale(1.0, 1.0, 1.0 / o.degeneracy_length_m);  // to (x, y, L yaw)
   const Eigen::Matrix3d Hs = scale.asDiagonal() * H * scale.asDiagonal();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(Hs);
-  Eigen::Vector3d lambda = eig.eigenvalues();
+  auto eig = linalg::EigenSymmetric(Eigen::Matrix3d(Hs));
+  Eigen::Vector3d lambda = eig.values;
   std::string degenerate;
   const char* names[3] = {"x (along)", "y (lateral)", "yaw"};
   for (int k = 0; k < 3; ++k) {
     if (lambda(k) > 0 && 1.0 / std::sqrt(lambda(k)) <= o.max_sigma_m) continue;
     lambda(k) = 0;
     int dominant;
-    eig.eigenvectors().col(k).cwiseAbs().maxCoeff(&dominant);
+    eig.vectors.col(k).cwiseAbs().maxCoeff(&dominant);
     degenerate += std::string(degenerate.empty() ? "" : ", ") + names[dominant];
   }
-  const Eigen::Matrix3d Hk = eig.eigenvectors() * lambda.asDiagonal() * eig.eigenvectors().transpose();
+  const Eigen::Matrix3d Hk = eig.vectors * lambda.asDiagonal() * eig.vectors.transpose();
   const Eigen::Matrix3d Hc = o.information_scale * (scale.cwiseInverse().asDiagonal() * Hk *
                                                     scale.cwiseInverse().asDiagonal());
   // Sigmas in the observed directions (pseudo-inverse).
   Eigen::Vector3d inv_lambda = Eigen::Vector3d::Zero();
   for (int k = 0; k < 3; ++k)
     if (lambda(k) > 0) inv_lambda(k) = 1.0 / lambda(k);
-  const Eigen::Matrix3d Cs = eig.eigenvectors() * inv_lambda.asDiagonal() * eig.eigenvectors().transpose();
+  const Eigen::Matrix3d Cs = eig.vectors * inv_lambda.asDiagonal() * eig.vectors.transpose();
   r.stats["sigma_x_m"] = std::sqrt(std::max(Cs(0, 0), 0.0));
   r.stats["sigma_y_m"] = std::sqrt(std::max(Cs(1, 1), 0.0));
   r.stats["sigma_yaw_deg"] = std::sqrt(std::max(Cs(2, 2), 0.0)) / o.degeneracy_length_m * 180.0 / M_PI;

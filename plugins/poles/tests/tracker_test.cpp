@@ -9,6 +9,7 @@
 #include <Eigen/Eigenvalues>
 
 #include "mozard/poles/pole_tracker.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::poles {
 namespace {
@@ -69,9 +70,9 @@ TEST(PoleTracker, CorrectsAWrongPriorAlongTheRoad) {
   EXPECT_NEAR(WrapAngle(c.T_MB.yaw() - truth.yaw()), 0.0, 0.005);
   EXPECT_EQ(r.stats.at("inliers"), 7);
   // Planar information only: x, y, yaw; nothing on z, roll, pitch.
-  Eigen::SelfAdjointEigenSolver<Matrix6d> eig(c.information);
-  EXPECT_NEAR(eig.eigenvalues()(2), 0.0, 1e-9);
-  EXPECT_GT(eig.eigenvalues()(3), 1.0);
+  auto eig = linalg::EigenSymmetric(Matrix6d(c.information));
+  EXPECT_NEAR(eig.values(2), 0.0, 1e-9);
+  EXPECT_GT(eig.values(3), 1.0);
   EXPECT_EQ(c.information(2, 2), 0.0);
   EXPECT_EQ(c.information(3, 3), 0.0);
 }
@@ -166,9 +167,9 @@ TEST(PoleTracker, TwoPolesCloseTogetherLeaveTheYawUnobserved) {
   ASSERT_TRUE(r.accepted) << r.reason;
   EXPECT_NE(r.reason.find("unobserved: yaw"), std::string::npos) << r.reason;
   const Matrix6d& I = r.constraints.poses[0].information;
-  Eigen::SelfAdjointEigenSolver<Matrix6d> eig(I);
-  EXPECT_NEAR(eig.eigenvalues()(3), 0.0, 1e-6);  // rank 2: one pole's worth, the yaw free
-  EXPECT_GT(eig.eigenvalues()(4), 1.0);
+  auto eig = linalg::EigenSymmetric(Matrix6d(I));
+  EXPECT_NEAR(eig.values(3), 0.0, 1e-6);  // rank 2: one pole's worth, the yaw free
+  EXPECT_GT(eig.values(4), 1.0);
 }
 
 TEST(PoleTrackerOptions, Validation) {

@@ -10,13 +10,13 @@
 #include <random>
 #include <unordered_map>
 
-#include <Eigen/Eigenvalues>
 #include <fmt/format.h>
 
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
 #include "mozard/mapdb/codec.h"
 #include "mozard/road_markings/geometry.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::road_markings {
 namespace {
@@ -118,10 +118,10 @@ void ExtractStrokes(const std::vector<const MarkingCell*>& group, const MarkingM
         cov += d * d.transpose();
       }
       cov /= static_cast<double>(inliers.size());
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(cov);
-      const Eigen::Vector2d axis = eig.eigenvectors().col(1);
+      auto eig = linalg::EigenSymmetric(Eigen::Matrix2d(cov));
+      const Eigen::Vector2d axis = eig.vectors.col(1);
       // A blob shorter than it is wide has no axis: keep the RANSAC direction.
-      if (eig.eigenvalues()[1] > 1.5 * eig.eigenvalues()[0]) u = axis.dot(u) >= 0 ? axis : -axis;
+      if (eig.values[1] > 1.5 * eig.values[0]) u = axis.dot(u) >= 0 ? axis : -axis;
       centre = mean;
       const Eigen::Vector2d n2(-u.y(), u.x());
       double var = 0;
@@ -474,7 +474,7 @@ std::vector<MarkingElement> ParameterizeMarkings(const std::vector<MarkingCell>&
     mean /= static_cast<double>(members.size());
     Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
     for (const MarkingCell* c : members) cov += (c->mean.head<2>() - mean) * (c->mean.head<2>() - mean).transpose();
-    const Eigen::Vector2d axis = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(cov).eigenvectors().col(1);
+    const Eigen::Vector2d axis = linalg::EigenSymmetric(Eigen::Matrix2d(cov)).vectors.col(1);
     double lo = 1e300;
     for (const MarkingCell* c : members) lo = std::min(lo, axis.dot(c->mean.head<2>() - mean));
     for (const MarkingCell* c : members)

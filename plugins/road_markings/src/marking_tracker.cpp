@@ -8,11 +8,11 @@
 #include <cmath>
 #include <ctime>
 
-#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <fmt/format.h>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::road_markings {
 namespace {
@@ -389,10 +389,10 @@ MarkingTracker::Alignment MarkingTracker::Align(const std::vector<Eigen::Vector3
     if (mean) *mean = total_weight > 0 ? sum / total_weight : 0.0;
     if (H) {
       *H = 0.5 * (*H + H->transpose()).eval();
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(*H);
-      const Eigen::Vector3d lambda = eig.eigenvalues().cwiseAbs();
+      auto eig = linalg::EigenSymmetric(Eigen::Matrix3d(*H));
+      const Eigen::Vector3d lambda = eig.values.cwiseAbs();
       const double floor = 1e-6 * std::max(1e-12, lambda.maxCoeff());
-      *H = eig.eigenvectors() * lambda.cwiseMax(floor).asDiagonal() * eig.eigenvectors().transpose();
+      *H = eig.vectors * lambda.cwiseMax(floor).asDiagonal() * eig.vectors.transpose();
     }
     return cost;
   };
@@ -513,23 +513,23 @@ plugin::FrameResult MarkingTracker::Track(const std::vector<MarkingPoint>& point
   const Eigen::Vector3d D(1.0, 1.0, L);  // scaled coordinates: (x, y, L * yaw)
   Eigen::Matrix3d Hs = D.cwiseInverse().asDiagonal() * best.information * D.cwiseInverse().asDiagonal();
   Hs *= o.information_scale;
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(Hs);
-  const double top = std::max(0.0, eig.eigenvalues()[2]);
+  auto eig = linalg::EigenSymmetric(Eigen::Matrix3d(Hs));
+  const double top = std::max(0.0, eig.values[2]);
   std::vector<int> kept;
   std::string degenerate;
   static const char* kAxis[] = {"body x (along)", "body y (lateral)", "yaw"};
   for (int k = 0; k < 3; ++k) {
-    if (top > 0 && eig.eigenvalues()[k] > o.degeneracy_ratio * top) {
+    if (top > 0 && eig.values[k] > o.degeneracy_ratio * top) {
       kept.push_back(k);
     } else {
       int axis;
-      eig.eigenvectors().col(k).cwiseAbs().maxCoeff(&axis);
+      eig.vectors.col(k).cwiseAbs().maxCoeff(&axis);
       degenerate += std::string(degenerate.empty() ? "" : ", ") + kAxis[axis];
     }
   }
   auto observed_along = [&](const std::vector<int>& dirs) {
     for (int k : dirs)
-      if (std::abs(eig.eigenvectors()(0, k)) > 0.5) return true;
+      if (std::abs(eig.vectors(0, k)) > 0.5) return true;
     return false;
   };
   // 5. Rival starts along the road, where the prior admits them: repeated dashes.
@@ -556,13 +556,13 @@ plugin::FrameResult MarkingTracker::Track(const std::vector<MarkingPoint>& point
   if (!ambiguity.empty()) {
     std::vector<int> lateral;
     for (int k : kept)
-      if (std::abs(eig.eigenvectors()(0, k)) <= 0.5) lateral.push_back(k);
+      if (std::abs(eig.vectors(0, k)) <= 0.5) lateral.push_back(k);
     kept = lateral;
     degenerate += std::string(degenerate.empty() ? "" : ", ") + "body x (ambiguous)";
   }
   // The information kept, back in (rho_x, rho_y, phi_z).
   Eigen::Matrix3d info_s = Eigen::Matrix3d::Zero();
-  for (int k : kept) info_s += eig.eigenvalues()[k] * eig.eigenvectors().col(k) * eig.eigenvectors().col(k).transpose();
+  for (int k : kept) info_s += eig.values[k] * eig.vectors.col(k) * eig.vectors.col(k).transpose();
   const Eigen::Matrix3d info = D.asDiagonal() * info_s * D.asDiagonal();
   r.stats["observed_directions"] = static_cast<double>(kept.size());
   r.stats["along_observed"] = observed_along(kept) ? 1.0 : 0.0;
@@ -596,7 +596,7 @@ plugin::FrameResult MarkingTracker::Track(const std::vector<MarkingPoint>& point
     const int k = static_cast<int>(kept.size());
     Eigen::MatrixXd U(3, k);
     Eigen::VectorXd lambda_inv(k);
-    for (int i = 0; i < k; ++i) U.col(i) = eig.eigenvectors().col(kept[i]), lambda_inv[i] = 1.0 / eig.eigenvalues()[kept[i]];
+    for (int i = 0; i < k; ++i) U.col(i) = eig.vectors.col(kept[i]), lambda_inv[i] = 1.0 / eig.values[kept[i]];
     const Eigen::MatrixXd C = U.transpose() * Ps * U + Eigen::MatrixXd(lambda_inv.asDiagonal());
     const Eigen::VectorXd d = U.transpose() * ds;
     const double m2 = d.dot(C.ldlt().solve(d));

@@ -10,6 +10,7 @@
 #include <map>
 #include <sstream>
 
+#include "mozard/core/linalg.h"
 #include "mozard/core/session.h"
 
 #include <unistd.h>
@@ -83,8 +84,8 @@ Pose PoseFromRT(const std::vector<double>& R, const std::vector<double>& T) {
   Eigen::Matrix3d m;
   m << R[0], R[1], R[2], R[3], R[4], R[5], R[6], R[7], R[8];
   // Re-orthonormalize (the files have 7 digits).
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d r = svd.matrixU() * svd.matrixV().transpose();
+  const linalg::Svd3 svd = linalg::Svd(m);
+  Eigen::Matrix3d r = svd.U * svd.V.transpose();
   return Pose(Eigen::Quaterniond(r).normalized(), Eigen::Vector3d(T[0], T[1], T[2]));
 }
 

@@ -10,6 +10,7 @@
 
 #include "mozard/core/config.h"
 #include "mozard/visual/features.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::visual {
 
@@ -157,8 +158,8 @@ bool Triangulate(const std::vector<View>& views, const std::vector<Camera>& came
     A += P;
     b += P * v.T_MC.translation();
   }
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(A);
-  if (eigen.eigenvalues()(0) < 1e-6 * eigen.eigenvalues()(2)) return false;  // parallel rays
+  const auto eigen = linalg::EigenSymmetric(Eigen::Matrix3d(A));
+  if (eigen.values(0) < 1e-6 * eigen.values(2)) return false;  // parallel rays
   Eigen::Vector3d p = A.ldlt().solve(b);
   for (int it = 0; it < 5; ++it) {
     Eigen::Matrix3d H = Eigen::Matrix3d::Zero();

@@ -6,12 +6,12 @@
 #include <memory>
 
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/rotation.h>
 
 #include "mozard/pose.h"
+#include "mozard/core/linalg.h"
 
 namespace mozard::visual::internal {
 
@@ -46,8 +46,8 @@ class PoseError {
   /// S with S^T S = H for a symmetric positive semi-definite H (negative eigenvalues from
   /// rounding count as 0): S = D^1/2 V^T of H = V D V^T.
   static Matrix6d Sqrt(const Matrix6d& information) {
-    const Eigen::SelfAdjointEigenSolver<Matrix6d> eigen(0.5 * (information + information.transpose()));
-    return eigen.eigenvalues().cwiseMax(0.0).cwiseSqrt().asDiagonal() * eigen.eigenvectors().transpose();
+    const auto eigen = linalg::EigenSymmetric(Matrix6d(0.5 * (information + information.transpose())));
+    return eigen.values.cwiseMax(0.0).cwiseSqrt().asDiagonal() * eigen.vectors.transpose();
   }
 
  private:

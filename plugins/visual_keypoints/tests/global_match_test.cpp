@@ -9,6 +9,7 @@
 #include "in_memory_map.h"
 #include "mozard/core/config.h"
 #include "mozard/visual/visual_keypoints_plugin.h"
+#include "mozard/core/linalg.h"
 #include "synthetic_rig.h"
 
 namespace mozard::visual {
@@ -33,10 +34,10 @@ TEST(GlobalMatch, LocalizesWithoutAPoseAndGivesAFullRankInformation) {
   EXPECT_GE(r.tracking.inliers, GlobalMatchOptions().min_inliers);
   EXPECT_GT(r.ransac_inliers, 50);
   EXPECT_NE(r.reason.find("global match"), std::string::npos) << r.reason;
-  const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(r.information);
-  EXPECT_GT(eig.eigenvalues().minCoeff(), 1.0);  // every direction observed (sigma < 1 m / rad)
+  const auto eig = linalg::EigenSymmetric(Matrix6d(r.information));
+  EXPECT_GT(eig.values.minCoeff(), 1.0);  // every direction observed (sigma < 1 m / rad)
   // The information is consistent with the accuracy: sigma of x and y a few cm at most.
-  const Matrix6d covariance = r.information.inverse();
+  const Matrix6d covariance = linalg::Inverse(r.information);
   EXPECT_LT(std::sqrt(covariance(0, 0)), 0.05);
   EXPECT_LT(std::sqrt(covariance(1, 1)), 0.05);
 }

@@ -10,6 +10,7 @@
 #include "in_memory_map.h"
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
+#include "mozard/core/linalg.h"
 #include "synthetic_rig.h"
 
 namespace mozard::visual {
@@ -214,7 +215,7 @@ TEST(VisualKeypointsPlugin, PoseConstraintCarriesTheInformationOfTheReprojection
     H += w * J.transpose() * J;
   }
   EXPECT_LT((information - H).norm(), 1e-4 * H.norm()) << "plugin:\n" << information << "\nnumerical:\n" << H;
-  EXPECT_GT(Eigen::SelfAdjointEigenSolver<Matrix6d>(information).eigenvalues().minCoeff(), 0.0);
+  EXPECT_GT(linalg::EigenvaluesSymmetric(Matrix6d(information)).minCoeff(), 0.0);
 
   // A frame with fewer inliers than pose_min_inliers gets reprojection factors instead.
   const int inliers = static_cast<int>(pose.stats.at("inliers"));

@@ -4,8 +4,8 @@
 #include <cstring>
 #include <limits>
 #include <set>
+#include "mozard/core/linalg.h"
 
-#include <Eigen/Eigenvalues>
 
 namespace mozard::daemon {
 namespace {
@@ -358,8 +358,7 @@ bool DecodeInitialize(const json& object, InitializeRequest* request, std::strin
     if (!out.T_MB.covariance.isApprox(out.T_MB.covariance.transpose(), 1e-9)) {
       return Fail(error, "pose.covariance: must be symmetric");
     }
-    Eigen::SelfAdjointEigenSolver<Matrix6d> eig(out.T_MB.covariance);
-    if (eig.eigenvalues().minCoeff() <= 0.0) {
+    if (linalg::EigenvaluesSymmetric(out.T_MB.covariance).minCoeff() <= 0.0) {
       return Fail(error, "pose.covariance: must be positive definite");
     }
   } else {

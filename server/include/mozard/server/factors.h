@@ -19,6 +19,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "mozard/core/linalg.h"
 #include "mozard/pose.h"
 
 namespace mozard::server {
@@ -107,7 +108,7 @@ struct RelativePoseFactor {
   static std::unique_ptr<ceres::CostFunction> CreateAutoDiff(const Pose& measured_ij,
                                                              const Matrix6d& covariance) {
     return std::make_unique<ceres::AutoDiffCostFunction<RelativePoseFactor, 6, 3, 4, 3, 4>>(
-        new RelativePoseFactor(measured_ij, SqrtInformation(covariance.inverse())));
+        new RelativePoseFactor(measured_ij, SqrtInformation(linalg::Inverse(covariance))));
   }
 
  private:
