@@ -20,8 +20,19 @@ option(MOZARD_FUZZ "Build the libFuzzer targets of tests/fuzz (clang, with MOZAR
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM AND NOT CMAKE_CXX_COMPILER_LAUNCHER)  # a launcher given with -D wins
-  set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
-  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+  # The test binaries' precompiled header (cmake/MozardTesting.cmake) is cacheable only with
+  # these sloppiness settings (ccache manual, "Precompiled headers").
+  set(_ccache ${CMAKE_COMMAND} -E env CCACHE_SLOPPINESS=pch_defines,time_macros ${CCACHE_PROGRAM})
+  set(CMAKE_C_COMPILER_LAUNCHER ${_ccache})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${_ccache})
+endif()
+
+# mold links the ~45 executables of a build several times faster than GNU ld (Debian's mold;
+# scripts/setup.sh installs it); without it the default linker is used.
+option(MOZARD_MOLD "Link with mold when it is installed" ON)
+find_program(MOLD_PROGRAM mold)
+if(MOZARD_MOLD AND MOLD_PROGRAM AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  add_link_options(-fuse-ld=mold)
 endif()
 
 if(MOZARD_SANITIZE)

@@ -39,6 +39,7 @@ mozard_target_warnings(mozard_mapdb_export)
 add_subdirectory(web)
 
 add_executable(mozard-map tools/mozard_map.cpp)
+mozard_glue_optimization(mozard-map)
 target_link_libraries(mozard-map PRIVATE mozard::mapdb_import mozard_mapdb_export mozard_mapdb_web mozard_occupancy_core
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 mozard_link_builtin_plugins(mozard-map)

@@ -3,6 +3,7 @@
 add_subdirectory(demo)
 
 add_executable(mozard mozard/main.cpp)
+mozard_glue_optimization(mozard)
 target_link_libraries(mozard PRIVATE mozard::core CLI11::CLI11)
 target_compile_definitions(mozard PRIVATE MOZARD_VERSION="${PROJECT_VERSION}")
 get_property(MOZARD_COMMAND_LIBS GLOBAL PROPERTY MOZARD_COMMAND_LIBS)

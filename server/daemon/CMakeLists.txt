@@ -18,6 +18,7 @@ target_link_libraries(mozard_daemon
 mozard_target_warnings(mozard_daemon)
 
 add_executable(mozardd src/mozardd_main.cpp)
+mozard_glue_optimization(mozardd)
 target_link_libraries(mozardd PRIVATE mozard_daemon CLI11::CLI11 spdlog::spdlog Threads::Threads)
 mozard_link_builtin_plugins(mozardd)
 mozard_target_warnings(mozardd)
