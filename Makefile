@@ -16,8 +16,17 @@ FUZZ_SECONDS ?= 10
 setup:
 	./scripts/setup.sh
 
+# Ninja when installed (setup installs it): it starts compiling a target's sources before the
+# libraries it links are finished, which keeps both cores busy (docs/benchmarks.md "Clean build").
+# A build folder keeps the generator it was configured with.
+GENERATOR ?= $(if $(shell command -v ninja),Ninja,Unix Makefiles)
+
 configure: setup
-	cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=Release $(CMAKE_FLAGS)
+	@if [ -f $(BUILD_DIR)/CMakeCache.txt ]; then \
+	  cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=Release $(CMAKE_FLAGS); \
+	else \
+	  cmake -S . -B $(BUILD_DIR) -G "$(GENERATOR)" -DCMAKE_BUILD_TYPE=Release $(CMAKE_FLAGS); \
+	fi
 
 build: configure
 	cmake --build $(BUILD_DIR) -j $(JOBS)

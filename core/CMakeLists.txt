@@ -3,6 +3,7 @@ add_library(mozard_core
   src/config.cpp
   src/console_log.cpp
   src/linalg.cpp
+  src/linalg6.cpp
   src/progress.cpp
   src/session.cpp
   src/session_files.cpp)

@@ -4,7 +4,7 @@
 set -euo pipefail
 
 PACKAGES=(
-  build-essential cmake make pkg-config ccache git mold   # mold: the linker (CMakeLists.txt)
+  build-essential cmake make ninja-build pkg-config ccache git mold   # Ninja: the generator (Makefile); mold: the linker (CMakeLists.txt)
   libeigen3-dev libpcl-dev libceres-dev libopencv-dev liboctomap-dev libsqlite3-dev sqlite3
   libpq-dev postgresql-15 postgresql-15-postgis-3   # the PostgreSQL/PostGIS map backend (docs/mapdb.md) and its tests' own server
   libyaml-cpp-dev nlohmann-json3-dev libcpp-httplib-dev libcli11-dev libspdlog-dev libfmt-dev

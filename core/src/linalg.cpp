@@ -1,50 +1,33 @@
 #include "mozard/core/linalg.h"
 
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
-#include <Eigen/LU>
-#include <Eigen/SVD>
+#include <cmath>
+
+#include "linalg_decompose.h"
 
 namespace mozard::linalg {
-namespace {
 
-template <int N>
-SymmetricEigen<N> Decompose(const Eigen::Matrix<double, N, N>& a) {
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, N, N>> solver(a);
-  SymmetricEigen<N> out;
-  out.ok = solver.info() == Eigen::Success;
-  out.values = solver.eigenvalues();
-  out.vectors = solver.eigenvectors();
-  return out;
-}
+SymmetricEigen<2> EigenSymmetric(const Eigen::Matrix2d& a) { return detail::Decompose<2>(a); }
+SymmetricEigen<3> EigenSymmetric(const Eigen::Matrix3d& a) { return detail::Decompose<3>(a); }
 
-template <int N>
-Eigen::Matrix<double, N, 1> Values(const Eigen::Matrix<double, N, N>& a) {
-  return Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, N, N>>(a, Eigen::EigenvaluesOnly).eigenvalues();
-}
+Eigen::Vector2d EigenvaluesSymmetric(const Eigen::Matrix2d& a) { return detail::Values<2>(a); }
 
-}  // namespace
-
-SymmetricEigen<2> EigenSymmetric(const Eigen::Matrix2d& a) { return Decompose<2>(a); }
-SymmetricEigen<3> EigenSymmetric(const Eigen::Matrix3d& a) { return Decompose<3>(a); }
-SymmetricEigen<6> EigenSymmetric(const Eigen::Matrix<double, 6, 6>& a) { return Decompose<6>(a); }
-
-Eigen::Vector2d EigenvaluesSymmetric(const Eigen::Matrix2d& a) { return Values<2>(a); }
-Eigen::Matrix<double, 6, 1> EigenvaluesSymmetric(const Eigen::Matrix<double, 6, 6>& a) { return Values<6>(a); }
-
-bool IsPositiveDefinite(const Eigen::Matrix<double, 6, 6>& a) {
-  return Eigen::LLT<Eigen::Matrix<double, 6, 6>>(a).info() == Eigen::Success;
-}
-
-Eigen::Matrix<double, 6, 6> Inverse(const Eigen::Matrix<double, 6, 6>& a) { return a.inverse(); }
-
-Svd3 Svd(const Eigen::Matrix3d& a) {
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(a, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  return Svd3{svd.matrixU(), svd.matrixV(), svd.singularValues()};
+Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m) {
+  // m = R P with P = (m^T m)^(1/2); through the eigen-decomposition of m^T m, not an SVD (one
+  // solver less to instantiate).
+  const SymmetricEigen<3> e = detail::Decompose<3>(Eigen::Matrix3d(m.transpose() * m));
+  const Eigen::Vector3d inv_sqrt = e.values.cwiseMax(1e-300).cwiseSqrt().cwiseInverse();
+  return m * e.vectors * inv_sqrt.asDiagonal() * e.vectors.transpose();
 }
 
 Eigen::Quaterniond RotationBetween(const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
-  return Eigen::Quaterniond::FromTwoVectors(from, to);
+  const Eigen::Vector3d a = from.normalized(), b = to.normalized();
+  const double c = a.dot(b);
+  if (c < -1.0 + 1e-12) {  // opposite: a half turn about any axis normal to `from`
+    return Eigen::Quaterniond(Eigen::AngleAxisd(EIGEN_PI, a.unitOrthogonal()));
+  }
+  const Eigen::Vector3d axis = a.cross(b);  // |axis| = sin(angle)
+  const double s = std::sqrt(2.0 * (1.0 + c));  // = 2 cos(angle / 2)
+  return Eigen::Quaterniond(0.5 * s, axis.x() / s, axis.y() / s, axis.z() / s).normalized();
 }
 
 }  // namespace mozard::linalg

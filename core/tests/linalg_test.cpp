@@ -53,13 +53,17 @@ TEST(Linalg, PositiveDefinitenessAndInverse) {
   EXPECT_LT((Inverse(a) * a - Eigen::Matrix<double, 6, 6>::Identity()).norm(), 1e-9);
 }
 
-TEST(Linalg, SvdReconstructsAndOrdersDescending) {
-  Eigen::Matrix3d m;
-  m << 1, 2, 0, 0, 1, 3, 4, 0, 1;
-  const Svd3 s = Svd(m);
-  EXPECT_GE(s.singular(0), s.singular(1));
-  EXPECT_GE(s.singular(1), s.singular(2));
-  EXPECT_LT((s.U * s.singular.asDiagonal() * s.V.transpose() - m).norm(), 1e-12);
+TEST(Linalg, NearestRotationRestoresAPerturbedRotation) {
+  const Eigen::Matrix3d r = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, -2, 0.5).normalized()).toRotationMatrix();
+  Eigen::Matrix3d m = r;
+  m(0, 1) += 3e-7, m(2, 0) -= 2e-7, m(1, 1) *= 1.0 + 4e-7;  // as read with 7 digits
+  const Eigen::Matrix3d n = NearestRotation(m);
+  EXPECT_LT((n.transpose() * n - Eigen::Matrix3d::Identity()).norm(), 1e-12);
+  EXPECT_NEAR(n.determinant(), 1.0, 1e-12);
+  EXPECT_LT((n - r).norm(), 1e-6);
+  EXPECT_LT((NearestRotation(r) - r).norm(), 1e-12);
+  // The polar factor of a stretched rotation is the rotation.
+  EXPECT_LT((NearestRotation(r * Eigen::Vector3d(2, 3, 0.5).asDiagonal()) - r).norm(), 1e-9);
 }
 
 TEST(Linalg, RotationBetweenTakesOneDirectionToTheOther) {

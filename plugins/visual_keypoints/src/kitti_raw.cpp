@@ -80,13 +80,18 @@ bool Need(const std::map<std::string, std::vector<double>>& values, const std::s
   return true;
 }
 
-Pose PoseFromRT(const std::vector<double>& R, const std::vector<double>& T) {
+/// [R | T] as a pose; R must be a rotation to the files' few digits (then re-orthonormalized).
+bool PoseFromRT(const std::vector<double>& R, const std::vector<double>& T, const std::string& where,
+                Pose* out, std::string* error) {
   Eigen::Matrix3d m;
   m << R[0], R[1], R[2], R[3], R[4], R[5], R[6], R[7], R[8];
-  // Re-orthonormalize (the files have 7 digits).
-  const linalg::Svd3 svd = linalg::Svd(m);
-  Eigen::Matrix3d r = svd.U * svd.V.transpose();
-  return Pose(Eigen::Quaterniond(r).normalized(), Eigen::Vector3d(T[0], T[1], T[2]));
+  const Eigen::Vector3d t(T[0], T[1], T[2]);
+  if (!m.allFinite() || !t.allFinite()) return (*error = where + ": not finite", false);
+  if ((m.transpose() * m - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() > 1e-3 || !(m.determinant() > 0)) {
+    return (*error = where + ": not a rotation matrix (must be orthonormal with determinant +1, to 1e-3)", false);
+  }
+  *out = Pose(Eigen::Quaterniond(linalg::NearestRotation(m)).normalized(), t);
+  return true;
 }
 
 }  // namespace
@@ -258,9 +263,10 @@ bool ParseKittiRig(const KittiCalibText& calib, SensorRig* rig, std::string* err
     return false;
   const std::vector<double>*R, *T;
   if (!Need(velo, velo_path, "R", 9, &R, error) || !Need(velo, velo_path, "T", 3, &T, error)) return false;
-  const Pose T_C0V = PoseFromRT(*R, *T);
+  Pose T_C0V, T_VI;
+  if (!PoseFromRT(*R, *T, velo_path + ": 'R'/'T'", &T_C0V, error)) return false;
   if (!Need(imu, imu_path, "R", 9, &R, error) || !Need(imu, imu_path, "T", 3, &T, error)) return false;
-  const Pose T_VI = PoseFromRT(*R, *T);
+  if (!PoseFromRT(*R, *T, imu_path + ": 'R'/'T'", &T_VI, error)) return false;
   const Pose T_BC0 = (T_C0V * T_VI).inverse();
   rig->has_lidar = true;
   rig->T_BL = T_VI.inverse();
@@ -282,7 +288,9 @@ bool ParseKittiRig(const KittiCalibText& calib, SensorRig* rig, std::string* err
     m.cy = (*K)[5];
     m.distortion = *D;
     // p_X = R_0X p_0 + T_0X: T_CX_C0 = [R_0X | T_0X].
-    m.T_BC = T_BC0 * PoseFromRT(*Rx, *Tx).inverse();
+    Pose T_0X;
+    if (!PoseFromRT(*Rx, *Tx, cam_path + ": 'R_" + id + "'/'T_" + id + "'", &T_0X, error)) return false;
+    m.T_BC = T_BC0 * T_0X.inverse();
     if (!m.IsValid(error)) return (*error = cam_path + ": " + *error, false);
     rig->cameras.push_back(m);
   }

@@ -239,6 +239,29 @@ TEST(KittiRaw, ImportsScansWithTheFrameStampsAndTheVelodynePose) {
   fs::remove_all(root);
 }
 
+TEST(KittiRaw, ACalibrationRotationThatIsNoRotationIsNamed) {
+  const fs::path root = TempDir("broken_rotation");
+  const fs::path drive = FakeDrive(root);
+  KittiImportOptions o;
+  o.drive_dir = drive.string();
+  o.out_dir = (root / "session").string();
+  KittiImportSummary summary;
+  std::string error;
+  const std::vector<std::pair<std::string, std::string>> broken = {
+      {"R: 1 0 0 0 1 0 0 0 2\nT: 0 0 0\n", "calib_velo_to_cam.txt: 'R'/'T': not a rotation matrix"},
+      {"R: 1 0 0 0 1 0 0 0 -1\nT: 0 0 0\n", "calib_velo_to_cam.txt: 'R'/'T': not a rotation matrix"},  // a mirror
+      {"R: 0 0 0 0 0 0 0 0 0\nT: 0 0 0\n", "calib_velo_to_cam.txt: 'R'/'T': not a rotation matrix"},
+  };
+  for (const auto& [text, expected] : broken) {
+    Write(drive / "calib" / "calib_velo_to_cam.txt", text);
+    EXPECT_FALSE(ImportKittiRaw(o, &summary, &error));
+    EXPECT_NE(error.find(expected), std::string::npos) << error;
+  }
+  // Seven digits, as the real files have, are a rotation.
+  Write(drive / "calib" / "calib_velo_to_cam.txt", "R: 0 -1 0 0 0 -1 1 0 1.3e-7\nT: 0 0 0\n");
+  EXPECT_TRUE(ImportKittiRaw(o, &summary, &error)) << error;
+}
+
 TEST(KittiRaw, ABrokenScanFailsTheImportAndLeavesNothing) {
   const fs::path root = TempDir("broken_scan");
   const fs::path drive = FakeDrive(root);

@@ -38,12 +38,10 @@ bool IsPositiveDefinite(const Eigen::Matrix<double, 6, 6>& a);
 /// Inverse of a 6x6 matrix (LU with partial pivoting, as Matrix::inverse()).
 Eigen::Matrix<double, 6, 6> Inverse(const Eigen::Matrix<double, 6, 6>& a);
 
-/// Singular value decomposition A = U diag(s) V^T of a 3x3 matrix (full U and V, s descending).
-struct Svd3 {
-  Eigen::Matrix3d U, V;
-  Eigen::Vector3d singular;
-};
-Svd3 Svd(const Eigen::Matrix3d& a);
+/// The rotation nearest to `m` (Frobenius norm): the orthogonal factor of its polar decomposition,
+/// U V^T of its SVD, for a matrix with positive determinant (re-orthonormalizes a rotation matrix
+/// read with few digits).
+Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m);
 
 /// The rotation taking the direction of `from` to the direction of `to` about the axis normal to
 /// both (the shortest rotation), as Quaternion::FromTwoVectors; opposite directions give a half
