@@ -6,8 +6,9 @@
 // --scan: KITTI .bin or the raw extract's ASCII .txt, in the LiDAR frame; the body frame is taken
 // as the LiDAR's, lowered by --lidar-height (so the ground is near z = 0; heights above ground
 // are measured from the scan's own ground either way). One line per scan with the poles found;
-// --png draws the first scan (points grey by height, poles as red circles of their radius x 5;
-// --truth: known poles, x,y per line in the LiDAR frame, as green crosses).
+// --png draws the first scan (points grey by height, poles as red circles of their radius x 5,
+// the candidates dropped as small orange squares; --truth: known poles, x,y per line in the LiDAR
+// frame, as green crosses; --png-half-width: the half side of the square drawn, default 50 m).
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -32,6 +33,7 @@ struct ExtractArgs {
   std::vector<std::string> scans;
   std::string config, png, truth;
   double lidar_height = 1.73;
+  double png_half_width = 50;
 };
 
 bool ReadExtractorConfig(const std::string& path, PoleExtractorOptions* options, std::string* error) {
@@ -62,14 +64,16 @@ bool ReadTruth(const std::string& path, std::vector<Eigen::Vector2d>* out, std::
 }
 
 bool RenderTopDown(const std::vector<LidarPoint>& scan, const Pose& T_BL, const std::vector<PoleDetection>& poles,
-                   const std::vector<Eigen::Vector2d>& truth_L, const std::string& path, std::string* error) {
+                   const std::vector<RejectedPole>& rejected, const std::vector<Eigen::Vector2d>& truth_L,
+                   double half_width, const std::string& path, std::string* error) {
   constexpr int kSize = 1000;
-  constexpr double kScale = 10.0;  // pixels per metre: 100 m x 100 m
+  const double kScale = kSize / (2 * half_width);  // pixels per metre
   cv::Mat image(kSize, kSize, CV_8UC3, cv::Scalar(0, 0, 0));
   auto pixel = [&](double x, double y) { return cv::Point(int(kSize / 2 - y * kScale), int(kSize / 2 - x * kScale)); };
-  for (int m = -50; m <= 50; m += 10) {
-    cv::line(image, pixel(m, -50), pixel(m, 50), cv::Scalar(50, 50, 50));
-    cv::line(image, pixel(-50, m), pixel(50, m), cv::Scalar(50, 50, 50));
+  const int grid = static_cast<int>(std::ceil(half_width / 10)) * 10;
+  for (int m = -grid; m <= grid; m += 10) {
+    cv::line(image, pixel(m, -grid), pixel(m, grid), cv::Scalar(50, 50, 50));
+    cv::line(image, pixel(-grid, m), pixel(grid, m), cv::Scalar(50, 50, 50));
   }
   for (const auto& p : scan) {
     const Eigen::Vector3d q = T_BL * Eigen::Vector3d(p.x, p.y, p.z);
@@ -82,11 +86,15 @@ bool RenderTopDown(const std::vector<LidarPoint>& scan, const Pose& T_BL, const 
     const Eigen::Vector3d q = T_BL * Eigen::Vector3d(t.x(), t.y(), 0);
     cv::drawMarker(image, pixel(q.x(), q.y()), cv::Scalar(0, 220, 0), cv::MARKER_CROSS, 14, 2);
   }
+  for (const auto& r : rejected) {
+    const cv::Point c = pixel(r.xy_B.x(), r.xy_B.y());
+    cv::rectangle(image, c - cv::Point(2, 2), c + cv::Point(2, 2), cv::Scalar(0, 140, 255), cv::FILLED);
+  }
   for (const auto& d : poles)
     cv::circle(image, pixel(d.position_B.x(), d.position_B.y()), std::max(3, int(5 * d.radius_m * kScale)),
                cv::Scalar(0, 0, 255), 2);
   cv::putText(image, truth_L.empty() ? "x (forward) up, y (left) left, grid 10 m; red: poles (circle = radius x 5)"
-                                  : "x up, y left, grid 10 m; red: poles (circle = radius x 5), green: --truth", {10, 20},
+                                  : "x up, y left, grid 10 m; red: poles (radius x 5), orange: dropped, green: --truth", {10, 20},
               cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255));
   try {
     if (!cv::imwrite(path, image)) {
@@ -111,6 +119,10 @@ int Run(const ExtractArgs& args) {
     std::cerr << "extract-poles: " << error << "\n";
     return cli::kExitBadInput;
   }
+  if (!(args.png_half_width >= 1 && args.png_half_width <= 200)) {
+    std::cerr << "extract-poles: --png-half-width must be in [1, 200] m\n";
+    return cli::kExitUsage;
+  }
   if (args.scans.empty()) {
     std::cerr << "extract-poles: give --scan SCAN.bin (or .txt), repeatable\n";
     return cli::kExitUsage;
@@ -129,9 +141,11 @@ int Run(const ExtractArgs& args) {
       return cli::kExitBadInput;
     }
     PoleExtractionSummary summary;
-    const std::vector<PoleDetection> poles = extractor.Extract(scan, T_BL, &summary);
+    std::vector<RejectedPole> rejected;
+    const std::vector<PoleDetection> poles = extractor.Extract(scan, T_BL, &summary, &rejected);
     std::cout << args.scans[i] << ": " << summary.BriefReport() << "\n";
-    if (i == 0 && !args.png.empty() && !RenderTopDown(scan, T_BL, poles, truth, args.png, &error)) {
+    if (i == 0 && !args.png.empty() &&
+        !RenderTopDown(scan, T_BL, poles, rejected, truth, args.png_half_width, args.png, &error)) {
       std::cerr << "extract-poles: " << error << "\n";
       return cli::kExitFailed;
     }
@@ -147,6 +161,7 @@ const cli::CommandRegistration registration(
       app.add_option("--config", args->config, "config/poles.yaml (its extractor: block)");
       app.add_option("--png", args->png, "top-down rendering of the first scan with its poles");
       app.add_option("--truth", args->truth, "poles to draw in green: x,y per line in the LiDAR frame (CSV)");
+      app.add_option("--png-half-width", args->png_half_width, "half the side of the PNG's square [m] (default 50)");
       app.add_option("--lidar-height", args->lidar_height, "the LiDAR's height above the road [m]");
       return [args]() { return Run(*args); };
     });

@@ -67,6 +67,45 @@ TEST(PoleExtractor, APoleAgainstAWallIsNotIsolated) {
   EXPECT_TRUE(extractor.Extract(CastScan(scene, kT_BL), kT_BL, &summary).empty()) << summary.BriefReport();
 }
 
+// Isolation per height layer: a pole in front of a hedge, one inside it and one behind a parked
+// car are not isolated low down but are above; the hedge and the car are no poles.
+TEST(PoleExtractor, PolesRisingAboveHedgesAndParkedCarsAreFound) {
+  Scene scene;
+  scene.poles = {{12, 5.3, 0.1, 5}, {15, 6.1, 0.12, 5}, {11.5, -4.3, 0.1, 5}};
+  scene.boxes.push_back({{9, 5.6, 0}, {18, 6.6, 1.2}});      // a hedge, 1.2 m high
+  scene.boxes.push_back({{9, -3.5, 0}, {13.5, -1.7, 1.5}});  // a parked car hiding the third's base
+  PoleExtractor extractor;
+  PoleExtractionSummary summary;
+  const auto poles = extractor.Extract(CastScan(scene, kT_BL), kT_BL, &summary);
+  EXPECT_EQ(poles.size(), scene.poles.size()) << summary.BriefReport();
+  for (const auto& c : scene.poles) {
+    const PoleDetection* d = Near(poles, c.x, c.y, 0.15);
+    ASSERT_NE(d, nullptr) << "no pole at " << c.x << ", " << c.y << ": " << summary.BriefReport();
+    EXPECT_NEAR(d->radius_m, c.radius, 0.05) << c.x;
+    EXPECT_NEAR(d->position_B.z(), 0.0, 0.05);
+  }
+  // With isolation judged over the whole 0.3-3.25 m at once (one layer), the hedge's two are not
+  // found (the third stands 0.7 m behind the car, outside the isolation ring).
+  PoleExtractorOptions one_layer;
+  one_layer.layer_m = one_layer.slab_max_m - one_layer.slab_min_m;
+  PoleExtractor single(one_layer);
+  const auto single_poles = single.Extract(CastScan(scene, kT_BL), kT_BL, &summary);
+  EXPECT_EQ(Near(single_poles, 12, 5.3, 0.3), nullptr) << summary.BriefReport();
+  EXPECT_EQ(Near(single_poles, 15, 6.1, 0.3), nullptr) << summary.BriefReport();
+}
+
+// A long low wall (or a car's side) seen at a grazing angle returns a column of points per
+// azimuth step, spaced along it and each isolated in its layers: no poles.
+TEST(PoleExtractor, ASurfaceSeenEdgeOnIsNoPole) {
+  Scene scene;
+  scene.boxes.push_back({{12, -3.2, 0}, {39, -3.0, 1.6}});
+  PoleExtractor extractor;
+  PoleExtractionSummary summary;
+  const auto poles = extractor.Extract(CastScan(scene, kT_BL), kT_BL, &summary);
+  EXPECT_TRUE(poles.empty()) << summary.BriefReport();
+  for (const auto& d : poles) ADD_FAILURE() << "a pole at " << d.position_B.transpose();
+}
+
 TEST(PoleExtractor, SameScenesSameVerdictsFrom32To64Beams) {
   const Scene scene = Street();
   PoleExtractor extractor;

@@ -5,7 +5,8 @@
 // x = z, y = -x of the camera-0 world frame). A ground-truth pole counts for the recall of a scan
 // when it is within the extractor's range [min_range_m, max_range_m] of the LiDAR and in its line
 // of sight: the scan has a return within 0.5 m (horizontally) of the pole between 0.3 and 1.9 m
-// above the road (the extractor's slab; the LiDAR is 1.73 m above the road). A detection is
+// above the road (the LiDAR is 1.73 m above the road; fixed, so that the count does not change
+// with the extractor's options). A detection is
 // correct when a ground-truth pole (any, seen or not) lies within 1 m (the repository's own
 // matching tolerance); precision counts the detections within range.
 #include <gtest/gtest.h>
@@ -28,6 +29,7 @@ namespace {
 namespace fs = std::filesystem;
 constexpr double kLidarHeightM = 1.73;  // KITTI's Velodyne above the road
 constexpr double kMatchM = 1.0;
+constexpr double kSightMinM = 0.3, kSightMaxM = 1.9;  // line of sight: a return this high near the pole
 
 std::string DataDir() { return std::string(MOZARD_SHARED_DIR) + "/data"; }
 
@@ -115,7 +117,7 @@ TEST(PolesKitti, Sequence00PrecisionAndRecallAtOneMetre) {
     std::vector<Eigen::Vector2d> slab;
     for (const auto& q : scan) {
       const double h = q.z + kLidarHeightM;
-      if (h >= o.slab_min_m && h <= o.slab_max_m) slab.push_back(to_gt(Eigen::Vector3d(q.x, q.y, q.z)));
+      if (h >= kSightMinM && h <= kSightMaxM) slab.push_back(to_gt(Eigen::Vector3d(q.x, q.y, q.z)));
     }
     // MOZARD_POLES_DEBUG=DIR: the ground-truth poles in the scan's body frame, for
     // `mozard extract-poles --scan ... --truth DIR/00_<scan>_truth.csv --png ...`.
@@ -154,11 +156,12 @@ TEST(PolesKitti, Sequence00PrecisionAndRecallAtOneMetre) {
   std::printf("sequence 00, 6 scans: recall %.3f (%d/%d), precision %.3f (%d/%d) at %.1f m\n", recall, total.found,
               total.visible, precision, total.correct, total.detections, kMatchM);
   ASSERT_GT(total.visible, 20);
-  // Floors below the figures measured on 2026-12-21 (recall 0.096, precision 0.632, docs/poles.md):
-  // most of sequence 00's poles stand against facades, hedges and parked cars, which the
-  // isolation test refuses.
-  EXPECT_GE(recall, 0.08);
-  EXPECT_GE(precision, 0.55);
+  // Floors below the figures measured on 2026-12-21 (docs/poles.md): recall 0.772 (88/114),
+  // precision 0.730 (89/122) with isolation judged per height layer; the extractor that judged
+  // it over one 0.3-1.9 m slab had 0.096 (11/114) and 0.632 (12/19): most of sequence 00's poles
+  // stand beside hedges, parked cars and facades and are isolated only above them.
+  EXPECT_GE(recall, 0.70);
+  EXPECT_GE(precision, 0.65);
 }
 
 TEST(PolesKitti, Raw20110926CountsPerScan) {
@@ -182,7 +185,10 @@ TEST(PolesKitti, Raw20110926CountsPerScan) {
     total += static_cast<int>(poles.size());
   }
   std::printf("2011-09-26: %d poles in 19 scans (%.1f per scan)\n", total, total / 19.0);
-  EXPECT_GT(total, 0);
+  // 178 measured on 2026-12-21 (114 with the single-slab isolation): no ground truth here, so a
+  // band; a count outside it means the extractor changed and docs/poles.md needs new figures.
+  EXPECT_GE(total, 150);
+  EXPECT_LE(total, 210);
 }
 
 }  // namespace

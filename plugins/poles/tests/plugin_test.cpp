@@ -160,6 +160,33 @@ TEST(PolesPlugin, TracksSimulatedScansAgainstAMapOfAnotherSession) {
 
   const auto exact = sim::ExactTrajectory(city, 2);
   mapdb::StoreMapAccess map(&store);
+  {  // The map's poles against the world's: most kept poles stand where a world pole stands.
+    const auto& path = s1.ground_truth();
+    ASSERT_FALSE(path.empty());
+    const auto landmarks = MergeLandmarks(map.Generic(
+        kPoleLayer, Disc{path.front().pose.translation().x(), path.front().pose.translation().y(), 1e4}));
+    int real = 0, seen = 0, found = 0;
+    for (const auto& l : landmarks)
+      for (const auto& w : city.world.poles)
+        if ((l.position_M.head<2>() - w.base.head<2>()).norm() < 0.5) {
+          ++real;
+          break;
+        }
+    for (const auto& w : city.world.poles) {
+      bool near_path = false;
+      for (const auto& v : path) near_path = near_path || (v.pose.translation().head<2>() - w.base.head<2>()).norm() < 15;
+      if (!near_path) continue;
+      ++seen;
+      for (const auto& l : landmarks)
+        if ((l.position_M.head<2>() - w.base.head<2>()).norm() < 0.5) {
+          ++found;
+          break;
+        }
+    }
+    std::printf("map poles: %zu, %d within 0.5 m of a world pole; world poles within 15 m of s1's path: %d, %d in "
+                "the map\n", landmarks.size(), real, seen, found);
+    EXPECT_GE(real, static_cast<int>(landmarks.size()) * 8 / 10);
+  }
   int frames = 0, accepted = 0, close = 0;
   double worst = 0;
   for (Stamp stamp : s2.lidar_stamps()) {
