@@ -1,7 +1,7 @@
 // bench_poles: the pole modality's costs on one core (thread CPU time, median of repetitions),
 // each beside a baseline in the same run (docs/poles.md, "Speed"):
 //   extraction  on the 6 real KITTI 00 HDL-64E scans (~121 000 points each): ours (ground cells,
-//               slab occupancy grid, components) against PCL's EuclideanClusterExtraction
+//               isolation per height layer, stacks) against PCL's EuclideanClusterExtraction
 //               (kd-tree, 0.3 m tolerance) on the same slab points above the same ground, its
 //               clusters filtered by the same footprint;
 //   tracking    one frame of 12 detections against 60 map poles (a street of lamps, posts and
@@ -141,7 +141,7 @@ int main(int argc, char** argv) {
     pcl_ms.push_back(Median(b));
   }
   std::printf("extraction, %zu KITTI 00 scans, %.0f points per scan:\n", scans, double(points) / scans);
-  std::printf("  %-42s median %7.2f ms  max %7.2f ms per scan, %zu poles\n", "ours (slab grid, components)",
+  std::printf("  %-42s median %7.2f ms  max %7.2f ms per scan, %zu poles\n", "ours (height layers, stacks)",
               Median(ours_ms), *std::max_element(ours_ms.begin(), ours_ms.end()), ours_poles);
   std::printf("  %-42s median %7.2f ms  max %7.2f ms per scan, %zu small clusters\n",
               "baseline: PCL Euclidean clustering (0.3 m)", Median(pcl_ms),
