@@ -43,6 +43,9 @@ target_link_libraries(mozard-map PRIVATE mozard::mapdb_import mozard_mapdb_expor
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 mozard_link_builtin_plugins(mozard-map)
 mozard_target_warnings(mozard-map)
+# add-session's default plugin list: the plugins: block of the default localizer config.
+target_compile_definitions(mozard-map PRIVATE
+  MOZARD_DEFAULT_LOCALIZER_CONFIG="${PROJECT_SOURCE_DIR}/config/localizer.yaml")
 
 if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME mapdb_tests

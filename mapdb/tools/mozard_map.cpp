@@ -6,6 +6,8 @@
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -184,11 +186,37 @@ int RunSessions(const Common& c) {
   return kOk;
 }
 
-/// The plugins `add-session` builds layers with when neither --plugins nor a --config with a
-/// `plugins:` block names them: those config/localizer.yaml (the default localizer config)
-/// localizes with, so that the first map a user builds is one it can localize in (a test keeps
-/// the two lists equal).
-constexpr const char* kDefaultMapPlugins = "curbstones,visual_keypoints,poles,road_markings";
+/// The default localizer config: $MOZARD_LOCALIZER_CONFIG when set, else config/localizer.yaml of
+/// the source tree this was built from. `add-session` without --plugins and --config builds the
+/// layers of the plugins it localizes with (its `plugins:` block, with their blocks), so that the
+/// first map a user builds is one it can localize in, and a modality added to the default config
+/// needs no change here.
+std::string DefaultLocalizerConfig() {
+  const char* env = std::getenv("MOZARD_LOCALIZER_CONFIG");
+  if (env && *env) return env;
+  return MOZARD_DEFAULT_LOCALIZER_CONFIG;
+}
+
+// Loads the default localizer config; false with what is wrong and what to do instead.
+bool LoadDefaultLocalizerConfig(config::Section* root, std::string* error) {
+  const std::string path = DefaultLocalizerConfig();
+  const std::string instead = "; give --plugins or --config, or point MOZARD_LOCALIZER_CONFIG at a localizer config";
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec)) {
+    *error = "the default localizer config " + path + " (where the default plugin list comes from) is missing" +
+             instead;
+    return false;
+  }
+  if (!config::Section::LoadFile(path, root, error)) {
+    *error += " (the default localizer config" + instead + ")";
+    return false;
+  }
+  if (!root->Has("plugins") || root->Child("plugins").Keys().empty()) {
+    *error = path + ": no plugins: block naming the plugins (the default plugin list of add-session)" + instead;
+    return false;
+  }
+  return true;
+}
 /// --plugins raw: no plugin; raw curb points (the paper's fallback layer).
 constexpr const char* kRawCurbs = "raw";
 
@@ -222,8 +250,12 @@ int RunAddSession(const Common& c, const AddArgs& a) {
   // Plugins: created, configured from --config (their block by name) and given the session's rig.
   std::vector<plugin::PluginHandle> handles;
   std::vector<plugin::ModalityPlugin*> builders;
+  // Neither --plugins nor --config: the default localizer config's plugins, with their blocks.
   config::Section root;
-  if (!a.config.empty()) {
+  const bool default_config = a.config.empty() && a.plugins.empty();
+  if (default_config) {
+    if (!LoadDefaultLocalizerConfig(&root, &error)) return Fail(kBadInput, "add-session: " + error);
+  } else if (!a.config.empty()) {
     if (!config::Section::LoadFile(a.config, &root, &error)) return Fail(kBadInput, error);
   } else if (!config::Section::LoadString("{}", "<no config>", &root, &error)) {
     return Fail(kFailed, error);
@@ -234,9 +266,15 @@ int RunAddSession(const Common& c, const AddArgs& a) {
   const bool localizer_layout = root.Has("plugins");
   config::Section blocks = localizer_layout ? root.Child("plugins") : root;
   // Which: --plugins; else those of the config's plugins: block; else the default config's.
-  std::vector<std::string> names = Split(a.plugins.empty() && localizer_layout ? Join(blocks.Keys())
-                                         : a.plugins.empty()                   ? kDefaultMapPlugins
-                                                                               : a.plugins);
+  std::string default_names;
+  if (a.plugins.empty() && !localizer_layout) {
+    config::Section defaults;
+    if (!LoadDefaultLocalizerConfig(&defaults, &error)) return Fail(kBadInput, "add-session: " + error);
+    default_names = Join(defaults.Child("plugins").Keys());
+  }
+  std::vector<std::string> names = Split(!a.plugins.empty() ? a.plugins
+                                         : localizer_layout ? Join(blocks.Keys())
+                                                            : default_names);
   if (names == std::vector<std::string>{kRawCurbs}) names.clear();
   std::vector<std::string> skipped;  // default plugins the session cannot feed
   for (const auto& n : names) {
@@ -254,7 +292,7 @@ int RunAddSession(const Common& c, const AddArgs& a) {
     builders.push_back(h.get());
     handles.push_back(std::move(h));
   }
-  if (!a.config.empty()) {
+  if (!a.config.empty() || default_config) {
     for (const auto& k : blocks.Keys()) {
       if (std::find(names.begin(), names.end(), k) == names.end()) blocks.Skip(k);
     }
@@ -693,7 +731,8 @@ int Main(int argc, char** argv) {
   c_add->add_option("--name", add.name, "Name in the map (default: the session's name)");
   c_add->add_option("--plugins", add.plugins,
                     "Comma-separated modality plugins that build the layers (default: those of --config's "
-                    "plugins: block, else curbstones,visual_keypoints as config/localizer.yaml; "
+                    "plugins: block, else those of the default localizer config: $MOZARD_LOCALIZER_CONFIG, else "
+                    "config/localizer.yaml of the source tree; "
                     "'raw': raw curb points only)");
   c_add->add_option("--plugin-dir", add.plugin_dir, "Where to look for shared plugins");
   c_add->add_option("--config", add.config,

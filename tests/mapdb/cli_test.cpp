@@ -285,6 +285,59 @@ TEST_F(Cli, AddSessionBuildsTheLayersOfTheDefaultConfigAndTakesTheGeoReference) 
   EXPECT_GT(j["curb_points"].get<int>(), 0);
 }
 
+// add-session's default plugin list is the default localizer config's plugins: block (here
+// MOZARD_LOCALIZER_CONFIG): a modality added there needs no change in mozard-map; a missing or
+// broken default config is a clear error naming the file.
+TEST_F(Cli, AddSessionTakesItsDefaultPluginsFromTheDefaultLocalizerConfig) {
+  const std::string s = Session("s1");
+  struct EnvConfig {
+    explicit EnvConfig(const std::string& path) { setenv("MOZARD_LOCALIZER_CONFIG", path.c_str(), 1); }
+    ~EnvConfig() { unsetenv("MOZARD_LOCALIZER_CONFIG"); }
+  };
+  std::ofstream(F("curbs_default.yaml")) << "localizer:\n  graph: {window_size: 20}\nplugins:\n  curbstones: {}\n";
+  {
+    EnvConfig env(F("curbs_default.yaml"));
+    const std::string m = F("default1.mzmap");
+    ASSERT_EQ(Run("create " + m).code, 0);
+    Result r = Run("add-session " + m + " " + s + " --json");
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(nlohmann::json::parse(r.out)["builders"], nlohmann::json({"curbstones"})) << r.out;
+    // A config with blocks at the top level (no plugins: block) takes the list from it too.
+    std::ofstream(F("top_level.yaml")) << "curbstones: {}\n";
+    r = Run("add-session " + m + " " + s + " --name top --json --config " + F("top_level.yaml"));
+    ASSERT_EQ(r.code, 0) << r.err;
+    EXPECT_EQ(nlohmann::json::parse(r.out)["builders"], nlohmann::json({"curbstones"})) << r.out;
+  }
+  // The default config's block configures the plugin: a bad key there is an error naming it.
+  std::ofstream(F("bad_block.yaml")) << "plugins:\n  curbstones:\n    map: {frobnicate: 1}\n";
+  std::ofstream(F("no_plugins.yaml")) << "localizer:\n  graph: {window_size: 20}\n";
+  std::ofstream(F("broken.yaml")) << "plugins:\n  curbstones: {\n";
+  const std::string m = F("default2.mzmap");
+  ASSERT_EQ(Run("create " + m).code, 0);
+  const struct {
+    std::string file, expect;
+  } cases[] = {
+      {F("missing.yaml"), "the default localizer config " + F("missing.yaml") + " (where the default plugin list "
+                          "comes from) is missing; give --plugins or --config"},
+      {F("no_plugins.yaml"), F("no_plugins.yaml") + ": no plugins: block"},
+      {F("broken.yaml"), F("broken.yaml")},
+      {F("bad_block.yaml"), "frobnicate"},
+  };
+  for (const auto& c : cases) {
+    EnvConfig env(c.file);
+    const Result r = Run("add-session " + m + " " + s);
+    EXPECT_EQ(r.code, 3) << c.file << ": " << r.err;
+    EXPECT_NE(r.err.find(c.expect), std::string::npos) << r.err;
+    // --plugins needs no default config.
+    EXPECT_EQ(Run("add-session " + m + " " + s + " --name raw_" + std::to_string(&c - cases) + " --plugins raw").code,
+              0);
+  }
+  // Nothing was added by the refused runs: only the --plugins raw ones.
+  const Result r = Run("sessions " + m + " --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out).size(), 4u) << r.out;
+}
+
 TEST_F(Cli, AddSessionReadsPluginBlocksInEitherConfigLayout) {
   const std::string m = Map();
   const std::string s = Session("s1");
