@@ -77,37 +77,6 @@ ModuleTiming Timing(const std::string& module, std::vector<double> ms) {
   return t;
 }
 
-// Per reference pose: whether it lies on a trunk stretch without facades (zones park, field and
-// bare: no buildings on either side). The nearest trunk point within 20 m decides; elsewhere false.
-std::vector<char> OpenStretches(const sim::World& world, const std::vector<session::StampedPose>& reference) {
-  constexpr double kCell = 10.0, kMaxDistance = 20.0;
-  const auto& trunk = world.trunk;
-  std::unordered_map<std::int64_t, std::vector<std::size_t>> grid;
-  auto key = [](std::int64_t x, std::int64_t y) { return x * 1000003LL + y; };
-  auto cell = [&](double v) { return static_cast<std::int64_t>(std::floor(v / kCell)); };
-  for (std::size_t i = 0; i < trunk.points.size(); ++i)
-    grid[key(cell(trunk.points[i].x()), cell(trunk.points[i].y()))].push_back(i);
-  std::vector<char> open(reference.size(), 0);
-  for (std::size_t k = 0; k < reference.size(); ++k) {
-    const Eigen::Vector2d p = reference[k].pose.translation().head<2>();
-    double best = kMaxDistance * kMaxDistance;
-    long nearest = -1;
-    for (std::int64_t dy = -2; dy <= 2; ++dy)
-      for (std::int64_t dx = -2; dx <= 2; ++dx) {
-        const auto it = grid.find(key(cell(p.x()) + dx, cell(p.y()) + dy));
-        if (it == grid.end()) continue;
-        for (std::size_t i : it->second) {
-          const double d2 = (trunk.points[i] - p).squaredNorm();
-          if (d2 < best) best = d2, nearest = static_cast<long>(i);
-        }
-      }
-    if (nearest < 0) continue;
-    const sim::ZoneType zone = world.ZoneAt(trunk.s[nearest]);
-    open[k] = zone == sim::ZoneType::kPark || zone == sim::ZoneType::kField || zone == sim::ZoneType::kBare;
-  }
-  return open;
-}
-
 struct System {
   std::string name;
   std::vector<std::string> plugins;
@@ -223,6 +192,35 @@ bool Localize(const System& system, const mapdb::TileCache& map, const session::
 }
 
 }  // namespace
+
+std::vector<char> OpenStretches(const sim::World& world, const std::vector<session::StampedPose>& reference) {
+  constexpr double kCell = 10.0, kMaxDistance = 20.0;
+  const auto& trunk = world.trunk;
+  std::unordered_map<std::int64_t, std::vector<std::size_t>> grid;
+  auto key = [](std::int64_t x, std::int64_t y) { return x * 1000003LL + y; };
+  auto cell = [&](double v) { return static_cast<std::int64_t>(std::floor(v / kCell)); };
+  for (std::size_t i = 0; i < trunk.points.size(); ++i)
+    grid[key(cell(trunk.points[i].x()), cell(trunk.points[i].y()))].push_back(i);
+  std::vector<char> open(reference.size(), 0);
+  for (std::size_t k = 0; k < reference.size(); ++k) {
+    const Eigen::Vector2d p = reference[k].pose.translation().head<2>();
+    double best = kMaxDistance * kMaxDistance;
+    long nearest = -1;
+    for (std::int64_t dy = -2; dy <= 2; ++dy)
+      for (std::int64_t dx = -2; dx <= 2; ++dx) {
+        const auto it = grid.find(key(cell(p.x()) + dx, cell(p.y()) + dy));
+        if (it == grid.end()) continue;
+        for (std::size_t i : it->second) {
+          const double d2 = (trunk.points[i] - p).squaredNorm();
+          if (d2 < best) best = d2, nearest = static_cast<long>(i);
+        }
+      }
+    if (nearest < 0) continue;
+    const sim::ZoneType zone = world.ZoneAt(trunk.s[nearest]);
+    open[k] = zone == sim::ZoneType::kPark || zone == sim::ZoneType::kField || zone == sim::ZoneType::kBare;
+  }
+  return open;
+}
 
 bool DemoOptions::IsValid(std::string* error) const {
   if (out_dir.empty()) return Fail(error, "out: must not be empty");

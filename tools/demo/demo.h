@@ -22,7 +22,17 @@
 #include "mozard/core/progress.h"
 #include "mozard/eval/evaluation.h"
 
+namespace mozard::sim {
+struct World;
+}
+
 namespace mozard::demo {
+
+/// Per reference pose: whether it lies on a stretch of the trunk without facades (zones park,
+/// field and bare: no buildings on either side), where Table I's "without facades" columns are
+/// evaluated. The nearest trunk point within 20 m decides (its zone by arc length); a pose
+/// farther from the trunk (a side street) is not on such a stretch.
+std::vector<char> OpenStretches(const sim::World& world, const std::vector<session::StampedPose>& reference);
 
 struct DemoOptions {
   std::string out_dir = "demo-out";  ///< created; refused when it holds files not made by the demo
