@@ -37,6 +37,7 @@ map:
   ransac_iterations: 200
   merge: true                     # leave out what the map already has (multi-session merge)
   merge_distance_m: 0.2           # a cell this close to an existing marking is mapped already [m]
+  recover_min_m: 0.3              # a dash the map's patches miss this much of is stored whole [m]
   seed: 1
 
 # Tracking per scan.

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <map>
+#include <set>
 #include <numeric>
 #include <random>
 #include <unordered_map>
@@ -394,6 +395,7 @@ bool MarkingMapOptions::IsValid(std::string* error) const {
   if (!(block_m >= 2 && block_m <= 200)) return Fail(error, "block_m: must be in [2, 200]");
   if (ransac_iterations < 1) return Fail(error, "ransac_iterations: must be >= 1");
   if (!(merge_distance_m >= 0)) return Fail(error, "merge_distance_m: must be >= 0");
+  if (!(recover_min_m > 0)) return Fail(error, "recover_min_m: must be > 0");
   return true;
 }
 
@@ -418,6 +420,7 @@ void ReadOptions(config::Section& s, MarkingMapOptions* o) {
   s.Get("ransac_iterations", &o->ransac_iterations);
   s.Get("merge", &o->merge);
   s.Get("merge_distance_m", &o->merge_distance_m);
+  s.Get("recover_min_m", &o->recover_min_m);
   s.Get("seed", &o->seed);
   s.Validate([o](std::string* e) { return o->IsValid(e); });
 }
@@ -427,10 +430,10 @@ std::string MarkingMapSummary::BriefReport() const {
   return fmt::format(
       "road markings: {} scans ({} used, {} far in time), {} marking points -> {} cells ({} seen in "
       "enough scans, {} already in the map), {} clusters -> {} lines ({:.0f} m) + {} patches "
-      "({:.0f} m); {} B stored ({:.0f}x vs the raw marking points as float xyz+i, {:.1f}x vs the "
+      "({:.0f} m; merge: {} left out, {} recovered whole); {} B stored ({:.0f}x vs the raw marking points as float xyz+i, {:.1f}x vs the "
       "kept cells as float xyz)",
       scans, scans_used, scans_far_in_time, marking_points, cells, cells_kept, cells_merged, clusters,
-      lines, line_length_m, patches, patch_length_m, stored_bytes,
+      lines, line_length_m, patches, patch_length_m, patches_merged, patches_recovered, stored_bytes,
       stored_bytes > 0 ? raw_bytes / static_cast<double>(stored_bytes) : 0.0,
       stored_bytes > 0 ? 12.0 * static_cast<double>(cells_kept - cells_merged) / static_cast<double>(stored_bytes) : 0.0);
 }
@@ -560,6 +563,93 @@ std::vector<MarkingElement> ParameterizeMarkings(const std::vector<MarkingCell>&
   return out;
 }
 
+std::vector<MarkingElement> MergeWithMap(const std::vector<MarkingCell>& cells,
+                                         const std::vector<MarkingElement>& existing,
+                                         const MarkingMapOptions& o, MarkingMapSummary* summary) {
+  MarkingMapSummary local;
+  MarkingMapSummary& s = summary ? *summary : local;
+  if (existing.empty()) return ParameterizeMarkings(cells, o, &s);
+  // The existing elements by the blocks their boxes (grown by the merge distance) touch.
+  std::unordered_map<CellKey, std::vector<std::size_t>> by_block;
+  for (std::size_t i = 0; i < existing.size(); ++i) {
+    const MarkingElement& e = existing[i];
+    if (e.vertices.empty()) continue;
+    Eigen::Vector3d lo = e.vertices.front(), hi = lo;
+    for (const auto& v : e.vertices) lo = lo.cwiseMin(v), hi = hi.cwiseMax(v);
+    const double grow = 0.5 * e.width_m + o.merge_distance_m;
+    const auto x0 = static_cast<std::int64_t>(std::floor((lo.x() - grow) / o.block_m));
+    const auto x1 = static_cast<std::int64_t>(std::floor((hi.x() + grow) / o.block_m));
+    const auto y0 = static_cast<std::int64_t>(std::floor((lo.y() - grow) / o.block_m));
+    const auto y1 = static_cast<std::int64_t>(std::floor((hi.y() + grow) / o.block_m));
+    for (auto y = y0; y <= y1; ++y)
+      for (auto x = x0; x <= x1; ++x) by_block[Key(x, y)].push_back(i);
+  }
+  auto near = [&](const Eigen::Vector3d& p, MarkingElement::Kind kind) {
+    const auto it = by_block.find(KeyOf(p, o.block_m));
+    if (it == by_block.end()) return false;
+    for (std::size_t i : it->second)
+      if (existing[i].kind == kind && DistanceToMarking(p.head<2>(), existing[i]) <= o.merge_distance_m) return true;
+    return false;
+  };
+  // A point of a new patch is on an existing patch when it projects inside one of its segments
+  // (not beyond its ends: a gap between two pieces is not covered) within the merge distance.
+  auto on_patch = [&](const Eigen::Vector3d& p) {
+    const auto it = by_block.find(KeyOf(p, o.block_m));
+    if (it == by_block.end()) return false;
+    for (std::size_t i : it->second) {
+      const MarkingElement& e = existing[i];
+      if (e.kind != MarkingElement::Kind::kPatch) continue;
+      for (std::size_t k = 1; k < e.vertices.size(); ++k) {
+        const Eigen::Vector2d a = e.vertices[k - 1].head<2>(), d = e.vertices[k].head<2>() - a;
+        const double len = d.norm();
+        if (len <= 0) continue;
+        const Eigen::Vector2d u = d / len, q = p.head<2>() - a;
+        const double t = q.dot(u);
+        if (t >= 0 && t <= len && std::abs(u.x() * q.y() - u.y() * q.x()) <= 0.5 * e.width_m + o.merge_distance_m)
+          return true;
+      }
+    }
+    return false;
+  };
+  // Cells on existing lines are mapped already.
+  std::vector<MarkingCell> rest;
+  rest.reserve(cells.size());
+  for (const MarkingCell& c : cells) {
+    if (near(c.mean, MarkingElement::Kind::kLine)) ++s.cells_merged;
+    else rest.push_back(c);
+  }
+  // Patches: left out when the map's patches cover them, else stored whole.
+  std::vector<MarkingElement> out;
+  for (MarkingElement& e : ParameterizeMarkings(rest, o, &s)) {
+    if (e.kind != MarkingElement::Kind::kPatch) {
+      out.push_back(std::move(e));
+      continue;
+    }
+    constexpr double kStepM = 0.05;
+    double length = 0, missed = 0;
+    bool any = false;
+    for (std::size_t k = 1; k < e.vertices.size(); ++k) {
+      const Eigen::Vector3d a = e.vertices[k - 1], b = e.vertices[k];
+      const double seg = (b - a).norm();
+      const int n = std::max(1, static_cast<int>(std::ceil(seg / kStepM)));
+      for (int j = 0; j < n; ++j) {
+        const bool covered = on_patch(a + (b - a) * ((j + 0.5) / n));
+        any = any || covered;
+        if (!covered) missed += seg / n;
+      }
+      length += seg;
+    }
+    if (any && missed < o.recover_min_m) {
+      ++s.patches_merged;
+      --s.patches, s.patch_length_m -= length;
+      continue;
+    }
+    if (any) ++s.patches_recovered;
+    out.push_back(std::move(e));
+  }
+  return out;
+}
+
 bool BuildMarkingLayer(const plugin::MapBuildInput& input, const SensorRig& rig,
                        const MarkingExtractorOptions& extractor_options,
                        const MarkingMapOptions& o, plugin::MapLayerSink* sink,
@@ -618,41 +708,30 @@ bool BuildMarkingLayer(const plugin::MapBuildInput& input, const SensorRig& rig,
   }
   std::sort(kept.begin(), kept.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
   s.cells_kept = static_cast<std::int64_t>(kept.size());
-  // 3. Merge: cells on markings the map already has are left out.
+  // 3. Merge with the markings the map already has (those of the blocks the cells lie in), then
+  // 4. strokes and polylines, written to the layer.
   std::vector<MarkingCell> cells;
   cells.reserve(kept.size());
-  if (o.merge && input.existing && !kept.empty()) {
-    std::map<CellKey, std::vector<MarkingElement>> existing;  // per block
-    for (const auto& [key, c] : kept) {
-      const CellKey block = KeyOf(c.mean, o.block_m);
-      auto it = existing.find(block);
-      if (it == existing.end()) {
-        const double bx = (std::floor(c.mean.x() / o.block_m) + 0.5) * o.block_m;
-        const double by = (std::floor(c.mean.y() / o.block_m) + 0.5) * o.block_m;
-        std::vector<MarkingElement> elements;
-        for (const GenericElement& g : input.existing->Generic(kLayer, Disc{bx, by, 0.75 * o.block_m + 1.0})) {
-          MarkingElement e;
-          if (!DecodeMarking(g.data, &e, &why))
-            return Fail(error, fmt::format("road_markings map building: existing element {}: {}", g.id.value, why));
-          elements.push_back(std::move(e));
-        }
-        it = existing.emplace(block, std::move(elements)).first;
+  for (auto& [key, c] : kept) cells.push_back(c);
+  std::vector<MarkingElement> existing;
+  if (o.merge && input.existing && !cells.empty()) {
+    std::map<CellKey, Eigen::Vector2d> blocks;  // block -> its centre
+    std::set<std::int64_t> seen;
+    for (const MarkingCell& c : cells)
+      blocks.emplace(KeyOf(c.mean, o.block_m), Eigen::Vector2d((std::floor(c.mean.x() / o.block_m) + 0.5) * o.block_m,
+                                                             (std::floor(c.mean.y() / o.block_m) + 0.5) * o.block_m));
+    for (const auto& entry : blocks) {
+      const Eigen::Vector2d& centre = entry.second;
+      for (const GenericElement& g : input.existing->Generic(kLayer, Disc{centre.x(), centre.y(), 0.75 * o.block_m + 1.0})) {
+        if (!seen.insert(g.id.value).second) continue;
+        MarkingElement e;
+        if (!DecodeMarking(g.data, &e, &why))
+          return Fail(error, fmt::format("road_markings map building: existing element {}: {}", g.id.value, why));
+        existing.push_back(std::move(e));
       }
-      bool covered = false;
-      for (const MarkingElement& e : it->second) {
-        if (DistanceToMarking(c.mean.head<2>(), e) <= o.merge_distance_m) {
-          covered = true;
-          break;
-        }
-      }
-      if (covered) ++s.cells_merged;
-      else cells.push_back(c);
     }
-  } else {
-    for (auto& [key, c] : kept) cells.push_back(c);
   }
-  // 4. Strokes and polylines, written to the layer.
-  const std::vector<MarkingElement> elements = ParameterizeMarkings(cells, o, &s);
+  const std::vector<MarkingElement> elements = MergeWithMap(cells, existing, o, &s);
   for (const MarkingElement& e : elements) {
     const GenericElement g = ToGeneric(e, input.session_id, VertexId());
     s.stored_bytes += mapdb::EncodedSize(g);

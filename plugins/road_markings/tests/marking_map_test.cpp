@@ -128,6 +128,75 @@ TEST(MarkingParameterization, DashesStopLineCrossingAndLines) {
   EXPECT_EQ(open, 4);
 }
 
+// ---- multi-session merge: dashes recovered -----------------------------------------------------
+
+// The longest patch of `elements` within 0.3 m of the strip a-b, and how much of a-b it spans.
+double SpannedBy(const std::vector<MarkingElement>& elements, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+  double best = 0;
+  const Eigen::Vector2d u = (b - a).normalized();
+  for (const MarkingElement& e : elements) {
+    if (e.kind != MarkingElement::Kind::kPatch) continue;
+    double lo = 1e9, hi = -1e9;
+    bool on = true;
+    for (const auto& v : e.vertices) {
+      const Eigen::Vector2d d = v.head<2>() - a;
+      on = on && std::abs(u.x() * d.y() - u.y() * d.x()) < 0.3;
+      lo = std::min(lo, d.dot(u)), hi = std::max(hi, d.dot(u));
+    }
+    if (on) best = std::max(best, std::min(hi, (b - a).norm()) - std::max(lo, 0.0));
+  }
+  return best;
+}
+
+TEST(MarkingMerge, DashesSplitOrCutShortInOneSessionAreRecoveredFromTheNext) {
+  MarkingMapOptions o;
+  // Session 1 saw the first dash in two pieces (a 0.6 m gap: a car's shadow), the second cut
+  // short by 1 m, missed the third, and the edge line whole.
+  const std::vector<Strip> first = {
+      {{0, 0}, {1.2, 0}, 0.15}, {{1.8, 0}, {3, 0}, 0.15},  // dash 1, split
+      {{9, 0}, {11, 0}, 0.15},                             // dash 2, 2 of 3 m
+      {{-5, -3.5}, {25, -3.5}, 0.15},                      // the edge line
+  };
+  MarkingMapSummary s1;
+  const std::vector<MarkingElement> map1 = ParameterizeMarkings(Cells(first), o, &s1);
+  ASSERT_EQ(s1.patches, 3) << s1.BriefReport();
+  EXPECT_LT(SpannedBy(map1, {0, 0}, {3, 0}), 1.5);
+  // Session 2 sees the three dashes whole and the edge line.
+  const std::vector<Strip> whole = {
+      {{0, 0}, {3, 0}, 0.15}, {{9, 0}, {12, 0}, 0.15}, {{18, 0}, {21, 0}, 0.15}, {{-5, -3.5}, {25, -3.5}, 0.15}};
+  MarkingMapSummary s2;
+  const std::vector<MarkingElement> added = MergeWithMap(Cells(whole), map1, o, &s2);
+  EXPECT_EQ(s2.patches_recovered, 2) << s2.BriefReport();  // dashes 1 and 2, stored whole
+  EXPECT_EQ(s2.patches_merged, 0) << s2.BriefReport();
+  EXPECT_EQ(s2.lines, 0) << s2.BriefReport();               // the edge line was mapped
+  EXPECT_GT(s2.cells_merged, 250) << s2.BriefReport();
+  ASSERT_EQ(added.size(), 3u) << s2.BriefReport();
+  for (const MarkingElement& e : added) EXPECT_EQ(e.kind, MarkingElement::Kind::kPatch);
+  std::vector<MarkingElement> map2 = map1;
+  map2.insert(map2.end(), added.begin(), added.end());
+  // The map (both sessions) now spans each dash whole, and in the gap of the split one the
+  // distance to paint is zero.
+  EXPECT_GT(SpannedBy(map2, {0, 0}, {3, 0}), 2.8);
+  EXPECT_GT(SpannedBy(map2, {9, 0}, {12, 0}), 2.8);
+  EXPECT_GT(SpannedBy(map2, {18, 0}, {21, 0}), 2.8);
+  double gap = 1e9;
+  for (const auto& e : map2) gap = std::min(gap, DistanceToMarking({1.5, 0}, e));
+  EXPECT_EQ(gap, 0.0);
+  // Session 3 adds nothing: the map has all of it; and a session that sees only part of a dash
+  // the map has whole adds nothing either.
+  MarkingMapSummary s3;
+  EXPECT_TRUE(MergeWithMap(Cells(whole), map2, o, &s3).empty()) << s3.BriefReport();
+  EXPECT_EQ(s3.patches_merged, 3) << s3.BriefReport();
+  EXPECT_EQ(s3.patches, 0) << s3.BriefReport();
+  MarkingMapSummary s4;
+  EXPECT_TRUE(MergeWithMap(Cells({{{19, 0}, {20.5, 0}, 0.15}}), map2, o, &s4).empty()) << s4.BriefReport();
+  // Without a map, everything is new.
+  MarkingMapSummary s5;
+  MergeWithMap(Cells(whole), {}, o, &s5);
+  EXPECT_EQ(s5.patches, 3) << s5.BriefReport();
+  EXPECT_EQ(s5.patches_merged + s5.patches_recovered, 0) << s5.BriefReport();
+}
+
 // ---- map building from a session on disk -------------------------------------------------------
 
 TEST(MarkingMapBuilding, SessionOfScansGivesTheMarkingsAndASecondSessionMerges) {

@@ -66,6 +66,9 @@ struct MarkingMapOptions {
   int ransac_iterations = 200;
   bool merge = true;               ///< leave out what the map already has (multi-session merge)
   double merge_distance_m = 0.2;   ///< [m] a cell within this of an existing element is already mapped
+  /// [m] a new patch (dash, bar) the map's patches miss this much of is stored whole: the
+  /// sessions before saw it split or cut short (MergeWithMap)
+  double recover_min_m = 0.3;
   int seed = 1;
 
   bool IsValid(std::string* error) const;
@@ -76,6 +79,9 @@ struct MarkingMapSummary {
   int scans = 0, scans_used = 0, scans_far_in_time = 0;
   std::int64_t marking_points = 0;  ///< extracted over all used scans
   std::int64_t cells = 0, cells_kept = 0, cells_merged = 0;
+  /// Multi-session merge of patches: left out (the map has them whole), stored whole because the
+  /// map had them only in part (split or cut short), new (the map had nothing there).
+  int patches_merged = 0, patches_recovered = 0;
   int clusters = 0, patches = 0, lines = 0;
   double line_length_m = 0, patch_length_m = 0;
   std::int64_t stored_bytes = 0;  ///< payload bytes written (as the map store encodes them)
@@ -93,6 +99,17 @@ struct MarkingCell {
 std::vector<MarkingElement> ParameterizeMarkings(const std::vector<MarkingCell>& cells,
                                                  const MarkingMapOptions& options,
                                                  MarkingMapSummary* summary);
+
+/// The multi-session merge: what a session with these cells adds to a map that already has
+/// `existing` (the map's elements near the cells). Cells within merge_distance_m of an existing
+/// line are left out (what remains of a line joins as more line). The rest is parameterized; a
+/// new patch the existing patches cover to within `recover_min_m` of its length is left out, one
+/// they cover less (a dash split in two, or cut short, by the sessions before) is stored whole.
+/// The tracker's mask is the union (the maximum) of the strips, so the dash is whole again
+/// without rewriting what the earlier sessions stored.
+std::vector<MarkingElement> MergeWithMap(const std::vector<MarkingCell>& cells,
+                                         const std::vector<MarkingElement>& existing,
+                                         const MarkingMapOptions& options, MarkingMapSummary* summary);
 
 /// The plugin's map building: every scan of the session, its marking points moved into M with the
 /// (interpolated) vertex pose, accumulated, merged with `input.existing`, parameterized.
