@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdint>
 #include <vector>
 
 #include "demo.h"
@@ -15,8 +16,9 @@ namespace {
 
 session::StampedPose At(double x, double y, double yaw = 0) {
   session::StampedPose p;
-  static Stamp stamp = 0;
-  p.stamp = stamp += 100'000'000;
+  static std::int64_t ns = 0;
+  ns += 100'000'000;
+  p.stamp = Stamp(ns);
   p.pose = Pose::FromXYZYaw(x, y, 0, yaw);
   return p;
 }
