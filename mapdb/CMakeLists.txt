@@ -38,8 +38,11 @@ mozard_target_warnings(mozard_mapdb_export)
 # The web view of a map (mozard-map view, and mozardd's page).
 add_subdirectory(web)
 
+# The occupancy layer's codec, visibility and stale tiles (below the host and the plugins).
+add_subdirectory(occupancy)
+
 add_executable(mozard-map tools/mozard_map.cpp)
-target_link_libraries(mozard-map PRIVATE mozard::mapdb_import mozard_mapdb_export mozard_mapdb_web mozard_occupancy_core
+target_link_libraries(mozard-map PRIVATE mozard::mapdb_import mozard_mapdb_export mozard_mapdb_web mozard::mapdb_occupancy
   CLI11::CLI11 nlohmann_json::nlohmann_json)
 mozard_link_builtin_plugins(mozard-map)
 mozard_target_warnings(mozard-map)

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <random>
@@ -83,8 +84,8 @@ int main(int argc, char** argv) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> u(-1, 1), h(0.3, 8.0);
   occupancy::OccupancyVisibility ours;
-  std::vector<double> t_ours, t_first, t_nocache, t_octomap;
-  std::size_t hidden = 0, disagree_nocache = 0, disagree_octomap = 0, total = 0;
+  std::vector<double> t_ours, t_first, t_nocache, t_octomap, t_previous;
+  std::size_t hidden = 0, disagree_nocache = 0, disagree_octomap = 0, disagree_previous = 0, total = 0;
   const std::size_t stride = std::max<std::size_t>(1, vertices.size() / static_cast<std::size_t>(frames));
   for (std::size_t f = 0; f < vertices.size() && t_ours.size() + t_first.size() < static_cast<std::size_t>(frames);
        f += stride) {
@@ -102,6 +103,26 @@ int main(int argc, char** argv) {
     ours.Visible(map, sensor, p, &a);
     double t1 = bench::CpuMs();
     (ours.stats().tiles_fetched > fetched ? t_first : t_ours).push_back(t1 - t0);
+    // The previous way on the same cached tiles: a two-level DDA over each tile's grid, no window,
+    // no per-frame cache.
+    std::vector<std::uint8_t> prev;
+    t0 = bench::CpuMs();
+    ours.VisibleUncached(map, sensor, p, &prev);
+    t1 = bench::CpuMs();
+    t_previous.push_back(t1 - t0);
+    std::vector<std::uint8_t> fresh_answers;
+    if (getenv("BENCH_DEBUG")) {
+      occupancy::OccupancyVisibility f2;
+      f2.Visible(map, sensor, p, &fresh_answers);
+    }
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      disagree_previous += a[i] != prev[i];
+      if (a[i] != prev[i] && getenv("BENCH_DEBUG") && disagree_previous < 5)
+        std::fprintf(stderr, "fresh object: %d, windows %zu\n", fresh_answers[i], ours.stats().windows_built);
+      if (a[i] != prev[i] && getenv("BENCH_DEBUG") && disagree_previous < 5)
+        std::fprintf(stderr, "differ: sensor %.17g %.17g %.17g point %.17g %.17g %.17g ours %d previous %d\n", sensor.x(),
+                     sensor.y(), sensor.z(), p[i].x(), p[i].y(), p[i].z(), a[i], prev[i]);
+    }
     occupancy::OccupancyVisibility fresh;  // no tile cache: fetched and decoded this frame
     t0 = bench::CpuMs();
     fresh.VisibleUncached(map, sensor, p, &b);
@@ -132,9 +153,9 @@ int main(int argc, char** argv) {
               "load average %s\n",
               map_path.c_str(), es.occupied_voxels, tree.getResolution(), points, t_nocache.size(),
               bench::LoadAverage().c_str());
-  std::printf("  %.1f %% of the points hidden; answers differing from ours: no-cache %zu, octomap %zu of %zu\n",
+  std::printf("  %.1f %% of the points hidden; answers differing from ours: previous %zu, no-cache %zu, octomap %zu of %zu\n",
               100.0 * static_cast<double>(hidden) / static_cast<double>(std::max<std::size_t>(1, total)),
-              disagree_nocache, disagree_octomap, total);
+              disagree_previous, disagree_nocache, disagree_octomap, total);
   std::printf("  ours: %zu rays, %.0f cells visited per ray, %zu per-frame cache hits\n", ours.stats().rays,
               static_cast<double>(ours.stats().cells_visited) / static_cast<double>(std::max<std::size_t>(1, ours.stats().rays)),
               ours.stats().frame_cache_hits);
@@ -143,6 +164,8 @@ int main(int argc, char** argv) {
               Quantile(t_ours, 0.95), t_ours.size());
   std::printf("  %-44s %10.3f %10.3f %8zu\n", "ours, frames that fetched a new tile", Quantile(t_first, 0.5),
               Quantile(t_first, 0.95), t_first.size());
+  std::printf("  %-44s %10.3f %10.3f %8zu\n", "previous: DDA per tile grid, no frame cache", Quantile(t_previous, 0.5),
+              Quantile(t_previous, 0.95), t_previous.size());
   std::printf("  %-44s %10.3f %10.3f %8zu\n", "no tile cache (fetch + decode every frame)", Quantile(t_nocache, 0.5),
               Quantile(t_nocache, 0.95), t_nocache.size());
   std::printf("  %-44s %10.3f %10.3f %8zu\n", "OctoMap castRay per point (whole OcTree)", Quantile(t_octomap, 0.5),

@@ -6,7 +6,7 @@
 
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
-#include "mozard/occupancy/occupancy_layer.h"
+#include "mozard/occupancy/session_build.h"
 #include "mozard/plugin.h"
 
 namespace mozard::occupancy {

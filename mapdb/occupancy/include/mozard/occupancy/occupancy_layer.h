@@ -20,7 +20,7 @@
 #include <Eigen/Core>
 
 #include "mozard/map_elements.h"
-#include "mozard/plugin.h"
+#include "mozard/stamp.h"
 
 namespace mozard {
 namespace config {
@@ -139,18 +139,33 @@ struct OccupancyBuildSummary {
   std::string BriefReport() const;
 };
 
-/// The map-building step: integrates the scans of `input.session` (every `min_scan_spacing_m`,
-/// each with its pose interpolated between the vertices around its stamp) into one OcTree per
-/// tile, and writes each tile's pruned binary tree as a blob of the session to `sink`.
-bool BuildOccupancyLayer(const plugin::MapBuildInput& input, const SensorRig& rig,
-                         const OccupancyOptions& options, plugin::MapLayerSink* sink,
-                         OccupancyBuildSummary* summary, std::string* error);
-
-/// The same from scans already in M (tests, tools): each scan's points in M with its sensor origin.
+/// Scans in M: each scan's points in M with its sensor origin (and its stamp, for reports).
 struct ScanInMap {
   Eigen::Vector3d origin_M = Eigen::Vector3d::Zero();
   std::vector<Eigen::Vector3f> points_M;
+  Stamp stamp;
 };
+
+/// Integrates scans in M into one OcTree per tile (OctoMap's ray casting: free cells along each
+/// ray, the return occupied) and writes each tile's pruned binary tree as one blob. The map
+/// building of a session (plugins/occupancy) feeds it scan by scan.
+class OccupancyBlobBuilder {
+ public:
+  explicit OccupancyBlobBuilder(const OccupancyOptions& options);  ///< options must be valid
+  ~OccupancyBlobBuilder();
+  OccupancyBlobBuilder(const OccupancyBlobBuilder&) = delete;
+  OccupancyBlobBuilder& operator=(const OccupancyBlobBuilder&) = delete;
+  void Add(const ScanInMap& scan, OccupancyBuildSummary* summary);
+  /// The blobs of every tile touched (of `session`, `vertex` their source vertex).
+  bool Finish(SessionId session, VertexId vertex, std::vector<GenericElement>* blobs,
+              OccupancyBuildSummary* summary, std::string* error);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// All scans at once (tests, tools).
 bool BuildOccupancyBlobs(const std::vector<ScanInMap>& scans, const OccupancyOptions& options,
                          SessionId session, VertexId vertex, std::vector<GenericElement>* blobs,
                          OccupancyBuildSummary* summary, std::string* error);

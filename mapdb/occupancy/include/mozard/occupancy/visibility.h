@@ -1,9 +1,11 @@
 #pragma once
 /// \file Visibility of map points from a sensor position over the occupancy layer
 /// (docs/occupancy.md, "Visibility"): a ray from the sensor to each point is traversed cell by
-/// cell (3D DDA) over the tiles' decoded grids; the first occupied cell hides the point. Tiles are
-/// fetched through any `plugin::MapAccess` (the layer `occupancy`), decoded once and kept within a
-/// byte budget; answers are cached per frame (per sensor cell and target cell).
+/// cell (3D DDA) over the occupied cells of the tiles around; the first occupied cell hides the
+/// point. Tiles are fetched through any `plugin::MapAccess` (the layer `occupancy`: mapdb's tile
+/// cache is one), decoded once and kept within a byte budget; their occupied cells are gathered
+/// into one block-sparse window (8x8x8-cell blocks, one 512-bit record each) that the rays walk;
+/// answers are cached per frame (per sensor cell and target cell).
 
 #include <cstdint>
 #include <limits>
@@ -12,7 +14,6 @@
 #include <memory>
 #include <mutex>
 #include <string>
-#include <unordered_map>
 #include <vector>
 
 #include <Eigen/Core>
@@ -33,6 +34,7 @@ struct VisibilityOptions {
 struct VisibilityStats {
   std::size_t tiles_fetched = 0, tiles_cached = 0, cache_bytes = 0, skipped_blobs = 0;
   std::size_t queries = 0, rays = 0, frame_cache_hits = 0, hidden = 0, cells_visited = 0;
+  std::size_t windows_built = 0;  ///< block windows gathered (when a query spans other tiles)
 };
 
 class OccupancyVisibility {
@@ -43,7 +45,8 @@ class OccupancyVisibility {
   /// held are fetched from `map`; a map without occupancy makes everything visible.
   void Visible(const plugin::MapAccess& map, const Eigen::Vector3d& sensor_M,
                const std::vector<Eigen::Vector3d>& points_M, std::vector<std::uint8_t>* visible);
-  /// The same without the per-frame cache (the benchmark's reference).
+  /// The reference (the benchmark's baseline, the tests' cross-check): no window and no per-frame
+  /// cache, a two-level DDA over each tile's decoded grid.
   void VisibleUncached(const plugin::MapAccess& map, const Eigen::Vector3d& sensor_M,
                        const std::vector<Eigen::Vector3d>& points_M, std::vector<std::uint8_t>* visible);
 
@@ -52,13 +55,17 @@ class OccupancyVisibility {
   const VisibilityStats& stats() const { return stats_; }
 
  private:
+  struct Blocks;  // a tile's occupied blocks (visibility.cpp)
+  struct Window;  // the occupied blocks of the tiles a query spans, in one dense block index
   struct Tile {
     std::shared_ptr<const OccupancyGrid> grid;  // null: no occupancy there
+    std::shared_ptr<const Blocks> blocks;
     std::list<TileKey2>::iterator lru;
   };
-  void Fetch(const plugin::MapAccess& map, const Eigen::Vector3d& sensor_M,
-             const std::vector<Eigen::Vector3d>& points_M);
-  bool Ray(const Eigen::Vector3d& from, const Eigen::Vector3d& to);
+  /// Fetches the tiles the query spans; false when the map has no occupancy around.
+  bool Fetch(const plugin::MapAccess& map, const Eigen::Vector3d& sensor_M,
+             const std::vector<Eigen::Vector3d>& points_M, TileKey2* lo, TileKey2* hi);
+  bool RayPerTile(const Eigen::Vector3d& from, const Eigen::Vector3d& to);
 
   VisibilityOptions options_;
   double resolution_m_ = 0, tile_m_ = 0;  // of the layer (from its first tile)
@@ -69,7 +76,11 @@ class OccupancyVisibility {
   VisibilityStats stats_;
   // Per frame: the sensor's cell and the answers by target cell.
   Eigen::Matrix<std::int64_t, 3, 1> frame_cell_ = Eigen::Matrix<std::int64_t, 3, 1>::Constant(std::numeric_limits<std::int64_t>::min());
-  std::unordered_map<std::uint64_t, std::uint8_t> frame_answers_;
+  std::vector<std::uint64_t> frame_keys_;  // open addressing: cell key + 1, 0 = empty
+  std::vector<std::uint8_t> frame_values_;
+  std::size_t frame_entries_ = 0;
+  std::shared_ptr<Window> window_;
+  std::uint64_t generation_ = 0;  // bumped when a tile is fetched or evicted
 };
 
 /// A map access that forwards everything to `inner` and answers `Visible` from the occupancy

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "mozard/occupancy/occupancy_layer.h"
+#include "mozard/plugin.h"
 
 namespace mozard::occupancy {
 
@@ -31,6 +32,10 @@ struct TileChange {
   double seen_through_m3 = 0;        ///< map occupied, the scans passed through it
   double confirmed_free_m3 = 0;      ///< map free, the scans passed through it
   double new_occupied_m3 = 0;        ///< map free, the scans hit something there
+  /// seen_through / (seen_through + confirmed_occupied): the share of the map's solid the drive
+  /// saw through (0 when nothing occupied was observed).
+  double seen_through_share = 0;
+  Stamp first_stamp, last_stamp;     ///< of the scans that observed the tile
   bool stale = false;
   std::string reason;  ///< why stale (empty otherwise)
 };
@@ -43,15 +48,28 @@ class StaleTileDetector {
   StaleTileDetector(const StaleTileDetector&) = delete;
   StaleTileDetector& operator=(const StaleTileDetector&) = delete;
 
-  /// Compares one scan (points in M, its origin) with the map's decoded tiles.
+  /// Compares one scan (points in M, its origin, its stamp) with the map's decoded tiles.
   void AddScan(const ScanInMap& scan, const std::map<TileKey2, std::shared_ptr<const OccupancyGrid>>& map_tiles);
+  /// The same with the tiles the scan reaches fetched from `map` (the layer `occupancy`), decoded
+  /// once and kept (the `max_tiles` most recently used). Blobs that do not decode are skipped,
+  /// each with a message in problems().
+  void AddScan(const ScanInMap& scan, const plugin::MapAccess& map, std::size_t max_tiles = 32);
+  /// Scans compared so far.
+  std::size_t scans() const;
+  const std::vector<std::string>& problems() const;
   /// Every tile the scans observed, judged (sorted by tile).
   std::vector<TileChange> Tiles() const;
   /// The stale ones only.
   std::vector<TileChange> Stale() const;
-  /// The re-mapping list as CSV: "tile_ix,tile_iy,x_min,y_min,x_max,y_max,seen_through_m3,
-  /// confirmed_occupied_m3,new_occupied_m3,confirmed_free_m3,reason", one line per stale tile.
+  /// The re-mapping list: CSV ("tile_ix,tile_iy,x_min,y_min,x_max,y_max,seen_through_m3,
+  /// seen_through_share,confirmed_occupied_m3,new_occupied_m3,confirmed_free_m3,first_stamp_ns,
+  /// last_stamp_ns,reason", one line per stale tile), or JSON when `path` ends in ".json"
+  /// (ListJson()).
   bool WriteList(const std::string& path, std::string* error) const;
+  /// {"tile_m":..,"scans":..,"observed_tiles":..,"stale":[{"tile":[ix,iy],"box":[x0,y0,x1,y1],
+  /// "seen_through_m3":..,"seen_through_share":..,"confirmed_occupied_m3":..,"new_occupied_m3":..,
+  /// "confirmed_free_m3":..,"first_stamp_ns":..,"last_stamp_ns":..,"reason":".."}, ...]}
+  std::string ListJson() const;
 
  private:
   struct Impl;

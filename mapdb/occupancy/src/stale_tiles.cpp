@@ -1,9 +1,13 @@
 // Stale tiles: scans compared with the map's occupancy cell by cell, counted per tile.
 #include "mozard/occupancy/stale_tiles.h"
 
+#include <algorithm>
 #include <cmath>
-#include <limits>
+#include <cstdio>
+#include <cstring>
 #include <fstream>
+#include <limits>
+#include <list>
 #include <sstream>
 #include <unordered_set>
 #include <utility>
@@ -26,10 +30,17 @@ struct StaleTileDetector::Impl {
   Impl(const OccupancyOptions& b, const StaleTileOptions& o) : build(b), options(o) {}
   struct Counts {
     std::size_t confirmed_occupied = 0, seen_through = 0, confirmed_free = 0, new_occupied = 0;
+    Stamp first{std::numeric_limits<std::int64_t>::max()}, last{std::numeric_limits<std::int64_t>::min()};
   };
   OccupancyOptions build;
   StaleTileOptions options;
   std::map<TileKey2, Counts> counts;
+  std::size_t scans = 0;
+  // Tiles fetched through a map access (AddScan(scan, map)): decoded once, most recent first.
+  std::map<TileKey2, std::shared_ptr<const OccupancyGrid>> held;
+  std::list<TileKey2> recent;
+  std::vector<std::string> problems;
+  double layer_resolution = 0, layer_tile = 0;  // from the layer's first blob
 };
 
 StaleTileDetector::StaleTileDetector(const OccupancyOptions& build, const StaleTileOptions& options)
@@ -40,6 +51,7 @@ void StaleTileDetector::AddScan(const ScanInMap& scan,
                                 const std::map<TileKey2, std::shared_ptr<const OccupancyGrid>>& map_tiles) {
   Impl& m = *impl_;
   if (!scan.origin_M.allFinite() || map_tiles.empty()) return;
+  ++m.scans;
   const double r = m.build.resolution_m;
   const double min_range2 = m.build.min_range_m * m.build.min_range_m;
   // The returns, one per cell (the cell's centre), those beyond the range cut there.
@@ -78,7 +90,9 @@ void StaleTileDetector::AddScan(const ScanInMap& scan,
     if (!grid) return nullptr;
     *c = grid->At(g[0], g[1], g[2]);
     if (*c == OccupancyGrid::kUnknown) return nullptr;
-    return &m.counts[t];
+    Impl::Counts* n = &m.counts[t];
+    n->first = std::min(n->first, scan.stamp), n->last = std::max(n->last, scan.stamp);
+    return n;
   };
   // What the scan hit: confirmed, or solid where the map is free.
   for (const auto& [end, hit] : rays) {
@@ -135,7 +149,9 @@ std::vector<TileChange> StaleTileDetector::Tiles() const {
     c.seen_through_m3 = static_cast<double>(n.seen_through) * cell;
     c.confirmed_free_m3 = static_cast<double>(n.confirmed_free) * cell;
     c.new_occupied_m3 = static_cast<double>(n.new_occupied) * cell;
+    c.first_stamp = n.first, c.last_stamp = n.last;
     const double observed = c.confirmed_occupied_m3 + c.seen_through_m3;
+    c.seen_through_share = observed > 0 ? c.seen_through_m3 / observed : 0.0;
     std::ostringstream why;
     why.precision(3);
     if (observed >= m.options.min_observed_m3 && c.seen_through_m3 > m.options.max_seen_through_share * observed)
@@ -158,6 +174,109 @@ std::vector<TileChange> StaleTileDetector::Stale() const {
   return out;
 }
 
+std::size_t StaleTileDetector::scans() const { return impl_->scans; }
+const std::vector<std::string>& StaleTileDetector::problems() const { return impl_->problems; }
+
+void StaleTileDetector::AddScan(const ScanInMap& scan, const plugin::MapAccess& map, std::size_t max_tiles) {
+  Impl& m = *impl_;
+  if (!scan.origin_M.allFinite()) return;
+  const double t = m.build.tile_m, reach = m.build.max_range_m;
+  if (m.layer_tile == 0) {
+    // The layer's grid from a blob near the scan; the detector's must agree with it.
+    for (const GenericElement& e : map.Generic(kOccupancyLayer, Disc{scan.origin_M.x(), scan.origin_M.y(), reach})) {
+      BlobInfo info;
+      std::string why;
+      if (InspectBlob(e, &info, &why)) {
+        m.layer_resolution = info.resolution_m, m.layer_tile = info.tile_m;
+        break;
+      }
+      if (m.problems.size() < 100) m.problems.push_back(why);
+    }
+    if (m.layer_tile == 0) return;  // no occupancy here (yet)
+    if (m.layer_tile != t || m.layer_resolution != m.build.resolution_m) {
+      m.problems.push_back("the map's occupancy layer has " + std::to_string(m.layer_resolution) + " m cells in " +
+                           std::to_string(m.layer_tile) + " m tiles, the detector was set up for " +
+                           std::to_string(m.build.resolution_m) + " m / " + std::to_string(t) +
+                           " m: taking the map's");
+      m.build.resolution_m = m.layer_resolution, m.build.tile_m = m.layer_tile;
+    }
+  }
+  const double tile = m.build.tile_m;
+  std::map<TileKey2, std::shared_ptr<const OccupancyGrid>> around;
+  for (std::int64_t ix = static_cast<std::int64_t>(std::floor((scan.origin_M.x() - reach) / tile));
+       ix <= static_cast<std::int64_t>(std::floor((scan.origin_M.x() + reach) / tile)); ++ix)
+    for (std::int64_t iy = static_cast<std::int64_t>(std::floor((scan.origin_M.y() - reach) / tile));
+         iy <= static_cast<std::int64_t>(std::floor((scan.origin_M.y() + reach) / tile)); ++iy) {
+      const TileKey2 key{ix, iy};
+      auto it = m.held.find(key);
+      if (it == m.held.end()) {
+        const double cx = (static_cast<double>(ix) + 0.5) * tile, cy = (static_cast<double>(iy) + 0.5) * tile;
+        std::vector<GenericElement> mine;
+        for (GenericElement& e : map.Generic(kOccupancyLayer, Disc{cx, cy, tile * 0.7072 + m.build.resolution_m})) {
+          if (e.data.size() >= 40 && std::memcmp(e.data.data(), "MZOC", 4) == 0) {
+            std::int64_t tx, ty;
+            std::memcpy(&tx, e.data.data() + 24, 8);
+            std::memcpy(&ty, e.data.data() + 32, 8);
+            if (tx != ix || ty != iy) continue;
+          }
+          mine.push_back(std::move(e));
+        }
+        std::vector<std::string> problems;
+        auto decoded = DecodeTiles(mine, &problems);
+        for (auto& p : problems)
+          if (m.problems.size() < 100) m.problems.push_back(std::move(p));
+        const auto d = decoded.find(key);
+        it = m.held.emplace(key, d == decoded.end() ? nullptr : d->second).first;
+        m.recent.push_front(key);
+      } else {
+        m.recent.remove(key);
+        m.recent.push_front(key);
+      }
+      if (it->second) around.emplace(key, it->second);
+    }
+  while (m.recent.size() > std::max<std::size_t>(max_tiles, around.size())) {
+    m.held.erase(m.recent.back());
+    m.recent.pop_back();
+  }
+  AddScan(scan, around);
+}
+
+std::string StaleTileDetector::ListJson() const {
+  const double t = impl_->build.tile_m;
+  auto num = [](double v) {
+    char b[40];
+    std::snprintf(b, sizeof(b), "%.6g", v);
+    return std::string(b);
+  };
+  auto quoted = [](const std::string& text) {
+    std::string q = "\"";
+    for (char c : text) {
+      if (c == '"' || c == '\\') q += '\\';
+      if (static_cast<unsigned char>(c) < 0x20) continue;
+      q += c;
+    }
+    return q + "\"";
+  };
+  const std::vector<TileChange> tiles = Tiles();
+  std::string out = "{\"tile_m\":" + num(t) + ",\"scans\":" + std::to_string(impl_->scans) +
+                    ",\"observed_tiles\":" + std::to_string(tiles.size()) + ",\"stale\":[";
+  bool first = true;
+  for (const TileChange& c : tiles) {
+    if (!c.stale) continue;
+    if (!first) out += ",";
+    first = false;
+    out += "{\"tile\":[" + std::to_string(c.tile.ix) + "," + std::to_string(c.tile.iy) + "],\"box\":[" +
+           num(static_cast<double>(c.tile.ix) * t) + "," + num(static_cast<double>(c.tile.iy) * t) + "," +
+           num(static_cast<double>(c.tile.ix + 1) * t) + "," + num(static_cast<double>(c.tile.iy + 1) * t) +
+           "],\"seen_through_m3\":" + num(c.seen_through_m3) + ",\"seen_through_share\":" + num(c.seen_through_share) +
+           ",\"confirmed_occupied_m3\":" + num(c.confirmed_occupied_m3) + ",\"new_occupied_m3\":" +
+           num(c.new_occupied_m3) + ",\"confirmed_free_m3\":" + num(c.confirmed_free_m3) + ",\"first_stamp_ns\":" +
+           std::to_string(c.first_stamp.ns) + ",\"last_stamp_ns\":" + std::to_string(c.last_stamp.ns) +
+           ",\"reason\":" + quoted(c.reason) + "}";
+  }
+  return out + "]}";
+}
+
 bool StaleTileDetector::WriteList(const std::string& path, std::string* error) const {
   std::ofstream out(path);
   if (!out) {
@@ -165,13 +284,22 @@ bool StaleTileDetector::WriteList(const std::string& path, std::string* error) c
     return false;
   }
   const double t = impl_->build.tile_m;
-  out << "tile_ix,tile_iy,x_min,y_min,x_max,y_max,seen_through_m3,confirmed_occupied_m3,new_occupied_m3,"
-         "confirmed_free_m3,reason\n";
+  if (path.size() >= 5 && path.compare(path.size() - 5, 5, ".json") == 0) {
+    out << ListJson() << "\n";
+    if (!out) {
+      if (error) *error = path + ": write failed";
+      return false;
+    }
+    return true;
+  }
+  out << "tile_ix,tile_iy,x_min,y_min,x_max,y_max,seen_through_m3,seen_through_share,confirmed_occupied_m3,"
+         "new_occupied_m3,confirmed_free_m3,first_stamp_ns,last_stamp_ns,reason\n";
   for (const TileChange& c : Stale()) {
     out << c.tile.ix << ',' << c.tile.iy << ',' << static_cast<double>(c.tile.ix) * t << ','
         << static_cast<double>(c.tile.iy) * t << ',' << static_cast<double>(c.tile.ix + 1) * t << ','
-        << static_cast<double>(c.tile.iy + 1) * t << ',' << c.seen_through_m3 << ',' << c.confirmed_occupied_m3 << ','
-        << c.new_occupied_m3 << ',' << c.confirmed_free_m3 << ",\"" << c.reason << "\"\n";
+        << static_cast<double>(c.tile.iy + 1) * t << ',' << c.seen_through_m3 << ',' << c.seen_through_share << ','
+        << c.confirmed_occupied_m3 << ',' << c.new_occupied_m3 << ',' << c.confirmed_free_m3 << ','
+        << c.first_stamp.ns << ',' << c.last_stamp.ns << ",\"" << c.reason << "\"\n";
   }
   if (!out) {
     if (error) *error = path + ": write failed";
