@@ -1,7 +1,9 @@
 // bench_occupancy --map MAP.mzmap [--points 5000] [--frames 200]
 // Per frame (a vertex of the map's first session as the sensor, 2 m above it): the visibility of
 // N points spread over the 50 m around it (0.3-8 m above the sensor's ground), three ways:
-//   ours       OccupancyVisibility: tiles fetched and decoded once, DDA per ray, per-frame cache
+//   ours       OccupancyVisibility: tiles fetched and decoded once, their occupied blocks in one
+//              window (empty-space skipping, occupied-cell boxes), DDA per ray, per-frame cache
+//   previous   the same cached tiles, a two-level DDA over each tile's grid (no window, no cache)
 //   no cache   tiles fetched and decoded again every frame, then the same DDA
 //   octomap    OctoMap's castRay per point on the whole layer as one OcTree (ignoreUnknown)
 // Thread CPU time per frame (median, p95) and the load average; the answers must agree.
@@ -9,7 +11,6 @@
 
 #include <algorithm>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <random>
@@ -110,18 +111,8 @@ int main(int argc, char** argv) {
     ours.VisibleUncached(map, sensor, p, &prev);
     t1 = bench::CpuMs();
     t_previous.push_back(t1 - t0);
-    std::vector<std::uint8_t> fresh_answers;
-    if (getenv("BENCH_DEBUG")) {
-      occupancy::OccupancyVisibility f2;
-      f2.Visible(map, sensor, p, &fresh_answers);
-    }
     for (std::size_t i = 0; i < p.size(); ++i) {
       disagree_previous += a[i] != prev[i];
-      if (a[i] != prev[i] && getenv("BENCH_DEBUG") && disagree_previous < 5)
-        std::fprintf(stderr, "fresh object: %d, windows %zu\n", fresh_answers[i], ours.stats().windows_built);
-      if (a[i] != prev[i] && getenv("BENCH_DEBUG") && disagree_previous < 5)
-        std::fprintf(stderr, "differ: sensor %.17g %.17g %.17g point %.17g %.17g %.17g ours %d previous %d\n", sensor.x(),
-                     sensor.y(), sensor.z(), p[i].x(), p[i].y(), p[i].z(), a[i], prev[i]);
     }
     occupancy::OccupancyVisibility fresh;  // no tile cache: fetched and decoded this frame
     t0 = bench::CpuMs();

@@ -19,6 +19,24 @@ std::uint64_t PackCell(std::int64_t i, std::int64_t j, std::int64_t k) {
 }
 
 using Record = std::array<std::uint64_t, 8>;  // 8x8x8 cells: word z, bit 8 y + x (one cache line)
+using CellBox = std::array<std::uint8_t, 6>;  // the occupied cells' bounds in a block: lo xyz, hi xyz
+
+CellBox BoxOf(const Record& r) {
+  CellBox b{7, 7, 7, 0, 0, 0};
+  for (int z = 0; z < 8; ++z) {
+    const std::uint64_t w = r[static_cast<std::size_t>(z)];
+    if (!w) continue;
+    b[2] = std::min<std::uint8_t>(b[2], static_cast<std::uint8_t>(z)), b[5] = std::max<std::uint8_t>(b[5], static_cast<std::uint8_t>(z));
+    for (int y = 0; y < 8; ++y) {
+      const std::uint64_t row = (w >> (8 * y)) & 0xFFu;
+      if (!row) continue;
+      b[1] = std::min<std::uint8_t>(b[1], static_cast<std::uint8_t>(y)), b[4] = std::max<std::uint8_t>(b[4], static_cast<std::uint8_t>(y));
+      b[0] = std::min<std::uint8_t>(b[0], static_cast<std::uint8_t>(__builtin_ctzll(row)));
+      b[3] = std::max<std::uint8_t>(b[3], static_cast<std::uint8_t>(63 - __builtin_clzll(row)));
+    }
+  }
+  return b;
+}
 
 // The voxel index range [lo, hi] a tile owns along one axis (the voxels whose centre lies in it).
 void OwnedRange(std::int64_t tile_index, double tile_m, double r, std::int64_t* lo, std::int64_t* hi) {
@@ -77,6 +95,48 @@ struct OccupancyVisibility::Window {
   std::int64_t nb[3] = {0, 0, 0};  // blocks per axis
   std::vector<std::int32_t> index;
   std::vector<Record> records;
+  std::vector<CellBox> boxes;  // per record
+  /// Per block: 0 when it holds an occupied cell, else the Chebyshev distance (in blocks, at most
+  /// kMaxSkip) to the nearest block that does: a ray in a block at distance k may jump to where it
+  /// leaves the cube of k - 1 blocks around it (empty-space skipping).
+  std::vector<std::uint8_t> distance;
+  static constexpr std::uint8_t kMaxSkip = 8;
+
+  /// The chamfer distance transform of the occupied blocks (two passes over the 26-neighbourhood).
+  void ComputeDistance() {
+    const std::int64_t nx = nb[0], ny = nb[1], nz = nb[2];
+    distance.assign(index.size(), kMaxSkip);
+    for (std::size_t b = 0; b < index.size(); ++b)
+      if (index[b] >= 0) distance[b] = 0;
+    auto pass = [&](int dir) {
+      const std::int64_t z0 = dir > 0 ? 0 : nz - 1, y0 = dir > 0 ? 0 : ny - 1, x0 = dir > 0 ? 0 : nx - 1;
+      for (std::int64_t z = z0; z >= 0 && z < nz; z += dir)
+        for (std::int64_t y = y0; y >= 0 && y < ny; y += dir)
+          for (std::int64_t x = x0; x >= 0 && x < nx; x += dir) {
+            std::uint8_t& v = distance[static_cast<std::size_t>((z * ny + y) * nx + x)];
+            if (v == 0) continue;
+            // The neighbours already visited in this pass: those before (x, y, z) in scan order.
+            for (std::int64_t dz = -1; dz <= 0; ++dz)
+              for (std::int64_t dy = -1; dy <= 1; ++dy)
+                for (std::int64_t dx = -1; dx <= 1; ++dx) {
+                  if (dz == 0 && (dy > 0 || (dy == 0 && dx >= 0))) continue;
+                  const std::int64_t qx = x + dir * dx, qy = y + dir * dy, qz = z + dir * dz;
+                  if (qx < 0 || qy < 0 || qz < 0 || qx >= nx || qy >= ny || qz >= nz) continue;
+                  const std::uint8_t q = distance[static_cast<std::size_t>((qz * ny + qy) * nx + qx)];
+                  if (q + 1 < v) v = static_cast<std::uint8_t>(q + 1);
+                }
+          }
+    };
+    pass(1);
+    pass(-1);
+  }
+  std::uint8_t Distance(std::int64_t x, std::int64_t y, std::int64_t z) const {  // outside: far
+    if (static_cast<std::uint64_t>(x) >= static_cast<std::uint64_t>(nb[0]) ||
+        static_cast<std::uint64_t>(y) >= static_cast<std::uint64_t>(nb[1]) ||
+        static_cast<std::uint64_t>(z) >= static_cast<std::uint64_t>(nb[2]))
+      return 1;
+    return distance[static_cast<std::size_t>((z * nb[1] + y) * nb[0] + x)];
+  }
 
   std::int32_t At(std::int64_t x, std::int64_t y, std::int64_t z) const {  // window-local block
     if (static_cast<std::uint64_t>(x) >= static_cast<std::uint64_t>(nb[0]) ||
@@ -275,9 +335,11 @@ namespace {
 // window's first block's corner is 0), and inside the blocks that hold an occupied cell a DDA
 // over its cells against the block's 512-bit record. `stop` is the ray parameter where the
 // clearance before the point begins; the sensor's own cell never hides.
-template <typename BlockAt>
-bool WindowRay(const BlockAt& block_at, const std::vector<Record>& records, const double o[3], const double d[3],
-               double stop, const std::int64_t sensor_cell[3], std::int64_t z_blocks, std::size_t* visited) {
+template <typename Window>
+bool WindowRay(const Window& w, const double o[3], const double d[3], double stop, const std::int64_t sensor_cell[3],
+               std::size_t* visited) {
+  const std::vector<Record>& records = w.records;
+  const std::int64_t z_blocks = w.nb[2];
   std::int64_t step[3], block[3];
   double inv[3], bt_max[3], bt_delta[3];
   for (int a = 0; a < 3; ++a) {
@@ -291,17 +353,52 @@ bool WindowRay(const BlockAt& block_at, const std::vector<Record>& records, cons
   double t_enter = 0;
   std::size_t n = 0;
   for (;;) {
+    ++n;
+    const std::uint8_t far = w.Distance(block[0], block[1], block[2]);
+    if (far >= 2) {
+      // Every block within far - 1 of this one is empty: jump to where the ray leaves that cube.
+      const std::int64_t k = far - 1;
+      double t_jump = std::numeric_limits<double>::infinity();
+      for (int c = 0; c < 3; ++c)
+        if (step[c] != 0)
+          t_jump = std::min(t_jump, (static_cast<double>((step[c] > 0 ? block[c] + k + 1 : block[c] - k) * 8) - o[c]) * inv[c]);
+      if (t_jump >= stop) break;
+      t_enter = t_jump;
+      const double te = t_jump + 1e-9;
+      for (int c = 0; c < 3; ++c) {
+        block[c] = static_cast<std::int64_t>(std::floor((o[c] + d[c] * te) * 0.125));
+        bt_max[c] = step[c] == 0 ? std::numeric_limits<double>::infinity()
+                                 : (static_cast<double>((block[c] + (step[c] > 0)) * 8) - o[c]) * inv[c];
+      }
+      if ((step[2] > 0 && block[2] >= z_blocks) || (step[2] < 0 && block[2] < 0)) break;
+      continue;
+    }
     const int a = bt_max[0] < bt_max[1] ? (bt_max[0] < bt_max[2] ? 0 : 2) : (bt_max[1] < bt_max[2] ? 1 : 2);
     const double t_exit = std::min(bt_max[a], stop);
-    ++n;
-    const std::int32_t rec = block_at(block[0], block[1], block[2]);
+    const std::int32_t rec = far == 0 ? w.At(block[0], block[1], block[2]) : -1;
+    // The part of the ray inside the box of the block's occupied cells, if any.
+    double t_in = t_enter, t_out = t_exit;
     if (rec >= 0) {
+      const CellBox& box = w.boxes[static_cast<std::size_t>(rec)];
+      for (int c = 0; c < 3 && t_in <= t_out; ++c) {
+        const double lo = static_cast<double>(block[c] * 8 + box[static_cast<std::size_t>(c)]);
+        const double hi = static_cast<double>(block[c] * 8 + box[static_cast<std::size_t>(c) + 3] + 1);
+        if (step[c] == 0) {
+          if (o[c] < lo || o[c] >= hi) t_in = t_out + 1;
+          continue;
+        }
+        double ta = (lo - o[c]) * inv[c], tb = (hi - o[c]) * inv[c];
+        if (ta > tb) std::swap(ta, tb);
+        t_in = std::max(t_in, ta), t_out = std::min(t_out, tb);
+      }
+    }
+    if (rec >= 0 && t_in <= t_out + 1e-9) {
       const Record& bits = records[static_cast<std::size_t>(rec)];
-      // The cells of the block along the ray, from where it enters to where it leaves (inside
-      // the window every coordinate is >= 0: truncation is the floor).
+      // The cells of the block along the ray, from where it enters the box to where it leaves
+      // (inside the window every coordinate is >= 0: truncation is the floor).
       std::int64_t cell[3];
       double t_max[3], t_delta[3];
-      const double te = t_enter + 1e-9;
+      const double te = t_in + 1e-9;
       for (int k = 0; k < 3; ++k) {
         const std::int64_t lo = block[k] * 8;
         cell[k] = std::clamp(static_cast<std::int64_t>(o[k] + d[k] * te), lo, lo + 7);
@@ -318,7 +415,7 @@ bool WindowRay(const BlockAt& block_at, const std::vector<Record>& records, cons
           return false;
         }
         const int k = t_max[0] < t_max[1] ? (t_max[0] < t_max[2] ? 0 : 2) : (t_max[1] < t_max[2] ? 1 : 2);
-        if (t_max[k] >= t_exit) break;
+        if (t_max[k] >= t_out + 1e-9) break;
         cell[k] += step[k];
         // Left the block (the accumulated block and cell parameters differ by rounding): the
         // block DDA goes on from here.
@@ -381,6 +478,9 @@ void OccupancyVisibility::Visible(const plugin::MapAccess& map, const Eigen::Vec
         w->index[static_cast<std::size_t>((z * w->nb[1] + y) * w->nb[0] + x)] = static_cast<std::int32_t>(w->records.size());
         w->records.push_back(b->records[k]);
       }
+    w->boxes.reserve(w->records.size());
+    for (const Record& rec : w->records) w->boxes.push_back(BoxOf(rec));
+    w->ComputeDistance();
     window_ = std::move(w);
     ++stats_.windows_built;
   }
@@ -416,7 +516,6 @@ void OccupancyVisibility::Visible(const plugin::MapAccess& map, const Eigen::Vec
                        sensor_M.y() * inv_r - static_cast<double>(w.b0[1] * 8),
                        sensor_M.z() * inv_r - static_cast<double>(w.b0[2] * 8)};
   const std::int64_t sensor_cell[3] = {cell.x() - w.b0[0] * 8, cell.y() - w.b0[1] * 8, cell.z() - w.b0[2] * 8};
-  const auto block_at = [&w](std::int64_t x, std::int64_t y, std::int64_t z) { return w.At(x, y, z); };
   const double clearance2 = options_.clearance_m * options_.clearance_m;
   for (std::size_t i = 0; i < points_M.size(); ++i) {
     const Eigen::Vector3d& p = points_M[i];
@@ -436,7 +535,7 @@ void OccupancyVisibility::Visible(const plugin::MapAccess& map, const Eigen::Vec
       const double d[3] = {dm.x() * inv_r, dm.y() * inv_r, dm.z() * inv_r};
       const double stop = 1.0 - options_.clearance_m / std::sqrt(length2);
       answer = w.records.empty() ||
-                       WindowRay(block_at, w.records, o, d, stop, sensor_cell, w.nb[2], &stats_.cells_visited)
+                       WindowRay(w, o, d, stop, sensor_cell, &stats_.cells_visited)
                    ? 1
                    : 0;
       frame_keys_[h] = key, frame_values_[h] = answer, ++frame_entries_;
