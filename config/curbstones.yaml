@@ -122,6 +122,8 @@ tracking:
     either_direction: true        # ours: also vertices driven the other way (false: the paper)
     map_radius: 45.0              # map cloud disc around the reference vertex [m]
     sample_spacing: 0.30          # spline samples, uniform in arc length [m]
+    drop_hidden: false            # leave out curb samples the occupancy layer hides from the reference vertex
+    sensor_height: 1.8            # the sensor above the vertex for that visibility [m]
   sanity:
     # The paper's "minimum point count" of both clouds, in metres of curb observed (ours; the
     # same for a 16- and a 128-beam LiDAR): cell centroids, each adding the distance to its

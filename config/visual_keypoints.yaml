@@ -6,6 +6,7 @@ visual_keypoints:
   landmark_radius_m: 60          # radius of the landmark query around the prior [m]
   max_pose_gap_s: 0.25           # map building: images farther in time from a pose are skipped [s]
   extraction_threads: 2          # images of one frame extracted in parallel (caller included); 1: in turn
+  drop_occluded: false           # drop landmarks the map's occupancy layer hides from the cameras (docs/occupancy.md)
 
   # What a localized frame puts into the pose graph (docs/visual.md, "Graph cost"):
   #   pose                 one pose constraint: the tracker's pose with the information of all its

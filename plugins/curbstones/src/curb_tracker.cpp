@@ -241,6 +241,7 @@ plugin::FrameResult CurbTracker::Track(const CurbObservation& curbs, const Pose&
   }
   stats["map_points"] = static_cast<double>(entry->cloud.points_M.size());
   stats["map_splines"] = entry->cloud.splines;
+  if (options_.retrieval.drop_hidden) stats["map_hidden_points"] = entry->cloud.hidden_points;
 
   // 3. Sanity check, part 1: enough curb on both sides, in metres (not points: density belongs
   //    to the sensor).

@@ -15,6 +15,7 @@ bool ReferenceRetrievalOptions::IsValid(std::string* error) const {
     return fail("max_yaw_difference_deg: must be in (0, 180]");
   }
   if (!(map_radius_m > 0.0)) return fail("map_radius: must be > 0 m");
+  if (!(sensor_height_m >= -5.0 && sensor_height_m <= 10.0)) return fail("sensor_height: must be in [-5, 10] m");
   std::string sampler_error;
   if (!sampler.IsValid(&sampler_error)) {
     *error = "sample_spacing: " + sampler_error;
@@ -29,6 +30,8 @@ void ReadOptions(config::Section& section, ReferenceRetrievalOptions* options) {
   section.Get("either_direction", &options->either_direction);
   section.Get("map_radius", &options->map_radius_m);
   section.Get("sample_spacing", &options->sampler.spacing_m);
+  section.Get("drop_hidden", &options->drop_hidden);
+  section.Get("sensor_height", &options->sensor_height_m);
   section.Validate([&](std::string* e) { return options->IsValid(e); });
 }
 
@@ -101,6 +104,18 @@ ReferenceCloud ReferenceRetrieval::Cloud(const Reference& reference,
     if (n > 0) ++cloud.splines;
   }
   cloud.raw_points = ClipPoints(map.CurbPointSets(disc), disc, &cloud.points_M);
+  if (options_.drop_hidden && !cloud.points_M.empty()) {
+    const Eigen::Vector3d sensor = reference.vertex.T_MB * Eigen::Vector3d(0, 0, options_.sensor_height_m);
+    std::vector<Eigen::Vector3d> points(cloud.points_M.size());
+    for (std::size_t i = 0; i < points.size(); ++i) points[i] = cloud.points_M[i].cast<double>();
+    std::vector<std::uint8_t> visible;
+    map.Visible(sensor, points, &visible);
+    std::size_t kept = 0;
+    for (std::size_t i = 0; i < cloud.points_M.size(); ++i)
+      if (i >= visible.size() || visible[i]) cloud.points_M[kept++] = cloud.points_M[i];
+    cloud.hidden_points = static_cast<int>(cloud.points_M.size() - kept);
+    cloud.points_M.resize(kept);
+  }
   return cloud;
 }
 

@@ -333,6 +333,61 @@ TEST(ReferenceRetrieval, EitherDirectionAcceptsTheStreetDrivenTheOtherWay) {
   EXPECT_FALSE(ReferenceRetrieval(o).Find(crossing, map).found);
 }
 
+// A parked truck between the reference vertex's sensor and the left curb: Visible answers like
+// an occupancy layer would (hidden when the segment to the point, less the 0.6 m clearance at its
+// end, crosses the truck's box).
+struct WalledCurbMap : FakeMap {
+  explicit WalledCurbMap(const FakeMap& m) : FakeMap(m) {}
+  bool wall = true;
+  Eigen::Vector3d wall_min{4.0, 1.8, 0.0}, wall_max{14.0, 2.8, 3.0};
+  bool Hidden(const Eigen::Vector3d& from, const Eigen::Vector3d& to) const {
+    const Eigen::Vector3d d = to - from;
+    double t0 = 0, t1 = 1 - 0.6 / d.norm();
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(d[k]) < 1e-12) {
+        if (from[k] < wall_min[k] || from[k] > wall_max[k]) return false;
+        continue;
+      }
+      double a = (wall_min[k] - from[k]) / d[k], b = (wall_max[k] - from[k]) / d[k];
+      if (a > b) std::swap(a, b);
+      t0 = std::max(t0, a), t1 = std::min(t1, b);
+    }
+    return t0 <= t1;
+  }
+  void Visible(const Eigen::Vector3d& sensor_M, const std::vector<Eigen::Vector3d>& points_M,
+               std::vector<std::uint8_t>* visible) const override {
+    visible->assign(points_M.size(), 1);
+    for (std::size_t i = 0; i < points_M.size(); ++i)
+      if (wall && Hidden(sensor_M, points_M[i])) (*visible)[i] = 0;
+  }
+};
+
+TEST(ReferenceRetrieval, ATruckBetweenTheSensorAndTheCurbDropsItsSamplesFromTheMapCloud) {
+  const Scene s = synthetic::StraightRoad();
+  WalledCurbMap map(MapOf(s));
+  ReferenceRetrievalOptions o;
+  EXPECT_FALSE(o.drop_hidden);  // the default
+  const ReferenceRetrieval plain(o);
+  o.drop_hidden = true;
+  const ReferenceRetrieval hiding(o);
+  const Reference ref = hiding.Find(s.T_MB, map);
+  ASSERT_TRUE(ref.found) << ref.reason;
+  const ReferenceCloud all = plain.Cloud(ref, map);
+  const ReferenceCloud seen = hiding.Cloud(ref, map);
+  const Eigen::Vector3d sensor = ref.vertex.T_MB * Eigen::Vector3d(0, 0, o.sensor_height_m);
+  int behind = 0;
+  for (const Eigen::Vector3f& p : all.points_M) behind += map.Hidden(sensor, p.cast<double>()) ? 1 : 0;
+  EXPECT_GT(behind, 10);
+  EXPECT_EQ(seen.hidden_points, behind);
+  EXPECT_EQ(seen.points_M.size() + static_cast<std::size_t>(behind), all.points_M.size());
+  for (const Eigen::Vector3f& p : seen.points_M) EXPECT_FALSE(map.Hidden(sensor, p.cast<double>()));
+  // Without the truck nothing is left out.
+  map.wall = false;
+  const ReferenceCloud open = hiding.Cloud(ref, map);
+  EXPECT_EQ(open.hidden_points, 0);
+  EXPECT_EQ(open.points_M.size(), all.points_M.size());
+}
+
 // ---- information ---------------------------------------------------------------------------------
 
 TEST(PlanarInformation, ZeroesWeakDirectionsAndRotatesIntoTheBodyFrame) {

@@ -93,6 +93,7 @@ void ReadOptions(config::Section& s, VisualKeypointsOptions* o) {
   s.Get("landmark_radius_m", &o->landmark_radius_m);
   s.Get("max_pose_gap_s", &o->max_pose_gap_s);
   s.Get("extraction_threads", &o->extraction_threads);
+  s.Get("drop_occluded", &o->drop_occluded);
   config::Section graph = s.Child("graph");
   ReadOptions(graph, &o->graph);
   config::Section features = s.Child("features");
@@ -276,9 +277,29 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
   // 2. Map landmarks around the prior, 3. tracking.
   const internal::StageClock query_clock;
   const Eigen::Vector3d& t = prior.T_MB.pose.translation();
-  const std::vector<VisualLandmark> landmarks =
-      map.Landmarks(Disc{t.x(), t.y(), options_.landmark_radius_m});
+  std::vector<VisualLandmark> landmarks = map.Landmarks(Disc{t.x(), t.y(), options_.landmark_radius_m});
   result.stats["query_cpu_ms"] = query_clock.Cpu();
+  if (options_.drop_occluded && !landmarks.empty()) {
+    // Seen from the cameras' mean centre (they sit within a metre or two of each other).
+    const internal::StageClock visibility_clock;
+    Eigen::Vector3d centre_B = Eigen::Vector3d::Zero();
+    for (const Camera& c : tracker_->cameras()) centre_B += c.T_BC().translation();
+    centre_B /= static_cast<double>(std::max<std::size_t>(1, tracker_->cameras().size()));
+    std::vector<Eigen::Vector3d> positions;
+    positions.reserve(landmarks.size());
+    for (const VisualLandmark& lm : landmarks) positions.push_back(lm.position);
+    std::vector<std::uint8_t> visible;
+    map.Visible(prior.T_MB.pose * centre_B, positions, &visible);
+    std::size_t kept = 0;
+    for (std::size_t i = 0; i < landmarks.size(); ++i) {
+      if (i < visible.size() && !visible[i]) continue;
+      if (kept != i) landmarks[kept] = std::move(landmarks[i]);
+      ++kept;
+    }
+    result.stats["occluded"] = static_cast<double>(landmarks.size() - kept);
+    landmarks.resize(kept);
+    result.stats["visibility_cpu_ms"] = visibility_clock.Cpu();
+  }
   last_summary_ = tracker_->Track(frames, camera_of_frame, prior.T_MB, landmarks);
   const TrackingSummary& s = last_summary_;
   result.stats["landmarks"] = s.landmarks;

@@ -98,6 +98,7 @@ TEST(VisualKeypointsPlugin, ConfigFileHoldsTheDefaults) {
   const VisualKeypointsOptions defaults, &read = plugin.options();
   EXPECT_EQ(read.landmark_radius_m, defaults.landmark_radius_m);
   EXPECT_EQ(read.extraction_threads, defaults.extraction_threads);
+  EXPECT_EQ(read.drop_occluded, defaults.drop_occluded);
   EXPECT_EQ(read.graph.cost, defaults.graph.cost);
   EXPECT_EQ(read.graph.factors_per_camera, defaults.graph.factors_per_camera);
   EXPECT_EQ(read.graph.pose_min_inliers, defaults.graph.pose_min_inliers);
@@ -427,6 +428,76 @@ TEST(VisualKeypointsPlugin, BuildsLandmarksFromASessionAndMergesASecondOne) {
   EXPECT_LT(map.landmarks().size(), first + first / 5);
   EXPECT_EQ(plugin.last_build_summary().merged, map.updates());
   fs::remove_all(dir);
+}
+
+// The map with a wall: Visible says what an occupancy layer would, a landmark is hidden when
+// the segment from the sensor to it (less the 0.6 m clearance at its end) crosses the wall's box.
+class WalledMap : public testing::InMemoryMap {
+ public:
+  bool wall = true;
+  Eigen::Vector3d wall_min{-10.0, 4.0, 0.0}, wall_max{14.0, 4.5, 10.0};
+  mutable std::vector<Eigen::Vector3d> sensors;
+  bool Hidden(const Eigen::Vector3d& from, const Eigen::Vector3d& to) const {
+    const Eigen::Vector3d d = to - from;
+    double t0 = 0, t1 = 1 - 0.6 / d.norm();
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(d[k]) < 1e-12) {
+        if (from[k] < wall_min[k] || from[k] > wall_max[k]) return false;
+        continue;
+      }
+      double a = (wall_min[k] - from[k]) / d[k], b = (wall_max[k] - from[k]) / d[k];
+      if (a > b) std::swap(a, b);
+      t0 = std::max(t0, a), t1 = std::min(t1, b);
+    }
+    return t0 <= t1;
+  }
+  void Visible(const Eigen::Vector3d& sensor_M, const std::vector<Eigen::Vector3d>& points_M,
+               std::vector<std::uint8_t>* visible) const override {
+    sensors.push_back(sensor_M);
+    visible->assign(points_M.size(), 1);
+    for (std::size_t i = 0; i < points_M.size(); ++i)
+      if (wall && Hidden(sensor_M, points_M[i])) (*visible)[i] = 0;
+  }
+};
+
+TEST(VisualKeypointsPlugin, AWallBetweenCamerasAndLandmarksDropsThemBeforeMatching) {
+  LocalizedFrame f;
+  WalledMap walled;
+  for (const VisualLandmark& lm : f.map.landmarks()) walled.AddLandmark(lm);
+  VisualKeypointsOptions options;
+  std::string error;
+  VisualKeypointsPlugin plugin;
+  // Off (the default): the wall changes nothing, the service is not asked.
+  ASSERT_TRUE(plugin.SetOptions(options, &error)) << error;
+  ASSERT_TRUE(plugin.SetRig(f.rig, &error)) << error;
+  const plugin::FrameResult off = plugin.Process(f.measurement, f.prior, walled);
+  EXPECT_EQ(off.stats.count("occluded"), 0u);
+  EXPECT_TRUE(walled.sensors.empty());
+  const double all = off.stats.at("landmarks");
+
+  options.drop_occluded = true;
+  ASSERT_TRUE(plugin.SetOptions(options, &error)) << error;
+  ASSERT_TRUE(plugin.SetRig(f.rig, &error)) << error;
+  const plugin::FrameResult on = plugin.Process(f.measurement, f.prior, walled);
+  ASSERT_EQ(walled.sensors.size(), 1u);
+  // Asked from the cameras' centre at the prior (a metre or two above the road).
+  EXPECT_LT((walled.sensors[0].head<2>() - f.prior.T_MB.pose.translation().head<2>()).norm(), 3.0);
+  EXPECT_GT(walled.sensors[0].z(), f.prior.T_MB.pose.translation().z());
+  // Exactly the landmarks behind the wall (the facade at y = 8 seen across it) are dropped.
+  const Eigen::Vector3d t = f.prior.T_MB.pose.translation();
+  int behind = 0;
+  for (const VisualLandmark& lm : walled.Landmarks(Disc{t.x(), t.y(), options.landmark_radius_m}))
+    behind += walled.Hidden(walled.sensors[0], lm.position) ? 1 : 0;
+  EXPECT_GT(behind, 100);
+  EXPECT_EQ(on.stats.at("occluded"), behind);
+  EXPECT_EQ(on.stats.at("landmarks"), all - behind);
+  EXPECT_TRUE(on.accepted) << on.reason;  // the other facade and the cross streets still localize
+
+  // Without the wall nothing is hidden.
+  walled.wall = false;
+  const plugin::FrameResult open = plugin.Process(f.measurement, f.prior, walled);
+  EXPECT_EQ(open.stats.at("occluded"), 0.0);
+  EXPECT_EQ(open.stats.at("landmarks"), all);
 }
 
 }  // namespace

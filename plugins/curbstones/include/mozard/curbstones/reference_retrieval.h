@@ -41,11 +41,18 @@ struct ReferenceRetrievalOptions {
   /// r_lookup, so the cloud covers what the vehicle sees from anywhere the reference is chosen.
   double map_radius_m = 45.0;
   SplineSamplerOptions sampler;  ///< spacing of the spline samples (0.30 m, the voxel leaf)
+  /// Curb samples the host's occupancy layer says are hidden from the reference vertex's sensor
+  /// (behind a parked truck, a wall: plugin::MapAccess::Visible) are left out of the map cloud.
+  /// Off by default (docs/evaluation.md, "Visibility"); a host without the service hides nothing.
+  bool drop_hidden = false;
+  /// The sensor's height above the reference vertex (the body frame) for that visibility [m].
+  double sensor_height_m = 1.8;
 
   bool IsValid(std::string* error) const;
 };
 
-/// Reads r_lookup, max_yaw_difference_deg, either_direction, map_radius and sample_spacing.
+/// Reads r_lookup, max_yaw_difference_deg, either_direction, map_radius, sample_spacing,
+/// drop_hidden and sensor_height.
 void ReadOptions(config::Section& section, ReferenceRetrievalOptions* options);
 
 /// The chosen reference vertex, or why there is none.
@@ -67,6 +74,7 @@ struct ReferenceCloud {
   int spline_points = 0;
   int raw_points = 0;       ///< fallback points
   int invalid_splines = 0;  ///< skipped (broken in the map)
+  int hidden_points = 0;    ///< left out: hidden from the reference vertex (drop_hidden)
 };
 
 class ReferenceRetrieval {

@@ -50,6 +50,10 @@ struct VisualKeypointsOptions {
   /// Threads that extract features of one frame's images in parallel (one image per thread),
   /// the calling thread included; 1: one after the other in the calling thread.
   int extraction_threads = 2;
+  /// Landmarks the host's occupancy layer says are hidden from the cameras (a building, a wall
+  /// between them: plugin::MapAccess::Visible) are dropped before matching. Off by default
+  /// (docs/evaluation.md, "Visibility"); a host without the service hides nothing.
+  bool drop_occluded = false;
   GraphCostOptions graph;           ///< YAML block `graph`
   FeatureOptions features;          ///< YAML block `features` (used when frames have no keypoints)
   TrackerOptions tracker;           ///< YAML block `tracker`
@@ -59,7 +63,7 @@ struct VisualKeypointsOptions {
 
   bool IsValid(std::string* error) const;
 };
-/// Reads the plugin's block: landmark_radius_m, max_pose_gap_s, extraction_threads, graph{},
+/// Reads the plugin's block: landmark_radius_m, max_pose_gap_s, extraction_threads, drop_occluded, graph{},
 /// features{}, tracker{}, mapping{}, global{}.
 void ReadOptions(config::Section& section, VisualKeypointsOptions* options);
 
