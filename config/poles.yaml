@@ -3,6 +3,10 @@
 # Every key with its default; every threshold in metres, degrees or shares, none counts points.
 # As a block of the localizer config: `plugins: poles: {...}` (config/localizer.yaml).
 
+# Map poles the host's occupancy layer hides from the LiDAR (a building, a wall between them) are
+# dropped before association (docs/occupancy.md); a host without the service hides nothing.
+drop_hidden: false
+
 # Extraction from one scan (used by map building and tracking alike).
 extractor:
   max_range_m: 40.0       # horizontal range of the points used [m]

@@ -1,6 +1,7 @@
 // PolesPlugin: the pole modality as a mozard::plugin::ModalityPlugin (docs/poles.md). Per LiDAR
 // scan: PoleExtractor (the `extractor:` block of config/poles.yaml), then PoleTracker (the
 // `tracking:` block) against the map's pole layer; map building is BuildPoleLayer (`map:`).
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -35,6 +36,8 @@ class PolesPlugin : public plugin::ModalityPlugin {
     ReadOptions(map, &map_options);
     config::Section tracking = options.Child("tracking");
     ReadOptions(tracking, &tracker_options);
+    bool drop_hidden = false;
+    options.Get("drop_hidden", &drop_hidden);
     if (!options.ok()) {
       std::string problems;
       options.Finish(&problems);
@@ -45,6 +48,7 @@ class PolesPlugin : public plugin::ModalityPlugin {
     map_options_ = map_options;
     extractor_ = std::make_unique<PoleExtractor>(extractor_options);
     tracker_ = PoleTracker(tracker_options);
+    drop_hidden_ = drop_hidden;
     return true;
   }
 
@@ -108,10 +112,12 @@ class PolesPlugin : public plugin::ModalityPlugin {
     const double extract_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     const Eigen::Vector3d p = prior.T_MB.pose.translation();
     std::size_t malformed = 0;
-    const std::vector<PoleLandmark> poles =
+    std::vector<PoleLandmark> poles =
         MergeLandmarks(map.Generic(kPoleLayer, Disc{p.x(), p.y(), tracker_.options().map_radius_m}), &malformed);
+    const std::size_t hidden = drop_hidden_ ? DropHidden(map, prior.T_MB.pose * rig_.T_BL.translation(), &poles) : 0;
     const auto t1 = std::chrono::steady_clock::now();
     r = tracker_.Track(m.stamp, detections, prior.T_MB, poles);
+    if (drop_hidden_) r.stats["hidden_poles"] = static_cast<double>(hidden);
     r.stats["input_points"] = static_cast<double>(scan.points_L.size());
     r.stats["extract_ms"] = extract_ms;
     r.stats["track_ms"] = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
@@ -119,6 +125,25 @@ class PolesPlugin : public plugin::ModalityPlugin {
     return r;
   }
 
+  // Map poles the host's occupancy layer hides from the LiDAR (plugin::MapAccess::Visible, the
+  // pole's axis 1 m above its foot, or half its height when lower) leave the candidates.
+  static std::size_t DropHidden(const plugin::MapAccess& map, const Eigen::Vector3d& sensor_M,
+                                std::vector<PoleLandmark>* poles) {
+    std::vector<Eigen::Vector3d> points;
+    points.reserve(poles->size());
+    for (const PoleLandmark& pole : *poles)
+      points.push_back(pole.position_M + Eigen::Vector3d(0, 0, std::min(1.0, 0.5 * pole.height_m)));
+    std::vector<std::uint8_t> visible;
+    map.Visible(sensor_M, points, &visible);
+    std::size_t kept = 0;
+    for (std::size_t i = 0; i < poles->size(); ++i)
+      if (i >= visible.size() || visible[i]) (*poles)[kept++] = (*poles)[i];
+    const std::size_t hidden = poles->size() - kept;
+    poles->resize(kept);
+    return hidden;
+  }
+
+  bool drop_hidden_ = false;  // `drop_hidden` (config/poles.yaml), off by default
   SensorRig rig_;
   PoleMapOptions map_options_;
   std::unique_ptr<PoleExtractor> extractor_;
