@@ -22,7 +22,7 @@ mozard_target_warnings(mozard_server)
 # `mozard replay`, with every built-in plugin linked into the `mozard` tool.
 if(TARGET mozard::mapdb)
   mozard_add_command(NAME replay SOURCES cli/replay_command.cpp
-    LIBS mozard::server mozard::mapdb spdlog::spdlog)
+    LIBS mozard::server mozard::mapdb mozard::mapdb_occupancy spdlog::spdlog)
   mozard_link_builtin_plugins(mozard)
 endif()
 
