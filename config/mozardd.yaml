@@ -23,3 +23,6 @@ daemon:
   trajectory_capacity: 200000  # poses kept for /v1/trajectory (~11 MB at most)
   tile_cache_mib: 256        # tile cache budget
   prefetch_radius_m: 150     # tiles loaded ahead around the vehicle
+  visibility: true           # map with an occupancy layer: offer the plugins its visibility service
+  stale_tiles: true          # ... and compare localized scans with it (GET /v1/map/stale_tiles)
+  stale_scan_spacing_m: 5.0  # one scan compared per this much travel [m]

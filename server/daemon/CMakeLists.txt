@@ -13,7 +13,7 @@ mozard_target_warnings(mozard_daemon_wire)
 add_library(mozard_daemon STATIC src/service.cpp src/metrics.cpp src/http_api.cpp
   src/limited_server.cpp)
 target_link_libraries(mozard_daemon
-  PUBLIC mozard_daemon_wire mozard::server mozard::mapdb mozard::core
+  PUBLIC mozard_daemon_wire mozard::server mozard::mapdb mozard::mapdb_occupancy mozard::core
   PRIVATE mozard_mapdb_web PkgConfig::HTTPLIB spdlog::spdlog Threads::Threads)
 mozard_target_warnings(mozard_daemon)
 

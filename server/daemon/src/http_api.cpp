@@ -548,6 +548,23 @@ struct ApiServer::Impl {
                {"layers", std::move(layers_json)}});
   }
 
+  // The re-mapping list so far: tiles whose occupancy the localized scans contradict.
+  void GetStaleTiles(const httplib::Request& req, httplib::Response& res) {
+    if (!KnownParams(req, res, {})) return;
+    std::string list;
+    std::size_t stale = 0, observed = 0;
+    if (!service->StaleTiles(&list, &stale, &observed)) {
+      return Reply(res, 404,
+                   service->has_occupancy()
+                       ? "stale tiles are off (daemon.stale_tiles: false)"
+                       : "the map has no occupancy layer (mozard-map add-session MAP SESSION --plugins occupancy)");
+    }
+    json body = json::parse(list, nullptr, false);
+    if (body.is_discarded()) return Reply(res, 500, "stale tile list: not JSON");
+    Reply(res, 200, std::to_string(stale) + " of " + std::to_string(observed) + " observed tiles stale",
+          std::move(body));
+  }
+
   void GetMetrics(const httplib::Request& req, httplib::Response& res) {
     if (!KnownParams(req, res, {})) return;
     Metrics::Sampled s;
@@ -560,6 +577,8 @@ struct ApiServer::Impl {
     const auto summary = service->summary();
     s.collator_late = summary.collator.late, s.collator_duplicate = summary.collator.duplicate;
     s.resident_bytes = ResidentBytes();
+    std::string unused;
+    s.has_stale_tiles = service->StaleTiles(&unused, &s.stale_tiles, &s.observed_tiles);
     s.uptime_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
     res.status = 200;
     res.set_content(service->metrics().Render(s), "text/plain; version=0.0.4");
@@ -583,6 +602,7 @@ struct ApiServer::Impl {
              Timed("/v1/map/landmarks", [this](R q, S s) { GetMapLandmarks(q, s); }));
     http.Get("/v1/map/sessions", Timed("/v1/map/sessions", [this](R q, S s) { GetMapSessions(q, s); }));
     http.Get("/v1/map/stats", Timed("/v1/map/stats", [this](R q, S s) { GetMapStats(q, s); }));
+    http.Get("/v1/map/stale_tiles", Timed("/v1/map/stale_tiles", [this](R q, S s) { GetStaleTiles(q, s); }));
     http.Post("/v1/ingest/odometry",
               Timed("/v1/ingest/odometry", [this](R q, S s) { PostOdometry(q, s); }));
     http.Post("/v1/ingest/gnss", Timed("/v1/ingest/gnss", [this](R q, S s) { PostGnss(q, s); }));

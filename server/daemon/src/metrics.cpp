@@ -166,6 +166,14 @@ std::string Metrics::Render(const Sampled& s) const {
   Help(&out, "mozard_tile_cache_bytes", "gauge", "Bytes held by the tile cache.");
   Line(&out, "mozard_tile_cache_bytes", "", static_cast<double>(s.tile_bytes));
 
+  if (s.has_stale_tiles) {
+    Help(&out, "mozard_stale_tiles", "gauge",
+         "Map tiles whose occupancy the localized LiDAR scans contradict (GET /v1/map/stale_tiles).");
+    Line(&out, "mozard_stale_tiles", "", static_cast<double>(s.stale_tiles));
+    Help(&out, "mozard_stale_tiles_observed", "gauge", "Map tiles the compared scans observed.");
+    Line(&out, "mozard_stale_tiles_observed", "", static_cast<double>(s.observed_tiles));
+  }
+
   Help(&out, "mozard_http_requests_total", "counter", "HTTP requests by route and status.");
   for (const auto& [key, n] : requests_) {
     Line(&out, "mozard_http_requests_total",

@@ -50,6 +50,8 @@ class Metrics {
     std::int64_t collator_late = 0, collator_duplicate = 0;
     std::int64_t resident_bytes = 0;
     double uptime_s = 0.0;
+    bool has_stale_tiles = false;  ///< the stale-tile detector runs (occupancy layer, daemon.stale_tiles)
+    std::size_t stale_tiles = 0, observed_tiles = 0;
   };
   std::string Render(const Sampled& sampled) const;
 

@@ -1,6 +1,7 @@
 #include "service.h"
 
 #include <chrono>
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 
@@ -56,6 +57,9 @@ void ReadOptions(config::Section& s, DaemonOptions* o) {
   s.Get("trajectory_capacity", &o->trajectory_capacity);
   s.Get("tile_cache_mib", &o->tile_cache_mib);
   s.Get("prefetch_radius_m", &o->prefetch_radius_m);
+  s.Get("visibility", &o->visibility);
+  s.Get("stale_tiles", &o->stale_tiles);
+  s.Get("stale_scan_spacing_m", &o->stale_scan_spacing_m);
   s.Validate([o](std::string* e) { return o->IsValid(e); });
 }
 
@@ -101,6 +105,8 @@ bool DaemonOptions::IsValid(std::string* error) const {
   }
   if (trajectory_capacity < 1) return Fail(error, "trajectory_capacity: must be >= 1");
   if (!(tile_cache_mib > 0)) return Fail(error, "tile_cache_mib: must be > 0");
+  if (!(stale_scan_spacing_m >= 0 && stale_scan_spacing_m <= 1000))
+    return Fail(error, "stale_scan_spacing_m: must be in [0, 1000] m");
   if (!(prefetch_radius_m >= 0)) return Fail(error, "prefetch_radius_m: must be >= 0");
   return true;
 }
@@ -160,7 +166,16 @@ std::unique_ptr<LocalizationService> LocalizationService::Create(const DaemonCon
   cache.background_thread = false;  // deterministic, as replay: prefetching in UpdateVehicle
   if (!s->map_.Open(o.map, cache, error)) return nullptr;
   if (!s->admin_.Open(o.map, mapdb::OpenMode::kReadOnly, error, cache.connection)) return nullptr;
-  s->localizer_ = server::Localizer::Create(config.localizer, s->map_, error);
+  std::vector<std::string> layers;
+  if (!s->admin_.Layers(&layers, error)) return nullptr;
+  s->has_occupancy_ = std::find(layers.begin(), layers.end(), occupancy::kOccupancyLayer) != layers.end();
+  if (s->has_occupancy_ && o.visibility) s->visible_map_ = std::make_unique<occupancy::OccupancyMapAccess>(&s->map_);
+  if (s->has_occupancy_ && o.stale_tiles)
+    s->stale_ = std::make_unique<occupancy::StaleTileDetector>(occupancy::OccupancyOptions(),
+                                                               occupancy::StaleTileOptions());
+  const plugin::MapAccess& access =
+      s->visible_map_ ? static_cast<const plugin::MapAccess&>(*s->visible_map_) : s->map_;
+  s->localizer_ = server::Localizer::Create(config.localizer, access, error);
   if (!s->localizer_) return nullptr;
   if (!o.rig.empty() && !s->localizer_->SetRig(config.rig, error)) return nullptr;
   s->latest_.state = s->localizer_->state();
@@ -285,6 +300,10 @@ void LocalizationService::WorkerLoop() {
           if (job->data.type == plugin::MeasurementType::kWheelOdometry) {
             last_speed_mps_ = job->data.odometry.linear_velocity_B.norm();
           }
+          if (stale_ && config_.rig.has_lidar && job->data.type == plugin::MeasurementType::kLidarScan) {
+            pending_scans_.push_back(job->data.scan);  // compared once its frame is localized
+            if (pending_scans_.size() > 8) pending_scans_.pop_front();
+          }
           reports = localizer_->Add(std::move(job->data));
           break;
         case Job::Kind::kFlush:
@@ -315,6 +334,7 @@ void LocalizationService::WorkerLoop() {
         map_.UpdateVehicle(t.x(), t.y(), r.T_MB.pose.yaw(), 0.0);
       }
     }
+    if (stale_) CompareScans(reports);
     Publish(reports);
     if (job->kind != Job::Kind::kData) {
       std::lock_guard<std::mutex> lock(queue_mutex_);
@@ -332,6 +352,41 @@ void LocalizationService::WorkerLoop() {
   std::lock_guard<std::mutex> lock(queue_mutex_);
   worker_done_ = true;
   space_cv_.notify_all();
+}
+
+// Pending scans whose frame is localized (a report within 0.1 s of the scan's stamp) are
+// compared with the occupancy layer, one per `stale_scan_spacing_m` of travel (worker thread).
+void LocalizationService::CompareScans(const std::vector<server::FrameReport>& reports) {
+  for (const auto& r : reports) {
+    if (!r.has_pose || !r.localized) continue;
+    while (!pending_scans_.empty() && pending_scans_.front().stamp.ns < r.stamp.ns - 100000000) pending_scans_.pop_front();
+    if (pending_scans_.empty() || pending_scans_.front().stamp.ns > r.stamp.ns + 100000000) continue;
+    LidarScan scan = std::move(pending_scans_.front());
+    pending_scans_.pop_front();
+    const Pose T_ML = r.T_MB.pose * config_.rig.T_BL;
+    if ((T_ML.translation() - last_compared_).norm() < config_.daemon.stale_scan_spacing_m) continue;
+    last_compared_ = T_ML.translation();
+    occupancy::ScanInMap m;
+    m.origin_M = T_ML.translation();
+    m.stamp = scan.stamp;
+    m.points_M.reserve(scan.points_L.size());
+    for (const LidarPoint& p : scan.points_L)
+      if (std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z))
+        m.points_M.push_back((T_ML * Eigen::Vector3d(p.x, p.y, p.z)).cast<float>());
+    std::lock_guard<std::mutex> lock(stale_mutex_);
+    stale_->AddScan(m, map_);
+  }
+}
+
+bool LocalizationService::StaleTiles(std::string* list, std::size_t* stale, std::size_t* observed) const {
+  if (!stale_) return false;
+  std::lock_guard<std::mutex> lock(stale_mutex_);
+  *list = stale_->ListJson();
+  const auto tiles = stale_->Tiles();
+  *observed = tiles.size();
+  *stale = 0;
+  for (const auto& t : tiles) *stale += t.stale ? 1 : 0;
+  return true;
 }
 
 void LocalizationService::Publish(const std::vector<server::FrameReport>& reports) {

@@ -22,6 +22,8 @@
 
 #include "metrics.h"
 #include "mozard/mapdb/tile_cache.h"
+#include "mozard/occupancy/stale_tiles.h"
+#include "mozard/occupancy/visibility.h"
 #include "mozard/rig.h"
 #include "mozard/server/localizer.h"
 
@@ -50,6 +52,13 @@ struct DaemonOptions {
   int trajectory_capacity = 200000;  ///< poses kept for /v1/trajectory (oldest dropped), >= 1
   double tile_cache_mib = 256;  ///< tile cache byte budget [MiB], > 0
   double prefetch_radius_m = 150;  ///< tile prefetch around the vehicle [m], >= 0
+  /// When the map has an occupancy layer: offer the plugins its visibility service
+  /// (plugin::MapAccess::Visible; docs/occupancy.md).
+  bool visibility = true;
+  /// When the map has an occupancy layer: compare localized LiDAR scans with it and serve the
+  /// stale tiles (GET /v1/map/stale_tiles, mozard_stale_tiles); one scan per this much travel [m].
+  bool stale_tiles = true;
+  double stale_scan_spacing_m = 5.0;
 
   bool IsValid(std::string* error) const;
 };
@@ -138,6 +147,10 @@ class LocalizationService {
   std::size_t queue_depth() const;
   server::LocalizerSummary summary() const;
   mapdb::TileCacheStats tile_cache_stats() const { return map_.stats(); }
+  /// The stale-tile list so far (StaleTileDetector::ListJson); false when the map has no
+  /// occupancy layer or `daemon.stale_tiles` is off.
+  bool StaleTiles(std::string* list, std::size_t* stale, std::size_t* observed) const;
+  bool has_occupancy() const { return has_occupancy_; }
   const mapdb::TileCache& map() const { return map_; }
   const DaemonConfig& config() const { return config_; }
   Metrics& metrics() { return metrics_; }
@@ -152,8 +165,17 @@ class LocalizationService {
   void WorkerLoop();
   void Publish(const std::vector<server::FrameReport>& reports);
 
+  void CompareScans(const std::vector<server::FrameReport>& reports);
+
   DaemonConfig config_;
   mapdb::TileCache map_;
+  bool has_occupancy_ = false;
+  std::unique_ptr<occupancy::OccupancyMapAccess> visible_map_;  ///< map_ with the visibility service
+  // Stale tiles: scans waiting for their localized frame (worker thread), and the detector.
+  std::deque<LidarScan> pending_scans_;
+  Eigen::Vector3d last_compared_ = Eigen::Vector3d::Constant(1e300);
+  mutable std::mutex stale_mutex_;
+  std::unique_ptr<occupancy::StaleTileDetector> stale_;
   mapdb::MapStore admin_;  ///< read-only, for sessions and stats
   mutable std::mutex admin_mutex_;
   std::unique_ptr<server::Localizer> localizer_;  ///< used by the worker thread only

@@ -42,5 +42,16 @@ TEST(Metrics, PerPluginCounts) {
   EXPECT_NE(text.find("# TYPE mozard_graph_solve_ms histogram"), std::string::npos);
 }
 
+TEST(Metrics, StaleTilesOnlyWithTheDetectorRunning) {
+  Metrics m;
+  EXPECT_EQ(m.Render({}).find("mozard_stale_tiles"), std::string::npos);  // no occupancy layer
+  Metrics::Sampled s;
+  s.has_stale_tiles = true, s.stale_tiles = 2, s.observed_tiles = 9;
+  const std::string text = m.Render(s);
+  EXPECT_NE(text.find("# TYPE mozard_stale_tiles gauge\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("\nmozard_stale_tiles 2\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("\nmozard_stale_tiles_observed 9\n"), std::string::npos) << text;
+}
+
 }  // namespace
 }  // namespace mozard::daemon
