@@ -151,7 +151,7 @@ int main(int argc, char** argv) {
               static_cast<double>(ours.stats().cells_visited) / static_cast<double>(std::max<std::size_t>(1, ours.stats().rays)),
               ours.stats().frame_cache_hits);
   std::printf("  %-44s %10s %10s %8s\n", "thread CPU per frame [ms]", "median", "p95", "frames");
-  std::printf("  %-44s %10.3f %10.3f %8zu\n", "ours (tiles cached, DDA, per-frame cache)", Quantile(t_ours, 0.5),
+  std::printf("  %-44s %10.3f %10.3f %8zu\n", "ours (block window, skipping, cell boxes)", Quantile(t_ours, 0.5),
               Quantile(t_ours, 0.95), t_ours.size());
   std::printf("  %-44s %10.3f %10.3f %8zu\n", "ours, frames that fetched a new tile", Quantile(t_first, 0.5),
               Quantile(t_first, 0.95), t_first.size());

@@ -11,7 +11,12 @@
 namespace mozard::occupancy {
 namespace {
 
-std::int64_t Floor(double x) { return static_cast<std::int64_t>(std::floor(x)); }
+// floor() without the libm call (x86-64's baseline has no SSE4.1 round): truncate, then step
+// down for negative non-integers. |x| stays far below 2^63 here (cell indices of a map).
+inline std::int64_t Floor(double x) {
+  const std::int64_t t = static_cast<std::int64_t>(x);
+  return t - (static_cast<double>(t) > x ? 1 : 0);
+}
 
 std::uint64_t PackCell(std::int64_t i, std::int64_t j, std::int64_t k) {
   return (static_cast<std::uint64_t>(i & 0x1FFFFF) << 42) | (static_cast<std::uint64_t>(j & 0x1FFFFF) << 21) |
@@ -241,7 +246,6 @@ bool OccupancyVisibility::RayPerTile(const Eigen::Vector3d& from, const Eigen::V
   const double r = resolution_m_, B = 8 * r;
   const Eigen::Vector3d d = to - from;
   const double length = d.norm();
-  ++stats_.rays;
   if (length <= options_.clearance_m) return true;
   const double stop = 1.0 - options_.clearance_m / length;  // the ray's parameter where it stops
   std::int64_t step[3];
@@ -325,7 +329,7 @@ bool OccupancyVisibility::RayPerTile(const Eigen::Vector3d& from, const Eigen::V
     bt_max[a] += bt_delta[a];
     ++visited;
   }
-  stats_.cells_visited += visited;
+  (void)visited;  // the window path's stats only
   return !hidden;
 }
 
@@ -345,7 +349,7 @@ bool WindowRay(const Window& w, const double o[3], const double d[3], double sto
   for (int a = 0; a < 3; ++a) {
     step[a] = d[a] > 0 ? 1 : d[a] < 0 ? -1 : 0;
     inv[a] = step[a] == 0 ? 0.0 : 1.0 / d[a];
-    block[a] = static_cast<std::int64_t>(std::floor(o[a] * 0.125));
+    block[a] = Floor(o[a] * 0.125);
     bt_max[a] = step[a] == 0 ? std::numeric_limits<double>::infinity()
                              : (static_cast<double>((block[a] + (step[a] > 0)) * 8) - o[a]) * inv[a];
     bt_delta[a] = step[a] == 0 ? std::numeric_limits<double>::infinity() : 8.0 * std::abs(inv[a]);
@@ -366,7 +370,7 @@ bool WindowRay(const Window& w, const double o[3], const double d[3], double sto
       t_enter = t_jump;
       const double te = t_jump + 1e-9;
       for (int c = 0; c < 3; ++c) {
-        block[c] = static_cast<std::int64_t>(std::floor((o[c] + d[c] * te) * 0.125));
+        block[c] = Floor((o[c] + d[c] * te) * 0.125);
         bt_max[c] = step[c] == 0 ? std::numeric_limits<double>::infinity()
                                  : (static_cast<double>((block[c] + (step[c] > 0)) * 8) - o[c]) * inv[c];
       }
