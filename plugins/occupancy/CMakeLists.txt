@@ -14,4 +14,7 @@ if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME occupancy_tests
     SOURCES tests/occupancy_test.cpp
     LIBS mozard_plugin_occupancy mozard::mapdb mozard::mapdb_import)
+  # The replay's --stale-tiles through the real `mozard` binary (tools/, defined later).
+  add_dependencies(occupancy_tests mozard)
+  target_compile_definitions(occupancy_tests PRIVATE MOZARD_BIN="$<TARGET_FILE:mozard>")
 endif()

@@ -7,7 +7,10 @@
 #include <map>
 #include <random>
 #include <tuple>
+#include <cstdlib>
+#include <sys/wait.h>
 #include <unistd.h>
+#include <sstream>
 
 #include "mozard/core/config.h"
 #include "mozard/mapdb/map_store.h"
@@ -356,6 +359,53 @@ TEST(OccupancyVisibility, NoLayerOrCorruptBlobsMeanVisible) {
 namespace mozard::occupancy {
 namespace {
 
+// What `mozard replay --stale-tiles` and mozardd's /v1/map/stale_tiles serve: the tiles fetched
+// through the map access (as the tile cache serves them), the list as JSON with the stamps.
+TEST(StaleTiles, ThroughTheMapAccessTheJsonListNamesTheStaleTileWithItsStamps) {
+  OccupancyOptions build;
+  build.tile_m = 50;
+  const Box a{Eigen::Vector3d(10, 10, 0), Eigen::Vector3d(30, 20, 8)};
+  const Box b{Eigen::Vector3d(60, 10, 0), Eigen::Vector3d(80, 20, 8)};
+  std::vector<GenericElement> blobs;
+  std::string error;
+  ASSERT_TRUE(BuildOccupancyBlobs(Drive(0, 90, {a, b, kBackdrop}), build, SessionId(1), VertexId(1), &blobs, nullptr,
+                                  &error))
+      << error;
+  const BlobMap map(Numbered(blobs));
+  StaleTileDetector detector(OccupancyOptions(), StaleTileOptions());  // 100 m tiles: the map's win
+  std::int64_t stamp = 1000000000;
+  for (ScanInMap scan : Drive(0, 90, {b, kBackdrop})) {
+    scan.stamp = Stamp(stamp += 100000000);
+    detector.AddScan(scan, map, 2);
+  }
+  EXPECT_EQ(detector.scans(), 23u);
+  ASSERT_FALSE(detector.problems().empty());  // the tile edge the detector was set up with
+  EXPECT_NE(detector.problems()[0].find("taking the map's"), std::string::npos) << detector.problems()[0];
+  const auto stale = detector.Stale();
+  ASSERT_EQ(stale.size(), 1u);
+  EXPECT_EQ(stale[0].tile, (TileKey2{0, 0}));
+  EXPECT_GT(stale[0].seen_through_share, 0.2);
+  EXPECT_GE(stale[0].first_stamp.ns, 1100000000);
+  EXPECT_LE(stale[0].last_stamp.ns, stamp);
+  EXPECT_LT(stale[0].first_stamp.ns, stale[0].last_stamp.ns);
+  const std::string json = detector.ListJson();
+  EXPECT_NE(json.find("\"tile\":[0,0],\"box\":[0,0,50,50]"), std::string::npos) << json;
+  EXPECT_EQ(json.find("\"tile\":[1,0]"), std::string::npos) << json;  // B's tile, unchanged
+  EXPECT_NE(json.find("\"scans\":23"), std::string::npos) << json;
+  const std::string path = fs::temp_directory_path() / ("stale_" + std::to_string(getpid()) + ".json");
+  ASSERT_TRUE(detector.WriteList(path, &error)) << error;
+  std::ifstream in(path);
+  std::string written;
+  std::getline(in, written);
+  EXPECT_EQ(written, json);
+  fs::remove(path);
+  // A map without the layer: nothing observed, nothing listed.
+  StaleTileDetector none(OccupancyOptions(), StaleTileOptions());
+  none.AddScan(Drive(0, 0, {b})[0], BlobMap({}));
+  EXPECT_TRUE(none.Tiles().empty());
+  EXPECT_NE(none.ListJson().find("\"stale\":[]"), std::string::npos);
+}
+
 TEST(StaleTiles, ABuildingRemovedMakesItsTileStaleAnUntouchedTileIsNotListed) {
   // 50 m tiles: building A in tile 0 is gone by the second drive, building B in tile 1 stays.
   OccupancyOptions build;
@@ -411,6 +461,66 @@ TEST(StaleTiles, TheSameWorldAgainIsNotStale) {
   for (double x = 2; x <= 38; x += 4) detector.AddScan(testing::CastScan(Eigen::Vector3d(x, 0.5, 1.8), {a, kBackdrop}), tiles);
   for (const TileChange& c : detector.Tiles()) EXPECT_FALSE(c.stale) << c.tile.ix << "," << c.tile.iy << ": " << c.reason;
   EXPECT_FALSE(detector.Tiles().empty());
+}
+
+}  // namespace
+}  // namespace mozard::occupancy
+
+namespace mozard::occupancy {
+namespace {
+
+// `mozard replay --stale-tiles` through the real binary: a map without the layer is refused
+// before anything runs, with a message that says what to do; with the layer the replay goes on
+// (here to the missing session, which it names).
+TEST(OccupancyCli, ReplayStaleTilesNeedsTheOccupancyLayerAndSaysSo) {
+  const fs::path dir = fs::temp_directory_path() / ("occupancy_cli_" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  auto run = [&](const std::string& map, std::string* err) {
+    const std::string e = (dir / "stderr.txt").string();
+    const std::string cmd = std::string(MOZARD_BIN) + " replay --map " + map + " --session " +
+                            (dir / "no_session").string() + " --stale-tiles " + (dir / "stale.csv").string() +
+                            " >/dev/null 2>" + e;
+    const int status = std::system(cmd.c_str());
+    std::ifstream in(e);
+    std::stringstream text;
+    text << in.rdbuf();
+    *err = text.str();
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  };
+  std::string error, err;
+  const std::string plain = (dir / "plain.mzmap").string();
+  {
+    mapdb::MapStore store;
+    ASSERT_TRUE(store.Create(plain, mapdb::MapCreateOptions{}, &error)) << error;
+  }
+  EXPECT_EQ(run(plain, &err), 3) << err;
+  EXPECT_NE(err.find("has no occupancy layer"), std::string::npos) << err;
+  EXPECT_NE(err.find("--plugins occupancy"), std::string::npos) << err;
+  EXPECT_FALSE(fs::exists(dir / "stale.csv"));
+
+  const std::string with = (dir / "with.mzmap").string();
+  {
+    mapdb::MapStore store;
+    ASSERT_TRUE(store.Create(with, mapdb::MapCreateOptions{}, &error)) << error;
+    mapdb::SessionWriter w(&store);
+    std::vector<MapVertex> vertices(1);
+    vertices[0].stamp = Stamp(1000);
+    vertices[0].T_MB = Pose::FromXYZYaw(0, 0, 0, 0);
+    SessionId id;
+    std::vector<VertexId> vertex_ids;
+    mapdb::SessionRecord record;
+    record.name = "s1";
+    record.date = "2026-12-21";
+    ASSERT_TRUE(w.AddSession(record, vertices, &id, &vertex_ids, &error)) << error;
+    for (const GenericElement& e : Build({kBuilding}, id, nullptr, 0, 40, vertex_ids[0])) w.AddGeneric(e);
+    ASSERT_TRUE(w.Commit(&error)) << error;
+  }
+  EXPECT_EQ(run(with, &err), 3) << err;
+  EXPECT_EQ(err.find("has no occupancy layer"), std::string::npos) << err;
+  EXPECT_NE(err.find("no_session"), std::string::npos) << err;
+  EXPECT_FALSE(fs::exists(dir / "stale.csv"));
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -129,6 +129,88 @@ TEST(PolesPlugin, ScanFilesOfTheWrongSizeOrWithNaNAreRefusedByTheReader) {
 }
 
 // The vertical slice on simulated scans.
+// Map poles behind a wall: the map answers Visible as an occupancy layer would (hidden when the
+// segment from the sensor to the point, less the 0.6 m clearance at its end, crosses the wall).
+class WalledPoleMap : public NoMap {
+ public:
+  std::vector<GenericElement> poles;
+  bool wall = true;
+  Eigen::Vector3d wall_min{2.0, 3.0, 0.0}, wall_max{25.0, 3.5, 4.0};
+  mutable std::vector<Eigen::Vector3d> sensors;
+  std::vector<GenericElement> Generic(const std::string& layer, const Disc&) const override {
+    return layer == kPoleLayer ? poles : std::vector<GenericElement>{};
+  }
+  bool Hidden(const Eigen::Vector3d& from, const Eigen::Vector3d& to) const {
+    const Eigen::Vector3d d = to - from;
+    double t0 = 0, t1 = 1 - 0.6 / d.norm();
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(d[k]) < 1e-12) {
+        if (from[k] < wall_min[k] || from[k] > wall_max[k]) return false;
+        continue;
+      }
+      double a = (wall_min[k] - from[k]) / d[k], b = (wall_max[k] - from[k]) / d[k];
+      if (a > b) std::swap(a, b);
+      t0 = std::max(t0, a), t1 = std::min(t1, b);
+    }
+    return t0 <= t1;
+  }
+  void Visible(const Eigen::Vector3d& sensor_M, const std::vector<Eigen::Vector3d>& points_M,
+               std::vector<std::uint8_t>* visible) const override {
+    sensors.push_back(sensor_M);
+    visible->assign(points_M.size(), 1);
+    for (std::size_t i = 0; i < points_M.size(); ++i)
+      if (wall && Hidden(sensor_M, points_M[i])) (*visible)[i] = 0;
+  }
+};
+
+TEST(PolesPlugin, AWallBetweenTheLidarAndMapPolesDropsThemBeforeAssociation) {
+  testing::Scene scene;
+  scene.poles = {{10, 8, 0.1, 6}, {20, 8, 0.1, 6}, {15, -6, 0.1, 6}, {30, -5, 0.1, 6}};  // two behind the wall
+  WalledPoleMap map;
+  for (std::size_t i = 0; i < scene.poles.size(); ++i) {
+    PoleLandmark pole;
+    pole.id = ElementId(static_cast<std::int64_t>(i + 1));
+    pole.session = SessionId(1);
+    pole.position_M = Eigen::Vector3d(scene.poles[i].x, scene.poles[i].y, 0);
+    pole.radius_m = scene.poles[i].radius, pole.height_m = scene.poles[i].height;
+    pole.observations = 5;
+    GenericElement e = ToElement(pole);
+    e.id = pole.id;
+    map.poles.push_back(e);
+  }
+  LidarScan scan;
+  scan.stamp = Stamp(42);
+  scan.points_L = testing::CastScan(scene, LidarRig().T_BL, 16, 1.0);
+  plugin::Measurement m;
+  m.type = plugin::MeasurementType::kLidarScan;
+  m.stamp = scan.stamp;
+  m.scan = &scan;
+  plugin::Prior prior;
+  prior.valid = true;
+  prior.T_MB.covariance = Covariance6d::Identity() * 0.01;
+  std::string error;
+  PluginPtr off;
+  ASSERT_TRUE(off.Configure("", &error)) << error;  // the default: nothing asked, nothing dropped
+  ASSERT_TRUE(off.p->SetRig(LidarRig(), &error)) << error;
+  auto r = off.p->Process(m, prior, map);
+  EXPECT_EQ(r.stats.at("map_poles"), 4.0) << r.reason;
+  EXPECT_EQ(r.stats.count("hidden_poles"), 0u);
+  EXPECT_TRUE(map.sensors.empty());
+
+  PluginPtr on;
+  ASSERT_TRUE(on.Configure("drop_hidden: true\n", &error)) << error;
+  ASSERT_TRUE(on.p->SetRig(LidarRig(), &error)) << error;
+  r = on.p->Process(m, prior, map);
+  ASSERT_EQ(map.sensors.size(), 1u);
+  EXPECT_NEAR((map.sensors[0] - LidarRig().T_BL.translation()).norm(), 0.0, 1e-9);  // from the LiDAR
+  EXPECT_EQ(r.stats.at("hidden_poles"), 2.0) << r.reason;
+  EXPECT_EQ(r.stats.at("map_poles"), 2.0);
+  map.wall = false;  // without the wall nothing is hidden
+  r = on.p->Process(m, prior, map);
+  EXPECT_EQ(r.stats.at("hidden_poles"), 0.0);
+  EXPECT_EQ(r.stats.at("map_poles"), 4.0);
+}
+
 TEST(PolesPlugin, TracksSimulatedScansAgainstAMapOfAnotherSession) {
   const fs::path dir = fs::temp_directory_path() / ("mozard_poles_sim_" + std::to_string(::getpid()));
   fs::remove_all(dir);
