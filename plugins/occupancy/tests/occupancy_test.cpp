@@ -372,7 +372,7 @@ TEST(StaleTiles, ThroughTheMapAccessTheJsonListNamesTheStaleTileWithItsStamps) {
                                   &error))
       << error;
   const BlobMap map(Numbered(blobs));
-  StaleTileDetector detector(OccupancyOptions(), StaleTileOptions());  // 100 m tiles: the map's win
+  StaleTileDetector detector{OccupancyOptions(), StaleTileOptions()};  // 100 m tiles: the map's win
   std::int64_t stamp = 1000000000;
   for (ScanInMap scan : Drive(0, 90, {b, kBackdrop})) {
     scan.stamp = Stamp(stamp += 100000000);
@@ -400,7 +400,7 @@ TEST(StaleTiles, ThroughTheMapAccessTheJsonListNamesTheStaleTileWithItsStamps) {
   EXPECT_EQ(written, json);
   fs::remove(path);
   // A map without the layer: nothing observed, nothing listed.
-  StaleTileDetector none(OccupancyOptions(), StaleTileOptions());
+  StaleTileDetector none{OccupancyOptions(), StaleTileOptions()};
   none.AddScan(Drive(0, 0, {b})[0], BlobMap({}));
   EXPECT_TRUE(none.Tiles().empty());
   EXPECT_NE(none.ListJson().find("\"stale\":[]"), std::string::npos);
