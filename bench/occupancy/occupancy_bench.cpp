@@ -1,7 +1,9 @@
 // bench_occupancy --map MAP.mzmap [--points 5000] [--frames 200]
 // Per frame (a vertex of the map's first session as the sensor, 2 m above it): the visibility of
 // N points spread over the 50 m around it (0.3-8 m above the sensor's ground), three ways:
-//   ours       OccupancyVisibility: tiles fetched and decoded once, DDA per ray, per-frame cache
+//   ours       OccupancyVisibility: tiles fetched and decoded once, their occupied blocks in one
+//              window (empty-space skipping, occupied-cell boxes), DDA per ray, per-frame cache
+//   previous   the same cached tiles, a two-level DDA over each tile's grid (no window, no cache)
 //   no cache   tiles fetched and decoded again every frame, then the same DDA
 //   octomap    OctoMap's castRay per point on the whole layer as one OcTree (ignoreUnknown)
 // Thread CPU time per frame (median, p95) and the load average; the answers must agree.
@@ -83,8 +85,8 @@ int main(int argc, char** argv) {
   std::mt19937 rng(7);
   std::uniform_real_distribution<double> u(-1, 1), h(0.3, 8.0);
   occupancy::OccupancyVisibility ours;
-  std::vector<double> t_ours, t_first, t_nocache, t_octomap;
-  std::size_t hidden = 0, disagree_nocache = 0, disagree_octomap = 0, total = 0;
+  std::vector<double> t_ours, t_first, t_nocache, t_octomap, t_previous;
+  std::size_t hidden = 0, disagree_nocache = 0, disagree_octomap = 0, disagree_previous = 0, total = 0;
   const std::size_t stride = std::max<std::size_t>(1, vertices.size() / static_cast<std::size_t>(frames));
   for (std::size_t f = 0; f < vertices.size() && t_ours.size() + t_first.size() < static_cast<std::size_t>(frames);
        f += stride) {
@@ -102,6 +104,16 @@ int main(int argc, char** argv) {
     ours.Visible(map, sensor, p, &a);
     double t1 = bench::CpuMs();
     (ours.stats().tiles_fetched > fetched ? t_first : t_ours).push_back(t1 - t0);
+    // The previous way on the same cached tiles: a two-level DDA over each tile's grid, no window,
+    // no per-frame cache.
+    std::vector<std::uint8_t> prev;
+    t0 = bench::CpuMs();
+    ours.VisibleUncached(map, sensor, p, &prev);
+    t1 = bench::CpuMs();
+    t_previous.push_back(t1 - t0);
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      disagree_previous += a[i] != prev[i];
+    }
     occupancy::OccupancyVisibility fresh;  // no tile cache: fetched and decoded this frame
     t0 = bench::CpuMs();
     fresh.VisibleUncached(map, sensor, p, &b);
@@ -132,17 +144,19 @@ int main(int argc, char** argv) {
               "load average %s\n",
               map_path.c_str(), es.occupied_voxels, tree.getResolution(), points, t_nocache.size(),
               bench::LoadAverage().c_str());
-  std::printf("  %.1f %% of the points hidden; answers differing from ours: no-cache %zu, octomap %zu of %zu\n",
+  std::printf("  %.1f %% of the points hidden; answers differing from ours: previous %zu, no-cache %zu, octomap %zu of %zu\n",
               100.0 * static_cast<double>(hidden) / static_cast<double>(std::max<std::size_t>(1, total)),
-              disagree_nocache, disagree_octomap, total);
+              disagree_previous, disagree_nocache, disagree_octomap, total);
   std::printf("  ours: %zu rays, %.0f cells visited per ray, %zu per-frame cache hits\n", ours.stats().rays,
               static_cast<double>(ours.stats().cells_visited) / static_cast<double>(std::max<std::size_t>(1, ours.stats().rays)),
               ours.stats().frame_cache_hits);
   std::printf("  %-44s %10s %10s %8s\n", "thread CPU per frame [ms]", "median", "p95", "frames");
-  std::printf("  %-44s %10.3f %10.3f %8zu\n", "ours (tiles cached, DDA, per-frame cache)", Quantile(t_ours, 0.5),
+  std::printf("  %-44s %10.3f %10.3f %8zu\n", "ours (block window, skipping, cell boxes)", Quantile(t_ours, 0.5),
               Quantile(t_ours, 0.95), t_ours.size());
   std::printf("  %-44s %10.3f %10.3f %8zu\n", "ours, frames that fetched a new tile", Quantile(t_first, 0.5),
               Quantile(t_first, 0.95), t_first.size());
+  std::printf("  %-44s %10.3f %10.3f %8zu\n", "previous: DDA per tile grid, no frame cache", Quantile(t_previous, 0.5),
+              Quantile(t_previous, 0.95), t_previous.size());
   std::printf("  %-44s %10.3f %10.3f %8zu\n", "no tile cache (fetch + decode every frame)", Quantile(t_nocache, 0.5),
               Quantile(t_nocache, 0.95), t_nocache.size());
   std::printf("  %-44s %10.3f %10.3f %8zu\n", "OctoMap castRay per point (whole OcTree)", Quantile(t_octomap, 0.5),
