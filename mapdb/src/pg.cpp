@@ -1,5 +1,6 @@
 #include "pg.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -71,6 +72,61 @@ void PgParams::Refresh() {
     pointers_[i] = null_[i] ? nullptr : values_[i].data();
     lengths_[i] = static_cast<int>(values_[i].size());
   }
+}
+
+// ---- PgCopyRows
+
+namespace {
+// The binary COPY signature, flags and header extension length (PostgreSQL's COPY docs).
+constexpr char kCopyHeader[19] = {'P', 'G', 'C', 'O', 'P', 'Y', '\n', '\377', '\r', '\n', '\0',
+                                  0, 0, 0, 0, 0, 0, 0, 0};
+}  // namespace
+
+PgCopyRows::PgCopyRows(std::string columns) : columns_(std::move(columns)) { Clear(); }
+
+void PgCopyRows::Clear() {
+  data_.assign(kCopyHeader, sizeof(kCopyHeader));
+  rows_ = 0;
+}
+
+void PgCopyRows::Be(std::uint64_t v, int bytes) {
+  for (int i = bytes - 1; i >= 0; --i) data_.push_back(static_cast<char>((v >> (8 * i)) & 0xff));
+}
+
+void PgCopyRows::BeginRow(int fields) {
+  Be(static_cast<std::uint16_t>(fields), 2);
+  ++rows_;
+}
+
+void PgCopyRows::Int8(std::int64_t v) {
+  Be(8, 4);
+  Be(static_cast<std::uint64_t>(v), 8);
+}
+
+void PgCopyRows::Int4(std::int32_t v) {
+  Be(4, 4);
+  Be(static_cast<std::uint32_t>(v), 4);
+}
+
+void PgCopyRows::Float8(double v) {
+  std::uint64_t bits = 0;
+  std::memcpy(&bits, &v, sizeof(bits));
+  Be(8, 4);
+  Be(bits, 8);
+}
+
+void PgCopyRows::Bytes(const void* data, std::size_t size) {
+  Be(static_cast<std::uint32_t>(size), 4);
+  data_.append(static_cast<const char*>(data), size);
+}
+
+void PgCopyRows::Null() { Be(0xffffffffu, 4); }
+
+std::string PgCopyRows::Finish() {
+  std::string out = std::move(data_);
+  out.append("\xff\xff", 2);  // trailer: a field count of -1
+  Clear();
+  return out;
 }
 
 // ---- PgResult
@@ -178,6 +234,51 @@ bool PgConnection::Query(const std::string& sql, const PgParams& params, const s
   }
   if (result) *result = std::move(r);
   return true;
+}
+
+bool PgConnection::CopyIn(PgCopyRows* rows, const std::string& what, std::string* error,
+                          std::string* state) {
+  const std::string sql = "COPY " + rows->columns() + " FROM STDIN (FORMAT binary)";
+  const std::string data = rows->Finish();
+  PgResult start(PQexec(conn_, sql.c_str()));
+  if (PQresultStatus(start.get()) != PGRES_COPY_IN) {
+    if (state) *state = start.State();
+    if (error) *error = what + ": " + Trimmed(PQerrorMessage(conn_));
+    return false;
+  }
+  // In blocking mode PQputCopyData sends what its buffer holds and returns 1, or -1 when the
+  // connection failed; PQputCopyEnd then makes the server check and insert every row.
+  bool sent = true;
+  constexpr std::size_t kChunk = 1 << 20;
+  for (std::size_t at = 0; sent && at < data.size(); at += kChunk) {
+    const std::size_t n = std::min(kChunk, data.size() - at);
+    sent = PQputCopyData(conn_, data.data() + at, static_cast<int>(n)) == 1;
+  }
+  std::string message = sent ? "" : Trimmed(PQerrorMessage(conn_));
+  // End the COPY in any case (with an error message when sending failed, so the server rolls
+  // the statement back); -1 means the connection is gone.
+  if (PQputCopyEnd(conn_, sent ? nullptr : "the client failed sending the rows") != 1) {
+    if (sent) message = Trimmed(PQerrorMessage(conn_));
+    sent = false;
+  }
+  bool ok = sent;
+  // The COPY's result, then the null that ends it.
+  for (PGresult* r = PQgetResult(conn_); r; r = PQgetResult(conn_)) {
+    PgResult result(r);
+    const ExecStatusType s = PQresultStatus(r);
+    if (s == PGRES_COPY_IN || s == PGRES_COPY_OUT || PQstatus(conn_) == CONNECTION_BAD) {
+      if (ok || message.empty()) message = Trimmed(PQerrorMessage(conn_));
+      ok = false;
+      break;  // the connection cannot finish the COPY: it is unusable
+    }
+    if (!result.ok()) {
+      if (ok && state) *state = result.State();
+      if (ok) message = Trimmed(PQresultErrorMessage(r));
+      ok = false;
+    }
+  }
+  if (!ok && error) *error = what + ": " + message;
+  return ok;
 }
 
 void PgConnection::ForgetPrepared() {

@@ -61,6 +61,7 @@ class PgResult {
   PgResult& operator=(const PgResult&) = delete;
 
   bool ok() const;
+  PGresult* get() const { return r_; }
   int rows() const { return r_ ? PQntuples(r_) : 0; }
   bool IsNull(int row, int col) const { return PQgetisnull(r_, row, col) != 0; }
   std::int64_t Int(int row, int col) const;
@@ -73,6 +74,33 @@ class PgResult {
 
  private:
   PGresult* r_ = nullptr;
+};
+
+/// Rows for one table in PostgreSQL's binary COPY format, sent by PgConnection::CopyIn in one
+/// round trip. Each value is written in its column's binary form: `bigint` Int8, `integer` Int4,
+/// `double precision` Float8, `bytea` and `geometry` (WKB) Bytes.
+class PgCopyRows {
+ public:
+  /// `columns`: "table(col, col, ...)", the target of COPY ... FROM STDIN.
+  explicit PgCopyRows(std::string columns);
+  const std::string& columns() const { return columns_; }
+  void BeginRow(int fields);
+  void Int8(std::int64_t v);
+  void Int4(std::int32_t v);
+  void Float8(double v);
+  void Bytes(const void* data, std::size_t size);
+  void Null();
+  std::size_t rows() const { return rows_; }
+  std::size_t bytes() const { return data_.size(); }
+  /// The COPY data (header, rows, trailer) to send; then Clear().
+  std::string Finish();
+  void Clear();
+
+ private:
+  void Be(std::uint64_t v, int bytes);
+  std::string columns_;
+  std::string data_;
+  std::size_t rows_ = 0;
 };
 
 /// One connection; finished in the destructor.
@@ -96,6 +124,10 @@ class PgConnection {
   /// The result is checked: on failure `error` is `what: message` and `state` the SQLSTATE.
   bool Query(const std::string& sql, const PgParams& params, const std::string& what,
              PgResult* result, std::string* error, std::string* state = nullptr);
+  /// Sends `rows` with one `COPY ... FROM STDIN (FORMAT binary)` and clears them; false with
+  /// `what: message` (the server names the failing row) and the SQLSTATE.
+  bool CopyIn(PgCopyRows* rows, const std::string& what, std::string* error,
+              std::string* state = nullptr);
   /// Forgets the prepared statements (after DDL changed a table they use, or a failed
   /// transaction); they are prepared again on next use.
   void ForgetPrepared();

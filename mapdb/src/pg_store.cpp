@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <ctime>
 #include <nlohmann/json.hpp>
 
@@ -41,9 +42,49 @@ void SetStatus(const Impl* impl, const std::string& state) {
   }
 }
 
+/// Rows queued (Impl::pg_pending) are sent when they hold this many bytes, or before any other
+/// statement: one round trip per table and batch instead of one per row.
+constexpr std::size_t kBatchBytes = std::size_t(4) << 20;
+/// Element ids taken from the sequence at once: the first chunk, and the largest.
+constexpr std::size_t kFirstIdChunk = 64, kMaxIdChunk = 16384;
+
+void DropPending(Impl* impl) {
+  impl->pg_pending.clear();
+  impl->pg_pending_bytes = 0;
+  impl->pg_free_ids.clear();
+  impl->pg_next_free = 0;
+  impl->pg_id_chunk = 0;
+}
+
+/// Sends the queued rows, vertices first (elements refer to them).
+bool Flush(const Impl* impl, std::string* error) {
+  auto* self = const_cast<Impl*>(impl);
+  for (auto& [layer, rows] : self->pg_pending) {
+    if (rows.rows() == 0) continue;
+    std::string state;
+    const std::string what =
+        layer < 0 ? std::string("adding vertices")
+                  : "adding elements of layer '" +
+                        (impl->layers_by_id.count(layer) ? impl->layers_by_id.at(layer).name
+                                                         : std::to_string(layer)) +
+                        "'";
+    if (!self->pg->CopyIn(&rows, what, error, &state)) {
+      SetStatus(impl, state);
+      if (error) *error = impl->display + ": " + *error;
+      self->pg_pending.clear();
+      self->pg_pending_bytes = 0;
+      return false;
+    }
+  }
+  self->pg_pending.clear();
+  self->pg_pending_bytes = 0;
+  return true;
+}
+
 /// Runs a statement on the map's connection; failures name the location.
 bool Run(const Impl* impl, const std::string& sql, const PgParams& params, const std::string& what,
          PgResult* result, std::string* error) {
+  if (!impl->pg_pending.empty() && !Flush(impl, error)) return false;
   std::string state;
   if (!impl->pg->Query(sql, params, what, result, error, &state)) {
     SetStatus(impl, state);
@@ -54,6 +95,7 @@ bool Run(const Impl* impl, const std::string& sql, const PgParams& params, const
 }
 
 bool RunPlain(Impl* impl, const std::string& sql, const std::string& what, std::string* error) {
+  if (!impl->pg_pending.empty() && !Flush(impl, error)) return false;
   std::string state;
   if (!impl->pg->Exec(sql, what, error, &state)) {
     SetStatus(impl, state);
@@ -109,6 +151,56 @@ bool CreateLayerTable(Impl* impl, std::int64_t id, std::string* error) {
                       "CREATE INDEX " + t + "_session ON " + t + "(session_id);"
                       "CREATE INDEX " + t + "_vertex ON " + t + "(vertex_id);",
                   "creating the table of layer " + std::to_string(id), error);
+}
+
+/// Little-endian WKB (what PostGIS's binary input reads) of a point and of the polygon that
+/// ST_MakeEnvelope makes of a box: SRID 0, local metres of M.
+void WkbUint32(std::string* out, std::uint32_t v) {
+  for (int i = 0; i < 4; ++i) out->push_back(static_cast<char>((v >> (8 * i)) & 0xff));
+}
+void WkbDouble(std::string* out, double v) {
+  std::uint64_t bits = 0;
+  std::memcpy(&bits, &v, sizeof(bits));
+  for (int i = 0; i < 8; ++i) out->push_back(static_cast<char>((bits >> (8 * i)) & 0xff));
+}
+std::string WkbPoint(double x, double y) {
+  std::string out(1, '\x01');
+  WkbUint32(&out, 1);
+  WkbDouble(&out, x);
+  WkbDouble(&out, y);
+  return out;
+}
+std::string WkbEnvelope(double min_x, double min_y, double max_x, double max_y) {
+  std::string out(1, '\x01');
+  WkbUint32(&out, 3);  // polygon
+  WkbUint32(&out, 1);  // one ring
+  WkbUint32(&out, 5);
+  const double ring[5][2] = {
+      {min_x, min_y}, {min_x, max_y}, {max_x, max_y}, {max_x, min_y}, {min_x, min_y}};
+  for (const auto& p : ring) WkbDouble(&out, p[0]), WkbDouble(&out, p[1]);
+  return out;
+}
+
+/// The queue of a table's rows (created on first use).
+PgCopyRows* Pending(Impl* impl, std::int64_t layer_id) {
+  auto it = impl->pg_pending.find(layer_id);
+  if (it == impl->pg_pending.end()) {
+    const std::string columns =
+        layer_id < 0
+            ? std::string("vertices(id, session_id, stamp_ns, x, y, z, qx, qy, qz, qw, yaw,"
+                          " tile_ix, tile_iy, geom)")
+            : LayerTable(layer_id) +
+                  "(id, session_id, vertex_id, tile_ix, tile_iy, observations, data, min_x,"
+                  " min_y, min_z, max_x, max_y, max_z, box)";
+    it = impl->pg_pending.emplace(layer_id, PgCopyRows(columns)).first;
+  }
+  return &it->second;
+}
+
+/// Sends the queue when it has grown past kBatchBytes (`before`: its size before the last row).
+bool Queued(Impl* impl, std::size_t before, const PgCopyRows& rows, std::string* error) {
+  impl->pg_pending_bytes += rows.bytes() - before;
+  return impl->pg_pending_bytes < kBatchBytes || Flush(impl, error);
 }
 
 /// The writers' lock on the state they share: the layer list, landmarks re-observed by several
@@ -814,16 +906,20 @@ bool Vacuum(Impl* impl, std::string* error) {
 
 bool Begin(Impl* impl, std::string* error) {
   impl->pg_shared_lock = false;
+  DropPending(impl);
   return RunPlain(impl, "BEGIN", "starting the transaction", error);
 }
 
 bool Commit(Impl* impl, std::string* error) {
   impl->pg_shared_lock = false;
-  return RunPlain(impl, "COMMIT", "committing", error);
+  const bool ok = RunPlain(impl, "COMMIT", "committing", error);  // sends the queued rows first
+  DropPending(impl);
+  return ok;
 }
 
 void Rollback(Impl* impl) {
   impl->pg_shared_lock = false;
+  DropPending(impl);
   if (impl->pg && PQtransactionStatus(impl->pg->get()) != PQTRANS_IDLE) {
     std::string ignored;
     impl->pg->Exec("ROLLBACK", "", &ignored);
@@ -856,39 +952,68 @@ bool InsertSession(Impl* impl, const SessionRecord& record, std::int64_t vertex_
   return true;
 }
 
-bool InsertVertex(Impl* impl, std::int64_t session, const MapVertex& v, std::int64_t* id,
-                  std::string* error) {
-  const Eigen::Vector3d& t = v.T_MB.translation();
-  const Eigen::Quaterniond& q = v.T_MB.rotation();
-  const TileKey tile = impl->TileOf(t.x(), t.y());
+bool InsertVertices(Impl* impl, std::int64_t session, const std::vector<MapVertex>& vertices,
+                    std::vector<std::int64_t>* ids, std::string* error) {
+  ids->clear();
+  if (vertices.empty()) return true;
   PgResult r;
   if (!Run(impl,
-           "INSERT INTO vertices(session_id, stamp_ns, x, y, z, qx, qy, qz, qw, yaw, tile_ix,"
-           " tile_iy, geom) VALUES ($1,$2,$3,$4,$5,$6,$7,$8,$9,$10,$11,$12, ST_MakePoint($3, $4))"
-           " RETURNING id",
-           PgParams()
-               .Add(session)
-               .Add(v.stamp.ns)
-               .Add(t.x())
-               .Add(t.y())
-               .Add(t.z())
-               .Add(q.x())
-               .Add(q.y())
-               .Add(q.z())
-               .Add(q.w())
-               .Add(v.T_MB.yaw())
-               .Add(tile.ix)
-               .Add(tile.iy),
-           "adding a vertex", &r, error)) {
+           "SELECT nextval(pg_get_serial_sequence('vertices', 'id'))"
+           " FROM generate_series(1, $1)",
+           PgParams().Add(static_cast<std::int64_t>(vertices.size())), "numbering the vertices",
+           &r, error)) {
     return false;
   }
-  *id = r.Int(0, 0);
-  return true;
+  if (r.rows() != static_cast<int>(vertices.size())) {
+    return SetError(error, impl->display + ": numbering the vertices: the server gave " +
+                               std::to_string(r.rows()) + " ids for " +
+                               std::to_string(vertices.size()));
+  }
+  PgCopyRows* rows = Pending(impl, -1);
+  const std::size_t before = rows->bytes();
+  for (std::size_t i = 0; i < vertices.size(); ++i) {
+    const MapVertex& v = vertices[i];
+    const Eigen::Vector3d& t = v.T_MB.translation();
+    const Eigen::Quaterniond& q = v.T_MB.rotation();
+    const TileKey tile = impl->TileOf(t.x(), t.y());
+    const std::int64_t id = r.Int(static_cast<int>(i), 0);
+    ids->push_back(id);
+    rows->BeginRow(14);
+    rows->Int8(id);
+    rows->Int8(session);
+    rows->Int8(v.stamp.ns);
+    for (double c : {t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w(), v.T_MB.yaw()}) {
+      rows->Float8(c);
+    }
+    rows->Int8(tile.ix);
+    rows->Int8(tile.iy);
+    const std::string geom = WkbPoint(t.x(), t.y());
+    rows->Bytes(geom.data(), geom.size());
+  }
+  return Queued(impl, before, *rows, error);
 }
 
 bool InsertElement(Impl* impl, std::int64_t layer_id, std::int64_t session, VertexId vertex,
                    const double box[6], const std::vector<std::uint8_t>& data, int observations,
                    std::int64_t* id, std::string* error) {
+  if (impl->pg_next_free == impl->pg_free_ids.size()) {
+    // Ids come from the sequence all writers share, a growing chunk per round trip (a chunk's
+    // unused ids stay unused, like those of a rolled back transaction).
+    impl->pg_id_chunk = std::clamp(impl->pg_id_chunk * 2, kFirstIdChunk, kMaxIdChunk);
+    PgResult r;
+    if (!Run(impl, "SELECT nextval('element_ids') FROM generate_series(1, $1)",
+             PgParams().Add(static_cast<std::int64_t>(impl->pg_id_chunk)),
+             "numbering the elements", &r, error)) {
+      return false;
+    }
+    impl->pg_free_ids.clear();
+    impl->pg_next_free = 0;
+    for (int i = 0; i < r.rows(); ++i) impl->pg_free_ids.push_back(r.Int(i, 0));
+    if (impl->pg_free_ids.empty()) {
+      return SetError(error, impl->display + ": numbering the elements: no id from the server");
+    }
+  }
+  *id = impl->pg_free_ids[impl->pg_next_free++];
   // The same float-rounded (outward) boxes as the SQLite R*Tree: queries give the same elements.
   double b[6];
   for (int i = 0; i < 3; ++i) {
@@ -896,26 +1021,24 @@ bool InsertElement(Impl* impl, std::int64_t layer_id, std::int64_t session, Vert
     b[i + 3] = static_cast<double>(FloatUp(box[i + 3]));
   }
   const TileKey tile = impl->TileOf(0.5 * (box[0] + box[3]), 0.5 * (box[1] + box[4]));
-  PgParams p;
-  p.Add(session);
+  PgCopyRows* rows = Pending(impl, layer_id);
+  const std::size_t before = rows->bytes();
+  rows->BeginRow(14);
+  rows->Int8(*id);
+  rows->Int8(session);
   if (vertex.valid()) {
-    p.Add(vertex.value);
+    rows->Int8(vertex.value);
   } else {
-    p.AddNull();
+    rows->Null();
   }
-  p.Add(tile.ix).Add(tile.iy).Add(observations).Add(data);
-  for (double v : b) p.Add(v);
-  PgResult r;
-  if (!Run(impl,
-           "INSERT INTO " + LayerTable(layer_id) +
-               "(session_id, vertex_id, tile_ix, tile_iy, observations, data, min_x, min_y,"
-               " min_z, max_x, max_y, max_z, box) VALUES ($1,$2,$3,$4,$5,$6,$7,$8,$9,$10,$11,$12,"
-               " ST_MakeEnvelope($7, $8, $10, $11)) RETURNING id",
-           p, "adding an element", &r, error)) {
-    return false;
-  }
-  *id = r.Int(0, 0);
-  return true;
+  rows->Int8(tile.ix);
+  rows->Int8(tile.iy);
+  rows->Int4(observations);
+  rows->Bytes(data.data(), data.size());
+  for (double v : b) rows->Float8(v);
+  const std::string geom = WkbEnvelope(b[0], b[1], b[3], b[4]);
+  rows->Bytes(geom.data(), geom.size());
+  return Queued(impl, before, *rows, error);
 }
 
 bool LockLandmark(Impl* impl, std::int64_t layer_id, std::int64_t id,

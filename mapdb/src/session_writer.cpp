@@ -97,11 +97,13 @@ bool SessionWriter::AddSession(const SessionRecord& record, const std::vector<Ma
         Fail("vertex " + std::to_string(i) + ": pose is not finite");
         return SetError(error, error_);
       }
-      std::int64_t vid = 0;
-      if (!internal::pg::InsertVertex(impl, session_.value, v, &vid, &why)) {
-        Fail(why);
-        return SetError(error, why);
-      }
+    }
+    std::vector<std::int64_t> ids;
+    if (!internal::pg::InsertVertices(impl, session_.value, vertices, &ids, &why)) {
+      Fail(why);
+      return SetError(error, why);
+    }
+    for (std::int64_t vid : ids) {
       state_->vertices.insert(vid);
       if (vertex_ids) vertex_ids->push_back(VertexId(vid));
     }

@@ -70,6 +70,13 @@ struct MapStore::Impl {
   std::string display;  ///< the location as messages show it (no password)
   /// PostgreSQL: this transaction holds the writers' shared-state lock (pg_store.cpp).
   bool pg_shared_lock = false;
+  /// PostgreSQL: a write transaction's rows not sent yet, one binary COPY per table, by layer id
+  /// (-1: vertices, sent first); sent before any other statement runs on the connection.
+  std::map<std::int64_t, internal::PgCopyRows> pg_pending;
+  std::size_t pg_pending_bytes = 0;
+  /// PostgreSQL: element ids taken from the sequence for this transaction and not used yet.
+  std::vector<std::int64_t> pg_free_ids;
+  std::size_t pg_next_free = 0, pg_id_chunk = 0;
   bool read_only = true;
   OpenStatus status = OpenStatus::kOk;
   MapInfo info;
@@ -152,8 +159,13 @@ void Rollback(MapStore::Impl* impl);
 /// Inserts the session row; false with "exists" in `*exists` when the name is taken.
 bool InsertSession(MapStore::Impl* impl, const SessionRecord& record, std::int64_t vertex_count,
                    std::int64_t* id, bool* exists, std::string* error);
-bool InsertVertex(MapStore::Impl* impl, std::int64_t session, const MapVertex& v, std::int64_t* id,
-                  std::string* error);
+/// Queues the session's vertices (ids taken from their sequence in one round trip, in input
+/// order in `ids`).
+bool InsertVertices(MapStore::Impl* impl, std::int64_t session,
+                    const std::vector<MapVertex>& vertices, std::vector<std::int64_t>* ids,
+                    std::string* error);
+/// Queues an element (its id from the shared sequence, taken in chunks): the rows go to the
+/// server in one COPY per table when the queue is large, before any other statement, at commit.
 bool InsertElement(MapStore::Impl* impl, std::int64_t layer_id, std::int64_t session,
                    VertexId vertex, const double box[6], const std::vector<std::uint8_t>& data,
                    int observations, std::int64_t* id, std::string* error);

@@ -446,6 +446,61 @@ TEST_P(Store, UpdateLandmarkAddsObservationsAndDescriptors) {
   EXPECT_EQ(r.landmarks[0].descriptors.size(), 64u);
 }
 
+// Large enough that PostgreSQL sends its queued rows several times within the session (4 MiB
+// batches) and takes element ids in several chunks; the landmark re-observed in the same session
+// is still queued when UpdateLandmark reads it.
+TEST_P(Store, ALargeSessionWithUpdatesOfItsOwnLandmarksRoundTrips) {
+  MapStore s = NewMap(Location("m.mzmap"));
+  std::string error;
+  SessionWriter w(&s);
+  std::vector<VertexId> vertex_ids;
+  const auto road = Road(0, 0, 0, 3000, 1.0);
+  ASSERT_TRUE(w.AddSession(test::Rec("big"), road, nullptr, &vertex_ids, &error)) << error;
+  ASSERT_EQ(vertex_ids.size(), road.size());
+  std::map<std::int64_t, VisualLandmark> written;
+  std::set<std::int64_t> ids;
+  for (int i = 0; i < 30000; ++i) {
+    VisualLandmark l = Landmark(0.1 * i, 4.0 + (i % 7));
+    l.descriptors.assign(32 * (1 + i % 4), static_cast<std::uint8_t>(i));
+    l.source_vertex = vertex_ids[static_cast<std::size_t>(i / 10)];
+    w.AddLandmark(l);
+    ASSERT_TRUE(w.ok()) << w.error();
+    const std::int64_t id = w.last_element_id().value;
+    ASSERT_TRUE(ids.insert(id).second) << "id " << id << " given twice";
+    if (i % 5000 == 4999) {
+      w.UpdateLandmark(LandmarkId(id), 2, std::vector<std::uint8_t>(32, 7));
+      ASSERT_TRUE(w.ok()) << w.error();
+      l.observation_count += 2;
+      l.descriptors.insert(l.descriptors.end(), 32, 7);
+    }
+    written[id] = l;
+  }
+  ASSERT_TRUE(w.Commit(&error)) << error;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = {1500, 7, 2000};
+  ASSERT_TRUE(s.Query(q, &r, &error)) << error;
+  ASSERT_EQ(r.landmarks.size(), written.size());
+  for (const VisualLandmark& l : r.landmarks) {
+    const auto it = written.find(l.id.value);
+    ASSERT_NE(it, written.end()) << l.id.value;
+    EXPECT_EQ(l.position, it->second.position);
+    EXPECT_EQ(l.descriptors, it->second.descriptors) << l.id.value;
+    EXPECT_EQ(l.observation_count, it->second.observation_count) << l.id.value;
+    EXPECT_EQ(l.source_vertex, it->second.source_vertex) << l.id.value;
+  }
+  std::vector<MapVertex> vertices;
+  ASSERT_TRUE(s.SessionVertices(r.landmarks[0].session, &vertices, &error)) << error;
+  ASSERT_EQ(vertices.size(), road.size());
+  for (std::size_t i = 0; i < road.size(); ++i) {
+    EXPECT_EQ(vertices[i].id, vertex_ids[i]);
+    EXPECT_EQ(vertices[i].T_MB.translation(), road[i].T_MB.translation());
+  }
+  CheckReport report;
+  ASSERT_TRUE(s.Check(&report, &error)) << error;
+  EXPECT_TRUE(report.ok) << (report.problems.empty() ? "" : report.problems[0]);
+}
+
 TEST_P(Store, RemoveSessionRemovesEverythingOfItOnly) {
   MapStore s = NewMap(Location("m.mzmap"));
   const SessionId a = AddRoad(s, "a", 0, 100);
@@ -978,6 +1033,57 @@ TEST(PostgresStore, UnreachableWrongPasswordNoSchemaAndExistingMapAreClearErrors
   ASSERT_TRUE(again.Open(db, OpenMode::kReadOnly, &error)) << error;
   SessionWriter w(&again);
   EXPECT_FALSE(w.AddSession(test::Rec("a"), Road(0, 0, 0, 3), nullptr, nullptr, &error));
+}
+
+// The rows of a session go to the server in batches (COPY): a batch the server refuses (here: a
+// layer table another connection holds locked past the busy timeout) fails the session with the
+// location and the reason, and leaves nothing of it.
+TEST(PostgresStore, ARefusedBatchFailsTheSessionAndLeavesNothing) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  const std::string db = server.NewDatabase();
+  { MapStore created = NewMap(db); }
+  MapStore s;
+  std::string error;
+  ConnectionOptions c;
+  c.busy_timeout_ms = 300;
+  ASSERT_TRUE(s.Open(db, OpenMode::kReadWrite, &error, c)) << error;
+  PGconn* admin = PQconnectdb(db.c_str());
+  ASSERT_EQ(PQstatus(admin), CONNECTION_OK);
+  const std::string table = "elements_" + std::to_string(s.impl()->layers_by_name.at(layers::kLandmarks).id);
+  auto exec = [&](const std::string& sql) {
+    PGresult* r = PQexec(admin, sql.c_str());
+    EXPECT_EQ(PQresultStatus(r), PGRES_COMMAND_OK) << PQerrorMessage(admin);
+    PQclear(r);
+  };
+  exec("BEGIN");
+  exec("LOCK TABLE " + table + " IN ACCESS EXCLUSIVE MODE");
+  SessionWriter w(&s);
+  ASSERT_TRUE(w.AddSession(test::Rec("locked"), Road(0, 0, 0, 20), nullptr, nullptr, &error))
+      << error;
+  for (int i = 0; i < 10; ++i) w.AddLandmark(Landmark(i, 5));
+  EXPECT_FALSE(w.Commit(&error));
+  EXPECT_EQ(s.status(), OpenStatus::kLocked);
+  EXPECT_NE(error.find("adding elements of layer 'landmarks'"), std::string::npos) << error;
+  EXPECT_NE(error.find("lock"), std::string::npos) << error;
+  EXPECT_NE(error.find("postgresql://mozard:***@"), std::string::npos) << error;
+  EXPECT_EQ(error.find(test::PgTestServer::kPassword), std::string::npos) << error;
+  exec("ROLLBACK");
+  PQfinish(admin);
+  std::vector<SessionRecord> sessions;
+  ASSERT_TRUE(s.Sessions(&sessions, &error)) << error;
+  EXPECT_TRUE(sessions.empty());
+  // The connection is usable again: the same session goes in now.
+  SessionWriter again(&s);
+  ASSERT_TRUE(again.AddSession(test::Rec("locked"), Road(0, 0, 0, 20), nullptr, nullptr, &error))
+      << error;
+  for (int i = 0; i < 10; ++i) again.AddLandmark(Landmark(i, 5));
+  ASSERT_TRUE(again.Commit(&error)) << error;
+  QueryResult r;
+  ElementQuery q;
+  q.disc = {5, 5, 20};
+  ASSERT_TRUE(s.Query(q, &r, &error)) << error;
+  EXPECT_EQ(r.landmarks.size(), 10u);
 }
 
 // Concurrent writers on PostgreSQL: writers in different regions proceed in parallel; writers
