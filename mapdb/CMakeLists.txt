@@ -12,6 +12,7 @@ add_library(mozard_mapdb
   src/sqlite.cpp
   src/pg.cpp
   src/pg_store.cpp
+  src/sqlite_store.cpp
   src/extract.cpp
   src/schema.cpp
   src/map_store.cpp

@@ -13,6 +13,7 @@
 #include "mozard/mapdb/codec.h"
 #include "mozard/mapdb/extract.h"
 #include "store_impl.h"
+#include "pg.h"
 #include "pg_server.h"
 #include "test_util.h"
 #include "v2_map.h"
