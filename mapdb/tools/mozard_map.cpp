@@ -532,12 +532,12 @@ int RunExport(const Common& c, const ExportArgs& a) {
   if (a.format == "bt" || a.format == "voxels") {
     std::vector<GenericElement> blobs;
     if (!OccupancyElements(store, ids, &blobs, &error)) return StoreFail(store, error);
-    if (blobs.empty()) return Fail(kBadInput, c.map + ": no occupancy layer to export (mozard-map add-session --plugins occupancy)");
+    if (blobs.empty()) return Fail(kBadInput, PrintableLocation(c.map) + ": no occupancy layer to export (mozard-map add-session --plugins occupancy)");
     occupancy::OccupancyExportSummary s;
     std::vector<std::string> problems;
     if (!occupancy::ExportOccupancy(blobs, a.out, a.format == "bt", &s, &problems, &error))
-      return Fail(kFailed, c.map + ": " + error);
-    for (const auto& p : problems) std::fprintf(stderr, "mozard-map: %s: skipped: %s\n", c.map.c_str(), p.c_str());
+      return Fail(kFailed, PrintableLocation(c.map) + ": " + error);
+    for (const auto& p : problems) std::fprintf(stderr, "mozard-map: %s: skipped: %s\n", PrintableLocation(c.map).c_str(), p.c_str());
     std::printf("%s: occupancy of %zu tiles, %zu occupied voxels%s%s\n", a.out.c_str(), s.tiles, s.occupied_voxels,
                 s.skipped_blobs ? ", corrupt blobs skipped: " : "",
                 s.skipped_blobs ? std::to_string(s.skipped_blobs).c_str() : "");

@@ -451,7 +451,8 @@ int ServeMapView(const ViewOptions& options, OpenStatus* status, std::string* er
                                 : std::string("not an address of this machine"));
     return -1;
   }
-  std::printf("mozard-map view: %s on http://%s:%d/ (Ctrl-C stops)\n", options.map.c_str(),
+  std::printf("mozard-map view: %s on http://%s:%d/ (Ctrl-C stops)\n",
+              PrintableLocation(options.map).c_str(),
               options.bind.c_str(), port);
   std::fflush(stdout);
   std::atomic<bool> listening_done{false};

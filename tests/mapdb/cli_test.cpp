@@ -7,6 +7,10 @@
 #include <algorithm>
 #include <cstdlib>
 #include <fstream>
+#include <thread>
+#include <set>
+#include <functional>
+#include <chrono>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -373,6 +377,140 @@ TEST_F(Cli, QueryAndRemoveBadInput) {
   EXPECT_EQ(Run("stats").code, 2);
   EXPECT_EQ(Run("check").code, 2);
   EXPECT_EQ(Run("vacuum").code, 2);
+}
+
+/// A file's bytes ("" when it cannot be read).
+std::string FileBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+/// Every "id" in `j` replaced by its rank among the ids of the document: the backends number
+/// elements from different counters (PostgreSQL takes ids from a shared sequence in chunks), so
+/// equal documents have the same elements in the same order, not the same numbers.
+nlohmann::json RankIds(nlohmann::json j) {
+  std::set<std::int64_t> ids;
+  std::function<void(const nlohmann::json&)> collect = [&](const nlohmann::json& v) {
+    if (v.is_object()) {
+      for (auto it = v.begin(); it != v.end(); ++it) {
+        if (it.key() == "id" && it.value().is_number_integer()) ids.insert(it.value().get<std::int64_t>());
+        collect(it.value());
+      }
+    } else if (v.is_array()) {
+      for (const auto& e : v) collect(e);
+    }
+  };
+  collect(j);
+  std::function<void(nlohmann::json&)> rank = [&](nlohmann::json& v) {
+    if (v.is_object()) {
+      for (auto it = v.begin(); it != v.end(); ++it) {
+        if (it.key() == "id" && it.value().is_number_integer()) {
+          it.value() = std::distance(ids.begin(), ids.find(it.value().get<std::int64_t>()));
+        } else {
+          rank(it.value());
+        }
+      }
+    } else if (v.is_array()) {
+      for (auto& e : v) rank(e);
+    }
+  };
+  rank(j);
+  return j;
+}
+
+// view and export on PostgreSQL: the same sessions added to an SQLite file and to a PostgreSQL
+// database give the same file for every --format (GeoJSON up to the ids' numbering) and the
+// same answers from the web view.
+TEST_F(Cli, ExportAndViewAnswerTheSameOnBothBackends) {
+  auto& server = test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  const std::string maps[2] = {F("same.mzmap"), server.NewDatabase()};
+  const std::string scans = F("scans");
+  test::WriteSession(scans, "scans", 30, true, std::nullopt, /*lidar=*/true);
+  for (const std::string& m : maps) {
+    ASSERT_EQ(Run("create " + m + " --tile-size 20 --geo 49.0 8.4 110 --name same").code, 0);
+    Result r = Run("add-session " + m + " " + Session("s1") + " --plugins raw");
+    ASSERT_EQ(r.code, 0) << r.err;
+    r = Run("add-session " + m + " " + scans + " --plugins occupancy");
+    ASSERT_EQ(r.code, 0) << r.err;
+  }
+  std::vector<std::string> layers;
+  for (const std::string& format : {"geojson", "ply", "bt", "voxels"}) {
+    std::string files[2];
+    for (int b = 0; b < 2; ++b) {
+      const std::string out = F(std::string("export_") + std::to_string(b) + "." + format);
+      Result r = Run("export " + maps[b] + " --format " + format + " --out " + out);
+      ASSERT_EQ(r.code, 0) << format << ": " << r.err;
+      EXPECT_EQ(r.err.find(test::PgTestServer::kPassword), std::string::npos) << r.err;
+      files[b] = FileBytes(out);
+      ASSERT_GT(files[b].size(), 100u) << format;
+    }
+    if (std::string(format) == "geojson") {
+      const auto a = nlohmann::json::parse(files[0]), b = nlohmann::json::parse(files[1]);
+      EXPECT_EQ(RankIds(a), RankIds(b));
+      std::set<std::string> in_file;
+      for (const auto& f : a["features"]) in_file.insert(f["properties"]["layer"].get<std::string>());
+      EXPECT_TRUE(in_file.count("curb_points") && in_file.count("occupancy")) << a.dump().substr(0, 300);
+    } else {
+      EXPECT_TRUE(files[0] == files[1]) << format << ": " << files[0].size() << " vs "
+                                        << files[1].size() << " bytes";
+    }
+  }
+  // One session, one layer: the same on both too.
+  std::string ply[2];
+  for (int b = 0; b < 2; ++b) {
+    const std::string out = F("s1_" + std::to_string(b) + ".ply");
+    ASSERT_EQ(Run("export " + maps[b] + " --format ply --session s1 --layer curb_points --out " +
+                  out).code, 0);
+    ply[b] = FileBytes(out);
+  }
+  EXPECT_TRUE(ply[0] == ply[1]);
+  // The web view: start it on any free port, read the port it prints, ask every endpoint.
+  nlohmann::json answers[2];
+  for (int b = 0; b < 2; ++b) {
+    const std::string out = F("view_" + std::to_string(b) + ".txt");
+    const std::string pid_file = F("view_" + std::to_string(b) + ".pid");
+    ASSERT_EQ(std::system((std::string(MOZARD_MAP_BIN) + " view " + maps[b] + " --port 0 >" + out +
+                           " 2>&1 & echo $! >" + pid_file).c_str()),
+              0);
+    int port = 0;
+    for (int i = 0; i < 200 && port == 0; ++i) {  // up to 20 s on a loaded machine
+      const std::string text = FileBytes(out);
+      const std::size_t at = text.find("http://127.0.0.1:");
+      if (at != std::string::npos) port = std::atoi(text.c_str() + at + 17);
+      if (port == 0) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    const std::string printed = FileBytes(out);
+    EXPECT_EQ(printed.find(test::PgTestServer::kPassword), std::string::npos) << printed;
+    auto get = [&](const std::string& path) {
+      const std::string body = F("body.json");
+      const std::string cmd = "curl -s -o " + body + " 'http://127.0.0.1:" +
+                              std::to_string(port) + path + "'";
+      EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd;
+      return nlohmann::json::parse(FileBytes(body), nullptr, false);
+    };
+    if (port != 0) {
+      nlohmann::json info = get("/v1/map/info");
+      info.erase("created");
+      answers[b]["info"] = info;
+      answers[b]["layers"] = get("/v1/map/layers");
+      for (const char* layer : {"curb_points", "occupancy"}) {
+        answers[b][layer] =
+            get(std::string("/v1/map/elements?layer=") + layer +
+                "&min_x=-10&min_y=-10&max_x=40&max_y=10");
+      }
+      answers[b]["vertices"] = get("/v1/map/vertices?min_x=-10&min_y=-10&max_x=40&max_y=10");
+    }
+    const std::string pid = FileBytes(pid_file);
+    ASSERT_FALSE(pid.empty());
+    EXPECT_EQ(std::system(("kill " + pid).c_str()), 0);
+    ASSERT_NE(port, 0) << "the view printed no port: " << printed;
+  }
+  EXPECT_FALSE(answers[0]["layers"].is_discarded());
+  EXPECT_EQ(answers[0]["info"]["sessions"].size(), 2u) << answers[0]["info"].dump();
+  EXPECT_EQ(RankIds(answers[0]), RankIds(answers[1]));
 }
 
 TEST_F(Cli, ExportGeoJsonAndPly) {

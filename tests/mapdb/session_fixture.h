@@ -20,12 +20,15 @@ inline std::vector<session::StampedPose> StraightDrive(int n, double step_m, dou
   return poses;
 }
 
-/// Writes the session; curb observations at every second pose (4 m of curb per side, 5 cm apart).
+/// Writes the session; curb observations at every second pose (4 m of curb per side, 5 cm apart);
+/// with `lidar`, a LiDAR scan at every fifth pose too, of a 2 m high wall 6 m to the left.
 inline void WriteSession(const std::string& dir, const std::string& name, int n,
                          bool ground_truth = true,
-                         std::optional<GeoReference> geo_reference = std::nullopt) {
+                         std::optional<GeoReference> geo_reference = std::nullopt,
+                         bool lidar = false) {
   session::SessionInfo info;
   info.name = name;
+  info.rig.has_lidar = lidar;
   info.geo_reference = geo_reference;
   info.date = "2019-08-21";
   info.conditions = {"sunny", "dry"};
@@ -45,6 +48,17 @@ inline void WriteSession(const std::string& dir, const std::string& name, int n,
       obs.points_B.emplace_back(x, -3.5f, -1.6f);
     }
     ASSERT_TRUE(w.WriteCurbs(obs, &error)) << error;
+  }
+  for (int i = 0; lidar && i < n; i += 5) {
+    LidarScan scan;
+    scan.stamp = poses[static_cast<std::size_t>(i)].stamp;
+    for (int k = 0; k <= 100; ++k) {
+      for (int h = 0; h <= 10; ++h) {
+        scan.points_L.push_back({-5.0f + 0.1f * static_cast<float>(k), 6.0f,
+                                 0.2f * static_cast<float>(h), 1.0f});
+      }
+    }
+    ASSERT_TRUE(w.WriteLidar(scan, &error)) << error;
   }
 }
 
