@@ -510,7 +510,10 @@ TEST_F(Cli, ExportAndViewAnswerTheSameOnBothBackends) {
   }
   EXPECT_FALSE(answers[0]["layers"].is_discarded());
   EXPECT_EQ(answers[0]["info"]["sessions"].size(), 2u) << answers[0]["info"].dump();
-  EXPECT_EQ(RankIds(answers[0]), RankIds(answers[1]));
+  // Each answer's ids ranked on their own (one kind of id per answer).
+  for (auto it = answers[0].begin(); it != answers[0].end(); ++it) {
+    EXPECT_EQ(RankIds(it.value()), RankIds(answers[1][it.key()])) << it.key();
+  }
 }
 
 TEST_F(Cli, ExportGeoJsonAndPly) {
