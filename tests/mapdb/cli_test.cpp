@@ -437,7 +437,7 @@ TEST_F(Cli, ExportAndViewAnswerTheSameOnBothBackends) {
     ASSERT_EQ(r.code, 0) << r.err;
   }
   std::vector<std::string> layers;
-  for (const std::string& format : {"geojson", "ply", "bt", "voxels"}) {
+  for (const char* format : {"geojson", "ply", "bt", "voxels"}) {
     std::string files[2];
     for (int b = 0; b < 2; ++b) {
       const std::string out = F(std::string("export_") + std::to_string(b) + "." + format);
