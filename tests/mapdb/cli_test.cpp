@@ -501,7 +501,13 @@ TEST_F(Cli, ExportAndViewAnswerTheSameOnBothBackends) {
             get(std::string("/v1/map/elements?layer=") + layer +
                 "&min_x=-10&min_y=-10&max_x=40&max_y=10");
       }
-      answers[b]["vertices"] = get("/v1/map/vertices?min_x=-10&min_y=-10&max_x=40&max_y=10");
+      // The vertices of a box come in the order of each backend's index: the same set.
+      nlohmann::json vertices = get("/v1/map/vertices?min_x=-10&min_y=-10&max_x=40&max_y=10");
+      if (vertices.contains("vertices") && vertices["vertices"].is_array()) {
+        std::sort(vertices["vertices"].begin(), vertices["vertices"].end(),
+                  [](const nlohmann::json& x, const nlohmann::json& y) { return x.dump() < y.dump(); });
+      }
+      answers[b]["vertices"] = vertices;
     }
     const std::string pid = FileBytes(pid_file);
     ASSERT_FALSE(pid.empty());
