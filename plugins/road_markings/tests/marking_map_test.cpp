@@ -259,7 +259,11 @@ TEST(MarkingMapBuilding, SessionOfScansGivesTheMarkingsAndASecondSessionMerges) 
   testing::RecordingSink sink2;
   MarkingMapSummary summary2;
   ASSERT_TRUE(BuildMarkingLayer(input, f2.rig, {}, {}, &sink2, &summary2, &error)) << error;
-  EXPECT_GT(summary2.cells_merged, 0.8 * summary2.cells_kept) << summary2.BriefReport();
+  // Cells on the map's lines are dropped before clustering; patches the map covers are left out
+  // whole after it (a dash it had only in part is stored whole: MergeWithMap).
+  EXPECT_GT(summary2.cells_merged, 0.5 * summary2.cells_kept) << summary2.BriefReport();
+  EXPECT_EQ(summary2.lines, 0) << summary2.BriefReport();
+  EXPECT_GT(summary2.patches_merged, summary2.patches_recovered) << summary2.BriefReport();
   double new_length = 0;
   for (const GenericElement& g : sink2.generic) {
     MarkingElement e;
