@@ -49,6 +49,7 @@ function(mozard_add_test)
     set_target_properties(${T_NAME} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
   endif()
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  target_include_directories(${T_NAME} PRIVATE ${PROJECT_SOURCE_DIR}/tests/support)  # shared test helpers
   _mozard_test_flags(${T_NAME})
   if(MOZARD_TEST_PCH)
     target_precompile_headers(${T_NAME} REUSE_FROM mozard_test_pch)

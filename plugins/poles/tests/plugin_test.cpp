@@ -14,6 +14,7 @@
 #include "mozard/mapdb/map_store.h"
 #include "mozard/sim/simulator.h"
 #include "mozard/poles/pole_map.h"
+#include "mozard/testing/wall.h"
 #include "plugin_ptr.h"
 #include "synthetic_scan.h"
 
@@ -135,25 +136,12 @@ class WalledPoleMap : public NoMap {
  public:
   std::vector<GenericElement> poles;
   bool wall = true;
-  Eigen::Vector3d wall_min{2.0, 3.0, 0.0}, wall_max{25.0, 3.5, 4.0};
+  mozard::testing::Wall box{Eigen::Vector3d{2.0, 3.0, 0.0}, Eigen::Vector3d{25.0, 3.5, 4.0}};
   mutable std::vector<Eigen::Vector3d> sensors;
   std::vector<GenericElement> Generic(const std::string& layer, const Disc&) const override {
     return layer == kPoleLayer ? poles : std::vector<GenericElement>{};
   }
-  bool Hidden(const Eigen::Vector3d& from, const Eigen::Vector3d& to) const {
-    const Eigen::Vector3d d = to - from;
-    double t0 = 0, t1 = 1 - 0.6 / d.norm();
-    for (int k = 0; k < 3; ++k) {
-      if (std::abs(d[k]) < 1e-12) {
-        if (from[k] < wall_min[k] || from[k] > wall_max[k]) return false;
-        continue;
-      }
-      double a = (wall_min[k] - from[k]) / d[k], b = (wall_max[k] - from[k]) / d[k];
-      if (a > b) std::swap(a, b);
-      t0 = std::max(t0, a), t1 = std::min(t1, b);
-    }
-    return t0 <= t1;
-  }
+  bool Hidden(const Eigen::Vector3d& from, const Eigen::Vector3d& to) const { return box.Hides(from, to); }
   void Visible(const Eigen::Vector3d& sensor_M, const std::vector<Eigen::Vector3d>& points_M,
                std::vector<std::uint8_t>* visible) const override {
     sensors.push_back(sensor_M);

@@ -11,6 +11,7 @@
 #include "mozard/core/config.h"
 #include "mozard/core/session.h"
 #include "mozard/core/linalg.h"
+#include "mozard/testing/wall.h"
 #include "synthetic_rig.h"
 
 namespace mozard::visual {
@@ -436,22 +437,9 @@ TEST(VisualKeypointsPlugin, BuildsLandmarksFromASessionAndMergesASecondOne) {
 class WalledMap : public testing::InMemoryMap {
  public:
   bool wall = true;
-  Eigen::Vector3d wall_min{-10.0, 4.0, 0.0}, wall_max{14.0, 4.5, 10.0};
+  mozard::testing::Wall box{Eigen::Vector3d{-10.0, 4.0, 0.0}, Eigen::Vector3d{14.0, 4.5, 10.0}};
   mutable std::vector<Eigen::Vector3d> sensors;
-  bool Hidden(const Eigen::Vector3d& from, const Eigen::Vector3d& to) const {
-    const Eigen::Vector3d d = to - from;
-    double t0 = 0, t1 = 1 - 0.6 / d.norm();
-    for (int k = 0; k < 3; ++k) {
-      if (std::abs(d[k]) < 1e-12) {
-        if (from[k] < wall_min[k] || from[k] > wall_max[k]) return false;
-        continue;
-      }
-      double a = (wall_min[k] - from[k]) / d[k], b = (wall_max[k] - from[k]) / d[k];
-      if (a > b) std::swap(a, b);
-      t0 = std::max(t0, a), t1 = std::min(t1, b);
-    }
-    return t0 <= t1;
-  }
+  bool Hidden(const Eigen::Vector3d& from, const Eigen::Vector3d& to) const { return box.Hides(from, to); }
   void Visible(const Eigen::Vector3d& sensor_M, const std::vector<Eigen::Vector3d>& points_M,
                std::vector<std::uint8_t>* visible) const override {
     sensors.push_back(sensor_M);
