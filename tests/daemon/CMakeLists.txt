@@ -16,10 +16,13 @@ find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
 add_executable(daemon_integration_test daemon_integration_test.cpp)
 target_link_libraries(daemon_integration_test PRIVATE mozard::server mozard::mapdb mozard::core
   PkgConfig::HTTPLIB nlohmann_json::nlohmann_json GTest::gtest_main Threads::Threads
-  opencv_core opencv_imgcodecs)
+  opencv_core opencv_imgcodecs PostgreSQL::PostgreSQL)
 target_include_directories(daemon_integration_test SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+# The tests' own PostgreSQL server (mapdb/tests/pg_server.h) for the map-on-PostgreSQL case.
+target_include_directories(daemon_integration_test PRIVATE ${PROJECT_SOURCE_DIR}/mapdb/tests)
 target_compile_definitions(daemon_integration_test PRIVATE
   MOZARDD_EXE="$<TARGET_FILE:mozardd>" MOZARD_EXE="$<TARGET_FILE:mozard>"
+  MOZARD_MAP_EXE="$<TARGET_FILE:mozard-map>"
   DAEMON_TEST_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 mozard_link_builtin_plugins(daemon_integration_test)
 mozard_target_warnings(daemon_integration_test)

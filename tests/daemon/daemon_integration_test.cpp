@@ -18,6 +18,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <sstream>
 #include <limits>
 #include <memory>
 #include <string>
@@ -32,6 +33,7 @@
 #include "mozard/core/session.h"
 #include "mozard/mapdb/tile_cache.h"
 #include "mozard/server/replay.h"
+#include "pg_server.h"
 
 #include <httplib.h>
 #undef T_MB  // <arpa/nameser_compat.h> (via httplib) defines it
@@ -55,14 +57,15 @@ std::string World() {
 class Daemon {
  public:
   explicit Daemon(const std::string& extra_options = "",
-                  const std::string& localizer = std::string(DAEMON_TEST_DIR) + "/localizer.yaml") {
+                  const std::string& localizer = std::string(DAEMON_TEST_DIR) + "/localizer.yaml",
+                  const std::string& map = World() + "/map.mzmap") {
     dir_ = fs::temp_directory_path() / ("mozardd_test_" + std::to_string(getpid()) + "_" +
                                         std::to_string(counter_++));
     fs::create_directories(dir_);
     std::ofstream(dir_ / "mozardd.yaml")
         << "daemon:\n"
         << "  port: 0\n"
-        << "  map: " << World() << "/map.mzmap\n"
+        << "  map: \"" << map << "\"\n"
         << "  localizer: " << localizer << "\n"
         << "  rig: " << World() << "/s2/session.yaml\n"
         << "  token: " << kToken << "\n"
@@ -729,3 +732,91 @@ TEST_F(DaemonTest, StaysBoundedUnderAbuse) {
   EXPECT_EQ(d.Terminate(&rest), 0) << d.stderr_log();
 }
 
+
+namespace {
+
+std::string ReadText(const fs::path& path) {
+  std::ifstream in(path);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
+/// The geo reference of the world's session s1 (as make_world.sh passes it to `mozard-map create`).
+std::vector<std::string> GeoOfS1() {
+  std::vector<std::string> geo;
+  std::istringstream in(ReadText(World() + "/s1/session.yaml"));
+  bool inside = false;
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("geo_reference:", 0) == 0) {
+      inside = true;
+      continue;
+    }
+    if (inside && !line.empty() && line[0] != ' ') break;
+    for (const char* key : {"latitude_deg:", "longitude_deg:", "altitude_m:"}) {
+      const auto at = line.find(key);
+      if (inside && at != std::string::npos) geo.push_back(line.substr(line.find_first_not_of(' ', at + std::strlen(key))));
+    }
+  }
+  return geo;
+}
+
+}  // namespace
+
+// The map service on PostgreSQL (docs/mapdb.md) under the two readers of a deployment: the same
+// session s1 added to a PostgreSQL database as to the world's SQLite file; `mozard replay` of s2
+// against either gives the same trajectory, and a daemon whose `map:` is the postgresql:// URL,
+// fed s2, gives it too (the tile cache on either backend).
+TEST_F(DaemonTest, ReplayAndDaemonReadAPostgreSqlMap) {
+  auto& server = mapdb::test::PgTestServer::Get();
+  if (!server.ok()) GTEST_SKIP() << server.skip_reason();
+  const std::string url = server.NewDatabase();
+  const std::vector<std::string> geo = GeoOfS1();
+  ASSERT_EQ(geo.size(), 3u);
+  ASSERT_EQ(RunCommand({MOZARD_MAP_EXE, "create", "--geo", geo[0], geo[1], geo[2], "--name",
+                        "daemon-test", url}),
+            0);
+  ASSERT_EQ(RunCommand({MOZARD_MAP_EXE, "add-session", url, World() + "/s1", "--plugins", "raw"}), 0);
+
+  const fs::path dir = fs::temp_directory_path() / ("pg_replay_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const std::string localizer = std::string(DAEMON_TEST_DIR) + "/localizer.yaml";
+  const auto replay = [&](const std::string& map, const std::string& name) {
+    const std::string tum = (dir / (name + ".tum")).string();
+    EXPECT_EQ(RunCommand({MOZARD_EXE, "replay", "--map", map, "--session", World() + "/s2",
+                          "--config", localizer, "--out", tum},
+                         (dir / (name + ".out")).string()),
+              0)
+        << ReadText(dir / (name + ".out"));
+    return ReadText(tum);
+  };
+  const std::string on_sqlite = replay(World() + "/map.mzmap", "sqlite");
+  const std::string on_pg = replay(url, "postgresql");
+  EXPECT_GT(std::count(on_sqlite.begin(), on_sqlite.end(), '\n'), 100);
+  EXPECT_EQ(on_pg, on_sqlite) << "mozard replay: the trajectory on PostgreSQL differs from SQLite's";
+  // The console names the map without its password.
+  EXPECT_EQ(ReadText(dir / "postgresql.out").find(mapdb::test::PgTestServer::kPassword), std::string::npos);
+
+  Daemon d("", localizer, url);
+  ASSERT_TRUE(d.running()) << d.stderr_log();
+  EXPECT_EQ(d.stderr_log().find(mapdb::test::PgTestServer::kPassword), std::string::npos) << d.stderr_log();
+  const std::string fed_tum = (dir / "fed.tum").string();
+  ASSERT_EQ(RunCommand({MOZARD_EXE, "feed", "--session", World() + "/s2", "--url", d.url(), "--speed",
+                        "max", "--token", kToken, "--out", fed_tum}),
+            0);
+  std::vector<session::StampedPose> fed, replayed;
+  std::string error;
+  ASSERT_TRUE(session::ReadTum(fed_tum, &fed, &error)) << error;
+  ASSERT_TRUE(session::ReadTum((dir / "sqlite.tum").string(), &replayed, &error)) << error;
+  ASSERT_EQ(fed.size(), replayed.size());
+  double worst = 0;
+  for (std::size_t i = 0; i < fed.size(); ++i) {
+    ASSERT_EQ(fed[i].stamp, replayed[i].stamp) << "pose " << i;
+    worst = std::max(worst, (fed[i].pose.translation() - replayed[i].pose.translation()).norm());
+  }
+  // TUM files carry positions rounded to 1 micrometre.
+  EXPECT_LT(worst, 1e-5) << "daemon on PostgreSQL vs replay on SQLite";
+  std::printf("PostgreSQL map: replay identical to SQLite's (%zu poses), daemon within %.2g m\n",
+              replayed.size(), worst);
+  std::string rest;
+  EXPECT_EQ(d.Terminate(&rest), 0) << d.stderr_log();
+  fs::remove_all(dir);
+}
