@@ -23,14 +23,15 @@ visual_keypoints:
 
   # Feature extraction when frames carry images (not precomputed keypoints).
   features:
-    detector: orb                # orb | brisk
+    detector: orb                # orb (OpenCV) | fast_brief (FAST pyramid + steered BRIEF, ~35 %
+                                 #   cheaper) | brisk; build the map with the same (docs/visual.md)
     max_features: 1000           # per image
-    pyramid_levels: 5            # ORB levels (BRISK: octaves = levels / 2); 5 x 1.3 measured on
-    scale_factor: 1.3            #   KITTI: ~7 ms per image instead of ~9-11 for 8 x 1.2 (docs/visual.md)
-    fast_threshold: 20           # ORB FAST / BRISK AGAST threshold
-    edge_threshold: 19           # ORB border without features [px]
+    pyramid_levels: 5            # pyramid levels (BRISK: octaves = levels / 2); 5 x 1.3: a 2.9x
+    scale_factor: 1.3            #   scale range (docs/visual.md)
+    fast_threshold: 20           # FAST / BRISK AGAST threshold
+    edge_threshold: 19           # border without features [px]
     grid_cols: 0                 # both > 0: keypoints spread over a grid_cols x grid_rows grid
-    grid_rows: 0                 #   (4x candidates, each cell its strongest share); 0 x 0: off
+    grid_rows: 0                 #   (fast_brief: of each level; each cell its strongest share); 0 x 0: off
 
   # 2D-3D map tracking (MapTracker).
   tracker:
@@ -50,6 +51,9 @@ visual_keypoints:
     seed_landmarks: 400          # landmarks matched with the prior's windows for a first pose
     refined_window_px: 6         # window around projections with the seed pose [px]
     min_inliers: 10              # success criterion (the paper: 10)
+    max_prior_chi2: 22.46        # sanity check: refuse a pose this far from the prior (squared
+                                 #   Mahalanobis, 6 dof; 22.46 = chi2 at 0.999); 0: off
+    information_scale: 10        # the pose's covariance in that check: (information / this)^-1
 
   # Landmark map building from a session with known poses (LandmarkMapBuilder).
   mapping:

@@ -131,6 +131,20 @@ std::vector<Variant> Variants() {
                    o->features.grid_rows = orb.grid_rows;
                  }});
   }
+  // The plugin's own extractor (FAST pyramid + steered BRIEF, docs/visual.md) beside OpenCV's ORB.
+  for (const Orb& fb : {Orb{"fast_brief", 5, 1.3, 0, 0}, Orb{"fast_briefL4s14", 4, 1.4, 0, 0},
+                        Orb{"fast_brief_grid", 5, 1.3, 12, 4}, Orb{"fast_briefL8s12", 8, 1.2, 0, 0}}) {
+    char what[160];
+    std::snprintf(what, sizeof(what), "defaults, detector fast_brief, %d levels x %.1f, grid %d x %d", fb.levels,
+                  fb.scale, fb.grid_cols, fb.grid_rows);
+    v.push_back({fb.name, what, [fb](VisualKeypointsOptions* o, server::PoseGraphOptions*) {
+                   o->features.detector = "fast_brief";
+                   o->features.pyramid_levels = fb.levels;
+                   o->features.scale_factor = fb.scale;
+                   o->features.grid_cols = fb.grid_cols;
+                   o->features.grid_rows = fb.grid_rows;
+                 }});
+  }
   return v;
 }
 
@@ -176,7 +190,7 @@ Run RunVariant(const Variant& variant, const session::SessionReader& map_session
   }
   // One map per feature setting (the map is built with the same extractor as the queries).
   const FeatureOptions& f = options.features;
-  const std::string key = std::to_string(f.max_features) + "/" + std::to_string(f.pyramid_levels) + "/" +
+  const std::string key = f.detector + "/" + std::to_string(f.max_features) + "/" + std::to_string(f.pyramid_levels) + "/" +
                           std::to_string(f.scale_factor) + "/" +
                           std::to_string(f.fast_threshold) + "/" + std::to_string(f.grid_cols) + "x" +
                           std::to_string(f.grid_rows);

@@ -10,6 +10,7 @@ find_package(Threads REQUIRED)
 add_library(mozard_visual STATIC
   src/camera.cpp
   src/features.cpp
+  src/fast_brief.cpp
   src/map_tracker.cpp
   src/global_match.cpp
   src/map_builder.cpp

@@ -97,18 +97,21 @@ TEST(KittiVisualReplay, MapStoreAndHostLocalizeTheOddFrames) {
             for (const char* key : {"extract_wall_ms", "query_cpu_ms", "after_extraction_cpu_ms"})
               if (p.stats.count(key)) stage_ms[key].push_back(p.stats.at(key));
           }
+          Pose T_true;
+          const bool has_truth = InterpolatePose(truth, report.stamp, 0.25, &T_true);
+          if (std::getenv("MOZARD_KITTI_FRAMES") && has_truth && report.has_pose) {  // one line per frame
+            std::cout << "  frame " << report.stamp.ToSeconds() << (report.localized ? " " : " NOT localized ")
+                      << "planar " << (report.T_MB.pose.translation() - T_true.translation()).head<2>().norm();
+            for (const auto& p : report.plugins)
+              std::cout << " " << p.plugin << ": " << p.reason
+                        << (p.stats.count("prior_chi2") ? " chi2 " + std::to_string(p.stats.at("prior_chi2")) : "");
+            std::cout << "\n";
+          }
           if (!report.localized || !report.has_pose) return;
           ++localized;
-          Pose T_true;
-          if (InterpolatePose(truth, report.stamp, 0.25, &T_true)) {
+          if (has_truth) {
             errors.push_back((report.T_MB.pose.translation() - T_true.translation()).norm());
             planar_errors.push_back((report.T_MB.pose.translation() - T_true.translation()).head<2>().norm());
-            if (std::getenv("MOZARD_KITTI_FRAMES")) {  // one line per frame
-              std::cout << "  frame " << report.stamp.ToSeconds() << " planar "
-                        << (report.T_MB.pose.translation() - T_true.translation()).head<2>().norm();
-              for (const auto& p : report.plugins) std::cout << " " << p.plugin << ": " << p.reason;
-              std::cout << "\n";
-            }
           }
         }))
         << error;

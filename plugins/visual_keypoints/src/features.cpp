@@ -5,13 +5,14 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "fast_brief.h"
 #include "mozard/core/config.h"
 
 namespace mozard::visual {
 
 bool FeatureOptions::IsValid(std::string* error) const {
-  if (detector != "orb" && detector != "brisk")
-    return (*error = "detector: must be 'orb' or 'brisk', got '" + detector + "'", false);
+  if (detector != "orb" && detector != "brisk" && detector != "fast_brief")
+    return (*error = "detector: must be 'orb', 'fast_brief' or 'brisk', got '" + detector + "'", false);
   if (max_features < 10) return (*error = "max_features: must be >= 10", false);
   if (pyramid_levels < 1 || pyramid_levels > 16)
     return (*error = "pyramid_levels: must be in [1, 16]", false);
@@ -44,6 +45,7 @@ void ReadOptions(config::Section& s, FeatureOptions* o) {
 struct FeatureExtractor::Impl {
   FeatureOptions options;
   cv::Ptr<cv::Feature2D> detector;
+  std::unique_ptr<internal::FastBrief> fast_brief;
 };
 
 namespace {
@@ -78,7 +80,17 @@ std::vector<int> SpreadOverGrid(const std::vector<cv::KeyPoint>& keypoints, int 
 
 FeatureExtractor::FeatureExtractor(const FeatureOptions& options) : impl_(new Impl) {
   impl_->options = options;
-  if (options.detector == "brisk") {
+  if (options.detector == "fast_brief") {
+    internal::FastBriefOptions f;
+    f.max_features = options.max_features;
+    f.levels = options.pyramid_levels;
+    f.scale = options.scale_factor;
+    f.fast_threshold = options.fast_threshold;
+    f.edge_threshold = options.edge_threshold;
+    f.grid_cols = options.grid_cols;
+    f.grid_rows = options.grid_rows;
+    impl_->fast_brief = std::make_unique<internal::FastBrief>(f);
+  } else if (options.detector == "brisk") {
     impl_->detector = cv::BRISK::create(options.fast_threshold, std::max(1, options.pyramid_levels / 2));
   } else {
     const bool grid = options.grid_cols > 0 && options.grid_rows > 0;
@@ -102,7 +114,9 @@ bool FeatureExtractor::Extract(const GrayImage& image, CameraFrame* frame, std::
   cv::Mat descriptors;
   try {
     const FeatureOptions& o = impl_->options;
-    if (o.detector == "brisk") {
+    if (impl_->fast_brief) {
+      impl_->fast_brief->Extract(mat, &keypoints, &descriptors);
+    } else if (o.detector == "brisk") {
       impl_->detector->detect(mat, keypoints);
       cv::KeyPointsFilter::retainBest(keypoints, o.max_features);
       impl_->detector->compute(mat, keypoints, descriptors);

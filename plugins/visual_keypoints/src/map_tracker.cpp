@@ -10,6 +10,7 @@
 #include <opencv2/calib3d.hpp>
 
 #include "mozard/core/config.h"
+#include "mozard/core/linalg.h"
 #include "mozard/visual/features.h"
 #include "stage_clock.h"
 
@@ -34,6 +35,8 @@ bool TrackerOptions::IsValid(std::string* error) const {
   if (seed_landmarks < 10) return (*error = "seed_landmarks: must be >= 10", false);
   if (!(refined_window_px > 0)) return (*error = "refined_window_px: must be > 0", false);
   if (min_inliers < 4) return (*error = "min_inliers: must be >= 4 (a pose needs them)", false);
+  if (!(max_prior_chi2 >= 0)) return (*error = "max_prior_chi2: must be >= 0 (0: no check)", false);
+  if (!(information_scale >= 1)) return (*error = "information_scale: must be >= 1", false);
   return true;
 }
 
@@ -54,6 +57,8 @@ void ReadOptions(config::Section& s, TrackerOptions* o) {
   s.Get("seed_landmarks", &o->seed_landmarks);
   s.Get("refined_window_px", &o->refined_window_px);
   s.Get("min_inliers", &o->min_inliers);
+  s.Get("max_prior_chi2", &o->max_prior_chi2);
+  s.Get("information_scale", &o->information_scale);
   s.Validate([&](std::string* e) { return o->IsValid(e); });
 }
 
@@ -450,6 +455,15 @@ bool MapTracker::EstimateFromMatches(const std::vector<const CameraFrame*>& fram
   return EstimatePose(o, cameras_, T_CB, corr, initial, T_MB, inliers, &iterations);
 }
 
+double PriorChi2(const Pose& tracked, const Matrix6d& information, const PoseWithCovariance& prior,
+                 double information_scale) {
+  const Vector6d delta = tracked.Boxminus(prior.pose);
+  Matrix6d S = prior.covariance;
+  const Matrix6d scaled = information / information_scale;
+  if (linalg::IsPositiveDefinite(scaled)) S += linalg::Inverse(scaled);
+  return linalg::IsPositiveDefinite(S) ? delta.dot(linalg::Inverse(S) * delta) : 0.0;
+}
+
 TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
                                   const std::vector<int>& camera_of_frame,
                                   const PoseWithCovariance& prior,
@@ -561,6 +575,23 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
   if (!summary.success && seeded) {
     summary.seeded = false;
     summary.success = match_and_estimate(false);
+  }
+  if (summary.success && o.max_prior_chi2 > 0) {
+    // 3. Sanity check: the correction must be plausible under the prior and the pose's own
+    //    uncertainty (both in the prior's body frame, pose.h's convention).
+    const Vector6d delta = summary.T_MB.Boxminus(prior.pose);
+    summary.prior_chi2 = PriorChi2(summary.T_MB, summary.information, prior, o.information_scale);
+    if (summary.prior_chi2 > o.max_prior_chi2) {
+      std::ostringstream why;
+      why.precision(3);
+      why << "the tracked pose disagrees with the prior: chi2 " << summary.prior_chi2 << " > "
+          << o.max_prior_chi2 << " (" << delta.head<3>().norm() << " m, "
+          << delta.tail<3>().norm() * 180.0 / M_PI << " deg from the prior)";
+      summary.reason = why.str();
+      summary.success = false;
+      summary.T_MB = prior.pose;
+      summary.information.setZero();
+    }
   }
   return summary;
 }

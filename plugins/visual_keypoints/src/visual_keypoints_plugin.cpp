@@ -307,6 +307,7 @@ plugin::FrameResult VisualKeypointsPlugin::Process(const plugin::Measurement& me
   result.stats["matched"] = s.matched;
   result.stats["inliers"] = s.inliers;
   result.stats["rms_px"] = s.final_rms_px;
+  result.stats["prior_chi2"] = s.prior_chi2;
   result.stats["ransac_iterations"] = s.ransac_iterations;
   result.stats["match_cpu_ms"] = s.match_cpu_ms;
   result.stats["pose_cpu_ms"] = s.pose_cpu_ms;

@@ -1,6 +1,10 @@
 #include "mozard/visual/features.h"
 
+#include <cmath>
+#include <cstdio>
 #include <random>
+
+#include "fast_brief.h"
 
 #include <gtest/gtest.h>
 
@@ -25,9 +29,9 @@ GrayImage TexturedImage() {
   return image;
 }
 
-TEST(FeatureExtractor, OrbAndBriskGiveBinaryDescriptors) {
+TEST(FeatureExtractor, EveryDetectorGivesBinaryDescriptors) {
   const GrayImage image = TexturedImage();
-  for (const std::string detector : {"orb", "brisk"}) {
+  for (const std::string detector : {"fast_brief", "orb", "brisk"}) {
     FeatureOptions options;
     options.detector = detector;
     options.max_features = 300;
@@ -38,13 +42,91 @@ TEST(FeatureExtractor, OrbAndBriskGiveBinaryDescriptors) {
     ASSERT_TRUE(extractor.Extract(image, &frame, &error)) << error;
     EXPECT_GT(frame.keypoints.size(), 50u) << detector;
     EXPECT_LE(frame.keypoints.size(), 300u) << detector;
-    EXPECT_EQ(frame.descriptor_bytes, detector == "orb" ? 32 : 64);
+    EXPECT_EQ(frame.descriptor_bytes, detector == "brisk" ? 64 : 32);
     EXPECT_EQ(frame.descriptors.size(), frame.keypoints.size() * frame.descriptor_bytes);
     for (const auto& kp : frame.keypoints) {
       EXPECT_GE(kp.x, 0);
       EXPECT_LT(kp.x, 640);
+      EXPECT_GE(kp.y, 0);
+      EXPECT_LT(kp.y, 480);
+      if (detector == "fast_brief") {
+        // Outside the border, angle in [0, 360), the patch's diameter at its level.
+        EXPECT_GE(kp.x, 19 * 0.99);
+        EXPECT_LE(kp.x, 640 - 19);
+        EXPECT_GE(kp.angle, 0);
+        EXPECT_LT(kp.angle, 360);
+        EXPECT_GE(kp.octave, 0);
+        EXPECT_LT(kp.octave, 5);
+        EXPECT_NEAR(kp.size, 31 * std::pow(1.3, kp.octave), 1e-3);
+      }
     }
   }
+}
+
+// FNV-1a of the 1024 bytes of the pattern as first drawn (2026-12-21).
+constexpr std::uint64_t kFastBriefPatternHash = 0x90d92549634db429ULL;
+
+// The test pattern is part of the map format: landmarks stored with fast_brief descriptors match
+// only queries described with the same pattern. Its checksum may never change.
+TEST(FastBrief, ThePatternIsFixedAndInsideThePatch) {
+  const auto& p = internal::FastBriefPattern();
+  ASSERT_EQ(p.size(), 256u * 4);
+  std::uint64_t hash = 1469598103934665603ULL;  // FNV-1a
+  for (std::int8_t v : p) {
+    EXPECT_LE(std::abs(v), 13);
+    hash = (hash ^ static_cast<std::uint8_t>(v)) * 1099511628211ULL;
+  }
+  for (std::size_t i = 0; i < p.size(); i += 4) {
+    EXPECT_LE(p[i] * p[i] + p[i + 1] * p[i + 1], 169);
+    EXPECT_FALSE(p[i] == p[i + 2] && p[i + 1] == p[i + 3]) << "test " << i / 4 << " compares a pixel with itself";
+  }
+  EXPECT_EQ(hash, kFastBriefPatternHash) << "the fast_brief pattern changed: stored maps no longer match";
+}
+
+// Rotation invariance: the image turned by 90 degrees (an exact pixel permutation) gives the
+// same corners, turned, and their descriptors match the originals'.
+TEST(FastBrief, DescriptorsSurviveARotationOfTheImage) {
+  const GrayImage image = TexturedImage();
+  GrayImage turned;
+  turned.width = image.height;
+  turned.height = image.width;
+  turned.pixels.resize(image.pixels.size());
+  // turned(u', v') = image(u, v) with u' = H - 1 - v, v' = u (90 degrees clockwise).
+  for (int v = 0; v < image.height; ++v)
+    for (int u = 0; u < image.width; ++u)
+      turned.pixels[static_cast<std::size_t>(u) * turned.width + (image.height - 1 - v)] =
+          image.pixels[static_cast<std::size_t>(v) * image.width + u];
+  FeatureOptions options;
+  options.detector = "fast_brief";
+  options.max_features = 400;
+  options.grid_cols = options.grid_rows = 0;
+  options.pyramid_levels = 1;
+  const FeatureExtractor extractor(options);
+  CameraFrame a, b;
+  a.camera = b.camera = "cam";
+  std::string error;
+  ASSERT_TRUE(extractor.Extract(image, &a, &error)) << error;
+  ASSERT_TRUE(extractor.Extract(turned, &b, &error)) << error;
+  int pairs = 0, matched = 0, unrelated = 0, unrelated_close = 0;
+  for (std::size_t i = 0; i < a.keypoints.size(); ++i) {
+    const double u = image.height - 1 - a.keypoints[i].y, v = a.keypoints[i].x;
+    for (std::size_t j = 0; j < b.keypoints.size(); ++j) {
+      const int d = HammingDistance(&a.descriptors[i * 32], &b.descriptors[j * 32], 32);
+      if (std::hypot(b.keypoints[j].x - u, b.keypoints[j].y - v) < 0.5) {
+        ++pairs;
+        matched += d < 40;
+      } else if (j % 37 == i % 37) {  // a sample of unrelated pairs
+        ++unrelated;
+        unrelated_close += d < 40;
+      }
+    }
+  }
+  ASSERT_GT(pairs, 100);
+  EXPECT_GT(matched, 0.8 * pairs) << matched << " of " << pairs;
+  // The image's rectangles repeat their corners, so a few unrelated corners look alike; far fewer.
+  EXPECT_LT(unrelated_close, 0.05 * unrelated) << unrelated_close << " of " << unrelated;
+  std::printf("rotated 90 deg: %d of %d corner pairs match (Hamming < 40), %d of %d unrelated pairs\n", matched, pairs,
+              unrelated_close, unrelated);
 }
 
 TEST(FeatureExtractor, RejectsBadInputsWithAMessage) {
@@ -107,6 +189,7 @@ TEST(FeatureExtractor, GridSpreadsTheKeypointsOverTheImage) {
   // Both grid sizes or none.
   FeatureOptions half;
   half.grid_cols = 4;
+  half.grid_rows = 0;
   std::string error;
   EXPECT_FALSE(half.IsValid(&error));
   EXPECT_EQ(error.rfind("grid_cols", 0), 0u) << error;

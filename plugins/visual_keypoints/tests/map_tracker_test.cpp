@@ -68,6 +68,62 @@ TEST(MapTracker, LocalizesASurroundRigFromAnOffsetPrior) {
   EXPECT_EQ(cams.size(), 4u);
 }
 
+TEST(MapTracker, PriorChi2IsTheMahalanobisDistanceUnderBothCovariances) {
+  PoseWithCovariance prior;
+  prior.pose = Pose::FromXYZYaw(10, 5, 0, 0.5);
+  prior.covariance = Matrix6d::Identity() * 0.01;  // 0.1 m, 0.1 rad
+  // 0.3 m along the prior's body x: (0.3 / 0.1)^2 = 9 without the pose's own uncertainty.
+  const Pose tracked = prior.pose.Boxplus((Vector6d() << 0.3, 0, 0, 0, 0, 0).finished());
+  EXPECT_NEAR(PriorChi2(tracked, Matrix6d::Zero(), prior, 10.0), 9.0, 1e-9);
+  // Information 300 per unit: covariance (300 / 3)^-1 = 0.01 more, so 0.09 / 0.02 = 4.5.
+  EXPECT_NEAR(PriorChi2(tracked, Matrix6d::Identity() * 300, prior, 3.0), 4.5, 1e-9);
+  // The same step in the map frame's x is not along the body's x (yaw 0.5): same distance here
+  // (isotropic), but a covariance narrow across the body tells them apart.
+  prior.covariance.diagonal() << 0.01, 1e-4, 0.01, 0.01, 0.01, 0.01;
+  const Pose sideways = prior.pose.Boxplus((Vector6d() << 0, 0.03, 0, 0, 0, 0).finished());
+  EXPECT_NEAR(PriorChi2(sideways, Matrix6d::Zero(), prior, 10.0), 9.0, 1e-6);
+  EXPECT_NEAR(PriorChi2(tracked, Matrix6d::Zero(), prior, 10.0), 9.0, 1e-6);
+}
+
+// The sanity check refuses a tracked pose too far from the prior (here: any step, with a bound of
+// ~0), says why, and leaves the prior and no information; off (0), the same frame is accepted.
+TEST(MapTracker, RefusesAPoseFarFromThePriorAndSaysWhy) {
+  const auto scene = TrackerScene();
+  const auto prior = Prior(scene.truth, 0.5, 2.0 * M_PI / 180.0);
+  TrackerOptions strict;
+  strict.max_prior_chi2 = 1e-6;
+  const TrackingSummary refused =
+      MapTracker(strict, Cameras(scene.rig)).Track(scene.frame_ptrs, scene.camera_of_frame, prior, scene.landmarks);
+  EXPECT_FALSE(refused.success);
+  EXPECT_EQ(refused.reason.rfind("the tracked pose disagrees with the prior: chi2 ", 0), 0u) << refused.reason;
+  EXPECT_NE(refused.reason.find(" m, "), std::string::npos) << refused.reason;
+  EXPECT_GT(refused.prior_chi2, 1e-6);
+  EXPECT_GT(refused.inliers, 300);  // the pose itself was found
+  EXPECT_TRUE(refused.T_MB.isApprox(prior.pose));
+  EXPECT_TRUE(refused.information.isZero());
+  TrackerOptions off;
+  off.max_prior_chi2 = 0;
+  const TrackingSummary accepted =
+      MapTracker(off, Cameras(scene.rig)).Track(scene.frame_ptrs, scene.camera_of_frame, prior, scene.landmarks);
+  EXPECT_TRUE(accepted.success) << accepted.reason;
+  EXPECT_EQ(accepted.prior_chi2, 0.0);
+  // The default bound accepts it: the prior's covariance covers its offset.
+  const TrackingSummary by_default = MapTracker(TrackerOptions(), Cameras(scene.rig))
+                                         .Track(scene.frame_ptrs, scene.camera_of_frame, prior, scene.landmarks);
+  EXPECT_TRUE(by_default.success) << by_default.reason;
+  EXPECT_GT(by_default.prior_chi2, 0.0);
+  EXPECT_LT(by_default.prior_chi2, TrackerOptions().max_prior_chi2);
+  TrackerOptions bad;
+  bad.max_prior_chi2 = -1;
+  std::string error;
+  EXPECT_FALSE(bad.IsValid(&error));
+  EXPECT_EQ(error.rfind("max_prior_chi2", 0), 0u) << error;
+  bad = TrackerOptions();
+  bad.information_scale = 0.5;
+  EXPECT_FALSE(bad.IsValid(&error));
+  EXPECT_EQ(error.rfind("information_scale", 0), 0u) << error;
+}
+
 TEST(MapTracker, RansacRejectsWrongLandmarkPositions) {
   const auto scene = TrackerScene();
   // Move 30 % of the map landmarks by metres: their matches must become outliers, the pose stay.

@@ -64,7 +64,7 @@ TEST(VisualKeypointsPlugin, ConfigureRejectsBadGraphCostAndThreads) {
       {"vk:\n  graph:\n    pose_min_inliers: -1\n", "pose_min_inliers"},
       {"vk:\n  graph:\n    factor_per_camera: 20\n", "factor_per_camera"},
       {"vk:\n  extraction_threads: 0\n", "extraction_threads"},
-      {"vk:\n  features:\n    grid_cols: 4\n", "grid_cols"},
+      {"vk:\n  features:\n    grid_cols: 4\n    grid_rows: 0\n", "grid_cols"},
       {"vk:\n  features:\n    grid_cols: 40\n    grid_rows: 40\n    max_features: 1000\n", "grid_cols"},
   };
   for (const auto& c : cases) {

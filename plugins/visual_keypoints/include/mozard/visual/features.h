@@ -1,6 +1,6 @@
 #pragma once
-/// \file Keypoints with binary descriptors: OpenCV ORB (default) or BRISK on grey images, and the
-/// Hamming distance the matchers use.
+/// \file Keypoints with binary descriptors on grey images: OpenCV's ORB (default), the plugin's own
+/// `fast_brief` (FAST on a pyramid, steered BRIEF) or BRISK; and the Hamming distance the matchers use.
 
 #include <algorithm>
 #include <cstdint>
@@ -16,15 +16,20 @@ class Section;
 namespace mozard::visual {
 
 struct FeatureOptions {
-  std::string detector = "orb";  ///< "orb" or "brisk"
-  int max_features = 1000;       ///< per image (ORB: nfeatures; BRISK: strongest kept)
-  int pyramid_levels = 5;        ///< ORB levels (BRISK: octaves = levels / 2)
-  double scale_factor = 1.3;     ///< ORB pyramid scale (5 levels x 1.3: a 2.9x scale range)
-  int fast_threshold = 20;       ///< ORB FAST threshold / BRISK AGAST threshold
-  int edge_threshold = 19;       ///< ORB border without features [px]
-  /// Spread over the image: with both > 0, the detector keeps 4 x max_features candidates and
-  /// each of the grid_cols x grid_rows cells of the image keeps its strongest share of
-  /// max_features (the rest filled with the strongest leftovers); 0 x 0: the detector's own choice.
+  /// "orb" (OpenCV's ORB), "fast_brief" (FAST corners on a pyramid, intensity-centroid
+  /// orientation, 256 steered BRIEF tests; ~35 % less CPU on KITTI images: docs/visual.md) or
+  /// "brisk". A map's landmarks carry the descriptors of the detector that built it: localize
+  /// with the same one.
+  std::string detector = "orb";
+  int max_features = 1000;       ///< per image (BRISK: strongest kept)
+  int pyramid_levels = 5;        ///< pyramid levels (BRISK: octaves = levels / 2)
+  double scale_factor = 1.3;     ///< pyramid scale (5 levels x 1.3: a 2.9x scale range)
+  int fast_threshold = 20;       ///< FAST threshold / BRISK AGAST threshold
+  int edge_threshold = 19;       ///< border without features [px]
+  /// Spread over the image: with both > 0, each of the grid_cols x grid_rows cells of the image
+  /// (fast_brief: of each pyramid level) keeps its strongest share of max_features, the rest
+  /// filled with the strongest leftovers (ORB: from 4 x max_features candidates); 0 x 0: the
+  /// strongest corners wherever they are.
   int grid_cols = 0;
   int grid_rows = 0;
 

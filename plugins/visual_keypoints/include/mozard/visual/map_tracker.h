@@ -36,6 +36,15 @@ struct TrackerOptions {
   int seed_landmarks = 400;       ///< landmarks matched with the prior's windows for a first pose
   double refined_window_px = 6.0;   ///< window radius around projections with the seed pose [px]
   int min_inliers = 10;           ///< success criterion (the paper: 10)
+  /// Sanity check against the prior: the tracked pose is refused when its squared Mahalanobis
+  /// distance from the prior, under the prior's covariance plus the pose's own (the inverse of
+  /// its information, inflated by `information_scale`), exceeds this (6 dof; 22.46 = chi2 at
+  /// 0.999). A pose a few consistent matches around a wrong seed support, drifting away from
+  /// the odometry, is refused instead of confirming itself; 0 turns the check off.
+  double max_prior_chi2 = 22.46;
+  /// The tracked pose's covariance in the check = (information / this)^-1: the information from
+  /// pixel_sigma is optimistic (correlated errors, landmark positions taken as exact).
+  double information_scale = 10.0;
 
   bool IsValid(std::string* error) const;
 };
@@ -60,6 +69,7 @@ struct TrackingSummary {
   int ransac_iterations = 0;
   bool seeded = false;   ///< the seed stage found a pose (small windows for all landmarks)
   double final_rms_px = 0.0;  ///< RMS reprojection error of the inliers [px]
+  double prior_chi2 = 0.0;    ///< squared Mahalanobis distance of the tracked pose from the prior
   /// Information of T_MB (pose.h's [rho phi] convention) from all inliers at the estimate: the
   /// Huber-weighted Gauss-Newton Hessian of their reprojection errors / pixel_sigma^2, i.e. the
   /// landmarks marginalized (they are fixed map points). Zero when not successful.
@@ -70,6 +80,13 @@ struct TrackingSummary {
   std::vector<LandmarkMatch> inlier_matches;  ///< the inliers
   std::string BriefReport() const;
 };
+
+/// The tracker's sanity check: squared Mahalanobis distance of `tracked` from `prior` (pose.h's
+/// body-frame convention) under the prior's covariance plus (information / information_scale)^-1
+/// (left out when the information is not positive definite); 0 when the sum is not positive
+/// definite.
+double PriorChi2(const Pose& tracked, const Matrix6d& information, const PoseWithCovariance& prior,
+                 double information_scale);
 
 /// Tracks one rig frame against map landmarks. Stateless between frames; thread-compatible.
 class MapTracker {
