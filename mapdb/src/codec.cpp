@@ -368,12 +368,14 @@ std::vector<std::uint8_t> EncodePointsV1(const CurbPoints& p) {
   return w.Take();
 }
 
-// Landmark: u8 format, u8 x3 pad, f64 x3 position, u16 descriptor_bytes, u16 n_descriptors,
-// n * descriptor_bytes bytes. The observation count is a column (it changes on re-observation).
+// Landmark: u8 format, u8 descriptor kind (0 in maps before 2026-12-21: the byte was padding),
+// u8 x2 pad, f64 x3 position, u16 descriptor_bytes, u16 n_descriptors, n * descriptor_bytes
+// bytes. The observation count is a column (it changes on re-observation).
 std::vector<std::uint8_t> EncodeLandmark(const VisualLandmark& l) {
   ByteWriter w;
   w.Put<std::uint8_t>(kFormat);
-  for (int i = 0; i < 3; ++i) w.Put<std::uint8_t>(0);
+  w.Put<std::uint8_t>(static_cast<std::uint8_t>(l.descriptor_kind));
+  for (int i = 0; i < 2; ++i) w.Put<std::uint8_t>(0);
   for (int i = 0; i < 3; ++i) w.Put<double>(l.position[i]);
   const std::size_t db = static_cast<std::size_t>(l.descriptor_bytes);
   w.Put<std::uint16_t>(static_cast<std::uint16_t>(db));
@@ -384,11 +386,13 @@ std::vector<std::uint8_t> EncodeLandmark(const VisualLandmark& l) {
 
 bool DecodeLandmark(const std::uint8_t* data, std::size_t size, VisualLandmark* l) {
   ByteReader r(data, size);
-  std::uint8_t format = 0, pad = 0;
+  std::uint8_t format = 0, kind = 0, pad = 0;
   std::uint16_t db = 0, n = 0;
-  if (!r.Get(&format) || format != kFormat || !r.Get(&pad) || !r.Get(&pad) || !r.Get(&pad)) {
+  if (!r.Get(&format) || format != kFormat || !r.Get(&kind) || !r.Get(&pad) || !r.Get(&pad)) {
     return false;
   }
+  // A kind this build does not know (a newer writer) stays as it is: it matches no known kind.
+  l->descriptor_kind = static_cast<DescriptorKind>(kind);
   for (int i = 0; i < 3; ++i) {
     if (!r.Get(&l->position[i])) return false;
   }

@@ -127,6 +127,35 @@ TEST(Codec, OldFormatPayloadsStillDecode) {
   EXPECT_EQ(dp.points, p.points);
 }
 
+// The landmark's descriptor kind lives in what was the first padding byte: payloads written
+// before it (a zero there) read as kUnknown, new ones keep their kind.
+TEST(Codec, LandmarksKeepTheirDescriptorKindAndOldPayloadsReadAsUnknown) {
+  VisualLandmark l;
+  l.position = {1.5, -2.25, 3.0};
+  l.descriptor_bytes = 32;
+  l.descriptors.assign(64, 0xA5);
+  for (DescriptorKind kind : {DescriptorKind::kOrb, DescriptorKind::kBrisk, DescriptorKind::kFastBrief,
+                              DescriptorKind::kUnknown}) {
+    l.descriptor_kind = kind;
+    const auto bytes = internal::EncodeLandmark(l);
+    VisualLandmark d;
+    ASSERT_TRUE(internal::DecodeLandmark(bytes.data(), bytes.size(), &d));
+    EXPECT_EQ(d.descriptor_kind, kind);
+    EXPECT_EQ(d.descriptors, l.descriptors);
+    EXPECT_EQ(d.position, l.position);
+  }
+  l.descriptor_kind = DescriptorKind::kFastBrief;
+  auto old = internal::EncodeLandmark(l);
+  ASSERT_EQ(old[1], 3);
+  old[1] = 0;  // as written before 2026-12-21
+  VisualLandmark d;
+  ASSERT_TRUE(internal::DecodeLandmark(old.data(), old.size(), &d));
+  EXPECT_EQ(d.descriptor_kind, DescriptorKind::kUnknown);
+  EXPECT_FALSE(DescriptorKindsComparable(DescriptorKind::kOrb, DescriptorKind::kFastBrief));
+  EXPECT_TRUE(DescriptorKindsComparable(DescriptorKind::kUnknown, DescriptorKind::kFastBrief));
+  EXPECT_TRUE(DescriptorKindsComparable(DescriptorKind::kOrb, DescriptorKind::kOrb));
+}
+
 TEST(Codec, CorruptPayloadsAreRejectedNotRead) {
   std::mt19937_64 rng(11);
   const CurbSpline s = RandomSpline(rng, 10, 10, 7, 20.0);

@@ -134,6 +134,9 @@ bool FeatureExtractor::Extract(const GrayImage& image, CameraFrame* frame, std::
     *error = "camera '" + frame->camera + "': feature extraction failed: " + e.what();
     return false;
   }
+  frame->descriptor_kind = impl_->fast_brief                     ? DescriptorKind::kFastBrief
+                           : impl_->options.detector == "brisk" ? DescriptorKind::kBrisk
+                                                                : DescriptorKind::kOrb;
   frame->keypoints.clear();
   frame->keypoints.reserve(keypoints.size());
   for (const auto& k : keypoints)

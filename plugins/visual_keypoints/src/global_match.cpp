@@ -87,7 +87,9 @@ GlobalMatchResult MatchWithoutPose(const GlobalMatchOptions& o, const MapTracker
       int best = 1 << 20, second = 1 << 20, best_l = -1;
       for (size_t l = 0; l < landmarks.size(); ++l) {
         const VisualLandmark& lm = landmarks[l];
-        if (lm.descriptor_bytes != bytes || lm.descriptors.empty()) continue;
+        if (lm.descriptor_bytes != bytes || lm.descriptors.empty() ||
+            !DescriptorKindsComparable(lm.descriptor_kind, frame.descriptor_kind))
+          continue;
         const int dist = MinHammingDistance(
             d, lm.descriptors.data(), static_cast<int>(lm.descriptors.size()) / bytes, bytes);
         if (dist < best) {

@@ -85,7 +85,9 @@ int MatchViews(const View& a, const View& b, const std::vector<Camera>& cameras,
   const double f = cameras[a.camera].model().fx;
   const double threshold = o.epipolar_threshold_px / f;
   const int bytes = a.keypoints->descriptor_bytes;
-  if (bytes != b.keypoints->descriptor_bytes || bytes <= 0) return 0;
+  if (bytes != b.keypoints->descriptor_bytes || bytes <= 0 ||
+      !DescriptorKindsComparable(a.keypoints->descriptor_kind, b.keypoints->descriptor_kind))
+    return 0;
   const int na = static_cast<int>(a.bearings.size()), nb = static_cast<int>(b.bearings.size());
   std::vector<int> best_b(na, -1), best_a_dist(nb, 1 << 20), best_a(nb, -1);
   std::vector<int> best_b_dist(na, 1 << 20);
@@ -341,6 +343,7 @@ std::vector<BuiltLandmark> LandmarkMapBuilder::Build(const std::vector<MapBuildF
     BuiltLandmark b;
     b.landmark.position = p;
     b.landmark.descriptor_bytes = bytes;
+    b.landmark.descriptor_kind = views[obs[medoid].view].keypoints->descriptor_kind;
     b.landmark.descriptors.assign(desc(obs[medoid]), desc(obs[medoid]) + bytes);
     b.landmark.observation_count = static_cast<int>(obs.size());
     b.frame = views[obs[0].view].frame;
@@ -393,6 +396,7 @@ std::vector<int> LandmarkMapBuilder::FindReobservations(const std::vector<BuiltL
           for (int e : it->second) {
             const VisualLandmark& ex = existing[e];
             if (taken[e] || ex.descriptor_bytes != lm.descriptor_bytes ||
+                !DescriptorKindsComparable(ex.descriptor_kind, lm.descriptor_kind) ||
                 (ex.position - lm.position).norm() > options_.merge_distance_m)
               continue;
             const int bytes = ex.descriptor_bytes;

@@ -258,7 +258,9 @@ void MatchLandmarks(const TrackerOptions& o, const std::vector<Camera>& cameras,
     best_for_keypoint.assign(frame.keypoints.size(), {-1, -1, 1 << 20});
     for (size_t l = 0; l < landmarks.size(); l += stride) {
       const VisualLandmark& lm = landmarks[l];
-      if (lm.descriptor_bytes != bytes || lm.descriptors.empty()) continue;
+      if (lm.descriptor_bytes != bytes || lm.descriptors.empty() ||
+          !DescriptorKindsComparable(lm.descriptor_kind, frame.descriptor_kind))
+        continue;
       const Eigen::Vector3d& p_B = p_B_of[l];
       const Eigen::Vector3d p_C = R_CB * p_B + t_CB;
       if (p_C.z() <= 0.1 || p_C.squaredNorm() > range2) continue;
@@ -475,6 +477,27 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
   if (landmarks.empty()) {
     summary.reason = "no map landmarks near the prior";
     return summary;
+  }
+  {
+    // Descriptors of another extractor never match: say so instead of "too few matches".
+    DescriptorKind frame_kind = DescriptorKind::kUnknown;
+    for (const CameraFrame* f : frames)
+      if (!f->keypoints.empty()) frame_kind = f->descriptor_kind;
+    DescriptorKind other = DescriptorKind::kUnknown;
+    bool any_comparable = false;
+    for (const VisualLandmark& lm : landmarks) {
+      if (DescriptorKindsComparable(lm.descriptor_kind, frame_kind)) {
+        any_comparable = true;
+        break;
+      }
+      other = lm.descriptor_kind;
+    }
+    if (!any_comparable) {
+      summary.reason = std::string("the map's landmarks near the prior hold '") + DescriptorKindName(other) +
+                       "' descriptors, the frames '" + DescriptorKindName(frame_kind) +
+                       "' ones (features.detector): localize with the detector that built the map";
+      return summary;
+    }
   }
   const internal::StageClock match_clock;
   std::vector<Pose> T_CB(cameras_.size());

@@ -124,6 +124,40 @@ TEST(MapTracker, RefusesAPoseFarFromThePriorAndSaysWhy) {
   EXPECT_EQ(error.rfind("information_scale", 0), 0u) << error;
 }
 
+// Landmarks described by another extractor are never matched, and the reason says so.
+TEST(MapTracker, LandmarksOfAnotherDescriptorKindAreNotMatchedAndTheReasonSaysSo) {
+  auto scene = TrackerScene();
+  const auto prior = Prior(scene.truth, 0.5, 2.0 * M_PI / 180.0);
+  const MapTracker tracker(TrackerOptions(), Cameras(scene.rig));
+  std::vector<CameraFrame> frames;
+  for (const CameraFrame* f : scene.frame_ptrs) frames.push_back(*f);
+  std::vector<const CameraFrame*> ptrs;
+  for (auto& f : frames) {
+    f.descriptor_kind = DescriptorKind::kFastBrief;
+    ptrs.push_back(&f);
+  }
+  auto landmarks = scene.landmarks;
+  for (auto& l : landmarks) l.descriptor_kind = DescriptorKind::kOrb;
+  TrackingSummary s = tracker.Track(ptrs, scene.camera_of_frame, prior, landmarks);
+  EXPECT_FALSE(s.success);
+  EXPECT_EQ(s.reason,
+            "the map's landmarks near the prior hold 'orb' descriptors, the frames 'fast_brief' ones "
+            "(features.detector): localize with the detector that built the map");
+  // The same kind, or landmarks of a map that did not record it: tracked as before.
+  for (auto& l : landmarks) l.descriptor_kind = DescriptorKind::kFastBrief;
+  s = tracker.Track(ptrs, scene.camera_of_frame, prior, landmarks);
+  EXPECT_TRUE(s.success) << s.reason;
+  for (auto& l : landmarks) l.descriptor_kind = DescriptorKind::kUnknown;
+  s = tracker.Track(ptrs, scene.camera_of_frame, prior, landmarks);
+  EXPECT_TRUE(s.success) << s.reason;
+  // Half the map of another kind: only the comparable half is matched.
+  for (std::size_t i = 0; i < landmarks.size(); ++i)
+    landmarks[i].descriptor_kind = i % 2 ? DescriptorKind::kOrb : DescriptorKind::kFastBrief;
+  const TrackingSummary half = tracker.Track(ptrs, scene.camera_of_frame, prior, landmarks);
+  EXPECT_TRUE(half.success) << half.reason;
+  for (const auto& m : half.inlier_matches) EXPECT_EQ(m.landmark % 2, 0) << "an 'orb' landmark was matched";
+}
+
 TEST(MapTracker, RansacRejectsWrongLandmarkPositions) {
   const auto scene = TrackerScene();
   // Move 30 % of the map landmarks by metres: their matches must become outliers, the pose stay.

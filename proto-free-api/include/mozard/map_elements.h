@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "mozard/ids.h"
+#include "mozard/measurements.h"
 #include "mozard/pose.h"
 #include "mozard/stamp.h"
 
@@ -56,6 +57,9 @@ struct VisualLandmark {
   Eigen::Vector3d position = Eigen::Vector3d::Zero();
   int descriptor_bytes = 32;
   std::vector<std::uint8_t> descriptors;  ///< n * descriptor_bytes (n >= 1)
+  /// The extractor of the descriptors (stored in the landmark payload; kUnknown in maps made
+  /// before 2026-12-21 and for keypoints given with the frames).
+  DescriptorKind descriptor_kind = DescriptorKind::kUnknown;
   int observation_count = 0;
 };
 

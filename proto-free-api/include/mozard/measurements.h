@@ -65,6 +65,26 @@ struct GrayImage {
   bool empty() const { return pixels.empty(); }
 };
 
+/// Which extractor described a set of binary descriptors. Descriptors of two different known kinds
+/// never match (the same bytes mean different tests); kUnknown (keypoints given with the frame,
+/// maps made before the kind was stored) is comparable with any kind of the same size.
+enum class DescriptorKind : std::uint8_t { kUnknown = 0, kOrb = 1, kBrisk = 2, kFastBrief = 3 };
+
+/// The detector name of a kind ("orb", "brisk", "fast_brief", "unknown").
+inline const char* DescriptorKindName(DescriptorKind k) {
+  switch (k) {
+    case DescriptorKind::kOrb: return "orb";
+    case DescriptorKind::kBrisk: return "brisk";
+    case DescriptorKind::kFastBrief: return "fast_brief";
+    default: return "unknown";
+  }
+}
+
+/// Whether descriptors of kinds `a` and `b` can be compared (see DescriptorKind).
+inline bool DescriptorKindsComparable(DescriptorKind a, DescriptorKind b) {
+  return a == DescriptorKind::kUnknown || b == DescriptorKind::kUnknown || a == b;
+}
+
 /// One camera's frame: an image, or keypoints with binary descriptors (or both).
 struct CameraFrame {
   Stamp stamp;
@@ -73,6 +93,7 @@ struct CameraFrame {
   std::vector<Keypoint> keypoints;
   int descriptor_bytes = 0;              ///< bytes per binary descriptor (32 for ORB)
   std::vector<std::uint8_t> descriptors;  ///< keypoints.size() * descriptor_bytes, row-major
+  DescriptorKind descriptor_kind = DescriptorKind::kUnknown;  ///< set by the extractor that made them
 };
 
 }  // namespace mozard

@@ -42,7 +42,7 @@ class SessionReader;
 namespace plugin {
 
 /// Bumped when the layout of anything in this header changes (binary compatibility).
-inline constexpr int kAbiVersion = 4;  // 2: ModalityPlugin::MapBuildReport; 3: Prior's hint; 4: MapAccess::Visible
+inline constexpr int kAbiVersion = 5;  // 2: ModalityPlugin::MapBuildReport; 3: Prior's hint; 4: MapAccess::Visible; 5: DescriptorKind
 /// Bumped when the meaning of the contract changes (source compatibility).
 inline constexpr int kApiVersion = 1;
 
