@@ -300,7 +300,14 @@ LidarScene::LidarScene(const World& world, const std::vector<ParkedCar>& cars, i
                        const LidarOptions& options)
     : world_(world), options_(options) {
   for (const Building& b : world.buildings) {
+    if (!b.ExistsIn(session)) continue;  // demolished
     Prism p = Prism::Polygon({b.footprint.begin(), b.footprint.end()}, b.ground_z - 5, b.ground_z + b.height);
+    p.reflectivity = kFacade;
+    prisms_.push_back(p);
+  }
+  for (const SiteStructure& st : world.structures) {  // hoardings and site cabins
+    if (!st.ExistsIn(session)) continue;
+    Prism p = Prism::Polygon({st.footprint.begin(), st.footprint.end()}, st.ground_z - 0.5, st.ground_z + st.height);
     p.reflectivity = kFacade;
     prisms_.push_back(p);
   }

@@ -25,7 +25,8 @@ enum Stream : std::uint64_t {
   kWorldStream = 1, kLandmarkStream, kSessionStream, kParkingStream, kCameraStream, kLidarStream,
   kOdometryStream, kGnssStream, kRtkStream, kDescriptorStream, kVisibilityStream,
   // Added later: their own streams, so the outputs of the streams above stay as they were.
-  kFurnitureStream, kScanStream
+  kFurnitureStream, kScanStream,
+  kSiteStream  // hoardings, site cabins and demolitions (issue 15)
 };
 
 class Random {

@@ -31,14 +31,25 @@ constexpr double kDeg = M_PI / 180.0;
 /// Occluders of one session, indexed for ray casting.
 class Occluders {
  public:
-  Occluders(const World& world, const std::vector<ParkedCar>& cars) : world_(world), cars_(cars) {
+  Occluders(const World& world, const std::vector<ParkedCar>& cars, int session)
+      : world_(world), cars_(cars) {
     for (const Building& b : world.buildings) {
+      if (!b.ExistsIn(session)) continue;  // demolished
       Eigen::Vector2d lo = b.footprint[0], hi = b.footprint[0];
       for (const auto& c : b.footprint) {
         lo = lo.cwiseMin(c);
         hi = hi.cwiseMax(c);
       }
       buildings_.Insert(b.id, lo, hi);
+    }
+    for (const SiteStructure& st : world.structures) {  // hoardings and site cabins
+      if (!st.ExistsIn(session)) continue;
+      Eigen::Vector2d lo = st.footprint[0], hi = st.footprint[0];
+      for (const auto& c : st.footprint) {
+        lo = lo.cwiseMin(c);
+        hi = hi.cwiseMax(c);
+      }
+      structures_.Insert(st.id, lo, hi);
     }
     for (int i = 0; i < static_cast<int>(world.trees.size()); ++i) {
       const Tree& t = world.trees[i];
@@ -78,6 +89,14 @@ class Occluders {
           internal::HeightOverlap(a.z(), b.z(), t0, t1, bd.ground_z - 5, bd.ground_z + bd.height))
         return true;
     }
+    Query(structures_, a, b);
+    for (int i : scratch_) {
+      const SiteStructure& st = world_.structures[i];
+      double t0 = 0, t1 = 0;
+      if (internal::ClipSegment(a.head<2>(), b.head<2>(), st.footprint, &t0, &t1) && t1 - t0 > 1e-9 &&
+          internal::HeightOverlap(a.z(), b.z(), t0, t1, st.ground_z - 0.5, st.ground_z + st.height))
+        return true;
+    }
     Query(trees_, a, b);
     for (int i : scratch_) {
       const Tree& t = world_.trees[i];
@@ -106,7 +125,7 @@ class Occluders {
   const World& world_;
   const std::vector<ParkedCar>& cars_;
   std::vector<std::array<Eigen::Vector2d, 4>> car_boxes_;
-  internal::Grid buildings_{20}, trees_{20}, cars_grid_{20};
+  internal::Grid buildings_{20}, structures_{20}, trees_{20}, cars_grid_{20};
   mutable std::vector<int> scratch_;
 };
 
@@ -184,7 +203,7 @@ class SessionSimulator {
  public:
   SessionSimulator(const City& city, const SessionPlan& plan, int threads)
       : city_(city), world_(city.world), plan_(plan), noise_(city.options.noise), threads_(threads),
-        occluders_(world_, plan.parked_cars), appearance_(SessionAppearance(city, plan)),
+        occluders_(world_, plan.parked_cars, plan.number), appearance_(SessionAppearance(city, plan)),
         camera_rng_(city.options.seed, internal::kCameraStream, plan.number),
         lidar_rng_(city.options.seed, internal::kLidarStream, plan.number),
         odo_rng_(city.options.seed, internal::kOdometryStream, plan.number),
@@ -548,6 +567,9 @@ class SessionSimulator {
       Eigen::Vector2d uv;
       if (!Project(cam, T_CM * lm.position, max_theta, &uv)) continue;
       if (!camera_rng_.Chance(p_detect)) continue;
+      // A demolished building's landmarks went with it (tested after the draw above, like an
+      // occlusion, so the camera stream of sessions without a demolition stays as it was).
+      if (lm.building >= 0 && !world_.buildings[lm.building].ExistsIn(plan_.number)) continue;
       if (occluders_.Blocked(center, lm.position)) continue;
       uv += Eigen::Vector2d(camera_rng_.Normal(noise_.pixel_sigma), camera_rng_.Normal(noise_.pixel_sigma));
       if (uv.x() < 0 || uv.y() < 0 || uv.x() > cam.width - 1 || uv.y() > cam.height - 1) continue;

@@ -109,7 +109,7 @@ class WorldBuilder {
  public:
   WorldBuilder(std::uint64_t seed, double km, int sessions)
       : km_(km), sessions_(sessions), rng_(seed, kWorldStream), lm_rng_(seed, kLandmarkStream),
-        furniture_rng_(seed, kFurnitureStream) {
+        furniture_rng_(seed, kFurnitureStream), site_rng_(seed, kSiteStream) {
     world_.seed = seed;
   }
 
@@ -127,6 +127,7 @@ class WorldBuilder {
     BuildTrees();
     BuildPolesAndMarkings();
     BuildStreetFurniture();
+    BuildSites();
     return std::move(world_);
   }
 
@@ -857,6 +858,117 @@ class WorldBuilder {
     }
   }
 
+
+  // ---- construction sites and demolitions (issue 15) -----------------------------------------
+  // Added last, from their own random stream: the objects above (and session 1, which no change
+  // reaches) stay as they were. A curb change is a site: it is fenced off with a hoarding and
+  // may have a site cabin; a demolished building leaves a fenced gap.
+  static constexpr double kPanelLength = 3.5;     // a hoarding panel [m]
+  static constexpr double kPanelThickness = 0.1;  // [m]
+
+  /// A hoarding along the trunk from s0 to s1, `lateral` metres from the centre line on `side`.
+  void AddTrunkHoarding(int side, double s0, double s1, double lateral, double height, int session,
+                        int change, int building) {
+    const int panels = std::max(1, static_cast<int>(std::ceil((s1 - s0) / kPanelLength)));
+    for (int k = 0; k < panels; ++k) {
+      const double a = s0 + (s1 - s0) * k / panels, b = s0 + (s1 - s0) * (k + 1) / panels;
+      AddPanel(TrunkPoint(a, side * lateral), TrunkPoint(b, side * lateral), height, session, change,
+               building);
+    }
+  }
+  /// One panel from p to q (its centre line), kPanelThickness thick.
+  void AddPanel(const Eigen::Vector2d& p, const Eigen::Vector2d& q, double height, int session,
+                int change, int building) {
+    const Eigen::Vector2d e = (q - p).normalized();
+    const Eigen::Vector2d n = LeftNormal(e) * (kPanelThickness / 2);
+    AddStructure("hoarding", {p - n, q - n, q + n, p + n}, height, session, change, building);
+  }
+  void AddStructure(const char* kind, const std::array<Eigen::Vector2d, 4>& ccw, double height,
+                    int session, int change, int building) {
+    SiteStructure st;
+    st.id = static_cast<int>(world_.structures.size());
+    st.kind = kind;
+    st.footprint = ccw;
+    const Eigen::Vector2d c = (ccw[0] + ccw[2]) / 2;
+    st.ground_z = world_.terrain.Height(c.x(), c.y());
+    st.height = height;
+    st.first_session = session;
+    st.change = change;
+    st.building = building;
+    world_.structures.push_back(st);
+  }
+  /// True when the quad is clear of every building, pole and tree trunk by `clearance`.
+  bool QuadClearOfObjects(const std::array<Eigen::Vector2d, 4>& quad, double clearance) const {
+    const Eigen::Vector2d c = (quad[0] + quad[2]) / 2;
+    std::vector<int> near;
+    building_index_.Query(c - Eigen::Vector2d(60, 60), c + Eigen::Vector2d(60, 60), &near);
+    for (int i : near)
+      if (internal::QuadsOverlap(quad, world_.buildings[i].footprint, clearance)) return false;
+    const double reach = (quad[0] - c).norm() + clearance;
+    for (const Pole& p : world_.poles)
+      if ((p.base.head<2>() - c).norm() < reach + p.radius) return false;
+    return true;
+  }
+
+  void BuildSites() {
+    Random& rng = site_rng_;
+    // Hoardings: 2-2.5 m high panels fencing the site behind the curb's stretch, 0.5-1 m behind
+    // the curb of the session the change begins (the moved curb, or the removed one's line),
+    // never reaching the facades (8.5 m from the centre line at the nearest).
+    for (int ci = 0; ci < static_cast<int>(world_.changes.size()); ++ci) {
+      const ConstructionChange& change = world_.changes[ci];
+      const Curb& old = world_.curbs[change.removed_curb];
+      double curb_lateral = kTrunkHalfWidth;
+      if (change.added_curb >= 0) {
+        const Curb& moved = world_.curbs[change.added_curb];
+        const Eigen::Vector3d& mid = moved.points[moved.points.size() / 2];
+        Eigen::Vector2d p, t;
+        world_.trunk.At((moved.s_begin + moved.s_end) / 2, &p, &t);
+        curb_lateral = std::abs((mid.head<2>() - p).dot(LeftNormal(t)));
+      }
+      const double lateral =
+          std::min(curb_lateral + rng.Uniform(0.5, 1.0), kTrunkHalfWidth + 2.9 - kPanelThickness);
+      const double height = rng.Uniform(2.0, 2.5);
+      AddTrunkHoarding(old.trunk_side, old.s_begin, old.s_end, lateral, height, change.session, ci, -1);
+      // A site cabin (a 20-foot container, 6.06 x 2.44 x 2.59 m) behind the hoarding, where it
+      // fits (clear of buildings, poles and tree trunks): at the middle of the site, else a quarter in.
+      const bool cabin = rng.Chance(0.5);
+      for (double f : {0.5, 0.25, 0.75}) {
+        if (!cabin) break;
+        const double s = old.s_begin + f * (old.s_end - old.s_begin);
+        const double l0 = lateral + 0.3, l1 = l0 + 2.44;
+        const int side = old.trunk_side;
+        std::array<Eigen::Vector2d, 4> quad = {TrunkPoint(s - 3.03, side * l0), TrunkPoint(s + 3.03, side * l0),
+                                               TrunkPoint(s + 3.03, side * l1), TrunkPoint(s - 3.03, side * l1)};
+        if (side < 0) std::swap(quad[1], quad[3]);  // counter-clockwise
+        if (!QuadClearOfObjects(quad, 0.3)) continue;  // (tree trunks are poles)
+        AddStructure("site_cabin", quad, 2.59, change.session, ci, -1);
+        break;
+      }
+    }
+    // Demolitions: as many as curb changes (round(km / 1.5), at least 1 with 2+ sessions), each
+    // a building gone from a session 2..N on; its former street front is fenced with a hoarding
+    // 0.5 m in front of where the facade stood.
+    const int n_demolitions =
+        sessions_ >= 2 && !world_.buildings.empty() ? std::max(1, static_cast<int>(std::lround(km_ / 1.5))) : 0;
+    for (int k = 0, attempts = 0; k < n_demolitions && attempts < 100; ++attempts) {
+      Building& b = world_.buildings[rng.Index(static_cast<int>(world_.buildings.size()))];
+      if (b.last_session >= 0) continue;
+      const int session = 2 + rng.Index(sessions_ - 1);
+      b.last_session = session - 1;
+      const Eigen::Vector2d a = b.footprint[0], c = b.footprint[1];
+      const Eigen::Vector2d e = (c - a).normalized();
+      const Eigen::Vector2d out(e.y(), -e.x());  // right of a CCW edge: towards the road
+      const double height = rng.Uniform(2.0, 2.5);
+      const double width = (c - a).norm();
+      const int panels = std::max(1, static_cast<int>(std::ceil(width / kPanelLength)));
+      for (int i = 0; i < panels; ++i)
+        AddPanel(a + e * (width * i / panels) + out * 0.5, a + e * (width * (i + 1) / panels) + out * 0.5,
+                 height, session, -1, b.id);
+      ++k;
+    }
+  }
+
   struct Piece {
     int side;
     double s0, s1;
@@ -873,6 +985,7 @@ class WorldBuilder {
   int sessions_;
   Random rng_, lm_rng_;
   Random furniture_rng_;  // street furniture added for the LiDAR: its own stream (issue 14)
+  Random site_rng_;       // hoardings, site cabins, demolitions: their own stream (issue 15)
   World world_;
   int rows_ = 1, roundabout_row_ = 0;
   double row_length_ = 0;

@@ -249,9 +249,19 @@ bool WriteWorldJson(const City& city, const std::string& path, std::string* erro
   for (const Building& b : w.buildings) {
     json fp = json::array();
     for (const auto& p : b.footprint) fp.push_back(P2(p));
-    buildings.push_back({{"id", b.id}, {"footprint", fp}, {"ground_z", R4(b.ground_z)}, {"height", R4(b.height)}});
+    buildings.push_back({{"id", b.id}, {"footprint", fp}, {"ground_z", R4(b.ground_z)}, {"height", R4(b.height)},
+                         {"first_session", b.first_session}, {"last_session", b.last_session}});
   }
   j["buildings"] = buildings;
+  json structures = json::array();
+  for (const SiteStructure& st : w.structures) {
+    json fp = json::array();
+    for (const auto& p : st.footprint) fp.push_back(P2(p));
+    structures.push_back({{"id", st.id}, {"kind", st.kind}, {"footprint", fp}, {"ground_z", R4(st.ground_z)},
+                          {"height", R4(st.height)}, {"first_session", st.first_session},
+                          {"last_session", st.last_session}, {"change", st.change}, {"building", st.building}});
+  }
+  j["site_structures"] = structures;
   json landmarks = json::array();
   for (const Landmark& l : w.landmarks)
     landmarks.push_back({{"id", l.id.value}, {"position", P3(l.position)}, {"normal", P3(l.normal)},

@@ -142,6 +142,68 @@ TEST(LidarScene, GroundOnTheTerrainOfTheCity) {
   }
 }
 
+TEST(LidarScene, HoardingsAppearAndDemolishedBuildingsVanishBetweenSessions) {
+  // A 3 km city with 5 sessions has its construction sites fenced and buildings demolished
+  // between sessions (world_test.cpp): the ray caster of each session sees what stands then.
+  CityOptions co;
+  co.seed = 7;
+  co.km = 3.0;
+  co.sessions = 5;
+  const City city = GenerateCity(co);
+  const World& w = city.world;
+  internal::Random rng(1);
+  auto cast = [&](const LidarScene& scene, const Eigen::Vector3d& o, const Eigen::Vector2d& d) {
+    double r = 0;
+    return scene.Cast(MakeRay(o, d, 0.0), &rng, &r, nullptr) ? r : 1e9;
+  };
+  // A level ray 1 m above the road from the centre line across each site: before the change it
+  // passes the pavement (0.1-0.15 m high) and meets the facades or nothing; from the change on
+  // it ends on the hoarding.
+  ASSERT_FALSE(w.changes.empty());
+  for (int ci = 0; ci < static_cast<int>(w.changes.size()); ++ci) {
+    const ConstructionChange& change = w.changes[ci];
+    const Curb& old = w.curbs[change.removed_curb];
+    const LidarScene before(w, {}, change.session - 1, LidarOptions());
+    const LidarScene after(w, {}, change.session, LidarOptions());
+    int on_hoarding = 0, rays = 0;
+    for (double s = old.s_begin + 2; s < old.s_end - 2; s += 3, ++rays) {
+      Eigen::Vector2d p, t;
+      w.trunk.At(s, &p, &t);
+      const Eigen::Vector2d d = old.trunk_side * Eigen::Vector2d(-t.y(), t.x());
+      const Eigen::Vector3d o(p.x(), p.y(), w.terrain.Height(p.x(), p.y()) + 1.0);
+      const double r_after = cast(after, o, d);
+      on_hoarding += r_after > 5.9 && r_after < 8.5 && cast(before, o, d) > r_after + 0.3;
+    }
+    EXPECT_GE(on_hoarding, rays * 8 / 10) << "change " << ci << ": " << on_hoarding << " of " << rays;
+  }
+  // A level ray 5 m above the ground (over the 2-2.5 m hoarding) at a demolished building's
+  // facade: it ends on the facade while the building stands, and goes through where it stood.
+  int demolished = 0;
+  for (const Building& b : w.buildings) {
+    if (b.last_session < 0) continue;
+    ++demolished;
+    const LidarScene standing(w, {}, b.last_session, LidarOptions());
+    const LidarScene gone(w, {}, b.last_session + 1, LidarOptions());
+    const Eigen::Vector2d a = b.footprint[0], c = b.footprint[1];
+    const Eigen::Vector2d e = (c - a).normalized(), out(e.y(), -e.x());
+    // Five rays along the front (a street tree's canopy or a light may stand in one's way).
+    int facade = 0, through = 0, hoarding = 0;
+    for (double f : {0.1, 0.3, 0.5, 0.7, 0.9}) {
+      const Eigen::Vector2d q = a + f * (c - a) + out * 4.0;  // 4 m in front of the facade
+      const Eigen::Vector3d o(q.x(), q.y(), b.ground_z + 5.0);
+      facade += std::abs(cast(standing, o, -out) - 4.0) < 0.05;
+      through += cast(gone, o, -out) > 4.0 + 5.0;
+      // 1 m above the ground the hoarding 0.5 m in front of the former facade stops the ray.
+      const Eigen::Vector3d low(q.x(), q.y(), b.ground_z + 1.0);
+      hoarding += std::abs(cast(gone, low, -out) - (3.5 - 0.05)) < 0.1;
+    }
+    EXPECT_GE(facade, 3) << "building " << b.id << " stands in session " << b.last_session;
+    EXPECT_GE(through, 3) << "building " << b.id << " is gone in session " << b.last_session + 1;
+    EXPECT_GE(hoarding, 3) << "building " << b.id << ": its site is fenced";
+  }
+  EXPECT_GT(demolished, 0);
+}
+
 /// Points of a scan from T_ML, in M.
 std::vector<Eigen::Vector4d> ScanInM(const LidarScene& scene, const Pose& T_ML, std::uint64_t seed = 1) {
   internal::Random rng(seed);

@@ -1,8 +1,11 @@
 // The city generator: determinism and the cases the issue asks for.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <set>
 
+#include "../src/geometry.h"
 #include "mozard/sim/simulator.h"
 
 namespace mozard::sim {
@@ -90,6 +93,73 @@ TEST(World, ConstructionChangesEndACurbAndMayStartAnother) {
       EXPECT_TRUE(city.world.curbs[c.added_curb].ExistsIn(c.session));
     }
   }
+}
+
+/// Distance from q to the trunk's centre line (its 0.5 m samples).
+double DistanceToTrunk(const World& w, const Eigen::Vector2d& q) {
+  double best = 1e300;
+  for (const Eigen::Vector2d& p : w.trunk.points) best = std::min(best, (p - q).norm());
+  return best;
+}
+
+TEST(World, ConstructionSitesAreFencedAndBuildingsDemolishedBetweenSessions) {
+  const City city = GenerateCity(Small(3.0, 5));
+  const World& w = city.world;
+  ASSERT_FALSE(w.changes.empty());
+  // Every curb change is a site fenced with a hoarding from the change's session on, 2-2.5 m
+  // high, along the whole stretch, between the road and the facades, clear of the buildings.
+  for (int ci = 0; ci < static_cast<int>(w.changes.size()); ++ci) {
+    const ConstructionChange& change = w.changes[ci];
+    const Curb& old = w.curbs[change.removed_curb];
+    double fenced = 0;
+    for (const SiteStructure& st : w.structures) {
+      if (st.change != ci) continue;
+      EXPECT_EQ(st.first_session, change.session);
+      EXPECT_FALSE(st.ExistsIn(change.session - 1));
+      EXPECT_TRUE(st.ExistsIn(change.session));
+      for (const Building& b : w.buildings)
+        EXPECT_FALSE(internal::QuadsOverlap(st.footprint, b.footprint)) << st.kind << " " << st.id;
+      if (st.kind != "hoarding") {
+        EXPECT_EQ(st.kind, "site_cabin");
+        EXPECT_NEAR(st.height, 2.59, 1e-9);
+        continue;
+      }
+      EXPECT_GE(st.height, 2.0);
+      EXPECT_LE(st.height, 2.5);
+      const Eigen::Vector2d mid = (st.footprint[0] + st.footprint[2]) / 2;
+      EXPECT_GT(DistanceToTrunk(w, mid), 5.5 + 0.4) << "behind the curb";
+      EXPECT_LT(DistanceToTrunk(w, mid), 8.5) << "before the facades";
+      fenced += (st.footprint[1] - st.footprint[0]).norm();
+    }
+    EXPECT_NEAR(fenced, old.s_end - old.s_begin, 0.1 * (old.s_end - old.s_begin)) << "change " << ci;
+  }
+  // Demolitions: as many as curb changes here (round(3 / 1.5) = 2), each building standing up to
+  // a session and gone after it, its former street front fenced from then on.
+  int demolished = 0;
+  for (const Building& b : w.buildings) {
+    if (b.last_session < 0) continue;
+    ++demolished;
+    EXPECT_GE(b.last_session, 1);
+    EXPECT_LE(b.last_session, 4);
+    EXPECT_TRUE(b.ExistsIn(b.last_session));
+    EXPECT_FALSE(b.ExistsIn(b.last_session + 1));
+    int panels = 0;
+    for (const SiteStructure& st : w.structures)
+      if (st.building == b.id) {
+        ++panels;
+        EXPECT_EQ(st.first_session, b.last_session + 1);
+        EXPECT_EQ(st.kind, "hoarding");
+      }
+    EXPECT_GE(panels, 3) << "a 10-30 m front in panels of at most 3.5 m";
+  }
+  EXPECT_EQ(demolished, 2);
+  // Session 1 is the world as first mapped: nothing is put up or pulled down before session 2.
+  for (const SiteStructure& st : w.structures) EXPECT_GE(st.first_session, 2);
+  // One session: no change, no site, no demolition.
+  const City one = GenerateCity(Small(3.0, 1));
+  EXPECT_TRUE(one.world.changes.empty());
+  EXPECT_TRUE(one.world.structures.empty());
+  for (const Building& b : one.world.buildings) EXPECT_EQ(b.last_session, -1);
 }
 
 TEST(Sessions, TwoOpposedOverlappingRoutesMonthsApart) {

@@ -63,12 +63,37 @@ struct Curb {
 };
 
 /// A building: a rectangular footprint (counter-clockwise corners) extruded to `height`.
-/// Facade 0 (corners 0->1) faces the road and carries the landmarks.
+/// Facade 0 (corners 0->1) faces the road and carries the landmarks. A demolished building
+/// stands in sessions first_session..last_session (1-based, inclusive; -1: until the end); its
+/// landmarks go with it.
 struct Building {
   int id = 0;
   std::array<Eigen::Vector2d, 4> footprint;
   double ground_z = 0;
   double height = 10;
+  int first_session = 1;
+  int last_session = -1;
+  bool ExistsIn(int session) const {
+    return session >= first_session && (last_session < 0 || session <= last_session);
+  }
+};
+
+/// A solid put up between sessions: a construction site's hoarding panel (a thin box along the
+/// site) or a site cabin (a container), standing from `first_session` on. Seen by the LiDAR,
+/// hides landmarks from the cameras (docs/simulation.md, "Construction changes").
+struct SiteStructure {
+  int id = 0;
+  std::string kind;  ///< "hoarding" or "site_cabin"
+  std::array<Eigen::Vector2d, 4> footprint;  ///< counter-clockwise
+  double ground_z = 0;
+  double height = 2.0;
+  int first_session = 2;
+  int last_session = -1;
+  int change = -1;    ///< the construction change it belongs to (index into World::changes), or -1
+  int building = -1;  ///< the demolished building whose site it fences, or -1
+  bool ExistsIn(int session) const {
+    return session >= first_session && (last_session < 0 || session <= last_session);
+  }
 };
 
 /// What makes a landmark appear or disappear with the conditions (docs/simulation.md).
@@ -196,6 +221,7 @@ struct World {
   std::vector<Pole> poles;
   std::vector<RoadMarking> markings;
   std::vector<ConstructionChange> changes;
+  std::vector<SiteStructure> structures;  ///< hoardings and site cabins of changes and demolitions
 
   /// The zone at trunk arc length s.
   ZoneType ZoneAt(double s) const;
