@@ -447,6 +447,56 @@ TEST(StaleTiles, ABuildingRemovedMakesItsTileStaleAnUntouchedTileIsNotListed) {
   EXPECT_NE(error.find("cannot open"), std::string::npos);
 }
 
+TEST(StaleTiles, AHoardingAlongASiteIsListedARowOfNewlyParkedCarsIsNot) {
+  // 50 m tiles. Tile 0: a 40 m hoarding (0.1 m thick, 2.2 m high) put up 6 m beside the road
+  // after mapping; tile 1: five cars (4.5 x 1.8 x 1.5 m, every 6.5 m) parked where the mapping
+  // drive saw the street empty. Both are new solid in the map's free space; only the hoarding
+  // is longer than any vehicle.
+  OccupancyOptions build;
+  build.tile_m = 50;
+  const Box facade_a{Eigen::Vector3d(2, 10, 0), Eigen::Vector3d(48, 20, 10)};
+  const Box facade_b{Eigen::Vector3d(52, 10, 0), Eigen::Vector3d(98, 20, 10)};
+  std::vector<GenericElement> blobs;
+  std::string error;
+  ASSERT_TRUE(BuildOccupancyBlobs(Drive(0, 100, {facade_a, facade_b, kBackdrop}), build, SessionId(1), VertexId(1),
+                                  &blobs, nullptr, &error))
+      << error;
+  const auto tiles = DecodeTiles(Numbered(blobs), nullptr);
+  std::vector<Box> later = {facade_a, facade_b, kBackdrop,
+                            Box{Eigen::Vector3d(5, 6, 0), Eigen::Vector3d(45, 6.1, 2.2)}};
+  for (int k = 0; k < 5; ++k) {
+    const double x = 60 + 6.5 * k;
+    later.push_back(Box{Eigen::Vector3d(x, 3, 0), Eigen::Vector3d(x + 4.5, 4.8, 1.5)});
+  }
+  StaleTileDetector detector(build, StaleTileOptions());
+  for (const ScanInMap& scan : Drive(0, 100, later)) detector.AddScan(scan, tiles);
+  bool saw_cars = false;
+  for (const TileChange& c : detector.Tiles()) {
+    if (c.tile == TileKey2{0, 0}) {
+      EXPECT_TRUE(c.stale);
+      EXPECT_NE(c.reason.find("in a piece"), std::string::npos) << c.reason;
+      EXPECT_GT(c.new_extent_m, 35.0) << c.reason;
+      EXPECT_LT(c.seen_through_share, 0.2) << "the facades are still there";
+    }
+    if (c.tile == TileKey2{1, 0}) {
+      saw_cars = true;
+      EXPECT_FALSE(c.stale) << c.reason;
+      EXPECT_GT(c.new_occupied_m3, 5.0) << "the cars are new solid";
+      EXPECT_LT(c.new_extent_m, 6.0) << "each car is its own piece";
+      EXPECT_LT(c.seen_through_extent_m, 20.0) << c.reason;
+    }
+  }
+  EXPECT_TRUE(saw_cars);
+  StaleTileOptions bad;
+  bad.min_piece_extent_m = 0;
+  EXPECT_FALSE(bad.IsValid(&error));
+  EXPECT_NE(error.find("min_piece_extent_m"), std::string::npos) << error;
+  bad = StaleTileOptions();
+  bad.piece_gap_m = -1;
+  EXPECT_FALSE(bad.IsValid(&error));
+  EXPECT_NE(error.find("piece_gap_m"), std::string::npos) << error;
+}
+
 TEST(StaleTiles, TheSameWorldAgainIsNotStale) {
   OccupancyOptions build;
   build.tile_m = 50;
