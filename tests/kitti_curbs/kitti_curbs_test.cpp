@@ -356,8 +356,14 @@ TEST(KittiCurbs, CurbMapFromTheEvenScansTracksTheOddScans) {
   EXPECT_LE(Median(oxts.lateral), 0.10);
   EXPECT_EQ(both.scans.size(), 9u);
   EXPECT_GE(both.accepted(), 6);
-  EXPECT_GE(both.camera_localized, 50);
+  // The visual sanity check against the prior (docs/visual.md, tracking step 4) refuses the few
+  // camera frames whose tracked pose jumps from the curb-anchored prior: measured 2026-12-21,
+  // 56/63 frames localized instead of 60 (recall 95.2 instead of 99.5 %), planar p90 0.087
+  // instead of 0.155 m, the largest error 0.19 instead of 0.59 m, no pose 0.5 m off laterally
+  // instead of one.
+  EXPECT_GE(both.camera_localized, 45);
   EXPECT_LE(Median(both.all_lateral), 0.05);
+  EXPECT_LT(Max(both.all_lateral), 0.5) << "a pose in the wrong lane";
   EXPECT_GE(runs[2].accepted(), 8);  // P_min 0.8: nothing more to gain since the new detector
   EXPECT_LE(Median(runs[2].lateral), 0.10);
   EXPECT_GE(runs[3].accepted(), 6);
