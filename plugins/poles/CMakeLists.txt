@@ -23,5 +23,6 @@ if(MOZARD_BUILD_TESTS)
   mozard_add_test(NAME poles_tests
     SOURCES tests/extractor_test.cpp tests/map_test.cpp tests/tracker_test.cpp tests/plugin_test.cpp
       tests/kitti_test.cpp
-    LIBS mozard_plugin_poles mozard::mapdb mozard::mapdb_import mozard::sim)
+    LIBS mozard_plugin_poles mozard::mapdb mozard::mapdb_import mozard::sim
+      mozard_visual)  # the KITTI raw readers (OXTS poses, rig) of the real-scan test
 endif()

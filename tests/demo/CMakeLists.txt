@@ -3,7 +3,7 @@
 if(NOT MOZARD_BUILD_TESTS)
   return()
 endif()
-add_executable(demo_unit_tests report_test.cpp open_stretches_test.cpp)
+add_executable(demo_unit_tests report_test.cpp open_stretches_test.cpp lidar_mix_test.cpp)
 target_link_libraries(demo_unit_tests PRIVATE mozard_demo nlohmann_json::nlohmann_json spdlog::spdlog
   GTest::gtest GTest::gtest_main)
 mozard_target_warnings(demo_unit_tests)

@@ -222,12 +222,75 @@ std::vector<char> OpenStretches(const sim::World& world, const std::vector<sessi
   return open;
 }
 
+bool ParseLidarMixes(const std::vector<std::string>& lidar_mixes, std::vector<std::vector<std::string>>* mixes,
+                     std::string* error) {
+  mixes->clear();
+  auto add = [&](std::vector<std::string> mix, const std::string& given) {
+    if (std::find(mixes->begin(), mixes->end(), mix) != mixes->end())
+      return Fail(error, "lidar mix '" + given + "': given twice (as " + LidarSystemName(mix) + ")");
+    mixes->push_back(std::move(mix));
+    return true;
+  };
+  if (lidar_mixes.empty()) return add(kLidarPlugins, "");
+  const std::size_t n = kLidarPlugins.size();
+  for (const auto& given : lidar_mixes) {
+    if (given == "all") {
+      // Every non-empty subset, the smaller ones first, each in kLidarPlugins' order.
+      std::vector<std::vector<std::string>> all;
+      for (std::size_t bits = 1; bits < (std::size_t{1} << n); ++bits) {
+        std::vector<std::string> mix;
+        for (std::size_t i = 0; i < n; ++i)
+          if (bits & (std::size_t{1} << i)) mix.push_back(kLidarPlugins[i]);
+        all.push_back(mix);
+      }
+      std::stable_sort(all.begin(), all.end(), [](const auto& a, const auto& b) { return a.size() < b.size(); });
+      for (auto& mix : all)
+        if (!add(std::move(mix), given)) return false;
+      continue;
+    }
+    std::vector<char> in(n, 0);
+    std::size_t start = 0;
+    while (true) {
+      const std::size_t plus = given.find('+', start);
+      const std::string name = given.substr(start, plus == std::string::npos ? std::string::npos : plus - start);
+      const auto it = std::find(kLidarPlugins.begin(), kLidarPlugins.end(), name);
+      if (name.empty())
+        return Fail(error, "lidar mix '" + given + "': an empty plugin name (names are joined by '+')");
+      if (it == kLidarPlugins.end()) {
+        std::string known;
+        for (const auto& k : kLidarPlugins) known += (known.empty() ? "" : ", ") + k;
+        return Fail(error, "lidar mix '" + given + "': '" + name + "' is not a LiDAR plugin (" + known + ", or all)");
+      }
+      const std::size_t i = static_cast<std::size_t>(it - kLidarPlugins.begin());
+      if (in[i]) return Fail(error, "lidar mix '" + given + "': '" + name + "' twice");
+      in[i] = 1;
+      if (plus == std::string::npos) break;
+      start = plus + 1;
+    }
+    std::vector<std::string> mix;
+    for (std::size_t i = 0; i < n; ++i)
+      if (in[i]) mix.push_back(kLidarPlugins[i]);
+    if (!add(std::move(mix), given)) return false;
+  }
+  return true;
+}
+
+std::string LidarSystemName(const std::vector<std::string>& mix) {
+  std::string name = "MOZARD";
+  for (const auto& p : mix) name += "+" + p;
+  return name;
+}
+
 bool DemoOptions::IsValid(std::string* error) const {
   if (out_dir.empty()) return Fail(error, "out: must not be empty");
   if (km < 0) return Fail(error, "km: must be >= 0 (0 = default)");
   if (sessions != 0 && (sessions < 2 || sessions > 10)) return Fail(error, "sessions: must be 2..10 (0 = default)");
   if (lidar.empty()) return Fail(error, "lidar: must be hdl64, vlp32, a YAML file or none");
   if (!(lidar_rate_hz >= 0)) return Fail(error, "lidar_rate: must be >= 0 (0 = the preset's)");
+  std::vector<std::vector<std::string>> mixes;
+  if (!ParseLidarMixes(lidar_mixes, &mixes, error)) return false;
+  if (lidar == "none" && !lidar_mixes.empty())
+    return Fail(error, "lidar mix: given with lidar none (the LiDAR plugins need the sessions' scans)");
   return true;
 }
 
@@ -263,7 +326,9 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
   // Runs: every later session on the base map, then each standard session on the maps before it.
   int total_runs = co.sessions - 1;
   for (int m = 2; m < standard_sessions; ++m) total_runs += standard_sessions - m;
-  const int system_count = with_lidar ? 3 : 2;
+  std::vector<std::vector<std::string>> mixes;
+  if (with_lidar && !ParseLidarMixes(options.lidar_mixes, &mixes, error)) return false;
+  const int system_count = 2 + static_cast<int>(mixes.size());
   progress->SetTotal(total_runs * system_count);
   progress->Stage("simulation", Fmt("%.1f km, ", co.km) + std::to_string(co.sessions) + " sessions");
   const sim::City city = sim::GenerateCity(co);
@@ -283,15 +348,23 @@ bool RunDemo(const DemoOptions& options, Progress* progress, DemoResult* result,
   if (config_path.empty() && fs::exists("config/localizer.yaml")) config_path = "config/localizer.yaml";
   std::vector<System> systems = {{"MOZARD", {kVisualPlugin, kCurbPlugin}, {}},
                                  {"VIZARD", {kVisualPlugin}, {}}};
-  if (with_lidar) {
-    System lidar_system{"MOZARD", {kVisualPlugin, kCurbPlugin}, {}};
-    for (const auto& name : kLidarPlugins) lidar_system.name += "+" + name, lidar_system.plugins.push_back(name);
+  // One system per mix of LiDAR plugins (a row of Table I each); the map gets the layers of every
+  // plugin of the run: MOZARD's and those of every mix.
+  System mapping_system{"map", {kVisualPlugin, kCurbPlugin}, {}};
+  for (const auto& mix : mixes) {
+    System lidar_system{LidarSystemName(mix), {kVisualPlugin, kCurbPlugin}, {}};
+    for (const auto& name : mix) lidar_system.plugins.push_back(name);
     systems.push_back(lidar_system);
   }
+  for (const auto& name : kLidarPlugins)
+    for (const auto& mix : mixes)
+      if (std::find(mix.begin(), mix.end(), name) != mix.end()) {
+        mapping_system.plugins.push_back(name);
+        break;
+      }
   for (auto& s : systems)
     if (!LoadConfig(config_path, s.plugins, &s.config, error)) return false;
-  // The map gets the layers of every plugin of the run: MOZARD's, and the LiDAR system's when it runs.
-  const System& mapping_system = with_lidar ? systems.back() : systems.front();
+  if (!LoadConfig(config_path, mapping_system.plugins, &mapping_system.config, error)) return false;
   std::vector<plugin::PluginHandle> builders;
   if (!MakeBuilders(mapping_system.config, sessions[0].info().rig, &builders, error)) return false;
   std::vector<std::vector<char>> open_stretches;

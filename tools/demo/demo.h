@@ -47,14 +47,30 @@ struct DemoOptions {
   /// scans and no MOZARD run with the LiDAR plugins, kLidarPlugins).
   std::string lidar = "vlp32";
   double lidar_rate_hz = 1.0;        ///< scans per second written (10 / n); the preset's when 0
+  /// With scans: the mixes of LiDAR plugins (kLidarPlugins) that each run as one more system
+  /// beside MOZARD and VIZARD, "MOZARD+<mix>": names joined by '+' ("poles", "road_markings",
+  /// "poles+road_markings"), or "all" for every non-empty mix (a row of Table I each). Empty (the
+  /// default): one system with all LiDAR plugins together.
+  std::vector<std::string> lidar_mixes;
 
   bool IsValid(std::string* error) const;
 };
 
-/// The plugins that need the sessions' LiDAR scans. With scans, the demo runs a third system,
-/// "MOZARD+<names joined by +>": MOZARD's plugins and these; its map layers are built into the
-/// map for all. A LiDAR plugin joins the run by adding its name here (e.g. "road_markings").
+/// The plugins that need the sessions' LiDAR scans. With scans, the demo runs one more system per
+/// mix of them (DemoOptions::lidar_mixes), "MOZARD+<names joined by +>": MOZARD's plugins and
+/// the mix; the map layers of every plugin of the run are built into the map for all. A LiDAR
+/// plugin joins the demo by adding its name here.
 inline const std::vector<std::string> kLidarPlugins = {"poles", "road_markings"};
+
+/// The mixes of `lidar_mixes` (DemoOptions) as lists of plugin names in kLidarPlugins' order,
+/// in the order given, "all" expanded to every non-empty mix (single plugins first); none given:
+/// kLidarPlugins together. False with a message naming the mix when a name is not a
+/// LiDAR plugin, a name repeats within a mix, a mix is empty or a mix is given twice.
+bool ParseLidarMixes(const std::vector<std::string>& lidar_mixes, std::vector<std::vector<std::string>>* mixes,
+                     std::string* error);
+
+/// The system name of a mix: "MOZARD+poles+road_markings".
+std::string LidarSystemName(const std::vector<std::string>& mix);
 
 /// Runtime of one module over a run [ms per call].
 struct ModuleTiming {

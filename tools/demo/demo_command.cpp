@@ -77,6 +77,10 @@ MOZARD_COMMAND(demo, "Run the multi-session experiment (Table I) on the syntheti
       ->capture_default_str();
   app.add_option("--lidar-rate", args->options.lidar_rate_hz, "LiDAR scans per second written (10 / n)")
       ->capture_default_str();
+  app.add_option("--lidar-mix", args->options.lidar_mixes,
+                 "With scans: a mix of LiDAR plugins run as one more system MOZARD+<mix> (names joined by '+': "
+                 "poles, road_markings, poles+road_markings; repeatable; all: every mix, the rows of Table I "
+                 "per modality). Default: all LiDAR plugins together");
   app.add_flag("--sweep", args->sweep,
                "Robustness sweep instead of Table I: MOZARD against each sensor knob of the "
                "simulator (1 km cities; report in sweep-out/ unless --out)");

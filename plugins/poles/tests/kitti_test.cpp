@@ -11,6 +11,7 @@
 // matching tolerance); precision counts the detections within range.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -22,6 +23,7 @@
 
 #include "mozard/core/session.h"
 #include "mozard/poles/pole_extractor.h"
+#include "mozard/visual/kitti_raw.h"
 
 namespace mozard::poles {
 namespace {
@@ -189,6 +191,124 @@ TEST(PolesKitti, Raw20110926CountsPerScan) {
   // band; a count outside it means the extractor changed and docs/poles.md needs new figures.
   EXPECT_GE(total, 150);
   EXPECT_LE(total, 210);
+}
+
+// Repeatability on the 2011-09-26 drive, scans the extractor was not tuned on (its parameters
+// were frozen before this was measured; docs/poles.md): there is no pole ground truth, but the
+// OXTS poses (RTK) place every scan in the world. A pole of scan i within the extractor's range of
+// scan j's sensor is *found again* when scan j has a pole within 0.5 m of it in the world. Poles
+// that scan j does not see (occluded, hidden in a hedge from there) count as not found, so this
+// is a floor on how often the same pole is extracted twice, not a precision.
+TEST(PolesKitti, Raw20110926RepeatabilityInTheWorld) {
+  const std::string drive = DataDir() + "/kitti-raw-2011-09-26-part1";
+  if (!fs::exists(drive + "/velodyne_points/data")) GTEST_SKIP() << drive << " is absent";
+  constexpr double kRepeatM = 0.5;
+  SensorRig rig;
+  std::string error;
+  ASSERT_TRUE(visual::ReadKittiRig(drive + "/calib", &rig, &error)) << error;
+  std::vector<Stamp> stamps;
+  ASSERT_TRUE(visual::ReadKittiTimestamps(drive + "/image_00/timestamps.txt", &stamps, &error)) << error;
+  ASSERT_FALSE(stamps.empty());
+  std::vector<visual::OxtsPacket> packets;
+  for (const auto& e : fs::directory_iterator(drive + "/oxts/data")) {
+    visual::OxtsPacket p;
+    ASSERT_TRUE(visual::ReadOxtsPacket(e.path().string(), &p, &error)) << error;
+    p.index = std::stoi(e.path().stem().string());
+    packets.push_back(p);
+  }
+  std::sort(packets.begin(), packets.end(), [](const auto& a, const auto& b) { return a.index < b.index; });
+  ASSERT_GE(packets.size(), 2u);
+  const GeoReference origin{packets.front().lat, packets.front().lon, packets.front().alt};
+  // Packet n at t(frame 0) + 0.01 s * n (the data set's README); the pose at a frame's time
+  // linear between the two packets around it (slerp for the rotation).
+  auto packet_time = [&](const visual::OxtsPacket& p) { return 0.01 * p.index; };
+  const double period_s = (stamps.back() - stamps.front()).ToSeconds() / static_cast<double>(stamps.size() - 1);
+  PoleExtractor extractor;
+  const PoleExtractorOptions& o = extractor.options();
+  const Pose T_BL_extract = Pose::FromXYZYaw(0, 0, kLidarHeightM, 0);  // as in the count test above
+  struct ScanPoles {
+    int frame = 0;
+    Eigen::Vector2d sensor;
+    std::vector<Eigen::Vector2d> poles;  // in the world (ENU of the first packet)
+  };
+  std::vector<ScanPoles> scans;
+  for (size_t k = 0; k < stamps.size(); ++k) {
+    std::vector<LidarPoint> points;
+    bool found = false;
+    if (!visual::ReadKittiScan(drive + "/velodyne_points/data", k, &points, &found, &error)) {
+      ASSERT_FALSE(found) << error;
+      continue;
+    }
+    const double t = (stamps[k] - stamps.front()).ToSeconds();
+    const auto after = std::lower_bound(packets.begin(), packets.end(), t,
+                                        [&](const visual::OxtsPacket& p, double v) { return packet_time(p) < v; });
+    ASSERT_TRUE(after != packets.begin() && after != packets.end()) << "frame " << k << " outside the OXTS packets";
+    const auto before = after - 1;
+    ASSERT_LE(packet_time(*after) - packet_time(*before), 0.2) << "frame " << k << ": OXTS gap";
+    const double f = (t - packet_time(*before)) / (packet_time(*after) - packet_time(*before));
+    const Pose a = visual::OxtsPose(origin, *before), b = visual::OxtsPose(origin, *after);
+    const Pose T_MB(a.rotation().slerp(f, b.rotation()), (1 - f) * a.translation() + f * b.translation());
+    // The sweep motion-compensated to its stamp as `mozard import kitti-raw` does (nearest packet's twist).
+    const auto& twist = f < 0.5 ? *before : *after;
+    visual::DeskewKittiScan(&points, rig.T_BL, {twist.vf, twist.vl, twist.vu}, {twist.wf, twist.wl, twist.wu},
+                            period_s);
+    const std::vector<PoleDetection> poles = extractor.Extract(points, T_BL_extract);
+    ScanPoles s;
+    s.frame = static_cast<int>(k);
+    const Pose T_ML = T_MB * rig.T_BL;
+    s.sensor = T_ML.translation().head<2>();
+    for (const auto& d : poles) s.poles.push_back((T_ML * (d.position_B - T_BL_extract.translation())).head<2>());
+    scans.push_back(std::move(s));
+  }
+  ASSERT_EQ(scans.size(), 19u);
+  // Found again, over every ordered pair of scans, and over neighbouring scans only; at 0.5 m and,
+  // for comparison, at 1 m (the matching tolerance of the sequence-00 test).
+  struct Count {
+    int expected = 0, again = 0;
+    double Share() const { return static_cast<double>(again) / std::max(1, expected); }
+  };
+  Count all, near, all_1m, near_1m;
+  int total = 0;
+  for (size_t i = 0; i < scans.size(); ++i) {
+    total += static_cast<int>(scans[i].poles.size());
+    Count scan;
+    for (size_t j = 0; j < scans.size(); ++j) {
+      if (i == j) continue;
+      const bool neighbours = (i > j ? i - j : j - i) == 1;
+      for (const auto& p : scans[i].poles) {
+        const double range = (p - scans[j].sensor).norm();
+        if (range < o.min_range_m || range > o.max_range_m) continue;
+        double nearest = 1e9;
+        for (const auto& q : scans[j].poles) nearest = std::min(nearest, (q - p).norm());
+        const bool hit = nearest <= kRepeatM, hit_1m = nearest <= 1.0;
+        ++all.expected, ++scan.expected, ++all_1m.expected, all.again += hit, scan.again += hit, all_1m.again += hit_1m;
+        if (neighbours) ++near.expected, ++near_1m.expected, near.again += hit, near_1m.again += hit_1m;
+      }
+    }
+    if (std::getenv("MOZARD_POLES_DEBUG") && i + 1 < scans.size())
+      for (const auto& p : scans[i].poles) {
+        double best = 1e9;
+        Eigen::Vector2d d(0, 0);
+        for (const auto& q : scans[i + 1].poles)
+          if ((q - p).norm() < best) best = (q - p).norm(), d = q - p;
+        std::printf("  %d->%d pole (%.1f, %.1f) range %.1f: nearest in next %.2f m (%.2f, %.2f)\n", scans[i].frame,
+                    scans[i + 1].frame, p.x(), p.y(), (p - scans[i].sensor).norm(), best, d.x(), d.y());
+      }
+    std::printf("frame %3d: %2zu poles, found again in the other scans %d of %d times\n", scans[i].frame,
+                scans[i].poles.size(), scan.again, scan.expected);
+  }
+  std::printf("2011-09-26 (motion-compensated): %d poles in 19 scans (%.1f per scan); found again within %.1f m: "
+              "%.3f (%d / %d) over all pairs of scans in range, %.3f (%d / %d) in the neighbouring scan; within "
+              "1 m: %.3f, %.3f\n",
+              total, total / 19.0, kRepeatM, all.Share(), all.again, all.expected, near.Share(), near.again,
+              near.expected, all_1m.Share(), near_1m.Share());
+  const int expected = all.expected;
+  const double repeat = all.Share(), near_repeat = near.Share();
+  ASSERT_GT(expected, 500);
+  // Floors below the figures measured on 2026-12-21 with the parameters frozen (docs/poles.md):
+  // 0.231 (400 / 1734) over all pairs in range, 0.465 (152 / 327) in the neighbouring scan.
+  EXPECT_GE(repeat, 0.20);
+  EXPECT_GE(near_repeat, 0.40);
 }
 
 }  // namespace
