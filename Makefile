@@ -1,5 +1,6 @@
 # The two commands of the README:
 #   make demo   installs what is missing, builds, and runs MOZARD's main job
+#               (DEMO_FLAGS="--lidar-mix all": Table I with a row per mix of LiDAR modalities)
 #   make test   installs what is missing, builds, and runs the tests through ctest
 # Other targets: build, bench, asan-test, fuzz, clean.
 #   make fuzz FUZZ_SECONDS=N   builds the libFuzzer targets (clang-15, ASan + UBSan, build-fuzz/)
@@ -9,6 +10,7 @@ BUILD_DIR ?= build
 JOBS ?= $(shell nproc)
 CMAKE_FLAGS ?=
 DEMO_OUT ?= demo-out
+DEMO_FLAGS ?=
 FUZZ_SECONDS ?= 10
 
 .PHONY: setup configure build demo test bench asan-test fuzz clean
@@ -32,7 +34,7 @@ build: configure
 	cmake --build $(BUILD_DIR) -j $(JOBS)
 
 demo: build
-	./scripts/demo.sh $(BUILD_DIR) $(DEMO_OUT)
+	./scripts/demo.sh $(BUILD_DIR) $(DEMO_OUT) $(DEMO_FLAGS)
 
 test: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)
