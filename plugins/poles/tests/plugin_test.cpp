@@ -4,6 +4,7 @@
 // road, against the exact trajectory.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -13,6 +14,7 @@
 #include "mozard/mapdb/add_session.h"
 #include "mozard/mapdb/map_store.h"
 #include "mozard/sim/simulator.h"
+#include "mozard/poles/pole_extractor.h"
 #include "mozard/poles/pole_map.h"
 #include "mozard/testing/wall.h"
 #include "plugin_ptr.h"
@@ -290,6 +292,89 @@ TEST(PolesPlugin, TracksSimulatedScansAgainstAMapOfAnotherSession) {
   EXPECT_GE(close, accepted * 95 / 100);
   EXPECT_LT(worst, 0.5);
   fs::remove_all(dir);
+}
+
+// The extractor on simulated VLP-32C scans of a city it was never looked at on (seed 11; the
+// parameters were frozen before, docs/poles.md), against the world's poles: per scan, a world
+// pole counts for the recall when it is 2.5-20 m from the sensor and in its line of sight (the
+// scan has a return within 0.5 m of it, 0.3-1.9 m above its base: the rule of the KITTI test); a
+// detection is correct when a world pole (any) stands within 0.5 m (exact poses here).
+TEST(PolesPlugin, SimulatedVlp32ScansOfAnUnseenCityAgainstTheWorldsPoles) {
+  const fs::path dir = fs::temp_directory_path() / ("mozard_poles_unseen_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  sim::CityOptions co;
+  co.seed = 11;
+  co.km = 0.3;
+  co.sessions = 1;
+  co.curbs = false;
+  sim::LidarOptions lidar;
+  ASSERT_TRUE(sim::LidarPreset("vlp32", &lidar));
+  lidar.scan_rate_hz = 1;
+  co.noise.lidar = lidar;
+  const sim::City city = sim::GenerateCity(co);
+  std::string error;
+  sim::SimSummary sim_summary;
+  ASSERT_TRUE(sim::WriteCity(city, dir.string(), &sim_summary, &error, 2)) << error;
+  session::SessionReader s1;
+  ASSERT_TRUE(s1.Open((dir / "s1").string(), &error)) << error;
+  const Pose T_BL = s1.info().rig.T_BL;
+  const auto exact = sim::ExactTrajectory(city, 1);
+  PoleExtractor extractor;
+  constexpr double kMatchM = 0.5, kRecallRangeM = 20.0;
+  int scans = 0, visible = 0, found = 0, detections = 0, correct = 0;
+  for (Stamp stamp : s1.lidar_stamps()) {
+    const auto it = std::lower_bound(exact.begin(), exact.end(), stamp,
+                                     [](const session::StampedPose& p, Stamp t) { return p.stamp < t; });
+    if (it == exact.end() || it->stamp != stamp) continue;
+    LidarScan scan;
+    ASSERT_TRUE(s1.ReadLidar(stamp, &scan, &error)) << error;
+    ++scans;
+    const Pose T_ML = it->pose * T_BL;
+    const auto poles = extractor.Extract(scan.points_L, T_BL);
+    std::vector<Eigen::Vector2d> found_M;
+    for (const auto& d : poles) found_M.push_back((it->pose * d.position_B).head<2>());
+    std::vector<Eigen::Vector3d> points_M;
+    for (const auto& q : scan.points_L) points_M.push_back(T_ML * Eigen::Vector3d(q.x, q.y, q.z));
+    const Eigen::Vector2d sensor = T_ML.translation().head<2>();
+    for (const auto& p : found_M) {
+      ++detections;
+      for (const auto& w : city.world.poles)
+        if ((w.base.head<2>() - p).norm() <= kMatchM) {
+          ++correct;
+          break;
+        }
+    }
+    for (const auto& w : city.world.poles) {
+      const double range = (w.base.head<2>() - sensor).norm();
+      if (range < extractor.options().min_range_m || range > kRecallRangeM) continue;
+      bool seen = false;
+      for (const auto& q : points_M) {
+        const double h = q.z() - w.base.z();
+        if (h >= 0.3 && h <= 1.9 && (q.head<2>() - w.base.head<2>()).squaredNorm() <= 0.25) {
+          seen = true;
+          break;
+        }
+      }
+      if (!seen) continue;
+      ++visible;
+      for (const auto& p : found_M)
+        if ((w.base.head<2>() - p).norm() <= kMatchM) {
+          ++found;
+          break;
+        }
+    }
+  }
+  fs::remove_all(dir);
+  const double recall = static_cast<double>(found) / std::max(1, visible);
+  const double precision = static_cast<double>(correct) / std::max(1, detections);
+  std::printf("unseen city (seed 11, 0.3 km, VLP-32C), %d scans: recall %.3f (%d / %d world poles within %.0f m "
+              "and in sight), precision %.3f (%d / %d) at %.1f m\n",
+              scans, recall, found, visible, kRecallRangeM, precision, correct, detections, kMatchM);
+  ASSERT_GT(visible, 50);
+  // Floors below the figures measured once on 2026-12-21 with the parameters frozen: recall 0.805
+  // (294 / 365), precision 0.820 (487 / 594).
+  EXPECT_GE(recall, 0.72);
+  EXPECT_GE(precision, 0.74);
 }
 
 }  // namespace
