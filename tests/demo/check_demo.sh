@@ -68,7 +68,7 @@ page = open(sys.argv[3]).read()
 assert page.count("<svg") >= 3, "plots not inline"
 p = Tables(); p.feed(page)
 ids = [t["id"] for t in p.tables]
-for want in ("table1-recall", "modality", "runtime", "lost-summary", "lost"):
+for want in ("table1-recall", "modality", "along", "runtime", "lost-summary", "lost"):
     assert want in ids, f"no table {want} in report.html"
 for t in p.tables:
     width = lambda row: sum(int(c["attrs"].get("colspan", 1)) for c in row)

@@ -186,7 +186,7 @@ TEST(HtmlReport, EveryTableRowHasTheHeadersCells) {
   ASSERT_TRUE(Parse(HtmlReport(Result(), {}), &root, &error)) << error;
   std::vector<const Element*> tables;
   Collect(root, "table", &tables);
-  EXPECT_EQ(tables.size(), 8u);  // four of Table I, modality, runtime, lost summary, lost
+  EXPECT_EQ(tables.size(), 9u);  // four of Table I, modality, along-track, runtime, lost summary, lost
   for (const Element* table : tables) {
     std::vector<const Element*> rows;
     Collect(*table, "tr", &rows);
@@ -246,6 +246,57 @@ TEST(HtmlReport, TableOneHoldsTheRecallOfTheJsonReport) {
   EXPECT_EQ(filled, 6);  // (s1): s2..s5, (s1;s2): s3, s4
   EXPECT_EQ(empty, 2);   // (s1;s2) meets neither s2 nor s5
   EXPECT_TRUE(recall.empty()) << recall.size() << " runs missing from Table I";
+}
+
+TEST(HtmlReport, AlongTrackTableHasARowPerRunOfEverySystemWithItsFigures) {
+  DemoResult d = Result();
+  const std::size_t before = d.runs.size();
+  for (std::size_t i = 0; i < before; ++i) {
+    if (d.runs[i].system != "MOZARD") continue;
+    RunResult r = d.runs[i];
+    r.system = "MOZARD+poles+road_markings";
+    r.eval.along_m.median = 0.018;
+    r.eval.along_m.p90 = 0.046 + 0.001 * r.session;
+    if (r.session == 3) {  // a run with stretches without facades
+      r.open_eval.reference_poses = 100;
+      r.open_eval.recall = 0.995;
+      r.open_eval.along_m.median = 0.021;
+      r.open_eval.along_m.p90 = 0.051;
+    }
+    d.runs.push_back(r);
+  }
+  Element root;
+  std::string error;
+  ASSERT_TRUE(Parse(HtmlReport(d, {}), &root, &error)) << error;
+  std::vector<const Element*> tables;
+  Collect(root, "table", &tables);
+  const Element* along = nullptr;
+  for (const Element* t : tables)
+    if (t->attributes.at("id") == "along") along = t;
+  ASSERT_NE(along, nullptr);
+  std::vector<const Element*> rows;
+  Collect(*along, "tr", &rows);
+  ASSERT_EQ(rows.size(), 1 + d.runs.size());  // the header and every run
+  int mixes = 0, open = 0;
+  for (std::size_t i = 1; i < rows.size(); ++i) {
+    std::vector<const Element*> cells;
+    Collect(*rows[i], "td", &cells);
+    ASSERT_EQ(cells.size(), 7u);
+    if (AllText(*cells[2]) != "MOZARD+poles+road_markings") continue;
+    ++mixes;
+    const std::string session = AllText(*cells[1]);
+    const int k = session[1] - '0';
+    EXPECT_EQ(AllText(*cells[4]), Fmt2("%.3f [%.3f]", 0.018, 0.046 + 0.001 * k)) << session;
+    if (k == 3) {
+      ++open;
+      EXPECT_EQ(AllText(*cells[5]), "99.50 %");
+      EXPECT_EQ(AllText(*cells[6]), "0.021 [0.051]");
+    } else {
+      EXPECT_EQ(AllText(*cells[6]), "-") << session;
+    }
+  }
+  EXPECT_EQ(mixes, 6);  // (s1): s2..s5, (s1;s2): s3, s4
+  EXPECT_EQ(open, 2);   // s3 on both maps
 }
 
 // ---- the stretches without localization ----

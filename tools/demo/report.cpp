@@ -345,6 +345,33 @@ std::string ModalityTable(const DemoResult& r) {
   return h.str();
 }
 
+// Every run of every system (the LiDAR mixes too), grouped by map and session: recall and the
+// along-track error over the drive and on the stretches without facades.
+std::string AlongTable(const DemoResult& r) {
+  std::vector<const RunResult*> runs;
+  for (const auto& run : r.runs) runs.push_back(&run);
+  std::stable_sort(runs.begin(), runs.end(), [](const RunResult* a, const RunResult* b) {
+    return std::make_pair(a->map_sessions, a->session) < std::make_pair(b->map_sessions, b->session);
+  });
+  std::ostringstream h;
+  h << "<table id=\"along\">\n<thead><tr><th class=\"text\">map</th><th class=\"text\">session</th>"
+       "<th class=\"text\">system</th><th>recall</th><th>along-track median [p90] [m]</th>"
+       "<th>without facades: recall</th><th>without facades: along-track median [p90] [m]</th></tr></thead>\n"
+       "<tbody>\n";
+  for (const RunResult* run : runs) {
+    const bool open = run->open_eval.reference_poses > 0;
+    h << "<tr><td class=\"text\">" << H(run->map_label) << "</td><td class=\"text\">"
+      << H(run->session_name + (run->route == "standard" ? "" : " (" + run->route + ")")) << "</td><td class=\"text\">"
+      << H(run->system) << "</td><td>" << H(Fmt("%.2f %%", 100 * run->eval.recall)) << "</td><td>"
+      << H(Fmt2("%.3f [%.3f]", run->eval.along_m.median, run->eval.along_m.p90)) << "</td><td>"
+      << (open ? H(Fmt("%.2f %%", 100 * run->open_eval.recall)) : std::string("-")) << "</td><td>"
+      << (open ? H(Fmt2("%.3f [%.3f]", run->open_eval.along_m.median, run->open_eval.along_m.p90)) : std::string("-"))
+      << "</td></tr>\n";
+  }
+  h << "</tbody></table>\n";
+  return h.str();
+}
+
 std::string RuntimeTable(const DemoResult& r) {
   const auto mozard = AggregateTimings(r.runs, "MOZARD"), vizard = AggregateTimings(r.runs, "VIZARD");
   std::set<std::string> modules;
@@ -501,6 +528,11 @@ std::string HtmlReport(const DemoResult& result, const std::vector<HtmlPlot>& pl
   h << "<h2>Recall by modality</h2>\n<p class=\"note\">MOZARD runs: the share of the distance each modality "
        "localized (alone or with the other).</p>\n"
     << ModalityTable(result);
+  h << "<h2>Along-track error per system and mix of modalities</h2>\n<p class=\"note\">Every run, the LiDAR "
+       "mixes (MOZARD+poles, ...) too: recall and the along-track error (|x| of the error in the reference's "
+       "body frame) over the drive and on the stretches without facades (trunk zones park, field, bare), "
+       "where the curbs of a straight road say nothing along it.</p>\n"
+    << AlongTable(result);
   h << "<h2>Runtime per call [ms]</h2>\n<p class=\"note\">Calls-weighted mean over all runs of a system; p99 = "
        "the worst run's p99. A plugin's <code>Process</code> per call; pose_graph: solve + covariance per "
        "frame; frame_total: the whole frame in the Localizer.</p>\n"
