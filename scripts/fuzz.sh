@@ -31,13 +31,20 @@ if [ ! -f "$BUILD/CMakeCache.txt" ]; then
 fi
 build_targets=()
 for t in $TARGETS; do build_targets+=("fuzz_$t"); done
-cmake --build "$BUILD" -j "${FUZZ_JOBS:-2}" --target "${build_targets[@]}"
+# FUZZ_BUILD=0: run the binaries as they are (while another build runs in the same folder).
+if [ "${FUZZ_BUILD:-1}" != 0 ]; then
+  cmake --build "$BUILD" -j "${FUZZ_JOBS:-2}" --target "${build_targets[@]}"
+fi
 
 # halt_on_error: the first ASan/UBSan report is a crash (as -fno-sanitize-recover makes UBSan).
-export ASAN_OPTIONS="${ASAN_OPTIONS:-halt_on_error=1:detect_leaks=1}"
+# quarantine_size_mb: freed memory is kept poisoned for the next 16 MiB of frees (a use after free
+# within one input is still caught) instead of ASan's 256 MiB, which made every allocation of
+# yaml-cpp and SQLite touch fresh pages (session_yaml: 0.70 s of page faults per 10 000 inputs
+# instead of 0.09 s, 470 MiB resident instead of 70).
+export ASAN_OPTIONS="${ASAN_OPTIONS:-halt_on_error=1:detect_leaks=1:quarantine_size_mb=16}"
 export UBSAN_OPTIONS="${UBSAN_OPTIONS:-halt_on_error=1:print_stacktrace=1}"
 status=0
-printf '%-14s %10s %8s %8s %8s %7s %s\n' target execs exec/s cov ft corpus crashes
+printf '%-14s %10s %8s %7s %8s %8s %7s %s\n' target execs exec/s time_s cov ft corpus crashes
 for t in $TARGETS; do
   corpus="$BUILD/corpus/$t"
   crashes="$BUILD/crashes/$t"
@@ -50,6 +57,7 @@ for t in $TARGETS; do
         -print_final_stats=1 -artifact_prefix="$crashes/")
   [ -n "${FUZZ_RUNS:-}" ] && args+=(-runs="$FUZZ_RUNS")
   rc=0
+  started=$(date +%s)
   "$BUILD/tests/fuzz/fuzz_$t" "${args[@]}" "$corpus" "$ROOT/tests/fuzz/corpus/$t" >"$log" 2>&1 || rc=$?
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
   rate=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$log" | tail -1)
@@ -58,11 +66,12 @@ for t in $TARGETS; do
   ft=$(sed -n 's/.* ft: \([0-9]*\).*/\1/p' <<<"$last")
   n_corpus=$(sed -n 's/.* corp: \([0-9]*\)\/.*/\1/p' <<<"$last")
   n_crashes=$(find "$crashes" -type f | wc -l)
-  printf '%-14s %10s %8s %8s %8s %7s %s\n' "$t" "${execs:-?}" "${rate:-?}" "${cov:-?}" "${ft:-?}" \
-    "${n_corpus:-?}" "$n_crashes"
+  printf '%-14s %10s %8s %7s %8s %8s %7s %s\n' "$t" "${execs:-?}" "${rate:-?}" \
+    "$(( $(date +%s) - started ))" "${cov:-?}" "${ft:-?}" "${n_corpus:-?}" "$n_crashes"
   if [ "$rc" -ne 0 ] || [ "$n_crashes" -ne 0 ]; then
     status=1
     echo "fuzz: $t failed (exit $rc): see $log and $crashes" >&2
   fi
 done
+echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
 exit $status

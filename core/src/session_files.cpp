@@ -409,6 +409,11 @@ bool ParsePcd(const std::string& bytes, const std::string& path, std::vector<Eig
       if (!ParseDouble(f[scalar_index(ix)], &x) || !ParseDouble(f[scalar_index(iy)], &y) ||
           !ParseDouble(f[scalar_index(iz)], &z))
         return Fail(error, At(path, line_no) + ": x y z must be finite numbers");
+      // Found by fuzzing (corpus/pcd/crash-beyond-float32): 6.7e79 is a finite double but
+      // float32 infinity, so an "accepted" point was not finite.
+      constexpr double kFloatMax = std::numeric_limits<float>::max();
+      if (!(std::abs(x) <= kFloatMax && std::abs(y) <= kFloatMax && std::abs(z) <= kFloatMax))
+        return Fail(error, At(path, line_no) + ": x y z must fit in float32 (|v| <= 3.4e38)");
       points->emplace_back(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
     }
   } else {

@@ -106,6 +106,9 @@ TEST(BrokenFiles, Pcd) {
       {"nocount.pcd", "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nDATA ascii\n1 2 3\n", "no POINTS and no WIDTH"},
       {"area.pcd", "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 9223372036854775807\nHEIGHT 2\nDATA ascii\n",
        "WIDTH * HEIGHT is too large"},
+      // Found by fuzzing (corpus/pcd/crash-beyond-float32): a finite double, float32 infinity.
+      {"float_range.pcd", head + "DATA ascii\n1 2 3\n4 5 6\n7 8 " + std::string(80, '6') + "\n",
+       ":12: x y z must fit in float32"},
   };
   for (const auto& c : cases) {
     tmp.Write(c.name, c.content);

@@ -34,7 +34,9 @@ mozard_add_command(NAME abuse SOURCES src/abuse_command.cpp LIBS nlohmann_json::
   Threads::Threads)
 
 if(MOZARD_BUILD_TESTS)
+  # abuse_test: the HTTP layer under the abuse command in one process (no plugins: it also runs
+  # in a sanitizer build of the daemon library alone, docs/reliability.md).
   mozard_add_test(NAME daemon_unit_tests
-    SOURCES tests/wire_test.cpp tests/metrics_test.cpp
-    LIBS mozard_daemon)
+    SOURCES tests/wire_test.cpp tests/metrics_test.cpp tests/abuse_test.cpp
+    LIBS mozard_daemon mozard_command_abuse)
 endif()
