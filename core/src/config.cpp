@@ -94,7 +94,17 @@ bool Section::Has(const std::string& key) const {
 std::vector<std::string> Section::Keys() const {
   std::vector<std::string> keys;
   if (!impl_->node.IsMap()) return keys;
-  for (const auto& kv : impl_->node) keys.push_back(kv.first.as<std::string>());
+  for (const auto& kv : impl_->node) {
+    // Found by fuzzing (tests/fuzz/corpus/config/crash-complex-key): a key that is a mapping
+    // ("? a: b") threw from as<std::string>. It is an error (reported by Finish), not a name.
+    if (!kv.first.IsScalar()) {
+      impl_->state->errors.push_back(MarkText(impl_->state->file, kv.first.Mark()) + ": a key of '" +
+                                     (impl_->path.empty() ? std::string("the top level") : impl_->path) +
+                                     "' is not a string");
+      continue;
+    }
+    keys.push_back(kv.first.Scalar());
+  }
   return keys;
 }
 
@@ -251,7 +261,13 @@ void CollectUnknown(const YAML::Node& node, const std::string& path, const std::
                     std::vector<std::string>* errors) {
   if (!node.IsMap()) return;
   for (const auto& kv : node) {
-    const std::string key = kv.first.as<std::string>();
+    // Found by fuzzing (corpus/config/crash-complex-key): as<std::string> threw on such a key.
+    if (!kv.first.IsScalar()) {
+      errors->push_back(MarkText(file, kv.first.Mark()) + ": a key of '" +
+                        (path.empty() ? std::string("the top level") : path) + "' is not a string");
+      continue;
+    }
+    const std::string key = kv.first.Scalar();
     const std::string full = Join(path, key);
     if (!used.count(full)) {
       errors->push_back(MarkText(file, kv.first.Mark()) + ": unknown key '" + full + "'");

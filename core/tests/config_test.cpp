@@ -60,6 +60,25 @@ TEST(Config, UnknownKeyIsNamedWithFileAndLine) {
   EXPECT_NE(err.find("test.yaml:1:1: unknown key 'trakcer'"), std::string::npos) << err;
 }
 
+// Found by fuzzing (tests/fuzz/corpus/config/crash-complex-key): a key that is a mapping or a
+// list ("? a: b", "[a]: 1") threw from yaml-cpp's as<std::string> (an abort in mozardd).
+TEST(Config, AKeyThatIsNotAStringIsAnErrorWithItsLine) {
+  TrackerOptions o;
+  std::string err;
+  EXPECT_FALSE(Load("tracker:\n  r_lookup: 1\n? mode: fast\n", &o, &err));
+  EXPECT_NE(err.find("test.yaml:3:3: a key of 'the top level' is not a string"), std::string::npos)
+      << err;
+  EXPECT_FALSE(Load("tracker:\n  [ndt]: 1\n", &o, &err));
+  EXPECT_NE(err.find("test.yaml:2:3: a key of 'tracker' is not a string"), std::string::npos) << err;
+  Section root;
+  ASSERT_TRUE(Section::LoadString("plugins:\n  a: {}\n  ? {b: 1}\n  c: {}\n", "p.yaml", &root, &err));
+  Section plugins = root.Child("plugins");
+  EXPECT_EQ(plugins.Keys(), (std::vector<std::string>{"a", "c"}));
+  for (const auto& k : plugins.Keys()) plugins.Skip(k);
+  EXPECT_FALSE(root.Finish(&err));
+  EXPECT_NE(err.find("p.yaml:3:5: a key of 'plugins' is not a string"), std::string::npos) << err;
+}
+
 TEST(Config, WrongTypeIsNamedWithFileAndLine) {
   TrackerOptions o;
   std::string err;
