@@ -61,7 +61,7 @@ MotionFit MotionHeading::Fit() const {
   std::vector<bool> used(n, true);
   std::vector<double> normalized(n, 0.0);
   double information = 0.0;
-  for (int round = 0;; ++round) {
+  for (;;) {
     // Weighted centroids and the closed-form rotation (2-D Kabsch).
     double w_sum = 0.0;
     Eigen::Vector2d p_mean = Eigen::Vector2d::Zero(), g_mean = Eigen::Vector2d::Zero();

@@ -472,7 +472,7 @@ class Abuser {
         if (fd >= 0) SendAll(fd, Request("GET", "/v1/pose/stream", "", "", ""));
         fds.push_back(fd);
       }
-      int streaming = 0, refused = 0;
+      int streaming = 0;
       for (int fd : fds) {
         if (fd < 0) continue;
         pollfd p{fd, POLLIN, 0};
@@ -482,7 +482,6 @@ class Abuser {
           if (got > 0) {
             b[got] = '\0';
             if (std::strstr(b, "200 OK") || std::strstr(b, " 200 ")) ++streaming;
-            else if (std::strstr(b, " 503 ")) ++refused;
           }
         }
       }
