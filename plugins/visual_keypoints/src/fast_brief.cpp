@@ -101,37 +101,48 @@ float CentroidAngle(const cv::Mat& img, int x, int y, const std::array<int, kMom
   return std::atan2(static_cast<float>(m01), static_cast<float>(m10));
 }
 
-// The strongest `n` of `kps` (by FAST score), spread over a cols x rows grid when both > 0: each
-// cell keeps its strongest share, the strongest leftovers fill up.
+// The strongest `n` of `kps` (by FAST score), spread over a cols x rows grid when both > 0.
 void Select(std::vector<cv::KeyPoint>* kps, int n, int width, int height, int cols, int rows) {
   if (static_cast<int>(kps->size()) <= n) return;
-  auto stronger = [](const cv::KeyPoint& a, const cv::KeyPoint& b) { return a.response > b.response; };
   if (cols <= 0 || rows <= 0) {
-    std::nth_element(kps->begin(), kps->begin() + n, kps->end(), stronger);
+    std::nth_element(kps->begin(), kps->begin() + n, kps->end(),
+                     [](const cv::KeyPoint& a, const cv::KeyPoint& b) { return a.response > b.response; });
     kps->resize(n);
     return;
   }
-  std::stable_sort(kps->begin(), kps->end(), stronger);
-  const int quota = std::max(1, n / (cols * rows));
-  std::vector<int> used(static_cast<std::size_t>(cols) * rows, 0);
-  std::vector<cv::KeyPoint> kept, rest;
+  std::vector<cv::KeyPoint> kept;
   kept.reserve(n);
-  for (const auto& k : *kps) {
-    const int c = std::clamp(static_cast<int>(k.pt.x * cols / width), 0, cols - 1);
-    const int r = std::clamp(static_cast<int>(k.pt.y * rows / height), 0, rows - 1);
-    int& u = used[static_cast<std::size_t>(r) * cols + c];
-    if (u < quota && static_cast<int>(kept.size()) < n) {
-      kept.push_back(k);
-      ++u;
-    } else {
-      rest.push_back(k);
-    }
-  }
-  for (std::size_t i = 0; i < rest.size() && static_cast<int>(kept.size()) < n; ++i) kept.push_back(rest[i]);
+  for (int i : SpreadOverGrid(*kps, width, height, cols, rows, n)) kept.push_back((*kps)[i]);
   kps->swap(kept);
 }
 
 }  // namespace
+
+std::vector<int> SpreadOverGrid(const std::vector<cv::KeyPoint>& keypoints, int width, int height, int cols,
+                                int rows, int n) {
+  std::vector<int> order(keypoints.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return keypoints[a].response > keypoints[b].response; });
+  if (static_cast<int>(keypoints.size()) <= n) return order;
+  const int quota = std::max(1, n / (cols * rows));
+  std::vector<int> used(static_cast<std::size_t>(cols) * rows, 0);
+  std::vector<int> kept, rest;
+  kept.reserve(n);
+  for (int i : order) {
+    const int c = std::clamp(static_cast<int>(keypoints[i].pt.x * cols / width), 0, cols - 1);
+    const int r = std::clamp(static_cast<int>(keypoints[i].pt.y * rows / height), 0, rows - 1);
+    int& u = used[static_cast<std::size_t>(r) * cols + c];
+    if (u < quota && static_cast<int>(kept.size()) < n) {
+      kept.push_back(i);
+      ++u;
+    } else {
+      rest.push_back(i);
+    }
+  }
+  for (std::size_t k = 0; k < rest.size() && static_cast<int>(kept.size()) < n; ++k) kept.push_back(rest[k]);
+  return kept;
+}
 
 const std::vector<std::int8_t>& FastBriefPattern() {
   static const std::vector<std::int8_t> pattern = MakePattern();

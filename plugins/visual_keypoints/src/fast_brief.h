@@ -36,6 +36,12 @@ class FastBrief {
   mutable std::vector<cv::KeyPoint> candidates_;
 };
 
+/// Indices of at most `n` of `keypoints`, strongest response first, spread over a cols x rows grid
+/// of a width x height image: each cell keeps its strongest max(1, n / cells), then the strongest
+/// leftovers fill up to n (all of them, sorted, when there are at most n).
+std::vector<int> SpreadOverGrid(const std::vector<cv::KeyPoint>& keypoints, int width, int height, int cols,
+                                int rows, int n);
+
 /// The 256 test pairs (x1, y1, x2, y2 in pixels, inside the radius-13 disc), the same in every
 /// process: a splitmix64 stream from a fixed seed through Box-Muller (no std distribution, whose
 /// output the standard does not fix).

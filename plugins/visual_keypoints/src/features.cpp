@@ -53,29 +53,6 @@ namespace {
 // Grid spread: the detector keeps this many times max_features candidates for the cells to choose from.
 constexpr int kGridCandidates = 4;
 
-// Indices of at most `n` of `keypoints` spread over a cols x rows grid of the image: each cell
-// keeps its strongest n / cells, then the strongest leftovers fill up to n.
-std::vector<int> SpreadOverGrid(const std::vector<cv::KeyPoint>& keypoints, int width, int height, int cols,
-                                int rows, int n) {
-  std::vector<int> order(keypoints.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
-  std::stable_sort(order.begin(), order.end(),
-                   [&](int a, int b) { return keypoints[a].response > keypoints[b].response; });
-  if (static_cast<int>(keypoints.size()) <= n) return order;
-  const int quota = n / (cols * rows);
-  std::vector<int> used(static_cast<size_t>(cols) * rows, 0);
-  std::vector<int> kept, rest;
-  for (int i : order) {
-    const int c = std::clamp(static_cast<int>(keypoints[i].pt.x * cols / width), 0, cols - 1);
-    const int r = std::clamp(static_cast<int>(keypoints[i].pt.y * rows / height), 0, rows - 1);
-    int& u = used[static_cast<size_t>(r) * cols + c];
-    (u < quota ? kept : rest).push_back(i);
-    u += u < quota;
-  }
-  for (size_t k = 0; k < rest.size() && static_cast<int>(kept.size()) < n; ++k) kept.push_back(rest[k]);
-  return kept;
-}
-
 }  // namespace
 
 FeatureExtractor::FeatureExtractor(const FeatureOptions& options) : impl_(new Impl) {
@@ -124,7 +101,7 @@ bool FeatureExtractor::Extract(const GrayImage& image, CameraFrame* frame, std::
       // Candidates, the grid's choice, then descriptors of the chosen only.
       std::vector<cv::KeyPoint> candidates;
       impl_->detector->detect(mat, candidates);
-      for (int i : SpreadOverGrid(candidates, image.width, image.height, o.grid_cols, o.grid_rows, o.max_features))
+      for (int i : internal::SpreadOverGrid(candidates, image.width, image.height, o.grid_cols, o.grid_rows, o.max_features))
         keypoints.push_back(candidates[i]);
       impl_->detector->compute(mat, keypoints, descriptors);
     } else {

@@ -602,9 +602,9 @@ TrackingSummary MapTracker::Track(const std::vector<const CameraFrame*>& frames,
   if (summary.success && o.max_prior_chi2 > 0) {
     // 3. Sanity check: the correction must be plausible under the prior and the pose's own
     //    uncertainty (both in the prior's body frame, pose.h's convention).
-    const Vector6d delta = summary.T_MB.Boxminus(prior.pose);
     summary.prior_chi2 = PriorChi2(summary.T_MB, summary.information, prior, o.information_scale);
     if (summary.prior_chi2 > o.max_prior_chi2) {
+      const Vector6d delta = summary.T_MB.Boxminus(prior.pose);
       std::ostringstream why;
       why.precision(3);
       why << "the tracked pose disagrees with the prior: chi2 " << summary.prior_chi2 << " > "
