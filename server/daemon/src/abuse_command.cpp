@@ -457,6 +457,7 @@ class Abuser {
         tally_.Fail("slow body cut only after " + std::to_string(s) + " s");
       }
       tally_.Count(headers ? "slow headers" : "slow body");
+      ++slow_rounds_;
       ::close(fd);
     }
   }
@@ -497,6 +498,7 @@ class Abuser {
   }
 
   std::atomic<bool> stop_{false};
+  std::atomic<int> slow_rounds_{0};  ///< slow bodies/headers answered (counted in the tally)
   Tally tally_;
 
  private:
@@ -631,6 +633,11 @@ int RunAbuse(const AbuseArgs& args) {
   valid.join();
   bad.join();
   const double wall = std::chrono::duration<double>(Clock::now() - t0).count();
+  // On a fast machine the requests can be done before the daemon's request timeout has cut one
+  // slow body: give every slow loop the time for one full round (timeout + 3 s at most).
+  const auto slow_deadline = Clock::now() + std::chrono::milliseconds(limits.request_timeout_ms + 3000);
+  while (abuser.slow_rounds_ < args.slow_bodies && Clock::now() < slow_deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
   abuser.stop_ = true;
   for (auto& t : background) t.join();
   sampling = false;
